@@ -1,0 +1,65 @@
+"""Argument checks shared by the public entry points: each error names the argument, what was
+given and what was expected, and nothing is silently broadcast or downcast."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ClisarTypeError, ClisarValueError
+
+
+def _describe(a: np.ndarray) -> str:
+    return f"shape {a.shape} dtype {a.dtype}"
+
+
+def float64_array(name: str, value, shape: tuple, *, positive=False, nonzero_rows=False) -> np.ndarray:
+    """A float64 array of the given shape (None entries match any size >= 1).
+
+    Only float64 is accepted: geometry held in float32 has already lost the phase (NUMERICS §6).
+    """
+    a = np.asarray(value)
+    if a.dtype != np.float64:
+        hint = " (float32 cannot hold ranges or frequencies to phase accuracy)" if a.dtype == np.float32 else ""
+        raise ClisarTypeError(f"{name}: expected a float64 array, got dtype {a.dtype}{hint}; convert with np.asarray(..., dtype=np.float64) if its values are exact")
+    _check_shape(name, a, shape)
+    _check_finite(name, a)
+    if positive and not np.all(a > 0):
+        bad = np.flatnonzero(~(a.ravel() > 0))[0]
+        raise ClisarValueError(f"{name}: expected values > 0, got {a.ravel()[bad]!r} at flat index {bad}")
+    if nonzero_rows and a.ndim == 2 and np.any(~np.any(a != 0, axis=1)):
+        bad = int(np.flatnonzero(~np.any(a != 0, axis=1))[0])
+        raise ClisarValueError(f"{name}: row {bad} is the zero vector; expected a non-zero vector for every pulse")
+    return a
+
+
+def amplitude_array(name: str, value, n: int, k: int) -> np.ndarray:
+    """Real or complex amplitudes of shape (K,) or (N, K)."""
+    a = np.asarray(value)
+    if a.dtype == np.bool_ or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.complexfloating) or np.issubdtype(a.dtype, np.integer)):
+        raise ClisarTypeError(f"{name}: expected a real or complex numeric array, got dtype {a.dtype}")
+    if a.shape not in ((k,), (n, k)):
+        raise ClisarValueError(f"{name}: expected shape ({k},) or ({n}, {k}) (K scatterers, or N pulses x K), got {_describe(a)}")
+    _check_finite(name, a)
+    return a
+
+
+def _check_shape(name: str, a: np.ndarray, shape: tuple) -> None:
+    ok = a.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, a.shape))
+    if not ok:
+        want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+        raise ClisarValueError(f"{name}: expected shape {want}, got {_describe(a)}")
+    if a.size == 0:
+        raise ClisarValueError(f"{name}: expected a non-empty array, got {_describe(a)}")
+
+
+def _check_finite(name: str, a: np.ndarray) -> None:
+    if np.issubdtype(a.dtype, np.inexact) and not np.all(np.isfinite(a)):
+        bad = int(np.flatnonzero(~np.isfinite(a.ravel()))[0])
+        idx = np.unravel_index(bad, a.shape)
+        raise ClisarValueError(f"{name}: expected finite values, got {a[idx]!r} at index {tuple(int(i) for i in idx)}")
+
+
+def choice(name: str, value, options: tuple) -> str:
+    if not isinstance(value, str) or value not in options:
+        raise ClisarValueError(f"{name}: expected one of {', '.join(repr(o) for o in options)}, got {value!r}")
+    return value

@@ -1,0 +1,337 @@
+"""OpenCL device choice, capabilities and program building (the ground floor: no clisar imports
+other than the error types).
+
+Selection order (:func:`get_device`): the ``device=`` argument, then the ``CLISAR_DEVICE``
+environment variable, then the first GPU, then the first CPU. A selection string is either
+``"P:D"`` (indices into :func:`devices`' listing) or a case-insensitive substring of the
+platform name, platform version, device name or vendor, or a device type (``gpu``, ``cpu``,
+``accelerator``). When several devices match (two PoCL builds may be installed side by side),
+the choice is deterministic: GPUs before accelerators before CPUs, then the newest platform
+version, then listing order.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import re
+import tempfile
+import threading
+from pathlib import Path
+
+from .errors import DeviceError, DeviceNotFoundError, KernelBuildError
+
+__all__ = ["DeviceInfo", "Device", "devices", "get_device", "kernel_dir"]
+
+ENV_VAR = "CLISAR_DEVICE"
+_TYPE_RANK = {"GPU": 0, "ACCELERATOR": 1, "CPU": 2}
+_FORBIDDEN_OPTIONS = ("-cl-fast-relaxed-math", "-cl-unsafe-math-optimizations", "-cl-finite-math-only")
+
+
+def _cl():
+    # pyopencl is imported lazily so that `clisar --help` and pure-NumPy paths work without a driver.
+    import pyopencl as cl
+
+    return cl
+
+
+@dataclasses.dataclass(frozen=True)
+class DeviceInfo:
+    """What one OpenCL device offers. ``index`` is ``"P:D"`` in :func:`devices`' order."""
+
+    index: str
+    platform: str
+    platform_version: str
+    name: str
+    vendor: str
+    type: str
+    version: str
+    driver_version: str
+    compute_units: int
+    global_mem_bytes: int
+    max_alloc_bytes: int
+    fp64: bool
+
+    def describe(self) -> str:
+        """One line naming the device, for messages and reports."""
+        return f"{self.name} [{self.type}] on {self.platform} ({self.platform_version}), device {self.index}"
+
+
+def _type_name(cl_device) -> str:
+    cl = _cl()
+    t = cl_device.type
+    if t & cl.device_type.GPU:
+        return "GPU"
+    if t & cl.device_type.ACCELERATOR:
+        return "ACCELERATOR"
+    if t & cl.device_type.CPU:
+        return "CPU"
+    return "OTHER"
+
+
+def _has_fp64(cl_device) -> bool:
+    try:
+        return bool(cl_device.double_fp_config) and "cl_khr_fp64" in cl_device.extensions
+    except Exception:  # some drivers raise for an unsupported query instead of returning 0
+        return False
+
+
+def _sorted_platforms():
+    """Platforms in a deterministic order (name, then version): ICD loader order is not stable."""
+    cl = _cl()
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error:  # the ICD loader reports "no platform" as an error
+        return []
+    return sorted(platforms, key=lambda p: (p.name, p.version))
+
+
+def _enumerate():
+    """[(DeviceInfo, cl.Device)] for every device of every platform."""
+    out = []
+    for p_i, platform in enumerate(_sorted_platforms()):
+        try:
+            devs = platform.get_devices()
+        except _cl().Error:
+            devs = []
+        for d_i, dev in enumerate(devs):
+            info = DeviceInfo(
+                index=f"{p_i}:{d_i}",
+                platform=platform.name.strip(),
+                platform_version=platform.version.strip(),
+                name=dev.name.strip(),
+                vendor=dev.vendor.strip(),
+                type=_type_name(dev),
+                version=dev.version.strip(),
+                driver_version=dev.driver_version.strip(),
+                compute_units=int(dev.max_compute_units),
+                global_mem_bytes=int(dev.global_mem_size),
+                max_alloc_bytes=int(dev.max_mem_alloc_size),
+                fp64=_has_fp64(dev),
+            )
+            out.append((info, dev))
+    return out
+
+
+def devices() -> list[DeviceInfo]:
+    """Every OpenCL device visible to this process, in a deterministic order."""
+    return [info for info, _ in _enumerate()]
+
+
+def _version_key(text: str) -> tuple:
+    return tuple(int(x) for x in re.findall(r"\d+", text)[:4])
+
+
+def _select(selection: str | None):
+    entries = _enumerate()
+    if not entries:
+        raise DeviceNotFoundError(
+            "no OpenCL device found: install an OpenCL driver (PoCL for CPUs: Debian package "
+            "pocl-opencl-icd; or your GPU vendor's driver with its OpenCL ICD), or run `make setup`"
+        )
+    listing = "; ".join(f"{i.index} {i.name} [{i.type}] ({i.platform_version})" for i, _ in entries)
+    if selection is None or selection.strip() == "":
+        matches = [e for e in entries if e[0].type == "GPU"] or [e for e in entries if e[0].type == "CPU"] or entries
+        return matches[0]
+    sel = selection.strip()
+    if re.fullmatch(r"\d+:\d+", sel):
+        for e in entries:
+            if e[0].index == sel:
+                return e
+        raise DeviceNotFoundError(f"device index {sel!r} does not exist; expected one of: {listing}")
+    needle = sel.lower()
+    if needle in ("gpu", "cpu", "accelerator"):
+        matches = [e for e in entries if e[0].type.lower() == needle]
+    else:
+        matches = [
+            e
+            for e in entries
+            if needle in " ".join((e[0].platform, e[0].platform_version, e[0].name, e[0].vendor)).lower()
+        ]
+    if not matches:
+        raise DeviceNotFoundError(
+            f"no OpenCL device matches {sel!r} (a 'P:D' index, a device type gpu/cpu/accelerator, "
+            f"or a substring of the platform, version or device name); available: {listing}"
+        )
+    order = {e[0].index: i for i, e in enumerate(entries)}
+    matches.sort(
+        key=lambda e: (
+            _TYPE_RANK.get(e[0].type, 3),
+            tuple(-v for v in _version_key(e[0].platform_version)),
+            order[e[0].index],
+        )
+    )
+    return matches[0]
+
+
+def kernel_dir() -> Path:
+    """Folder holding the OpenCL sources: inside the wheel, or the source tree's ``kernels/``."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "kernels", here.parent / "kernels"):
+        if (candidate / "common.h").is_file():
+            return candidate
+    raise DeviceError(f"OpenCL kernel sources not found next to {here} (expected kernels/common.h); reinstall clisar")
+
+
+class Device:
+    """A resolved OpenCL device with its context, an in-order queue and a program cache.
+
+    Obtain one with :func:`get_device`; entry points accept it as ``device=``. Programs are built
+    once per (source, options) and kernels fetched once per program.
+    """
+
+    def __init__(self, info: DeviceInfo, cl_device, context=None, queue=None):
+        cl = _cl()
+        self.info = info
+        self.cl_device = cl_device
+        self.context = context if context is not None else cl.Context([cl_device])
+        self.queue = queue if queue is not None else cl.CommandQueue(self.context, cl_device)
+        self._programs: dict = {}
+        self._kernels: dict = {}
+        self._lock = threading.Lock()
+
+    # -- capabilities ----------------------------------------------------------------------
+    @property
+    def fp64(self) -> bool:
+        return self.info.fp64
+
+    @property
+    def is_cpu(self) -> bool:
+        return self.info.type == "CPU"
+
+    @property
+    def max_alloc_bytes(self) -> int:
+        return self.info.max_alloc_bytes
+
+    @property
+    def global_mem_bytes(self) -> int:
+        return self.info.global_mem_bytes
+
+    def emulate(self, *, fp64: bool | None = None) -> "Device":
+        """This device with capabilities switched off, sharing its context, queue and programs.
+
+        ``emulate(fp64=False)`` runs the float-float path that devices without ``cl_khr_fp64``
+        use, so it can be tested and compared on any device.
+        """
+        if fp64 and not self.info.fp64:
+            raise DeviceError(f"fp64: {self.info.describe()} has no cl_khr_fp64; it cannot be emulated on")
+        info = self.info if fp64 is None else dataclasses.replace(self.info, fp64=bool(fp64))
+        twin = Device(info, self.cl_device, self.context, self.queue)
+        twin._programs, twin._kernels, twin._lock = self._programs, self._kernels, self._lock
+        return twin
+
+    def __repr__(self) -> str:
+        return f"<clisar.Device {self.info.describe()}>"
+
+    # -- programs --------------------------------------------------------------------------
+    def program(self, source: str, defines: dict | None = None):
+        """Built program for ``kernels/<source>`` with ``-D`` defines, cached per options."""
+        options = _options(defines or {})
+        key = (source, options)
+        with self._lock:
+            prog = self._programs.get(key)
+            if prog is None:
+                prog = self._build(source, options)
+                self._programs[key] = prog
+        return prog
+
+    def kernel(self, source: str, name: str, defines: dict | None = None):
+        """One kernel object of a cached program, fetched once."""
+        options = _options(defines or {})
+        key = (source, options, name)
+        kern = self._kernels.get(key)
+        if kern is None:
+            kern = getattr(self.program(source, defines), name)
+            self._kernels[key] = kern
+        return kern
+
+    def _build(self, source: str, options: tuple):
+        cl = _cl()
+        kdir = kernel_dir()
+        path = kdir / source
+        if not path.is_file():
+            raise DeviceError(f"kernel source {source!r} not found in {kdir}")
+        text = path.read_text()
+        opts = list(options) + ["-I", str(kdir)]
+        try:
+            return cl.Program(self.context, text).build(options=opts)
+        except cl.Error as exc:
+            saved = _save_failed_source(kdir, text, options)
+            log = getattr(exc, "what", None)
+            log = log.what() if callable(getattr(log, "what", None)) else str(exc)
+            raise KernelBuildError(
+                f"building {source} failed on {self.info.describe()}\n"
+                f"options: {' '.join(options)}\n"
+                f"full source (common.h inlined, defines prepended) saved to {saved}\n"
+                f"build log:\n{log}"
+            ) from None
+
+
+def _options(defines: dict) -> tuple:
+    opts = []
+    for name in sorted(defines):
+        value = defines[name]
+        if value is None or value is False:
+            continue
+        opts.append(f"-D{name}" if value is True else f"-D{name}={value}")
+    for bad in _FORBIDDEN_OPTIONS:
+        assert bad not in opts  # simulation kernels never use relaxed math (NUMERICS §6)
+    return tuple(opts)
+
+
+def _save_failed_source(kdir: Path, text: str, options: tuple) -> Path:
+    header = (kdir / "common.h").read_text()
+    defines = "\n".join(
+        "#define " + o[2:].replace("=", " ", 1) for o in options if o.startswith("-D")
+    )
+    body = text.replace('#include "common.h"', "")
+    full = f"/* options: {' '.join(options)} */\n{defines}\n{header}\n{body}"
+    digest = hashlib.sha1(full.encode()).hexdigest()[:12]
+    out = Path(tempfile.gettempdir()) / f"clisar-failed-{digest}.cl"
+    out.write_text(full)
+    return out
+
+
+_DEVICES: dict = {}
+_DEVICES_LOCK = threading.Lock()
+
+
+def get_device(device=None) -> Device:
+    """Resolve ``device`` to a :class:`Device` (cached: one context per OpenCL device).
+
+    ``device`` may be a :class:`Device`, a selection string (see the module docstring), a
+    ``pyopencl.Device``, ``Context`` or ``CommandQueue``, or None (``CLISAR_DEVICE``, then the
+    first GPU, then the first CPU).
+    """
+    if isinstance(device, Device):
+        return device
+    cl = _cl()
+    if isinstance(device, cl.CommandQueue):
+        return _wrap(device.device, device.context, device)
+    if isinstance(device, cl.Context):
+        return _wrap(device.devices[0], device, None)
+    if isinstance(device, cl.Device):
+        return _wrap(device, None, None)
+    if device is not None and not isinstance(device, str):
+        raise DeviceError(
+            f"device: expected a clisar.Device, a selection string, a pyopencl Device/Context/"
+            f"CommandQueue or None; got {type(device).__name__}"
+        )
+    selection = device if device is not None else os.environ.get(ENV_VAR)
+    info, cl_device = _select(selection)
+    with _DEVICES_LOCK:
+        key = (info.index, info.name, info.platform_version)
+        dev = _DEVICES.get(key)
+        if dev is None:
+            dev = Device(info, cl_device)
+            _DEVICES[key] = dev
+    return dev
+
+
+def _wrap(cl_device, context, queue) -> Device:
+    for info, dev in _enumerate():
+        if dev.int_ptr == cl_device.int_ptr:
+            return Device(info, cl_device, context, queue)
+    raise DeviceNotFoundError(f"the given pyopencl device {cl_device.name!r} is not among the visible devices")
+

@@ -1,0 +1,467 @@
+"""The echo engine: S[m, n] = Σ_k a[n,k] · exp(-j·4π·f_m·(R[n,k] − ref[n])/c) on an OpenCL device.
+
+Two entry points share one engine:
+
+* :func:`phase_sum` takes one-way ranges ``R`` (N, K) directly;
+* :func:`echo_from_poses` forms ``R[n,k] = |los[n] + rot[n] @ offset[k]|`` on the device, so the
+  (N, K) range matrix never exists.
+
+How the phase stays exact (NUMERICS.md §6). The device only ever sees *small* range differences
+``dR = R − r[n]`` against an internal per-pulse reference ``r[n]`` (the mid-range of the pulse's
+ranges, or ``|los[n]|``): they are formed exactly in float64 (Sterbenz) or without cancellation
+(``(2ρ·q + q·q)/(|ρ+q| + |ρ|)``), and each phase ``2·f·dR/c`` (≤ ~2.5e5 cycles) is reduced to a
+fraction of a cycle in float64 (or float-float on devices without fp64) before any float32
+trigonometry. The absolute part ``exp(-j·4π·f_m·(r[n] − ref[n])/c)`` — up to 3e10 cycles at
+GEO/100 GHz — is one factor per (m, n), formed on the host in double-double arithmetic. Each
+work-item sums a chunk of at most ~1024 scatterers in the working precision; chunks are added on
+the host in complex128.
+
+Methods: ``"direct"`` (one sincos per term, any frequency spacing), ``"recurrence"`` (uniformly
+spaced frequencies: exact seeds for 8 lanes, then phasor steps over blocks of 8 frequencies,
+re-seeded every tile of ≤ 256 frequencies), ``"numpy"`` (the exact double-double reference in
+:mod:`clisar.reference`, written independently of the kernels) and ``"auto"`` (recurrence when
+the spacing is uniform, else direct). Accuracy (relative Frobenius error against the exact sum):
+≤ 1e-5 for ``"single"``, ≤ 1e-9 for ``"double"``, for LEO to GEO ranges, 1–110 GHz and
+scatterer offsets up to ±200 m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+import numpy as np
+
+from . import _checks
+from ._exact import C_M_S, cycles_frac, norm3_dd, two_sum
+from .device import Device, get_device
+from .errors import ClisarValueError, PrecisionError
+
+__all__ = ["phase_sum", "echo_from_poses", "C_M_S", "ACCURACY_BOUNDS"]
+
+PRECISIONS = ("single", "double")
+METHODS = ("auto", "direct", "recurrence", "numpy")
+#: Relative Frobenius error each precision guarantees against the exact sum.
+ACCURACY_BOUNDS = {"single": 1e-5, "double": 1e-9}
+# Largest per-term phase error (rad) we accept from rounding before raising PrecisionError.
+_PHASE_BUDGET_RAD = {"single": 1e-6, "double": 2e-9}
+_ULP_FACTOR = {"double": 3 * 2.0**-53, "single": 2.0**-45}  # relative phase rounding: double / float-float
+_KC_MAX = 1024  # scatterers per work-item chunk: bounds float32 accumulation error
+_KC_MIN = 32
+
+
+# ---------------------------------------------------------------------------------------------
+# public entry points
+# ---------------------------------------------------------------------------------------------
+def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, precision="single", method="auto",
+              device=None, memory_limit_bytes=None):
+    """Echo matrix from one-way ranges.
+
+    Parameters
+    ----------
+    ranges_m : (N, K) float64
+        One-way range of scatterer k at pulse n, metres.
+    amplitudes : (K,) or (N, K), real or complex
+        Scatterer coefficients, shared by all pulses or per pulse. Zero entries cost nothing;
+        pulses whose amplitudes are all zero are not computed (their column is exactly 0).
+    freqs_hz : (M,) float64, > 0
+        Transmitted frequencies.
+    ref_range_m : (N,) float64 or None
+        Motion-compensation reference per pulse; None means 0 (the uncompensated echo).
+    precision : "single" | "double"
+        Working precision; returns complex64 or complex128. "double" needs cl_khr_fp64.
+    method : "auto" | "direct" | "recurrence" | "numpy"
+    device : clisar.Device, selection string, pyopencl Device/Context/Queue, or None
+    memory_limit_bytes : int or None
+        Device memory one launch may use (default: half the device's global memory, and no
+        buffer above its max allocation). Pulses and scatterers are chunked to fit.
+
+    Returns
+    -------
+    (M, N) complex64 or complex128: ``S[m, n] = Σ_k a[n,k]·exp(-j·4π·f_m·(R[n,k] − ref[n])/c)``.
+
+    Peak memory: device ≈ Nc·Kc·(8 + amplitude bytes if per pulse) + ceil(Kc/1024)·M·Nc·8 (16 in
+    double) bytes for a slab of Nc pulses × Kc scatterers, chosen to fit ``memory_limit_bytes``;
+    host ≈ M·N·16 bytes for the result plus one slab.
+    """
+    ranges = _checks.float64_array("ranges_m", ranges_m, (None, None))
+    n, k = ranges.shape
+    amps = _checks.amplitude_array("amplitudes", amplitudes, n, k)
+    freqs = _checks.float64_array("freqs_hz", freqs_hz, (None,), positive=True)
+    ref = None if ref_range_m is None else _checks.float64_array("ref_range_m", ref_range_m, (n,))
+    precision = _checks.choice("precision", precision, PRECISIONS)
+    method = _checks.choice("method", method, METHODS)
+    out_dtype = np.complex64 if precision == "single" else np.complex128
+    if method == "numpy":
+        from .reference import phase_sum_reference
+
+        return phase_sum_reference(ranges, amps, freqs, ref).astype(out_dtype)
+    dev = _device_for(device, precision)
+
+    pulses, kept, amps_c = _compact(amps, n)
+    if pulses.size == 0:
+        return np.zeros((freqs.size, n), out_dtype)
+    r = ranges[np.ix_(pulses, kept)]
+    lo, hi = r.min(axis=1), r.max(axis=1)
+    mid = 0.5 * lo + 0.5 * hi  # internal reference: minimises |dR|
+    # R − mid is exact when R and mid are within a factor of two (Sterbenz), true for any real
+    # target; otherwise the difference carries float64 rounding, counted in the error budget.
+    exact = (mid > 0) & (lo >= 0.5 * mid) & (hi <= 2.0 * mid)
+    spread = np.maximum(hi - mid, mid - lo)
+    sub_err_m = np.where(exact, 0.0, np.spacing(np.maximum(np.abs(lo), np.abs(hi))))
+    base = np.zeros(pulses.size) if ref is None else ref[pulses]
+    abs_hi, abs_lo = two_sum(mid, -base)  # absolute part r[n] − ref[n], exact as hi + lo
+    job = _Job(freqs=freqs, n_pulses=n, pulses=pulses, amps=amps_c, ranges=r, mids=mid,
+               dr_max_m=float(spread.max()), extra_err_m=float(sub_err_m.max()),
+               abs_hi=abs_hi, abs_lo=abs_lo)
+    return _run(dev, job, precision, method, memory_limit_bytes).astype(out_dtype, copy=False)
+
+
+def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normals=None, compensate=True,
+                    precision="single", method="auto", device=None, memory_limit_bytes=None):
+    """Echo matrix of a rigid body seen over N poses, ranges formed on the device.
+
+    ``R[n,k] = |los_m[n] + rotations[n] @ offsets_m[k]|`` and ``ref[n] = |los_m[n]|`` when
+    ``compensate`` (perfect translational motion compensation on the reference point), else 0.
+
+    Parameters
+    ----------
+    offsets_m : (K, 3) float64
+        Scatterer positions in the body frame, metres, relative to the reference point.
+    amplitudes : (K,) or (N, K), real or complex
+    freqs_hz : (M,) float64, > 0
+    los_m : (N, 3) float64
+        Vector from the radar phase centre to the target reference point at each pulse, metres.
+    rotations : (N, 3, 3) float64
+        Body-to-``los_m``-frame rotation matrices.
+    normals : (K, 3) float64 or None
+        Body-frame outward normals; if given, scatterer k counts at pulse n only when its normal
+        faces the radar, ``(rot[n] @ normal[k]) · (los[n] + rot[n] @ offset[k]) < 0``.
+    compensate, precision, method, device, memory_limit_bytes
+        As in :func:`phase_sum`.
+
+    Returns
+    -------
+    (M, N) complex64 or complex128. On devices without fp64 the ranges are formed on the host
+    in float64, one slab of pulses at a time. Peak memory as in :func:`phase_sum`, with
+    K·48 + N·104 bytes of geometry instead of the (N, K) ranges.
+    """
+    offsets = _checks.float64_array("offsets_m", offsets_m, (None, 3))
+    k = offsets.shape[0]
+    los = _checks.float64_array("los_m", los_m, (None, 3), nonzero_rows=True)
+    n = los.shape[0]
+    rots = _checks.float64_array("rotations", rotations, (n, 3, 3))
+    amps = _checks.amplitude_array("amplitudes", amplitudes, n, k)
+    freqs = _checks.float64_array("freqs_hz", freqs_hz, (None,), positive=True)
+    nrm = None if normals is None else _checks.float64_array("normals", normals, (k, 3), nonzero_rows=True)
+    precision = _checks.choice("precision", precision, PRECISIONS)
+    method = _checks.choice("method", method, METHODS)
+    if not isinstance(compensate, (bool, np.bool_)):
+        raise ClisarValueError(f"compensate: expected True or False, got {compensate!r}")
+    orth = np.abs(np.einsum("nji,njk->nik", rots, rots) - np.eye(3)).max(axis=(1, 2))
+    if np.any(orth > 1e-9):
+        bad = int(np.argmax(orth))
+        raise ClisarValueError(f"rotations: expected orthonormal matrices, but rotations[{bad}] has |R^T R - I| = {orth[bad]:.3g} (> 1e-9)")
+    out_dtype = np.complex64 if precision == "single" else np.complex128
+    if method == "numpy":
+        from .reference import echo_from_poses_reference
+
+        return echo_from_poses_reference(offsets, amps, freqs, los, rots, nrm, bool(compensate)).astype(out_dtype)
+    dev = _device_for(device, precision)
+
+    pulses, kept, amps_c = _compact(amps, n)
+    if pulses.size == 0:
+        return np.zeros((freqs.size, n), out_dtype)
+    los_c = np.ascontiguousarray(los[pulses])
+    rho_hi, rho_lo = norm3_dd(los_c)
+    job = _Job(freqs=freqs, n_pulses=n, pulses=pulses, amps=amps_c,
+               offsets=np.ascontiguousarray(offsets[kept]),
+               normals=None if nrm is None else np.ascontiguousarray(nrm[kept] / np.linalg.norm(nrm[kept], axis=1, keepdims=True)),
+               rots=np.ascontiguousarray(rots[pulses]), los=los_c, los_norm=rho_hi,
+               dr_max_m=float(np.linalg.norm(offsets[kept], axis=1).max()), extra_err_m=0.0,
+               abs_hi=None if compensate else rho_hi, abs_lo=None if compensate else rho_lo)
+    return _run(dev, job, precision, method, memory_limit_bytes).astype(out_dtype, copy=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# preparation
+# ---------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class _Job:
+    """A compacted problem: only active pulses and non-zero scatterers remain."""
+
+    freqs: np.ndarray  # (M,)
+    n_pulses: int  # N of the full result
+    pulses: np.ndarray  # (Na,) active pulse indices
+    amps: np.ndarray  # (Kk,) or (Na, Kk), complex128 or float64
+    dr_max_m: float  # bound on |dR| over all terms
+    extra_err_m: float  # bound on the float64 rounding of dR (0 when exact)
+    abs_hi: np.ndarray | None  # (Na,) absolute range part per pulse (hi + lo), None: no factor
+    abs_lo: np.ndarray | None
+    ranges: np.ndarray | None = None  # (Na, Kk) ranges, phase_sum only
+    mids: np.ndarray | None = None  # (Na,) internal references, phase_sum only
+    offsets: np.ndarray | None = None  # (Kk, 3), echo_from_poses only
+    normals: np.ndarray | None = None
+    rots: np.ndarray | None = None  # (Na, 3, 3)
+    los: np.ndarray | None = None  # (Na, 3)
+    los_norm: np.ndarray | None = None  # (Na,)
+
+    @property
+    def n_scatterers(self) -> int:
+        return self.amps.shape[-1]
+
+    @property
+    def per_pulse(self) -> bool:
+        return self.amps.ndim == 2
+
+
+def _compact(amps: np.ndarray, n: int):
+    """Active pulses, kept scatterers and the amplitudes restricted to them."""
+    nz = amps != 0
+    if amps.ndim == 1:
+        kept = np.flatnonzero(nz)
+        pulses = np.arange(n) if kept.size else np.zeros(0, int)
+        sub = amps[kept]
+    else:
+        pulses = np.flatnonzero(nz.any(axis=1))
+        kept = np.flatnonzero(nz.any(axis=0))
+        sub = amps[np.ix_(pulses, kept)]
+    sub = sub.astype(np.complex128 if np.iscomplexobj(sub) else np.float64)
+    return pulses, kept, sub
+
+
+def _device_for(device, precision: str) -> Device:
+    dev = get_device(device)
+    if precision == "double" and not dev.fp64:
+        raise PrecisionError(
+            f"precision: 'double' needs cl_khr_fp64, which {dev.info.describe()} lacks; "
+            f"use precision='single' (exact phase reduction in float-float) or another device"
+        )
+    return dev
+
+
+def _uniform_step(freqs: np.ndarray, dr_max_m: float, budget_cycles: float):
+    """Δf if f_m = f0 + m·Δf holds to within the phase budget over |dR| ≤ dr_max_m, else None."""
+    m = freqs.size
+    if m < 2:
+        return 0.0
+    df = (freqs[-1] - freqs[0]) / (m - 1)
+    dev = np.abs(freqs - (freqs[0] + df * np.arange(m))).max()
+    # a frequency off the grid by δ shifts the stepped phase by 2·δ·dR/c cycles
+    if df != 0 and 2.0 * 2.0 * dev * dr_max_m / C_M_S <= budget_cycles:
+        return df
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# execution
+# ---------------------------------------------------------------------------------------------
+def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes) -> np.ndarray:
+    freqs = job.freqs
+    m_len = freqs.size
+    fp64 = dev.fp64
+    budget_rad = _PHASE_BUDGET_RAD[precision]
+    # rounding of the reduced phase: relative error of the product f·x, plus dR's own rounding
+    u_max = 2.0 * freqs.max() * job.dr_max_m / C_M_S
+    err_rad = 2 * math.pi * (u_max * _ULP_FACTOR[precision] + 2.0 * freqs.max() * job.extra_err_m / C_M_S)
+    if err_rad > budget_rad:
+        raise PrecisionError(
+            f"the {precision} bound cannot be met: range differences within a pulse reach "
+            f"{job.dr_max_m:.4g} m at {freqs.max():.4g} Hz ({u_max:.3g} cycles), so rounding alone gives "
+            f"~{err_rad:.2g} rad per term (budget {budget_rad:.0e} rad); compensate with a reference "
+            f"range closer to the scatterers, or split the target"
+        )
+    step = _uniform_step(freqs, job.dr_max_m, budget_rad / (2 * math.pi) / 10)
+    if method == "auto":
+        method = "recurrence" if (step is not None and m_len >= 16) else "direct"
+    if method == "recurrence" and step is None:
+        raise ClisarValueError(
+            "method: 'recurrence' needs uniformly spaced freqs_hz (f_m = f0 + m·Δf); these are not "
+            "(use method='direct' or 'auto')"
+        )
+    double = precision == "double"
+    delay_mode = 0 if job.ranges is not None else 1
+    if not fp64:
+        delay_mode = 2  # delays formed on the host, passed as float-float pairs
+    vw = _lanes(dev)
+    tile = vw
+    if method == "recurrence":
+        # a tile is re-seeded exactly; <= 16 steps of VW lanes keeps phasor drift ~1e-6
+        cap = 16 * vw if dev.is_cpu else 4 * vw
+        tile = min(cap, max(vw, 1 << (m_len - 1).bit_length()))
+    defines = dict(
+        REAL_DOUBLE=int(double), USE_FP64=int(fp64), METHOD=1 if method == "direct" else 2,
+        DELAY_MODE=delay_mode, AMP_COMPLEX=int(np.iscomplexobj(job.amps)), AMP_PER_PULSE=int(job.per_pulse),
+        CULL=int(delay_mode == 1 and job.normals is not None),
+    )
+    defines["VW"] = vw
+    if method == "recurrence":
+        defines["TILE"] = tile
+        defines["GROUP"] = 4
+    name = "echo_direct" if method == "direct" else "echo_recurrence"
+    kernel = dev.kernel("echo.cl", name, defines)
+
+    out = np.zeros((m_len, job.n_pulses), np.complex128)
+    engine = _Launcher(dev, job, kernel, defines, tile, step if step is not None else 0.0)
+    for p0, p1, k0, k1, kc in _slabs(dev, job, m_len, tile, double, memory_limit_bytes):
+        part = engine.launch(p0, p1, k0, k1, kc)  # (M, p1-p0) complex128
+        out[:, job.pulses[p0:p1]] += part
+    if job.abs_hi is not None:
+        frac = cycles_frac(freqs[:, None], job.abs_hi[None, :], job.abs_lo[None, :])
+        out[:, job.pulses] *= np.exp(-2j * np.pi * frac)
+    return out
+
+
+def _slabs(dev: Device, job: _Job, m_len: int, tile: int, double: bool, memory_limit_bytes):
+    """Yield (p0, p1, k0, k1, kc): slabs of active pulses × kept scatterers that fit the device."""
+    na, kk = job.pulses.size, job.n_scatterers
+    limit = int(memory_limit_bytes) if memory_limit_bytes is not None else dev.global_mem_bytes // 2
+    if limit <= 0:
+        raise ClisarValueError(f"memory_limit_bytes: expected a positive number of bytes, got {memory_limit_bytes!r}")
+    max_alloc = min(dev.max_alloc_bytes, limit)
+    real_b = 8 if double else 4
+    amp_b = real_b * (2 if np.iscomplexobj(job.amps) else 1)
+    out_b = 2 * real_b
+    n_tiles = -(-m_len // tile)
+    target_items = 16 * dev.info.compute_units if dev.is_cpu else 65536
+
+    def chunk(nc, ks):
+        # smaller chunks when parallelism is short (few pulses), never below _KC_MIN
+        kc = min(_KC_MAX, ks)
+        while kc > _KC_MIN and n_tiles * nc * -(-ks // kc) < target_items:
+            kc //= 2
+        return kc
+
+    def sizes(nc, ks):
+        kc = chunk(nc, ks)
+        bufs = [-(-ks // kc) * m_len * nc * out_b]  # partial sums
+        if job.ranges is not None or not dev.fp64:
+            bufs.append(nc * ks * 8)  # ranges (double) or float-float delays
+        else:
+            bufs += [ks * 48, nc * 104]  # offsets + normals, poses
+        bufs.append(nc * ks * amp_b if (job.per_pulse or not dev.fp64) else ks * amp_b)
+        return bufs, kc
+
+    nc, ks = na, kk
+    while True:
+        bufs, kc = sizes(nc, ks)
+        if sum(bufs) + 64 * m_len <= limit and max(bufs) <= max_alloc:
+            break
+        if nc > 1 and (nc >= ks // 64 or ks <= _KC_MIN):
+            nc = (nc + 1) // 2
+        elif ks > 1:
+            ks = (ks + 1) // 2
+        else:
+            raise ClisarValueError(f"memory_limit_bytes: {limit} bytes cannot hold even one pulse × one scatterer slab ({sum(bufs)} bytes needed)")
+    for p0 in range(0, na, nc):
+        for k0 in range(0, kk, ks):
+            yield p0, min(p0 + nc, na), k0, min(k0 + ks, kk), kc
+
+
+class _Launcher:
+    """Uploads one slab, runs the kernel and returns the chunk-summed partial echo."""
+
+    def __init__(self, dev: Device, job: _Job, kernel, defines: dict, tile: int, step_hz: float):
+        import pyopencl as cl
+
+        self.cl, self.dev, self.job, self.kernel, self.tile = cl, dev, job, kernel, tile
+        double = bool(defines["REAL_DOUBLE"])
+        self.vw = defines["VW"]
+        self.real = np.float64 if double else np.float32
+        self.cplx = np.complex128 if double else np.complex64
+        self.double_phase = bool(defines["REAL_DOUBLE"])  # single reduces phases in float-float
+        self.delay_mode = defines["DELAY_MODE"]
+        self.direct = defines["METHOD"] == 1
+        m = job.freqs.size
+        pad = -(-m // tile) * tile + self.vw
+        # pad by extrapolating the grid so vector loads past M stay finite (never written out)
+        fpad = np.concatenate([job.freqs, job.freqs[-1] + (job.freqs[-1] - job.freqs[0] + 1.0) * np.arange(1, pad - m + 1)])
+        mf = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+        ctx = dev.context
+        if self.double_phase:
+            self.freq_args = [cl.Buffer(ctx, mf, hostbuf=fpad), np.float64(self.vw * step_hz)]
+        else:
+            fh, fl = _split_ff(fpad)
+            sh, sl = _split_ff(np.array([self.vw * step_hz]))
+            self.freq_args = [cl.Buffer(ctx, mf, hostbuf=fh), cl.Buffer(ctx, mf, hostbuf=fl), sh[0], sl[0]]
+        self.amp_per_pulse = bool(defines["AMP_PER_PULSE"])
+
+    def _amps(self, p0, p1, k0, k1, cull=None):
+        job = self.job
+        a = job.amps[p0:p1, k0:k1] if job.per_pulse else job.amps[k0:k1]
+        if self.amp_per_pulse and a.ndim == 1:
+            a = np.broadcast_to(a, (p1 - p0, a.size))
+        if cull is not None:  # host-side culling (no-fp64 poses path): hidden terms get amplitude 0
+            a = np.where(cull, 0, a)
+        if np.iscomplexobj(a):
+            return np.ascontiguousarray(a.astype(self.cplx))
+        return np.ascontiguousarray(a.astype(self.real))
+
+    def launch(self, p0, p1, k0, k1, kc):
+        cl, job, dev = self.cl, self.job, self.dev
+        ctx, queue = dev.context, dev.queue
+        np_, ks, m = p1 - p0, k1 - k0, job.freqs.size
+        mf = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+        cull = None
+        if self.delay_mode == 0:
+            delay_args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.ranges[p0:p1, k0:k1])),
+                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.mids[p0:p1]))]
+        elif self.delay_mode == 1:
+            nrm = job.normals[k0:k1] if job.normals is not None else np.zeros((1, 3))
+            delay_args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.offsets[k0:k1])),
+                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(nrm)),
+                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.rots[p0:p1].reshape(-1))),
+                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los[p0:p1])),
+                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los_norm[p0:p1]))]
+        else:
+            x, cull = _host_delays(job, p0, p1, k0, k1)
+            hi, lo = _split_ff(x)
+            delay_args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(np.stack([hi, lo], axis=-1)))]
+        amps = self._amps(p0, p1, k0, k1, cull)
+        amp_buf = cl.Buffer(ctx, mf, hostbuf=amps)
+        n_chunks = -(-ks // kc)
+        out = np.empty((n_chunks, m, np_), self.cplx)
+        out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
+        width = -(-m // self.vw) if self.direct else -(-m // self.tile)
+        self.kernel(queue, (width, np_, n_chunks), None, np.int32(m), np.int32(np_), np.int32(ks), np.int32(kc),
+                    *self.freq_args, *delay_args, amp_buf, out_buf)
+        cl.enqueue_copy(queue, out, out_buf)
+        return out.sum(axis=0, dtype=np.complex128)
+
+
+def _lanes(dev: Device) -> int:
+    """Vector width in frequencies: 16 where the device prefers 512-bit float vectors."""
+    env = os.environ.get("CLISAR_VECTOR_WIDTH")
+    if env in ("8", "16"):
+        return int(env)
+    try:
+        native = int(dev.cl_device.native_vector_width_float)
+    except Exception:
+        native = 8
+    return 16 if native >= 16 else 8
+
+
+def _split_ff(x: np.ndarray):
+    """float64 → float-float pair (hi, lo) with hi + lo = x to ~2^-48 relative."""
+    hi = x.astype(np.float32)
+    lo = (x - hi.astype(np.float64)).astype(np.float32)
+    return hi, lo
+
+
+def _host_delays(job: _Job, p0, p1, k0, k1):
+    """x = 2·dR/c (seconds) for the no-fp64 path, and the culling mask (or None)."""
+    if job.ranges is not None:
+        dr = job.ranges[p0:p1, k0:k1] - job.mids[p0:p1, None]
+        return dr * (2.0 / C_M_S), None
+    q = np.einsum("nij,kj->nki", job.rots[p0:p1], job.offsets[k0:k1])  # (Nc, Kc, 3)
+    rho = job.los[p0:p1, None, :]
+    v = rho + q
+    dr = (2.0 * np.einsum("nki,nki->nk", np.broadcast_to(rho, q.shape), q) + np.einsum("nki,nki->nk", q, q)) / (
+        np.sqrt(np.einsum("nki,nki->nk", v, v)) + job.los_norm[p0:p1, None]
+    )
+    cull = None
+    if job.normals is not None:
+        nw = np.einsum("nij,kj->nki", job.rots[p0:p1], job.normals[k0:k1])
+        cull = np.einsum("nki,nki->nk", nw, v) >= 0
+    return dr * (2.0 / C_M_S), cull

@@ -1,0 +1,344 @@
+"""Exact NumPy reference for the ISAR echo sum (test oracle for the OpenCL kernels).
+
+    S[m, n] = sum_k a[n, k] * exp(-j * 4*pi * f_m * (R[n, k] - ref[n]) / c)
+
+The phase in cycles, u = 2 f (R - ref) / c, reaches ~3e10 at GEO range and 100 GHz
+when uncompensated; float64 resolves only ~4e-6 cycle of that, far too coarse to judge
+a double-precision kernel at 1e-9.  So the phase is formed in double-double arithmetic
+(error-free transformations; NumPy has no fma, hence Dekker/Veltkamp splitting), the
+integer number of cycles is removed exactly, and only the fraction of a cycle
+(|frac| <= 1/2, error ~1e-16 cycle) reaches cos/sin.  Sums over scatterers use
+np.sum along the contiguous axis (pairwise summation).
+
+Standalone on purpose (numpy only): it must not share code paths with what it judges.
+Everything is chunked so the working memory stays at a few tens of MB for any sizes
+(the (M, N) complex128 result itself excepted).
+"""
+
+import numpy as np
+
+__all__ = ["C_M_S", "phase_sum_reference", "echo_from_poses_reference"]
+
+C_M_S = 299792458.0
+
+# Elements per working array (float64).  ~30 temporaries of this size are alive at
+# once (~8 MB).  Measured fastest: small enough to stay in cache, large enough to
+# hide NumPy call overhead.  Tests shrink it to exercise every chunk loop.
+_CHUNK_ELEMS = 1 << 15
+
+_SPLITTER = 134217729.0  # 2**27 + 1, Veltkamp splitting constant for float64
+_TWO_PI = 2.0 * np.pi
+
+
+# --------------------------------------------------------------------------------------
+# Error-free transformations / double-double helpers (elementwise, broadcasting).
+# A double-double (hi, lo) represents hi + lo exactly with |lo| <= ulp(hi)/2 (roughly).
+# --------------------------------------------------------------------------------------
+
+def _two_sum(a, b):
+    """s + e == a + b exactly (Knuth; no ordering assumption)."""
+    s = a + b
+    bb = s - a
+    e = (a - (s - bb)) + (b - bb)
+    return s, e
+
+
+def _quick_two_sum(a, b):
+    """s + e == a + b exactly, requires |a| >= |b| (or a == 0)."""
+    s = a + b
+    e = b - (s - a)
+    return s, e
+
+
+def _split(a):
+    """a == hi + lo with hi, lo of <= 26 significant bits (Veltkamp)."""
+    t = _SPLITTER * a
+    hi = t - (t - a)
+    return hi, a - hi
+
+
+def _two_prod_split(a, a_hi, a_lo, b, b_hi, b_lo):
+    """p + e == a * b exactly (Dekker), with pre-split operands."""
+    p = a * b
+    e = a_hi * b_hi - p
+    e += a_hi * b_lo
+    e += a_lo * b_hi
+    e += a_lo * b_lo
+    return p, e
+
+
+def _two_prod(a, b):
+    ah, al = _split(a)
+    bh, bl = _split(b)
+    return _two_prod_split(a, ah, al, b, bh, bl)
+
+
+def _dd_sqrt(h, l):
+    """Double-double square root of h + l (h > 0): one Newton step on float64 sqrt."""
+    s = np.sqrt(h)
+    p, e = _two_prod(s, s)
+    # h - p is exact (Sterbenz: p within an ulp of h); residual carries l.
+    r = ((h - p) - e) + l
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = r / (2.0 * s)
+    corr = np.where(s > 0.0, corr, 0.0)
+    return _quick_two_sum(s, corr)
+
+
+def _dd_norm3(xh, xl, yh, yl, zh, zl):
+    """|(x, y, z)| in double-double from double-double components (relative ~1e-31)."""
+    parts = []
+    for ch, cl in ((xh, xl), (yh, yl), (zh, zl)):
+        p, e = _two_prod(ch, ch)
+        e += 2.0 * ch * cl          # (ch + cl)^2 = ch^2 + 2 ch cl + cl^2; cl^2 ~ 1e-32 rel.
+        parts.append((p, e))
+    # All squares are >= 0: no cancellation, so a sloppy double-double sum suffices.
+    s, e1 = _two_sum(parts[0][0], parts[1][0])
+    s, e2 = _two_sum(s, parts[2][0])
+    lo = ((e1 + e2) + parts[0][1]) + (parts[1][1] + parts[2][1])
+    s, lo = _quick_two_sum(s, lo)
+    return _dd_sqrt(s, lo)
+
+
+def _cycles_per_metre(freqs_hz):
+    """g = 2 f / c as double-double (gh, gl), each shape (M,).
+
+    c is an integer, so 2/c is not a float: represent it as kh + kl with the exact
+    residual of the float division; the error left is ~1e-32 relative.
+    """
+    kh = 2.0 / C_M_S
+    p, e = _two_prod(np.float64(kh), np.float64(C_M_S))
+    kl = ((2.0 - p) - e) / C_M_S
+    gh, gl = _two_prod(freqs_hz, np.full_like(freqs_hz, kh))
+    gl = gl + freqs_hz * kl
+    return _quick_two_sum(gh, gl)
+
+
+# --------------------------------------------------------------------------------------
+# Shared inner stage: exact phase fraction, trigonometry, sum over scatterers.
+# --------------------------------------------------------------------------------------
+
+def _accumulate(out, g, dh, dl, amp):
+    """out[m, n] += sum_k amp[n|., k] * exp(-j 2 pi g_m (dh + dl)[n, k]).
+
+    out (Mc, Nc) complex128 view; g = (gh, gl, gh_hi, gh_lo) each (Mc, 1, 1);
+    dh, dl (Nc, Kc) double-double range difference in metres (|dl| <~ ulp(dh));
+    amp (Kc,) or (Nc, Kc), float64 or complex128.
+    """
+    gh, gl, gh_hi, gh_lo = g
+    dh_hi, dh_lo = _split(dh)
+    # u = (gh + gl)(dh + dl) = p + e exactly up to the gl*dl term (~1e-32 relative):
+    p, e = _two_prod_split(gh, gh_hi, gh_lo, dh, dh_hi, dh_lo)
+    e += gh * dl
+    e += gl * dh
+    # Remove whole cycles before any trigonometry; p - rint(p) is exact.
+    frac = p - np.rint(p)
+    frac += e
+    frac *= _TWO_PI               # |angle| <= pi + tiny, error ~1e-16 rad
+    cs = np.cos(frac)
+    sn = np.sin(frac, out=frac)
+    if np.iscomplexobj(amp):
+        ar, ai = amp.real, amp.imag
+        # (ar + j ai)(cs - j sn)
+        re = (ar * cs + ai * sn).sum(axis=-1)
+        im = (ai * cs - ar * sn).sum(axis=-1)
+    else:
+        re = (amp * cs).sum(axis=-1)
+        im = -(amp * sn).sum(axis=-1)
+    out.real += re
+    out.imag += im
+
+
+def _prepare_freqs(freqs_hz):
+    f = np.ascontiguousarray(freqs_hz, dtype=np.float64)
+    if f.ndim != 1:
+        raise ValueError(f"freqs_hz must be 1-D (M,), got shape {f.shape}")
+    gh, gl = _cycles_per_metre(f)
+    gh_hi, gh_lo = _split(gh)
+    return f.shape[0], tuple(x[:, None, None] for x in (gh, gl, gh_hi, gh_lo))
+
+
+def _prepare_amplitudes(amplitudes, N, K):
+    a = np.asarray(amplitudes)
+    a = a.astype(np.complex128 if np.iscomplexobj(a) else np.float64, copy=False)
+    if a.shape not in ((K,), (N, K)):
+        raise ValueError(f"amplitudes must have shape ({K},) or ({N}, {K}), got {a.shape}")
+    return a
+
+
+def _prepare_pulses(pulses, N):
+    if pulses is None:
+        return np.arange(N)
+    p = np.asarray(pulses)
+    if p.ndim != 1 or not np.issubdtype(p.dtype, np.integer):
+        raise ValueError("pulses must be a 1-D integer array")
+    if p.size and (p.max() >= N or p.min() < -N):
+        raise IndexError(f"pulse index out of range for N = {N}")
+    return p
+
+
+def _chunk_sizes(K):
+    """(Kc, Nc): geometry chunks hold Nc*Kc <= _CHUNK_ELEMS elements (K itself chunked)."""
+    B = max(1, int(_CHUNK_ELEMS))
+    Kc = max(1, min(K, B))
+    Nc = max(1, B // Kc)
+    return Kc, Nc
+
+
+def _run(M, g, npulses, K, amp, geometry):
+    """Loop over (pulse, scatterer, frequency) chunks.
+
+    geometry(n0, n1, k0, k1) -> (dh, dl, mask_or_None, rows): dh, dl, mask of shape
+    (n1 - n0, k1 - k0); rows = the absolute pulse indices of the chunk (for amplitudes).
+    Frequency chunks are sized so Mc * Nc * Kc <= _CHUNK_ELEMS.
+    """
+    out = np.zeros((M, npulses), dtype=np.complex128)
+    if M == 0 or npulses == 0 or K == 0:
+        return out
+    Kc, Nc = _chunk_sizes(K)
+    for n0 in range(0, npulses, Nc):
+        n1 = min(npulses, n0 + Nc)
+        for k0 in range(0, K, Kc):
+            k1 = min(K, k0 + Kc)
+            dh, dl, mask, rows = geometry(n0, n1, k0, k1)
+            if amp.ndim == 2:
+                a = amp[rows, k0:k1]
+            else:
+                a = amp[k0:k1]
+            if mask is not None:
+                a = np.where(mask, a, 0)
+            Mc = max(1, _CHUNK_ELEMS // dh.size)
+            for m0 in range(0, M, Mc):
+                m1 = min(M, m0 + Mc)
+                _accumulate(out[m0:m1, n0:n1], tuple(x[m0:m1] for x in g), dh, dl, a)
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Public functions
+# --------------------------------------------------------------------------------------
+
+def phase_sum_reference(ranges_m, amplitudes, freqs_hz, ref_range_m=None, pulses=None):
+    """Exact echo sum from given ranges.
+
+    S[m, n] = sum_k a[n,k] * exp(-j*4*pi*f_m*(R[n,k] - ref[n])/c), complex128, shape (M, N).
+
+    ranges_m     (N, K) float64, radar-to-scatterer range [m].
+    amplitudes   (K,) or (N, K), real or complex.
+    freqs_hz     (M,) [Hz].
+    ref_range_m  (N,) [m] or None (= 0: uncompensated).
+    pulses       optional 1-D int array; only those pulses are computed and the result
+                 is (M, len(pulses)) (spot checks of large cases).
+
+    R - ref is formed exactly (TwoSum), multiplied by 2 f / c in double-double, and the
+    phase is reduced to a fraction of a cycle before cos/sin: phase error ~1e-16 cycle.
+    """
+    R = np.asarray(ranges_m, dtype=np.float64)
+    if R.ndim != 2:
+        raise ValueError(f"ranges_m must be 2-D (N, K), got shape {R.shape}")
+    N, K = R.shape
+    ref = None
+    if ref_range_m is not None:
+        ref = np.asarray(ref_range_m, dtype=np.float64)
+        if ref.shape != (N,):
+            raise ValueError(f"ref_range_m must have shape ({N},), got {ref.shape}")
+    M, g = _prepare_freqs(freqs_hz)
+    amp = _prepare_amplitudes(amplitudes, N, K)
+    sel = _prepare_pulses(pulses, N)
+
+    def geometry(n0, n1, k0, k1):
+        rows = sel[n0:n1]
+        r = R[rows, k0:k1]
+        if ref is None:
+            return r, np.zeros_like(r), None, rows
+        dh, dl = _two_sum(r, -ref[rows][:, None])   # exact difference as (dh, dl)
+        return dh, dl, None, rows
+
+    return _run(M, g, sel.shape[0], K, amp, geometry)
+
+
+def echo_from_poses_reference(offsets_m, amplitudes, freqs_hz, los_m, rotations, normals=None,
+                              compensate=True, pulses=None):
+    """Exact echo sum from target poses.
+
+    R[n,k] = |los_m[n] + rotations[n] @ offsets_m[k]|, ref[n] = |los_m[n]| if compensate
+    else 0, then S as in phase_sum_reference; complex128, shape (M, N) (or (M, len(pulses))).
+
+    offsets_m   (K, 3) scatterer positions in the body frame [m].
+    amplitudes  (K,) or (N, K), real or complex.
+    freqs_hz    (M,) [Hz].
+    los_m       (N, 3) vector from radar to target reference point [m].
+    rotations   (N, 3, 3) body frame -> los frame.
+    normals     (K, 3) body-frame normals or None; if given scatterer k counts at pulse n
+                only if dot(rotations[n] @ normals[k], los_m[n] + rotations[n] @ offsets_m[k])
+                < 0 (faces the radar).  This visibility test is plain float64.
+    compensate  subtract |los_m[n]| (motion compensation to the reference point).
+    pulses      optional 1-D int array of pulse indices to compute.
+
+    The whole range chain is double-double: the nine products rotations @ offsets
+    (TwoProduct, so the rotated offset is exact to ~1e-30 m rather than float64's ~1e-13
+    m, which would be ~1e-10 cycle at 110 GHz), the sum with los, the norm and its
+    square root, and |v| - |los|.  Range error ~1e-24 m even at GEO.
+    """
+    off = np.asarray(offsets_m, dtype=np.float64)
+    los = np.asarray(los_m, dtype=np.float64)
+    rot = np.asarray(rotations, dtype=np.float64)
+    if off.ndim != 2 or off.shape[1] != 3:
+        raise ValueError(f"offsets_m must be (K, 3), got {off.shape}")
+    if los.ndim != 2 or los.shape[1] != 3:
+        raise ValueError(f"los_m must be (N, 3), got {los.shape}")
+    K, N = off.shape[0], los.shape[0]
+    if rot.shape != (N, 3, 3):
+        raise ValueError(f"rotations must be ({N}, 3, 3), got {rot.shape}")
+    nrm = None
+    if normals is not None:
+        nrm = np.asarray(normals, dtype=np.float64)
+        if nrm.shape != (K, 3):
+            raise ValueError(f"normals must be ({K}, 3), got {nrm.shape}")
+    M, g = _prepare_freqs(freqs_hz)
+    amp = _prepare_amplitudes(amplitudes, N, K)
+    sel = _prepare_pulses(pulses, N)
+
+    def geometry(n0, n1, k0, k1):
+        rows = sel[n0:n1]
+        L = los[rows]                     # (Nc, 3)
+        Rm = rot[rows]                    # (Nc, 3, 3)
+        # Split the offset chunk once; it is reused by all nine products.
+        o_split = [(off[k0:k1, j][None, :],) + _split(off[k0:k1, j][None, :]) for j in range(3)]
+        comps = []
+        for i in range(3):
+            # v_i = los_i + sum_j Rm_ij * o_j, accumulated as double-double starting from
+            # the dominant term los_i so no information is lost.
+            h = np.broadcast_to(L[:, i:i + 1], (rows.shape[0], k1 - k0))
+            lo = np.zeros(h.shape)
+            for j in range(3):
+                r = Rm[:, i, j][:, None]
+                rh, rl = _split(r)
+                p, e = _two_prod_split(r, rh, rl, *o_split[j])
+                h, t = _two_sum(h, p)
+                lo = lo + (t + e)
+            comps.append(_two_sum(h, lo))      # renormalise (h may have cancelled)
+        (xh, xl), (yh, yl), (zh, zl) = comps
+        vh, vl = _dd_norm3(xh, xl, yh, yl, zh, zl)
+        if compensate:
+            z = np.zeros(L.shape[0])
+            Lh, Ll = _dd_norm3(L[:, 0], z, L[:, 1], z, L[:, 2], z)
+            # |v| - |los|: the hi parts nearly cancel, TwoSum keeps the difference exact.
+            dh, t = _two_sum(vh, -Lh[:, None])
+            dl = t + (vl - Ll[:, None])
+            dh, dl = _two_sum(dh, dl)
+        else:
+            dh, dl = vh, vl
+        mask = None
+        if nrm is not None:
+            # Rotated normal dotted with the line of sight to the scatterer (float64).
+            dot = np.zeros(dh.shape)
+            for i, ch in enumerate((xh, yh, zh)):
+                rn = (Rm[:, i, 0][:, None] * nrm[k0:k1, 0][None, :]
+                      + Rm[:, i, 1][:, None] * nrm[k0:k1, 1][None, :]
+                      + Rm[:, i, 2][:, None] * nrm[k0:k1, 2][None, :])
+                dot += rn * ch
+            mask = dot < 0.0
+        return dh, dl, mask, rows
+
+    return _run(M, g, sel.shape[0], K, amp, geometry)

@@ -1,0 +1,175 @@
+/* Shared definitions for clisar's OpenCL kernels.
+ *
+ * Defines every kernel file expects (set by the host from the plan):
+ *   REAL_DOUBLE   1: "double" precision: phases reduced, trig evaluated and sums accumulated
+ *                    in double;
+ *                 0: "single": sums and trig in float, phases reduced in float-float
+ *                    arithmetic (hi + lo pairs, error-free products via fma), which is exact
+ *                    enough (~2e-9 cycles) and much faster than double on most devices.
+ *   USE_FP64      1: the kernel may use double (device has cl_khr_fp64), e.g. to form delays.
+ *   VW            lanes per vector (8 or 16): frequencies handled together by one vector op.
+ * Never build these kernels with -cl-fast-relaxed-math or -cl-unsafe-math-optimizations:
+ * the phase reduction relies on exact rint/fma and IEEE products.
+ */
+#ifndef CLISAR_COMMON_H
+#define CLISAR_COMMON_H
+
+#ifndef REAL_DOUBLE
+#error "REAL_DOUBLE must be defined (0 or 1)"
+#endif
+#ifndef USE_FP64
+#error "USE_FP64 must be defined (0 or 1)"
+#endif
+#if REAL_DOUBLE && !USE_FP64
+#error "REAL_DOUBLE needs USE_FP64"
+#endif
+
+#if USE_FP64
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+#endif
+
+#ifndef VW
+#error "VW must be defined (8 or 16)"
+#endif
+#if VW == 8
+#define V_(t) t##8
+#define vloadv vload8
+#define vstorev vstore8
+#elif VW == 16
+#define V_(t) t##16
+#define vloadv vload16
+#define vstorev vstore16
+#else
+#error "VW must be 8 or 16"
+#endif
+typedef V_(float) floatv;
+#if USE_FP64
+typedef V_(double) doublev;
+#endif
+
+#if REAL_DOUBLE
+typedef double real;
+typedef double2 real2;
+typedef doublev realv;
+#define convert_realv V_(convert_double)
+#define convert_real convert_double
+#else
+typedef float real;
+typedef float2 real2;
+typedef floatv realv;
+#define convert_realv V_(convert_float)
+#define convert_real convert_float
+#endif
+
+#define CLISAR_TWO_PI_D 6.283185307179586476925286766559
+/* 2/c in s/m as a double; its rounding (1.1e-16 relative) is far below the phase budget. */
+#define CLISAR_TWO_OVER_C_D (2.0 / 299792458.0)
+
+#if REAL_DOUBLE
+/* Fraction of a cycle of u = f * x, in [-0.5, 0.5]: f in Hz, x = 2 dR / c in s.
+ * |u| <= ~2.5e5 here, so the product's rounding is <= 3e-11 cycles. */
+inline double phase_frac(double f, double x)
+{
+    double u = f * x;
+    return u - rint(u);
+}
+inline doublev phase_fracv(doublev f, double x)
+{
+    doublev u = f * x;
+    return u - rint(u);
+}
+#define PHASE_TO_REALV(fr) ((fr) * CLISAR_TWO_PI_D)
+#define PHASE_TO_REAL(fr) ((fr) * CLISAR_TWO_PI_D)
+#else
+/* Float-float version: f = fh + fl, x = xh + xl (each pair ~48 significant bits).
+ * p + e = fh * xh exactly (fma); p - rint(p) is exact because |p| < 2^23. Contraction is
+ * switched off so the compiler cannot fuse p into p - rint(p) and count e twice. */
+inline float phase_frac_ff(float fh, float fl, float xh, float xl)
+{
+#pragma OPENCL FP_CONTRACT OFF
+    float p = fh * xh;
+    float e = fma(fh, xh, -p);
+    float t = e + (fh * xl + fl * xh);
+    float r = p - rint(p);
+    float u = r + t;
+    return u - rint(u);
+}
+inline floatv phase_fracv_ff(floatv fh, floatv fl, float xh, float xl)
+{
+#pragma OPENCL FP_CONTRACT OFF
+    floatv p = fh * xh;
+    floatv e = fma(fh, (floatv)(xh), -p);
+    floatv t = e + (fh * xl + fl * xh);
+    floatv r = p - rint(p);
+    floatv u = r + t;
+    return u - rint(u);
+}
+#define PHASE_TO_REALV(fr) ((fr) * (float)CLISAR_TWO_PI_D)
+#define PHASE_TO_REAL(fr) ((fr) * (float)CLISAR_TWO_PI_D)
+#endif
+
+/* sin and cos of 2*pi*t for t in [-0.5, 0.5] cycles, as inline polynomials.
+ * Why not the built-in sincos: on CPU drivers a vector sincos is often evaluated lane by lane
+ * (~18 cycles per lane on PoCL), which would dominate the echo. The argument is already reduced
+ * to a fraction of a cycle, so one more exact step (quarter turns: r = t - q/4 is exact) leaves
+ * |x| = 2*pi*|r| <= pi/4, where Taylor series of modest degree reach the working precision:
+ * truncation 2e-9 (float, degree 9/10) and 2e-17 (double, degree 15/16). Everything here is
+ * plain arithmetic and select(), so it vectorises fully. */
+#if REAL_DOUBLE
+#define SINCOS_TURNS_BODY(T, IT, t, c)                                                         \
+    T q = rint((T)4 * (t));                                                                     \
+    T x = ((t) - (T)0.25 * q) * (T)CLISAR_TWO_PI_D;                                             \
+    T x2 = x * x;                                                                               \
+    T sp = x * ((T)1 + x2 * ((T)(-1.0 / 6) + x2 * ((T)(1.0 / 120) + x2 * ((T)(-1.0 / 5040)       \
+           + x2 * ((T)(1.0 / 362880) + x2 * ((T)(-1.0 / 39916800) + x2 * ((T)(1.0 / 6227020800.0) \
+           + x2 * (T)(-1.0 / 1307674368000.0))))))));                                           \
+    T cp = (T)1 + x2 * ((T)(-0.5) + x2 * ((T)(1.0 / 24) + x2 * ((T)(-1.0 / 720)                 \
+           + x2 * ((T)(1.0 / 40320) + x2 * ((T)(-1.0 / 3628800) + x2 * ((T)(1.0 / 479001600.0)   \
+           + x2 * ((T)(-1.0 / 87178291200.0) + x2 * (T)(1.0 / 20922789888000.0))))))));
+#else
+#define SINCOS_TURNS_BODY(T, IT, t, c)                                                         \
+    T q = rint((T)4 * (t));                                                                     \
+    T x = ((t) - (T)0.25f * q) * (T)6.2831853071795865f;                                        \
+    T x2 = x * x;                                                                               \
+    T sp = x * ((T)1 + x2 * ((T)(-1.0f / 6) + x2 * ((T)(1.0f / 120) + x2 * ((T)(-1.0f / 5040)    \
+           + x2 * (T)(1.0f / 362880)))));                                                       \
+    T cp = (T)1 + x2 * ((T)(-0.5f) + x2 * ((T)(1.0f / 24) + x2 * ((T)(-1.0f / 720)              \
+           + x2 * ((T)(1.0f / 40320) + x2 * (T)(-1.0f / 3628800)))));
+#endif
+/* quadrant q (mod 4): 0: (cos, sin) = (cp, sp); 1: (-sp, cp); 2: (-cp, -sp); 3: (sp, -cp).
+ * select() takes the lane's integer type; for scalars it tests != 0, for vectors the sign bit,
+ * and comparisons give 1 and -1 respectively, so one body serves both. */
+#define SINCOS_TURNS_TAIL(T, IT, CONV, c)                                                       \
+    IT qi = CONV(q) & 3;                                                                        \
+    IT odd = (IT)((qi & 1) != 0);                                                               \
+    T cs = select(cp, sp, odd);                                                                 \
+    T sn = select(sp, cp, odd);                                                                 \
+    cs = select(cs, -cs, (IT)((qi == 1) | (qi == 2)));                                          \
+    sn = select(sn, -sn, (IT)(qi >= 2));                                                        \
+    *(c) = cs;                                                                                  \
+    return sn;
+
+#if REAL_DOUBLE
+typedef V_(long) intv_t;
+#define CONV_IV V_(convert_long)
+#define CONV_IS convert_long
+typedef long ints_t;
+#else
+typedef V_(int) intv_t;
+#define CONV_IV V_(convert_int)
+#define CONV_IS convert_int
+typedef int ints_t;
+#endif
+/* returns sin(2 pi t), stores cos(2 pi t) in *c */
+inline realv sincos_turnsv(realv t, realv *c)
+{
+    SINCOS_TURNS_BODY(realv, intv_t, t, c)
+    SINCOS_TURNS_TAIL(realv, intv_t, CONV_IV, c)
+}
+inline real sincos_turns(real t, real *c)
+{
+    SINCOS_TURNS_BODY(real, ints_t, t, c)
+    SINCOS_TURNS_TAIL(real, ints_t, CONV_IS, c)
+}
+
+#endif /* CLISAR_COMMON_H */

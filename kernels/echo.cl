@@ -1,0 +1,265 @@
+/* Echo phase sums: S[m, p] = sum_k a[p,k] * exp(-j * 2*pi * f_m * x[p,k]),  x = 2 dR / c.
+ *
+ * Each work-item owns one pulse p, a block of frequencies and one chunk of KC scatterers, and
+ * writes its partial sum to out[(c * M + m) * NP + p] (c = chunk index); the host adds the
+ * chunks in complex128, which keeps float32 accumulation error at the size of one chunk.
+ *
+ * Defines (besides REAL_DOUBLE and USE_FP64 from common.h):
+ *   METHOD        1: direct (one sincos per term, VW frequencies per work-item, any spacing)
+ *                 2: recurrence (uniform spacing; exact seeds for VW lanes, then phasor steps
+ *                    of VW frequencies, TILE frequencies per work-item, re-seeded per tile)
+ *   TILE          frequencies per work-item for METHOD 2 (multiple of VW)
+ *   GROUP         METHOD 2: scatterers stepped together (independent chains hide latency)
+ *   DELAY_MODE    0: ranges R[p,k] (double) and a per-pulse reference ref[p]: dR = R - ref
+ *                 1: poses: dR = |rho + Rot p_k| - |rho| formed without cancellation
+ *                 2: delays x[p,k] formed on the host, as float-float pairs (devices without
+ *                    fp64; single precision only)
+ *   AMP_COMPLEX   1: complex amplitudes (real2), 0: real
+ *   AMP_PER_PULSE 1: amplitudes a[p,k] (pulse-major), 0: a[k] shared by all pulses
+ *   CULL          1: (DELAY_MODE 1 only) skip scatterers whose normal faces away from the radar
+ * Zero amplitudes are skipped: they cost one load and a branch.
+ */
+#include "common.h"
+
+#if !defined(METHOD) || !defined(DELAY_MODE) || !defined(AMP_COMPLEX) || !defined(AMP_PER_PULSE) || !defined(CULL)
+#error "echo.cl needs METHOD, DELAY_MODE, AMP_COMPLEX, AMP_PER_PULSE and CULL"
+#endif
+#if METHOD == 2 && (!defined(TILE) || (TILE % VW) != 0)
+#error "METHOD 2 needs TILE, a multiple of VW"
+#endif
+#if DELAY_MODE != 2 && !USE_FP64
+#error "DELAY_MODE 0 and 1 need fp64; use DELAY_MODE 2 (host-formed float-float delays)"
+#endif
+#if DELAY_MODE == 2 && REAL_DOUBLE
+#error "DELAY_MODE 2 carries float-float delays: single precision only"
+#endif
+#if CULL && DELAY_MODE != 1
+#error "CULL needs DELAY_MODE 1"
+#endif
+
+/* ---- kernel arguments shared by both methods --------------------------------------------- */
+#if REAL_DOUBLE
+#define FREQ_ARGS __global const double *freq, const double fstepv
+#else
+#define FREQ_ARGS __global const float *freq_hi, __global const float *freq_lo, const float fstepv_hi, const float fstepv_lo
+#endif
+
+#if DELAY_MODE == 0
+#define DELAY_ARGS __global const double *ranges, __global const double *refs
+#elif DELAY_MODE == 1
+#define DELAY_ARGS __global const double *offsets, __global const double *normals, \
+                   __global const double *rots, __global const double *los, __global const double *los_norm
+#else
+#define DELAY_ARGS __global const float2 *delays
+#endif
+
+#if AMP_COMPLEX
+#define AMP_ARGS __global const real2 *amps
+#else
+#define AMP_ARGS __global const real *amps
+#endif
+
+/* Amplitude of scatterer k at pulse p as (re, im). */
+inline real2 load_amp(AMP_ARGS, int p, int k, int K)
+{
+#if AMP_PER_PULSE
+    size_t i = (size_t)p * K + k;
+#else
+    size_t i = k;
+#endif
+#if AMP_COMPLEX
+    return amps[i];
+#else
+    return (real2)(amps[i], (real)0);
+#endif
+}
+
+#if REAL_DOUBLE
+typedef double delay_t;
+#else
+typedef float2 delay_t; /* float-float (hi, lo) */
+#endif
+
+#if USE_FP64 && !REAL_DOUBLE
+inline float2 to_ff(double x)
+{
+    float hi = (float)x;
+    return (float2)(hi, (float)(x - (double)hi));
+}
+#define DELAY_OUT(x) to_ff(x)
+#else
+#define DELAY_OUT(x) (x)
+#endif
+
+/* Delay x = 2 dR / c of scatterer k at pulse p; returns 0 when the scatterer is culled. */
+inline int load_delay(DELAY_ARGS, int p, int k, int K, delay_t *x)
+{
+#if DELAY_MODE == 0
+    double dr = ranges[(size_t)p * K + k] - refs[p]; /* exact: both within a factor 2 (checked on the host) */
+    *x = DELAY_OUT(dr * CLISAR_TWO_OVER_C_D);
+    return 1;
+#elif DELAY_MODE == 1
+    __global const double *r = rots + 9 * (size_t)p;
+    double3 o = vload3(k, offsets);
+    double3 q = (double3)(dot(vload3(0, r), o), dot(vload3(1, r), o), dot(vload3(2, r), o));
+    double3 rho = vload3(p, los);
+    double3 v = rho + q;
+#if CULL
+    double3 nb = vload3(k, normals);
+    double3 nw = (double3)(dot(vload3(0, r), nb), dot(vload3(1, r), nb), dot(vload3(2, r), nb));
+    if (dot(nw, v) >= 0.0)
+        return 0;
+#endif
+    /* |rho + q| - |rho| = (2 rho.q + q.q) / (|rho + q| + |rho|): no cancellation at GEO ranges */
+    double dr = (2.0 * dot(rho, q) + dot(q, q)) / (sqrt(dot(v, v)) + los_norm[p]);
+    *x = DELAY_OUT(dr * CLISAR_TWO_OVER_C_D);
+    return 1;
+#else
+    *x = delays[(size_t)p * K + k];
+    return 1;
+#endif
+}
+
+#if REAL_DOUBLE
+#define FRACV(m0, x) phase_fracv(vloadv(0, freq + (m0)), (x))
+#define FRAC_STEP(x) phase_frac(fstepv, (x))
+#else
+#define FRACV(m0, x) phase_fracv_ff(vloadv(0, freq_hi + (m0)), vloadv(0, freq_lo + (m0)), (x).x, (x).y)
+#define FRAC_STEP(x) phase_frac_ff(fstepv_hi, fstepv_lo, (x).x, (x).y)
+#endif
+
+inline void storev(__global real2 *out, size_t base, int m0, int M, int NP, realv re, realv im)
+{
+    real tr[VW], ti[VW];
+    vstorev(re, 0, tr);
+    vstorev(im, 0, ti);
+    for (int j = 0; j < VW && m0 + j < M; ++j)
+        out[base + (size_t)(m0 + j) * NP] = (real2)(tr[j], ti[j]);
+}
+
+#if METHOD == 1
+/* global size (ceil(M/VW), NP, chunks) */
+__kernel void echo_direct(const int M, const int NP, const int K, const int KC,
+                          FREQ_ARGS, DELAY_ARGS, AMP_ARGS, __global real2 *out)
+{
+    const int m0 = VW * get_global_id(0);
+    const int p = get_global_id(1);
+    const int c = get_global_id(2);
+    const int k0 = c * KC;
+    const int k1 = min(k0 + KC, K);
+    realv acc_re = (realv)(0), acc_im = (realv)(0);
+    for (int k = k0; k < k1; ++k) {
+        real2 a = load_amp(amps, p, k, K);
+        if (a.x == (real)0 && a.y == (real)0)
+            continue;
+        delay_t x;
+#if DELAY_MODE == 0
+        if (!load_delay(ranges, refs, p, k, K, &x)) continue;
+#elif DELAY_MODE == 1
+        if (!load_delay(offsets, normals, rots, los, los_norm, p, k, K, &x)) continue;
+#else
+        if (!load_delay(delays, p, k, K, &x)) continue;
+#endif
+        realv cs, sn = sincos_turnsv(FRACV(m0, x), &cs);
+        /* a * exp(-j theta) = (ar cos + ai sin) + j (ai cos - ar sin) */
+        acc_re += a.x * cs + a.y * sn;
+        acc_im += a.y * cs - a.x * sn;
+    }
+    storev(out, (size_t)c * M * NP + p, m0, M, NP, acc_re, acc_im);
+}
+#endif
+
+#if METHOD == 2
+#ifndef GROUP
+#error "METHOD 2 needs GROUP"
+#endif
+/* Add GROUP scatterers' phasor chains (seeds w, step s) into the tile's accumulators. Several
+ * independent chains per block hide the latency of the complex multiply and share one
+ * accumulator update. */
+inline void accumulate_group(realv *acc_re, realv *acc_im, const int nb,
+                             const realv *gr, const realv *gi, const real *gc, const real *gs)
+{
+    realv wr[GROUP], wi[GROUP];
+    real sc[GROUP], ss[GROUP];
+#pragma unroll
+    for (int j = 0; j < GROUP; ++j) {
+        wr[j] = gr[j];
+        wi[j] = gi[j];
+        sc[j] = gc[j];
+        ss[j] = gs[j];
+    }
+    for (int b = 0; b < nb; ++b) {
+        realv sr = wr[0], si = wi[0];
+#pragma unroll
+        for (int j = 1; j < GROUP; ++j) {
+            sr += wr[j];
+            si += wi[j];
+        }
+        acc_re[b] += sr;
+        acc_im[b] += si;
+#pragma unroll
+        for (int j = 0; j < GROUP; ++j) {
+            realv nr = wr[j] * sc[j] + wi[j] * ss[j];
+            wi[j] = wi[j] * sc[j] - wr[j] * ss[j];
+            wr[j] = nr;
+        }
+    }
+}
+
+/* global size (ceil(M/TILE), NP, chunks) */
+__kernel void echo_recurrence(const int M, const int NP, const int K, const int KC,
+                              FREQ_ARGS, DELAY_ARGS, AMP_ARGS, __global real2 *out)
+{
+    const int t0 = TILE * get_global_id(0);
+    const int p = get_global_id(1);
+    const int c = get_global_id(2);
+    const int k0 = c * KC;
+    const int k1 = min(k0 + KC, K);
+    const int nb = min(TILE, ((M - t0 + VW - 1) / VW) * VW) / VW; /* blocks this tile really needs */
+    realv acc_re[TILE / VW], acc_im[TILE / VW];
+    for (int b = 0; b < TILE / VW; ++b) {
+        acc_re[b] = (realv)(0);
+        acc_im[b] = (realv)(0);
+    }
+    /* seeds of up to GROUP visible, non-zero scatterers, gathered before they are stepped */
+    realv gr[GROUP], gi[GROUP];
+    real gc[GROUP], gs[GROUP];
+    int ng = 0;
+    for (int k = k0; k < k1; ++k) {
+        real2 a = load_amp(amps, p, k, K);
+        if (a.x == (real)0 && a.y == (real)0)
+            continue;
+        delay_t x;
+#if DELAY_MODE == 0
+        if (!load_delay(ranges, refs, p, k, K, &x)) continue;
+#elif DELAY_MODE == 1
+        if (!load_delay(offsets, normals, rots, los, los_norm, p, k, K, &x)) continue;
+#else
+        if (!load_delay(delays, p, k, K, &x)) continue;
+#endif
+        /* exact seeds for the VW lanes m = t0 .. t0+VW-1, amplitude folded in */
+        realv cs, sn = sincos_turnsv(FRACV(t0, x), &cs);
+        gr[ng] = a.x * cs + a.y * sn;
+        gi[ng] = a.y * cs - a.x * sn;
+        /* one step advances every lane by VW frequencies: exp(-j 2 pi frac(VW df x)) */
+        real sc, ss = sincos_turns(FRAC_STEP(x), &sc);
+        gc[ng] = sc;
+        gs[ng] = ss;
+        if (++ng == GROUP) {
+            accumulate_group(acc_re, acc_im, nb, gr, gi, gc, gs);
+            ng = 0;
+        }
+    }
+    if (ng > 0) {
+        for (int j = ng; j < GROUP; ++j) { /* pad the last group with silent chains */
+            gr[j] = (realv)(0);
+            gi[j] = (realv)(0);
+            gc[j] = (real)1;
+            gs[j] = (real)0;
+        }
+        accumulate_group(acc_re, acc_im, nb, gr, gi, gc, gs);
+    }
+    for (int b = 0; b < nb; ++b)
+        storev(out, (size_t)c * M * NP + p, t0 + VW * b, M, NP, acc_re[b], acc_im[b]);
+}
+#endif
