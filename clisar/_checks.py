@@ -25,7 +25,7 @@ def float64_array(name: str, value, shape: tuple, *, positive=False, nonzero_row
     _check_finite(name, a)
     if positive and not np.all(a > 0):
         bad = np.flatnonzero(~(a.ravel() > 0))[0]
-        raise ClisarValueError(f"{name}: expected values > 0, got {a.ravel()[bad]!r} at flat index {bad}")
+        raise ClisarValueError(f"{name}: expected values > 0, got {a.ravel()[bad].item()!r} at flat index {bad}")
     if nonzero_rows and a.ndim == 2 and np.any(~np.any(a != 0, axis=1)):
         bad = int(np.flatnonzero(~np.any(a != 0, axis=1))[0])
         raise ClisarValueError(f"{name}: row {bad} is the zero vector; expected a non-zero vector for every pulse")
@@ -56,10 +56,31 @@ def _check_finite(name: str, a: np.ndarray) -> None:
     if np.issubdtype(a.dtype, np.inexact) and not np.all(np.isfinite(a)):
         bad = int(np.flatnonzero(~np.isfinite(a.ravel()))[0])
         idx = np.unravel_index(bad, a.shape)
-        raise ClisarValueError(f"{name}: expected finite values, got {a[idx]!r} at index {tuple(int(i) for i in idx)}")
+        raise ClisarValueError(f"{name}: expected finite values, got {a[idx].item()!r} at index {tuple(int(i) for i in idx)}")
 
 
 def choice(name: str, value, options: tuple) -> str:
     if not isinstance(value, str) or value not in options:
         raise ClisarValueError(f"{name}: expected one of {', '.join(repr(o) for o in options)}, got {value!r}")
     return value
+
+
+def pulse_mask(name: str, value, n: int) -> np.ndarray:
+    """(N,) boolean pulse mask; None means every pulse."""
+    if value is None:
+        return np.ones(n, bool)
+    a = np.asarray(value)
+    if a.dtype != np.bool_ or a.shape != (n,):
+        raise ClisarValueError(f"{name}: expected a boolean array of shape ({n},) (one entry per pulse), got {_describe(a)}")
+    return a
+
+
+def specular(name: str, value, have_normals: bool):
+    """Specular lobe exponent: None, or a finite float >= 0 (needs normals)."""
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) or not np.isfinite(value) or value < 0:
+        raise ClisarValueError(f"{name}: expected a finite number >= 0 (the cos^n lobe exponent) or None, got {value!r}")
+    if not have_normals:
+        raise ClisarValueError(f"{name}: the specular lobe needs per-scatterer normals; pass normals=(K, 3) array")
+    return float(value)

@@ -54,8 +54,8 @@ _KC_MIN = 32
 # ---------------------------------------------------------------------------------------------
 # public entry points
 # ---------------------------------------------------------------------------------------------
-def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, precision="single", method="auto",
-              device=None, memory_limit_bytes=None):
+def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, pulse_mask=None, precision="single",
+              method="auto", device=None, memory_limit_bytes=None):
     """Echo matrix from one-way ranges.
 
     Parameters
@@ -69,6 +69,9 @@ def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, precision="si
         Transmitted frequencies.
     ref_range_m : (N,) float64 or None
         Motion-compensation reference per pulse; None means 0 (the uncompensated echo).
+    pulse_mask : (N,) bool or None
+        Pulses to compute (a sparse aperture); the others are never computed and come back as
+        exact zeros.
     precision : "single" | "double"
         Working precision; returns complex64 or complex128. "double" needs cl_khr_fp64.
     method : "auto" | "direct" | "recurrence" | "numpy"
@@ -90,16 +93,17 @@ def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, precision="si
     amps = _checks.amplitude_array("amplitudes", amplitudes, n, k)
     freqs = _checks.float64_array("freqs_hz", freqs_hz, (None,), positive=True)
     ref = None if ref_range_m is None else _checks.float64_array("ref_range_m", ref_range_m, (n,))
+    keep = _checks.pulse_mask("pulse_mask", pulse_mask, n)
     precision = _checks.choice("precision", precision, PRECISIONS)
     method = _checks.choice("method", method, METHODS)
     out_dtype = np.complex64 if precision == "single" else np.complex128
     if method == "numpy":
         from .reference import phase_sum_reference
 
-        return phase_sum_reference(ranges, amps, freqs, ref).astype(out_dtype)
+        return _masked(phase_sum_reference(ranges, amps, freqs, ref), keep).astype(out_dtype)
     dev = _device_for(device, precision)
 
-    pulses, kept, amps_c = _compact(amps, n)
+    pulses, kept, amps_c = _compact(amps, n, keep)
     if pulses.size == 0:
         return np.zeros((freqs.size, n), out_dtype)
     r = ranges[np.ix_(pulses, kept)]
@@ -118,8 +122,9 @@ def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, precision="si
     return _run(dev, job, precision, method, memory_limit_bytes).astype(out_dtype, copy=False)
 
 
-def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normals=None, compensate=True,
-                    precision="single", method="auto", device=None, memory_limit_bytes=None):
+def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normals=None, specular_exponent=None,
+                    compensate=True, pulse_mask=None, precision="single", method="auto", device=None,
+                    memory_limit_bytes=None):
     """Echo matrix of a rigid body seen over N poses, ranges formed on the device.
 
     ``R[n,k] = |los_m[n] + rotations[n] @ offsets_m[k]|`` and ``ref[n] = |los_m[n]|`` when
@@ -138,7 +143,11 @@ def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normal
     normals : (K, 3) float64 or None
         Body-frame outward normals; if given, scatterer k counts at pulse n only when its normal
         faces the radar, ``(rot[n] @ normal[k]) · (los[n] + rot[n] @ offset[k]) < 0``.
-    compensate, precision, method, device, memory_limit_bytes
+    specular_exponent : float >= 0 or None
+        With ``normals``: scale each amplitude per pulse by ``cos(θ)^n``, θ the angle between
+        the normal and the direction back to the radar (the aspect-dependent specular lobe),
+        evaluated on the device.
+    compensate, pulse_mask, precision, method, device, memory_limit_bytes
         As in :func:`phase_sum`.
 
     Returns
@@ -155,6 +164,8 @@ def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normal
     amps = _checks.amplitude_array("amplitudes", amplitudes, n, k)
     freqs = _checks.float64_array("freqs_hz", freqs_hz, (None,), positive=True)
     nrm = None if normals is None else _checks.float64_array("normals", normals, (k, 3), nonzero_rows=True)
+    spec = _checks.specular("specular_exponent", specular_exponent, nrm is not None)
+    keep = _checks.pulse_mask("pulse_mask", pulse_mask, n)
     precision = _checks.choice("precision", precision, PRECISIONS)
     method = _checks.choice("method", method, METHODS)
     if not isinstance(compensate, (bool, np.bool_)):
@@ -167,10 +178,12 @@ def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normal
     if method == "numpy":
         from .reference import echo_from_poses_reference
 
-        return echo_from_poses_reference(offsets, amps, freqs, los, rots, nrm, bool(compensate)).astype(out_dtype)
+        if spec is not None:
+            amps = amps * specular_gain(offsets, nrm, los, rots, spec)
+        return _masked(echo_from_poses_reference(offsets, amps, freqs, los, rots, nrm, bool(compensate)), keep).astype(out_dtype)
     dev = _device_for(device, precision)
 
-    pulses, kept, amps_c = _compact(amps, n)
+    pulses, kept, amps_c = _compact(amps, n, keep)
     if pulses.size == 0:
         return np.zeros((freqs.size, n), out_dtype)
     los_c = np.ascontiguousarray(los[pulses])
@@ -178,7 +191,7 @@ def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normal
     job = _Job(freqs=freqs, n_pulses=n, pulses=pulses, amps=amps_c,
                offsets=np.ascontiguousarray(offsets[kept]),
                normals=None if nrm is None else np.ascontiguousarray(nrm[kept] / np.linalg.norm(nrm[kept], axis=1, keepdims=True)),
-               rots=np.ascontiguousarray(rots[pulses]), los=los_c, los_norm=rho_hi,
+               rots=np.ascontiguousarray(rots[pulses]), los=los_c, los_norm=rho_hi, specular=spec,
                dr_max_m=float(np.linalg.norm(offsets[kept], axis=1).max()), extra_err_m=0.0,
                abs_hi=None if compensate else rho_hi, abs_lo=None if compensate else rho_lo)
     return _run(dev, job, precision, method, memory_limit_bytes).astype(out_dtype, copy=False)
@@ -206,6 +219,7 @@ class _Job:
     rots: np.ndarray | None = None  # (Na, 3, 3)
     los: np.ndarray | None = None  # (Na, 3)
     los_norm: np.ndarray | None = None  # (Na,)
+    specular: float | None = None  # cos^n lobe exponent (needs normals)
 
     @property
     def n_scatterers(self) -> int:
@@ -216,19 +230,38 @@ class _Job:
         return self.amps.ndim == 2
 
 
-def _compact(amps: np.ndarray, n: int):
-    """Active pulses, kept scatterers and the amplitudes restricted to them."""
+def _compact(amps: np.ndarray, n: int, keep: np.ndarray):
+    """Active pulses, kept scatterers and the amplitudes restricted to them.
+
+    Dropped pulses (``keep`` False), pulses whose amplitudes are all zero and scatterers that
+    are zero at every kept pulse are removed here, so they cost nothing on the device."""
     nz = amps != 0
     if amps.ndim == 1:
         kept = np.flatnonzero(nz)
-        pulses = np.arange(n) if kept.size else np.zeros(0, int)
+        pulses = np.flatnonzero(keep) if kept.size else np.zeros(0, int)
         sub = amps[kept]
     else:
+        nz = nz & keep[:, None]
         pulses = np.flatnonzero(nz.any(axis=1))
         kept = np.flatnonzero(nz.any(axis=0))
         sub = amps[np.ix_(pulses, kept)]
     sub = sub.astype(np.complex128 if np.iscomplexobj(sub) else np.float64)
     return pulses, kept, sub
+
+
+def _masked(echo: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    echo[:, ~keep] = 0
+    return echo
+
+
+def specular_gain(offsets_m, normals, los_m, rotations, exponent: float) -> np.ndarray:
+    """(N, K) specular lobe ``max(0, cos θ)^n`` on the host (θ between the world normal and the
+    direction from the scatterer back to the radar); 0 for back-facing scatterers."""
+    q = np.einsum("nij,kj->nki", rotations, offsets_m)
+    v = los_m[:, None, :] + q
+    nw = np.einsum("nij,kj->nki", rotations, normals / np.linalg.norm(normals, axis=1, keepdims=True))
+    cos = -np.einsum("nki,nki->nk", nw, v) / np.linalg.norm(v, axis=2)
+    return np.where(cos > 0, np.abs(cos) ** exponent, 0.0)
 
 
 def _device_for(device, precision: str) -> Device:
@@ -272,7 +305,7 @@ def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes
             f"~{err_rad:.2g} rad per term (budget {budget_rad:.0e} rad); compensate with a reference "
             f"range closer to the scatterers, or split the target"
         )
-    step = _uniform_step(freqs, job.dr_max_m, budget_rad / (2 * math.pi) / 10)
+    step = _uniform_step(freqs, job.dr_max_m, budget_rad / (2 * math.pi))
     if method == "auto":
         method = "recurrence" if (step is not None and m_len >= 16) else "direct"
     if method == "recurrence" and step is None:
@@ -292,8 +325,11 @@ def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes
         tile = min(cap, max(vw, 1 << (m_len - 1).bit_length()))
     defines = dict(
         REAL_DOUBLE=int(double), USE_FP64=int(fp64), METHOD=1 if method == "direct" else 2,
-        DELAY_MODE=delay_mode, AMP_COMPLEX=int(np.iscomplexobj(job.amps)), AMP_PER_PULSE=int(job.per_pulse),
+        DELAY_MODE=delay_mode, AMP_COMPLEX=int(np.iscomplexobj(job.amps)),
+        # host-side culling and specular gains (no fp64) make shared amplitudes per-pulse ones
+        AMP_PER_PULSE=int(job.per_pulse or (delay_mode == 2 and job.normals is not None)),
         CULL=int(delay_mode == 1 and job.normals is not None),
+        SPECULAR=int(delay_mode == 1 and job.specular is not None),
     )
     defines["VW"] = vw
     if method == "recurrence":
@@ -394,6 +430,8 @@ class _Launcher:
             a = np.broadcast_to(a, (p1 - p0, a.size))
         if cull is not None:  # host-side culling (no-fp64 poses path): hidden terms get amplitude 0
             a = np.where(cull, 0, a)
+            if job.specular is not None:
+                a = a * specular_gain(job.offsets[k0:k1], job.normals[k0:k1], job.los[p0:p1], job.rots[p0:p1], job.specular)
         if np.iscomplexobj(a):
             return np.ascontiguousarray(a.astype(self.cplx))
         return np.ascontiguousarray(a.astype(self.real))
@@ -413,7 +451,8 @@ class _Launcher:
                           cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(nrm)),
                           cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.rots[p0:p1].reshape(-1))),
                           cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los[p0:p1])),
-                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los_norm[p0:p1]))]
+                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los_norm[p0:p1])),
+                          np.float64(job.specular or 0.0)]
         else:
             x, cull = _host_delays(job, p0, p1, k0, k1)
             hi, lo = _split_ff(x)

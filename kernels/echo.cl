@@ -17,12 +17,17 @@
  *   AMP_COMPLEX   1: complex amplitudes (real2), 0: real
  *   AMP_PER_PULSE 1: amplitudes a[p,k] (pulse-major), 0: a[k] shared by all pulses
  *   CULL          1: (DELAY_MODE 1 only) skip scatterers whose normal faces away from the radar
+ *   SPECULAR      1: (with CULL) scale amplitudes by cos(angle between normal and line of
+ *                    sight)^spec_n per pulse: the aspect-dependent specular lobe
  * Zero amplitudes are skipped: they cost one load and a branch.
  */
 #include "common.h"
 
-#if !defined(METHOD) || !defined(DELAY_MODE) || !defined(AMP_COMPLEX) || !defined(AMP_PER_PULSE) || !defined(CULL)
-#error "echo.cl needs METHOD, DELAY_MODE, AMP_COMPLEX, AMP_PER_PULSE and CULL"
+#if !defined(METHOD) || !defined(DELAY_MODE) || !defined(AMP_COMPLEX) || !defined(AMP_PER_PULSE) || !defined(CULL) || !defined(SPECULAR)
+#error "echo.cl needs METHOD, DELAY_MODE, AMP_COMPLEX, AMP_PER_PULSE, CULL and SPECULAR"
+#endif
+#if SPECULAR && !CULL
+#error "SPECULAR needs CULL (normals)"
 #endif
 #if METHOD == 2 && (!defined(TILE) || (TILE % VW) != 0)
 #error "METHOD 2 needs TILE, a multiple of VW"
@@ -48,9 +53,18 @@
 #define DELAY_ARGS __global const double *ranges, __global const double *refs
 #elif DELAY_MODE == 1
 #define DELAY_ARGS __global const double *offsets, __global const double *normals, \
-                   __global const double *rots, __global const double *los, __global const double *los_norm
+                   __global const double *rots, __global const double *los, __global const double *los_norm, \
+                   const double spec_n
 #else
 #define DELAY_ARGS __global const float2 *delays
+#endif
+
+#if DELAY_MODE == 0
+#define DELAY_PASS ranges, refs
+#elif DELAY_MODE == 1
+#define DELAY_PASS offsets, normals, rots, los, los_norm, spec_n
+#else
+#define DELAY_PASS delays
 #endif
 
 #if AMP_COMPLEX
@@ -91,9 +105,11 @@ inline float2 to_ff(double x)
 #define DELAY_OUT(x) (x)
 #endif
 
-/* Delay x = 2 dR / c of scatterer k at pulse p; returns 0 when the scatterer is culled. */
-inline int load_delay(DELAY_ARGS, int p, int k, int K, delay_t *x)
+/* Delay x = 2 dR / c of scatterer k at pulse p and its amplitude gain (specular lobe, else 1);
+ * returns 0 when the scatterer is culled. */
+inline int load_delay(DELAY_ARGS, int p, int k, int K, delay_t *x, real *gain)
 {
+    *gain = (real)1;
 #if DELAY_MODE == 0
     double dr = ranges[(size_t)p * K + k] - refs[p]; /* exact: both within a factor 2 (checked on the host) */
     *x = DELAY_OUT(dr * CLISAR_TWO_OVER_C_D);
@@ -107,11 +123,16 @@ inline int load_delay(DELAY_ARGS, int p, int k, int K, delay_t *x)
 #if CULL
     double3 nb = vload3(k, normals);
     double3 nw = (double3)(dot(vload3(0, r), nb), dot(vload3(1, r), nb), dot(vload3(2, r), nb));
-    if (dot(nw, v) >= 0.0)
+    double facing = dot(nw, v);
+    if (facing >= 0.0)
         return 0;
 #endif
+    double nv = sqrt(dot(v, v));
+#if SPECULAR
+    *gain = (real)pow(-facing / nv, spec_n); /* normals are unit length (host) */
+#endif
     /* |rho + q| - |rho| = (2 rho.q + q.q) / (|rho + q| + |rho|): no cancellation at GEO ranges */
-    double dr = (2.0 * dot(rho, q) + dot(q, q)) / (sqrt(dot(v, v)) + los_norm[p]);
+    double dr = (2.0 * dot(rho, q) + dot(q, q)) / (nv + los_norm[p]);
     *x = DELAY_OUT(dr * CLISAR_TWO_OVER_C_D);
     return 1;
 #else
@@ -153,12 +174,11 @@ __kernel void echo_direct(const int M, const int NP, const int K, const int KC,
         if (a.x == (real)0 && a.y == (real)0)
             continue;
         delay_t x;
-#if DELAY_MODE == 0
-        if (!load_delay(ranges, refs, p, k, K, &x)) continue;
-#elif DELAY_MODE == 1
-        if (!load_delay(offsets, normals, rots, los, los_norm, p, k, K, &x)) continue;
-#else
-        if (!load_delay(delays, p, k, K, &x)) continue;
+        real g;
+        if (!load_delay(DELAY_PASS, p, k, K, &x, &g))
+            continue;
+#if SPECULAR
+        a *= g;
 #endif
         realv cs, sn = sincos_turnsv(FRACV(m0, x), &cs);
         /* a * exp(-j theta) = (ar cos + ai sin) + j (ai cos - ar sin) */
@@ -230,12 +250,11 @@ __kernel void echo_recurrence(const int M, const int NP, const int K, const int 
         if (a.x == (real)0 && a.y == (real)0)
             continue;
         delay_t x;
-#if DELAY_MODE == 0
-        if (!load_delay(ranges, refs, p, k, K, &x)) continue;
-#elif DELAY_MODE == 1
-        if (!load_delay(offsets, normals, rots, los, los_norm, p, k, K, &x)) continue;
-#else
-        if (!load_delay(delays, p, k, K, &x)) continue;
+        real g;
+        if (!load_delay(DELAY_PASS, p, k, K, &x, &g))
+            continue;
+#if SPECULAR
+        a *= g;
 #endif
         /* exact seeds for the VW lanes m = t0 .. t0+VW-1, amplitude folded in */
         realv cs, sn = sincos_turnsv(FRACV(t0, x), &cs);

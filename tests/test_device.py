@@ -64,7 +64,7 @@ def test_deterministic_choice_prefers_newest_platform(monkeypatch):
 
 
 def test_programs_and_kernels_are_cached(device):
-    defines = dict(REAL_DOUBLE=0, USE_FP64=0, METHOD=1, DELAY_MODE=2, AMP_COMPLEX=0, AMP_PER_PULSE=0, CULL=0, VW=8)
+    defines = dict(REAL_DOUBLE=0, USE_FP64=0, METHOD=1, DELAY_MODE=2, AMP_COMPLEX=0, AMP_PER_PULSE=0, CULL=0, SPECULAR=0, VW=8)
     k1 = device.kernel("echo.cl", "echo_direct", defines)
     assert device.kernel("echo.cl", "echo_direct", dict(defines)) is k1
     assert device.program("echo.cl", defines) is device.program("echo.cl", defines)
