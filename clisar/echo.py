@@ -106,7 +106,10 @@ def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, pulse_mask=No
     pulses, kept, amps_c = _compact(amps, n, keep)
     if pulses.size == 0:
         return np.zeros((freqs.size, n), out_dtype)
-    r = ranges[np.ix_(pulses, kept)]
+    if pulses.size == n and kept.size == k:
+        r = ranges  # nothing dropped: no copy of the (N, K) ranges
+    else:
+        r = ranges[np.ix_(pulses, kept)]
     lo, hi = r.min(axis=1), r.max(axis=1)
     mid = 0.5 * lo + 0.5 * hi  # internal reference: minimises |dR|
     # R − mid is exact when R and mid are within a factor of two (Sterbenz), true for any real

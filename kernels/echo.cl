@@ -141,6 +141,22 @@ inline int load_delay(DELAY_ARGS, int p, int k, int K, delay_t *x, real *gain)
 #endif
 }
 
+/* Amplitude and delay of scatterer k at pulse p; 0 when it is silent (zero amplitude) or culled,
+ * so that it costs a load and a branch only. */
+inline int load_term(DELAY_ARGS, AMP_ARGS, int p, int k, int K, real2 *a, delay_t *x)
+{
+    *a = load_amp(amps, p, k, K);
+    if ((*a).x == (real)0 && (*a).y == (real)0)
+        return 0;
+    real g;
+    if (!load_delay(DELAY_PASS, p, k, K, x, &g))
+        return 0;
+#if SPECULAR
+    *a *= g;
+#endif
+    return 1;
+}
+
 #if REAL_DOUBLE
 #define FRACV(m0, x) phase_fracv(vloadv(0, freq + (m0)), (x))
 #define FRAC_STEP(x) phase_frac(fstepv, (x))
@@ -170,16 +186,10 @@ __kernel void echo_direct(const int M, const int NP, const int K, const int KC,
     const int k1 = min(k0 + KC, K);
     realv acc_re = (realv)(0), acc_im = (realv)(0);
     for (int k = k0; k < k1; ++k) {
-        real2 a = load_amp(amps, p, k, K);
-        if (a.x == (real)0 && a.y == (real)0)
-            continue;
+        real2 a;
         delay_t x;
-        real g;
-        if (!load_delay(DELAY_PASS, p, k, K, &x, &g))
+        if (!load_term(DELAY_PASS, amps, p, k, K, &a, &x))
             continue;
-#if SPECULAR
-        a *= g;
-#endif
         realv cs, sn = sincos_turnsv(FRACV(m0, x), &cs);
         /* a * exp(-j theta) = (ar cos + ai sin) + j (ai cos - ar sin) */
         acc_re += a.x * cs + a.y * sn;
@@ -246,16 +256,10 @@ __kernel void echo_recurrence(const int M, const int NP, const int K, const int 
     real gc[GROUP], gs[GROUP];
     int ng = 0;
     for (int k = k0; k < k1; ++k) {
-        real2 a = load_amp(amps, p, k, K);
-        if (a.x == (real)0 && a.y == (real)0)
-            continue;
+        real2 a;
         delay_t x;
-        real g;
-        if (!load_delay(DELAY_PASS, p, k, K, &x, &g))
+        if (!load_term(DELAY_PASS, amps, p, k, K, &a, &x))
             continue;
-#if SPECULAR
-        a *= g;
-#endif
         /* exact seeds for the VW lanes m = t0 .. t0+VW-1, amplitude folded in */
         realv cs, sn = sincos_turnsv(FRACV(t0, x), &cs);
         gr[ng] = a.x * cs + a.y * sn;
