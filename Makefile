@@ -17,7 +17,7 @@ test-large: setup
 	@$(PY) -m pytest -q -m large tests
 
 bench: setup
-	@$(PY) bench/echo.py
+	@for b in echo noise; do $(PY) bench/$$b.py || exit 1; done
 
 devices: setup
 	@$(VENV)/bin/clisar devices

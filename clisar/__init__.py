@@ -4,9 +4,14 @@ Public API (everything else is internal):
 
 * devices and selection: :func:`devices`, :func:`get_device`, :class:`Device`, :class:`DeviceInfo`
 * the echo engine: :func:`phase_sum`, :func:`echo_from_poses`, :data:`ACCURACY_BOUNDS`, :data:`C_M_S`
+* sparse apertures: :func:`pulse_dropout_mask`, :func:`frequency_dropout_mask`, :func:`gap_mask`,
+  :func:`beam_switching_mask`, :func:`as_mask`, :func:`observed_pulses` (module :mod:`clisar.aperture`)
+* noise: :func:`awgn`, :func:`class_a_noise`, :func:`class_a_sample`, :func:`add_noise`,
+  :func:`noise_power_for_snr` (module :mod:`clisar.noise`)
 * errors: :class:`ClisarError` and its subclasses
 """
 
+from .aperture import as_mask, beam_switching_mask, frequency_dropout_mask, gap_mask, observed_pulses, pulse_dropout_mask
 from .device import Device, DeviceInfo, devices, get_device
 from .echo import ACCURACY_BOUNDS, C_M_S, echo_from_poses, phase_sum
 from .errors import (
@@ -18,11 +23,25 @@ from .errors import (
     KernelBuildError,
     PrecisionError,
 )
+from .noise import ClassASample, NoisyEcho, add_noise, awgn, class_a_noise, class_a_sample, noise_power_for_snr
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ACCURACY_BOUNDS",
+    "ClassASample",
+    "NoisyEcho",
+    "add_noise",
+    "as_mask",
+    "awgn",
+    "beam_switching_mask",
+    "class_a_noise",
+    "class_a_sample",
+    "frequency_dropout_mask",
+    "gap_mask",
+    "noise_power_for_snr",
+    "observed_pulses",
+    "pulse_dropout_mask",
     "C_M_S",
     "ClisarError",
     "ClisarTypeError",

@@ -6,7 +6,7 @@
  * Each work-item makes VW = 8 consecutive samples with vector arithmetic (PoCL vectorises
  * explicit vector types; GPUs just see more instruction-level parallelism).
  *
- * Words per sample (single: one Philox call, draw 0; double: two calls, draws 0 and 1):
+ * Words per sample (single: one Philox call, draw 0; double: draw 0, plus draw 1 for Class A):
  *   radius uniform u in (0, 1]  -> r = sqrt(-2 ln u)     (u > 0: Box-Muller never takes log 0)
  *   angle uniform t in [-1/2, 1/2) turns                 (g1 + j g2 = r e^{j 2 pi t})
  *   Poisson uniform V, an integer in [0, 2^64)           (Class A only)
@@ -15,18 +15,25 @@
  *
  * Class A index m ~ Poisson(A) by inverse CDF on a host-made table (kernel arguments):
  *   thr[j] = round(F(jlo + j) * 2^64), j = 0..L-1 (F the Poisson CDF), ascending, so
- *   m = jlo + #{j : thr[j] <= V}, exact to the 2^-64 resolution of V. The search starts at
+ *   m = jlo + #{j : thr[j] <= V}: each probability within ~1e-13 relative + 2^-57 absolute of
+ *   the exact Poisson weight (values rarer than 2^-64 never occur). The search starts at
  *   guide[V >> guide_shift] (indexed search): O(1) expected steps for any A.
  * The sample is then sqrt(c1 * m + c0) * (g1 + j g2) with c1 = P / (2 A (1 + G)),
  * c0 = P G / (2 (1 + G)): per-component variance P W_m / 2, W_m = (m/A + G)/(1 + G).
  *
- * Defines: REAL_DOUBLE, USE_FP64, VW (common.h; VW must be 8 here).
+ * Defines: REAL_DOUBLE, USE_FP64, VW (common.h; VW must be 8 here), and
+ *   PHILOX_WIDE   1: form each 32x32 product as one 64-bit multiply (CPUs: one vector
+ *                    multiply instead of separate high and low halves, ~1.6x faster on PoCL)
+ *                 0: mul_hi and a 32-bit multiply (GPUs have a native mul_hi).
  * Output: interleaved complex (re, im) in `real`, n_pad = 8 * global size samples.
  */
 #include "common.h"
 
 #if VW != 8
 #error "noise.cl needs VW=8"
+#endif
+#ifndef PHILOX_WIDE
+#error "noise.cl needs PHILOX_WIDE (0 or 1)"
 #endif
 
 #define STREAM_TAG 0x4E4F4953u /* "NOIS": keeps noise words apart from any other Philox use */
@@ -40,10 +47,17 @@ inline void philox4x32_10(uv *x0, uv *x1, uv *x2, uv *x3, uint k0, uint k1)
 {
     uv c0 = *x0, c1 = *x1, c2 = *x2, c3 = *x3;
     for (int r = 0; r < 10; r++) {
+#if PHILOX_WIDE
+        ulv p0 = convert_ulong8(c0) * (ulv)0xD2511F53ul;
+        ulv p1 = convert_ulong8(c2) * (ulv)0xCD9E8D57ul;
+        uv hi0 = convert_uint8(p0 >> 32), lo0 = convert_uint8(p0);
+        uv hi1 = convert_uint8(p1 >> 32), lo1 = convert_uint8(p1);
+#else
         uv hi0 = mul_hi((uv)0xD2511F53u, c0);
         uv lo0 = (uv)0xD2511F53u * c0;
         uv hi1 = mul_hi((uv)0xCD9E8D57u, c2);
         uv lo1 = (uv)0xCD9E8D57u * c2;
+#endif
         c0 = hi1 ^ c1 ^ (uv)k0;
         c1 = lo1;
         c2 = hi0 ^ c3 ^ (uv)k1;
