@@ -28,10 +28,12 @@ scatterer offsets up to ±200 m.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 
 import numpy as np
+import scipy.fft
 
 from . import _checks
 from ._exact import C_M_S, cycles_frac, norm3_dd, two_sum
@@ -41,7 +43,7 @@ from .errors import ClisarValueError, PrecisionError
 __all__ = ["phase_sum", "echo_from_poses", "C_M_S", "ACCURACY_BOUNDS"]
 
 PRECISIONS = ("single", "double")
-METHODS = ("auto", "direct", "recurrence", "numpy")
+METHODS = ("auto", "direct", "recurrence", "nufft", "numpy")
 #: Relative Frobenius error each precision guarantees against the exact sum.
 ACCURACY_BOUNDS = {"single": 1e-5, "double": 1e-9}
 # Largest per-term phase error (rad) we accept from rounding before raising PrecisionError.
@@ -49,13 +51,15 @@ _PHASE_BUDGET_RAD = {"single": 1e-6, "double": 2e-9}
 _ULP_FACTOR = {"double": 3 * 2.0**-53, "single": 2.0**-45}  # relative phase rounding: double / float-float
 _KC_MAX = 1024  # scatterers per work-item chunk: bounds float32 accumulation error
 _KC_MIN = 32
+_MAX_CHUNKS = 64  # partial sums per slab
+_GROUP_PULSES = int(os.environ.get("CLISAR_ECHO_GROUP_PULSES", "8"))  # work-group size on CPUs
 
 
 # ---------------------------------------------------------------------------------------------
 # public entry points
 # ---------------------------------------------------------------------------------------------
 def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, pulse_mask=None, precision="single",
-              method="auto", device=None, memory_limit_bytes=None):
+              method="auto", eps=None, device=None, memory_limit_bytes=None):
     """Echo matrix from one-way ranges.
 
     Parameters
@@ -74,7 +78,11 @@ def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, pulse_mask=No
         exact zeros.
     precision : "single" | "double"
         Working precision; returns complex64 or complex128. "double" needs cl_khr_fp64.
-    method : "auto" | "direct" | "recurrence" | "numpy"
+    method : "auto" | "direct" | "recurrence" | "nufft" | "numpy"
+    eps : float or None
+        Requested relative error of ``method="nufft"`` (default 1e-6 single, 1e-10 double;
+        floors 1e-6 and 1e-12, below which a PrecisionError is raised). Other methods meet
+        :data:`ACCURACY_BOUNDS` and ignore it.
     device : clisar.Device, selection string, pyopencl Device/Context/Queue, or None
     memory_limit_bytes : int or None
         Device memory one launch may use (default: half the device's global memory, and no
@@ -122,11 +130,11 @@ def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, pulse_mask=No
     job = _Job(freqs=freqs, n_pulses=n, pulses=pulses, amps=amps_c, ranges=r, mids=mid,
                dr_max_m=float(spread.max()), extra_err_m=float(sub_err_m.max()),
                abs_hi=abs_hi, abs_lo=abs_lo)
-    return _run(dev, job, precision, method, memory_limit_bytes).astype(out_dtype, copy=False)
+    return _run(dev, job, precision, method, memory_limit_bytes, eps).astype(out_dtype, copy=False)
 
 
 def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normals=None, specular_exponent=None,
-                    compensate=True, pulse_mask=None, precision="single", method="auto", device=None,
+                    compensate=True, pulse_mask=None, precision="single", method="auto", eps=None, device=None,
                     memory_limit_bytes=None):
     """Echo matrix of a rigid body seen over N poses, ranges formed on the device.
 
@@ -150,7 +158,7 @@ def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normal
         With ``normals``: scale each amplitude per pulse by ``cos(θ)^n``, θ the angle between
         the normal and the direction back to the radar (the aspect-dependent specular lobe),
         evaluated on the device.
-    compensate, pulse_mask, precision, method, device, memory_limit_bytes
+    compensate, pulse_mask, precision, method, eps, device, memory_limit_bytes
         As in :func:`phase_sum`.
 
     Returns
@@ -197,7 +205,7 @@ def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normal
                rots=np.ascontiguousarray(rots[pulses]), los=los_c, los_norm=rho_hi, specular=spec,
                dr_max_m=float(np.linalg.norm(offsets[kept], axis=1).max()), extra_err_m=0.0,
                abs_hi=None if compensate else rho_hi, abs_lo=None if compensate else rho_lo)
-    return _run(dev, job, precision, method, memory_limit_bytes).astype(out_dtype, copy=False)
+    return _run(dev, job, precision, method, memory_limit_bytes, eps).astype(out_dtype, copy=False)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -293,7 +301,7 @@ def _uniform_step(freqs: np.ndarray, dr_max_m: float, budget_cycles: float):
 # ---------------------------------------------------------------------------------------------
 # execution
 # ---------------------------------------------------------------------------------------------
-def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes) -> np.ndarray:
+def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes, eps=None) -> np.ndarray:
     freqs = job.freqs
     m_len = freqs.size
     fp64 = dev.fp64
@@ -310,40 +318,32 @@ def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes
         )
     step = _uniform_step(freqs, job.dr_max_m, budget_rad / (2 * math.pi))
     if method == "auto":
-        method = "recurrence" if (step is not None and m_len >= 16) else "direct"
-    if method == "recurrence" and step is None:
+        method = _auto_method(step is not None, m_len, job.n_scatterers, job.per_pulse)
+    if method in ("recurrence", "nufft") and step is None:
         raise ClisarValueError(
-            "method: 'recurrence' needs uniformly spaced freqs_hz (f_m = f0 + m·Δf); these are not "
+            f"method: {method!r} needs uniformly spaced freqs_hz (f_m = f0 + m·Δf); these are not "
             "(use method='direct' or 'auto')"
         )
     double = precision == "double"
     delay_mode = 0 if job.ranges is not None else 1
     if not fp64:
         delay_mode = 2  # delays formed on the host, passed as float-float pairs
-    vw = _lanes(dev)
-    tile = vw
-    if method == "recurrence":
-        # a tile is re-seeded exactly; <= 16 steps of VW lanes keeps phasor drift ~1e-6
-        cap = 16 * vw if dev.is_cpu else 4 * vw
-        tile = min(cap, max(vw, 1 << (m_len - 1).bit_length()))
     defines = dict(
-        REAL_DOUBLE=int(double), USE_FP64=int(fp64), METHOD=1 if method == "direct" else 2,
+        REAL_DOUBLE=int(double), USE_FP64=int(fp64), VW=_lanes(dev),
+        METHOD={"direct": 1, "recurrence": 2, "nufft": 3}[method],
         DELAY_MODE=delay_mode, AMP_COMPLEX=int(np.iscomplexobj(job.amps)),
         # host-side culling and specular gains (no fp64) make shared amplitudes per-pulse ones
         AMP_PER_PULSE=int(job.per_pulse or (delay_mode == 2 and job.normals is not None)),
         CULL=int(delay_mode == 1 and job.normals is not None),
         SPECULAR=int(delay_mode == 1 and job.specular is not None),
     )
-    defines["VW"] = vw
-    if method == "recurrence":
-        defines["TILE"] = tile
-        defines["GROUP"] = 4
-    name = "echo_direct" if method == "direct" else "echo_recurrence"
-    kernel = dev.kernel("echo.cl", name, defines)
+    if method == "nufft":
+        engine = _NufftLauncher(dev, job, defines, step, _nufft_plan(eps, precision, m_len))
+    else:
+        engine = _Launcher(dev, job, defines, step if step is not None else 0.0)
 
     out = np.zeros((m_len, job.n_pulses), np.complex128)
-    engine = _Launcher(dev, job, kernel, defines, tile, step if step is not None else 0.0)
-    for p0, p1, k0, k1, kc in _slabs(dev, job, m_len, tile, double, memory_limit_bytes):
+    for p0, p1, k0, k1, kc in _slabs(dev, job, engine, double, memory_limit_bytes):
         part = engine.launch(p0, p1, k0, k1, kc)  # (M, p1-p0) complex128
         out[:, job.pulses[p0:p1]] += part
     if job.abs_hi is not None:
@@ -352,7 +352,17 @@ def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes
     return out
 
 
-def _slabs(dev: Device, job: _Job, m_len: int, tile: int, double: bool, memory_limit_bytes):
+def _auto_method(uniform: bool, m_len: int, k: int, per_pulse: bool) -> str:
+    """Fastest method meeting the bound, by the crossovers measured on a 2-core PoCL CPU
+    (bench/results/echo-*): NUFFT wins once K·M is large and M is not tiny."""
+    if not uniform:
+        return "direct"
+    if m_len >= 64 and k >= _NUFFT_MIN_K:
+        return "nufft"
+    return "recurrence" if m_len >= 16 else "direct"
+
+
+def _slabs(dev: Device, job: _Job, engine, double: bool, memory_limit_bytes):
     """Yield (p0, p1, k0, k1, kc): slabs of active pulses × kept scatterers that fit the device."""
     na, kk = job.pulses.size, job.n_scatterers
     limit = int(memory_limit_bytes) if memory_limit_bytes is not None else dev.global_mem_bytes // 2
@@ -362,19 +372,18 @@ def _slabs(dev: Device, job: _Job, m_len: int, tile: int, double: bool, memory_l
     real_b = 8 if double else 4
     amp_b = real_b * (2 if np.iscomplexobj(job.amps) else 1)
     out_b = 2 * real_b
-    n_tiles = -(-m_len // tile)
     target_items = 16 * dev.info.compute_units if dev.is_cpu else 65536
 
     def chunk(nc, ks):
         # smaller chunks when parallelism is short (few pulses), never below _KC_MIN
-        kc = min(_KC_MAX, ks)
-        while kc > _KC_MIN and n_tiles * nc * -(-ks // kc) < target_items:
+        kc = min(engine.kc_max, ks)
+        while kc > _KC_MIN and engine.width * nc * -(-ks // kc) < target_items:
             kc //= 2
         return kc
 
     def sizes(nc, ks):
         kc = chunk(nc, ks)
-        bufs = [-(-ks // kc) * m_len * nc * out_b]  # partial sums
+        bufs = [-(-ks // kc) * engine.cells * nc * out_b]  # partial sums
         if job.ranges is not None or not dev.fp64:
             bufs.append(nc * ks * 8)  # ranges (double) or float-float delays
         else:
@@ -382,10 +391,11 @@ def _slabs(dev: Device, job: _Job, m_len: int, tile: int, double: bool, memory_l
         bufs.append(nc * ks * amp_b if (job.per_pulse or not dev.fp64) else ks * amp_b)
         return bufs, kc
 
-    nc, ks = na, kk
+    # at most _MAX_CHUNKS partial sums per slab: bounds the partial-sum buffer and host work
+    nc, ks = na, min(kk, _MAX_CHUNKS * engine.kc_max)
     while True:
         bufs, kc = sizes(nc, ks)
-        if sum(bufs) + 64 * m_len <= limit and max(bufs) <= max_alloc:
+        if sum(bufs) + 64 * engine.cells <= limit and max(bufs) <= max_alloc:
             break
         if nc > 1 and (nc >= ks // 64 or ks <= _KC_MIN):
             nc = (nc + 1) // 2
@@ -399,32 +409,57 @@ def _slabs(dev: Device, job: _Job, m_len: int, tile: int, double: bool, memory_l
 
 
 class _Launcher:
-    """Uploads one slab, runs the kernel and returns the chunk-summed partial echo."""
+    """Uploads one slab, runs the direct or recurrence kernel, returns the chunk-summed echo."""
 
-    def __init__(self, dev: Device, job: _Job, kernel, defines: dict, tile: int, step_hz: float):
+    kc_max = _KC_MAX
+
+    def __init__(self, dev: Device, job: _Job, defines: dict, step_hz: float):
         import pyopencl as cl
 
-        self.cl, self.dev, self.job, self.kernel, self.tile = cl, dev, job, kernel, tile
+        self.cl, self.dev, self.job, self.defines = cl, dev, job, defines
         double = bool(defines["REAL_DOUBLE"])
         self.vw = defines["VW"]
         self.real = np.float64 if double else np.float32
         self.cplx = np.complex128 if double else np.complex64
-        self.double_phase = bool(defines["REAL_DOUBLE"])  # single reduces phases in float-float
+        self.amp_per_pulse = bool(defines["AMP_PER_PULSE"])
         self.delay_mode = defines["DELAY_MODE"]
-        self.direct = defines["METHOD"] == 1
         m = job.freqs.size
-        pad = -(-m // tile) * tile + self.vw
+        self.direct = defines["METHOD"] == 1
+        if self.direct:
+            self.tile = self.vw
+            self.kernel = dev.kernel("echo.cl", "echo_direct", defines)
+        else:
+            # a tile is re-seeded exactly; <= 16 steps of VW lanes keeps phasor drift ~1e-6
+            cap = 16 * self.vw if dev.is_cpu else 4 * self.vw
+            self.tile = min(cap, max(self.vw, 1 << (m - 1).bit_length()))
+            self.kernel = dev.kernel("echo.cl", "echo_recurrence", dict(defines, TILE=self.tile, GROUP=4))
+        self.width = -(-m // self.tile)  # work-items across frequencies
+        self.cells = m  # output values per pulse and chunk
+        pad = -(-m // self.tile) * self.tile + self.vw
         # pad by extrapolating the grid so vector loads past M stay finite (never written out)
         fpad = np.concatenate([job.freqs, job.freqs[-1] + (job.freqs[-1] - job.freqs[0] + 1.0) * np.arange(1, pad - m + 1)])
+        self.freq_args = self._freq_args(fpad, self.vw * step_hz)
+
+    def _ranges(self, width, n_pulses: int, n_chunks: int):
+        """Global and local sizes: (width,) pulses, chunks. Work-groups span a few pulses; the
+        pulse range is rounded up to whole groups (kernels skip the excess). An explicit group
+        size matters on CPU drivers: PoCL would otherwise pick groups so large that the
+        work-items' private accumulators overflow its thread stacks."""
+        group = _GROUP_PULSES if self.dev.is_cpu else 64
+        group = min(group, 1 << (n_pulses - 1).bit_length())
+        padded = -(-n_pulses // group) * group
+        if width is None:
+            return (padded, n_chunks), (group, 1)
+        return (width, padded, n_chunks), (1, group, 1)
+
+    def _freq_args(self, freqs: np.ndarray, step_hz: float) -> list:
+        cl, ctx = self.cl, self.dev.context
         mf = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
-        ctx = dev.context
-        if self.double_phase:
-            self.freq_args = [cl.Buffer(ctx, mf, hostbuf=fpad), np.float64(self.vw * step_hz)]
-        else:
-            fh, fl = _split_ff(fpad)
-            sh, sl = _split_ff(np.array([self.vw * step_hz]))
-            self.freq_args = [cl.Buffer(ctx, mf, hostbuf=fh), cl.Buffer(ctx, mf, hostbuf=fl), sh[0], sl[0]]
-        self.amp_per_pulse = bool(defines["AMP_PER_PULSE"])
+        if self.defines["REAL_DOUBLE"]:
+            return [cl.Buffer(ctx, mf, hostbuf=freqs), np.float64(step_hz)]
+        fh, fl = _split_ff(freqs)
+        sh, sl = _split_ff(np.array([step_hz]))
+        return [cl.Buffer(ctx, mf, hostbuf=fh), cl.Buffer(ctx, mf, hostbuf=fl), sh[0], sl[0]]
 
     def _amps(self, p0, p1, k0, k1, cull=None):
         job = self.job
@@ -439,37 +474,165 @@ class _Launcher:
             return np.ascontiguousarray(a.astype(self.cplx))
         return np.ascontiguousarray(a.astype(self.real))
 
-    def launch(self, p0, p1, k0, k1, kc):
-        cl, job, dev = self.cl, self.job, self.dev
-        ctx, queue = dev.context, dev.queue
-        np_, ks, m = p1 - p0, k1 - k0, job.freqs.size
+    def _inputs(self, p0, p1, k0, k1) -> list:
+        """Device buffers for the slab's delays (or geometry) and amplitudes."""
+        cl, job = self.cl, self.job
+        ctx = self.dev.context
         mf = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
         cull = None
         if self.delay_mode == 0:
-            delay_args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.ranges[p0:p1, k0:k1])),
-                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.mids[p0:p1]))]
+            args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.ranges[p0:p1, k0:k1])),
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.mids[p0:p1]))]
         elif self.delay_mode == 1:
             nrm = job.normals[k0:k1] if job.normals is not None else np.zeros((1, 3))
-            delay_args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.offsets[k0:k1])),
-                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(nrm)),
-                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.rots[p0:p1].reshape(-1))),
-                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los[p0:p1])),
-                          cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los_norm[p0:p1])),
-                          np.float64(job.specular or 0.0)]
+            args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.offsets[k0:k1])),
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(nrm)),
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.rots[p0:p1].reshape(-1))),
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los[p0:p1])),
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los_norm[p0:p1])),
+                    np.float64(job.specular or 0.0)]
         else:
             x, cull = _host_delays(job, p0, p1, k0, k1)
             hi, lo = _split_ff(x)
-            delay_args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(np.stack([hi, lo], axis=-1)))]
-        amps = self._amps(p0, p1, k0, k1, cull)
-        amp_buf = cl.Buffer(ctx, mf, hostbuf=amps)
+            args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(np.stack([hi, lo], axis=-1)))]
+        args.append(cl.Buffer(ctx, mf, hostbuf=self._amps(p0, p1, k0, k1, cull)))
+        return args
+
+    def launch(self, p0, p1, k0, k1, kc):
+        cl, job, queue = self.cl, self.job, self.dev.queue
+        np_, ks, m = p1 - p0, k1 - k0, job.freqs.size
+        inputs = self._inputs(p0, p1, k0, k1)
         n_chunks = -(-ks // kc)
         out = np.empty((n_chunks, m, np_), self.cplx)
-        out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
-        width = -(-m // self.vw) if self.direct else -(-m // self.tile)
-        self.kernel(queue, (width, np_, n_chunks), None, np.int32(m), np.int32(np_), np.int32(ks), np.int32(kc),
-                    *self.freq_args, *delay_args, amp_buf, out_buf)
+        out_buf = cl.Buffer(self.dev.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
+        glob, loc = self._ranges(self.width, np_, n_chunks)
+        self.kernel(queue, glob, loc, np.int32(m), np.int32(np_), np.int32(ks), np.int32(kc),
+                    *self.freq_args, *inputs, out_buf)
         cl.enqueue_copy(queue, out, out_buf)
         return out.sum(axis=0, dtype=np.complex128)
+
+
+# ---------------------------------------------------------------------------------------------
+# NUFFT path (uniformly spaced frequencies)
+# ---------------------------------------------------------------------------------------------
+_NUFFT_MIN_K = 2048  # below this the recurrence wins on the CI machine (see bench/results)
+_NUFFT_EPS_FLOOR = {"single": 1e-6, "double": 1e-12}
+_NUFFT_DEFAULT_EPS = {"single": 1e-6, "double": 1e-10}
+
+
+@dataclasses.dataclass(frozen=True)
+class _NufftPlan:
+    eps: float
+    width: int  # kernel support, cells
+    beta: float  # exponential-of-semicircle shape
+    degree: int  # piecewise polynomial degree
+    grid: int  # G, a power of two >= 2M
+    coef: np.ndarray  # (degree + 1, lanes) monomial coefficients per kernel cell
+    deconv: np.ndarray  # (M,) 1 / phi_hat at the modes m - M//2
+
+
+def _nufft_plan(eps, precision: str, m_len: int, lanes: int = 16) -> _NufftPlan:
+    """Kernel width, shape and polynomial for a requested relative error ``eps``.
+
+    Width w = ceil(log10(1/eps)) + 1 cells and beta = 2.30 w (the exponential of semicircle at
+    oversampling 2; Barnett, Magland & af Klinteberg 2019); the grid is the next power of two
+    >= 2M, so scaling positions by it is exact.
+    """
+    floor = _NUFFT_EPS_FLOOR[precision]
+    if eps is None:
+        eps = _NUFFT_DEFAULT_EPS[precision]
+    if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating)) or not (0 < eps < 1):
+        raise ClisarValueError(f"eps: expected a relative error in (0, 1), got {eps!r}")
+    if eps < floor:
+        raise PrecisionError(
+            f"eps: {eps:.1e} is below what {precision} precision reaches with the NUFFT ({floor:.0e}: "
+            f"float rounding of the grid sums and FFT, ~M·ε); use precision='double' or a larger eps"
+        )
+    return _nufft_plan_cached(float(eps), precision, m_len, lanes)
+
+
+@functools.lru_cache(maxsize=64)
+def _nufft_plan_cached(eps: float, precision: str, m_len: int, lanes: int) -> _NufftPlan:
+    width = min(16, max(2, int(math.ceil(math.log10(1.0 / eps))) + 1))
+    beta = 2.30 * width
+    grid = max(2 * lanes, 1 << (2 * m_len - 1).bit_length())
+
+    def phi(z):
+        arg = np.clip(1.0 - (2.0 * z / width) ** 2, 0.0, None)
+        return np.where(np.abs(z) <= width / 2, np.exp(beta * (np.sqrt(arg) - 1.0)), 0.0)
+
+    # cell j of the support sits at z = t - w/2 + j for the offset t in [0, 1); tt = 2t - 1
+    tt = np.cos(np.pi * (np.arange(256) + 0.5) / 256)  # Chebyshev nodes on [-1, 1]
+    z = (tt[:, None] + 1.0) / 2.0 - width / 2.0 + np.arange(width)[None, :]
+    values = phi(z)
+    work = np.float32 if precision == "single" else np.float64
+    for degree in range(width + 2, 25):
+        coef = np.polynomial.polynomial.polyfit(tt, values, degree)  # (degree+1, width)
+        approx = np.polynomial.polynomial.polyval(tt, coef.astype(work).astype(np.float64)).T
+        if np.abs(approx - values).max() <= eps / 20:
+            break
+    padded = np.zeros((degree + 1, lanes))
+    padded[:, :width] = coef
+    # phi_hat(k) = ∫ phi(z) exp(-j 2π k z / G) dz over [-w/2, w/2] (even): Gauss–Legendre
+    nodes, weights = np.polynomial.legendre.leggauss(4 * width + 32)
+    zq = (nodes + 1.0) * width / 4.0  # [0, w/2]
+    modes = np.arange(m_len) - m_len // 2
+    phihat = (width / 2.0) * (np.cos(2 * np.pi * modes[:, None] * zq[None, :] / grid) * phi(zq)[None, :] * weights[None, :]).sum(axis=1)
+    return _NufftPlan(eps, width, beta, degree, grid, padded, 1.0 / phihat)
+
+
+class _NufftLauncher(_Launcher):
+    """Spreads each slab's points on the device, then FFT and deconvolution per pulse.
+
+    S[m] = Σ_k c_k exp(-j 2π m' τ_k) with m' = m - M//2, τ_k = frac(Δf·x_k) and strengths
+    c_k = a_k exp(-j 2π frac(f_{M//2}·x_k)), both reduced exactly like the other methods.
+    """
+
+    kc_max = 16384  # points per work-item grid: bounds float32 accumulation per cell
+
+    def __init__(self, dev: Device, job: _Job, defines: dict, step_hz: float, plan: _NufftPlan):
+        import pyopencl as cl
+
+        self.cl, self.dev, self.job, self.plan = cl, dev, job, plan
+        lanes = 8 if plan.width <= 8 else 16
+        if lanes != plan.coef.shape[1]:
+            plan = dataclasses.replace(plan, coef=np.ascontiguousarray(plan.coef[:, :lanes]))
+            self.plan = plan
+        self.defines = dict(defines, VW=lanes, NUFFT_W=plan.width, NUFFT_DEG=plan.degree)
+        double = bool(defines["REAL_DOUBLE"])
+        self.vw = lanes
+        self.real = np.float64 if double else np.float32
+        self.cplx = np.complex128 if double else np.complex64
+        self.amp_per_pulse = bool(defines["AMP_PER_PULSE"])
+        self.delay_mode = defines["DELAY_MODE"]
+        self.kernel = dev.kernel("echo.cl", "echo_nufft_spread", self.defines)
+        self.width = 1
+        self.cells = plan.grid + 2 * lanes
+        centre = job.freqs[job.freqs.size // 2]
+        self.freq_args = self._freq_args(np.array([centre]), step_hz)
+        mf = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+        self.coef_buf = cl.Buffer(dev.context, mf, hostbuf=np.ascontiguousarray(plan.coef.astype(self.real)))
+
+    def launch(self, p0, p1, k0, k1, kc):
+        cl, job, queue, plan = self.cl, self.job, self.dev.queue, self.plan
+        np_, ks = p1 - p0, k1 - k0
+        g, lanes, m = plan.grid, self.vw, job.freqs.size
+        inputs = self._inputs(p0, p1, k0, k1)
+        n_chunks = -(-ks // kc)
+        partial = np.empty((n_chunks, np_, self.cells), self.cplx)
+        out_buf = cl.Buffer(self.dev.context, cl.mem_flags.READ_WRITE, partial.nbytes)
+        glob, loc = self._ranges(None, np_, n_chunks)
+        self.kernel(queue, glob, loc, np.int32(g), np.int32(np_), np.int32(ks), np.int32(kc),
+                    *self.freq_args, *inputs, self.coef_buf, out_buf)
+        cl.enqueue_copy(queue, partial, out_buf)
+        padded = partial.sum(axis=0, dtype=np.complex128)  # (np_, G + 2·lanes)
+        # fold the pads: padded cell i + G/2 + lanes holds grid index i (mod G)
+        grid = np.roll(padded[:, lanes:lanes + g], g // 2, axis=1)
+        grid[:, g // 2 - lanes:g // 2] += padded[:, :lanes]
+        grid[:, g // 2:g // 2 + lanes] += padded[:, lanes + g:]
+        spectrum = scipy.fft.fft(grid, axis=1, workers=-1)
+        modes = (np.arange(m) - m // 2) % g
+        return (spectrum[:, modes] * plan.deconv[None, :]).T
 
 
 def _lanes(dev: Device) -> int:

@@ -94,6 +94,20 @@ inline float phase_frac_ff(float fh, float fl, float xh, float xl)
     float u = r + t;
     return u - rint(u);
 }
+/* The same fraction kept as a float-float pair (hi, lo), |hi| <= 0.5, for positions that must
+ * stay exact beyond float precision (NUFFT grid coordinates). */
+inline float2 phase_frac_ff2(float fh, float fl, float xh, float xl)
+{
+#pragma OPENCL FP_CONTRACT OFF
+    float p = fh * xh;
+    float e = fma(fh, xh, -p);
+    float t = e + (fh * xl + fl * xh);
+    float r = p - rint(p);
+    float u = r + t; /* TwoSum(r, t) */
+    float bb = u - r;
+    float lo = (r - (u - bb)) + (t - bb);
+    return (float2)(u - rint(u), lo);
+}
 inline floatv phase_fracv_ff(floatv fh, floatv fl, float xh, float xl)
 {
 #pragma OPENCL FP_CONTRACT OFF

@@ -9,7 +9,12 @@
  *                 2: recurrence (uniform spacing; exact seeds for VW lanes, then phasor steps
  *                    of VW frequencies, TILE frequencies per work-item, re-seeded per tile)
  *   TILE          frequencies per work-item for METHOD 2 (multiple of VW)
+ *                 3: NUFFT spreading (uniform spacing): each scatterer becomes a point at
+ *                    tau = frac(df x) with strength a exp(-j 2 pi f_c x), spread onto a grid
+ *                    of G cells with a kernel of W cells (piecewise polynomial of degree DEG
+ *                    in VW lanes); the host finishes with an FFT and deconvolution
  *   GROUP         METHOD 2: scatterers stepped together (independent chains hide latency)
+ *   NUFFT_W, NUFFT_DEG  METHOD 3: kernel width (cells, <= VW) and polynomial degree
  *   DELAY_MODE    0: ranges R[p,k] (double) and a per-pulse reference ref[p]: dR = R - ref
  *                 1: poses: dR = |rho + Rot p_k| - |rho| formed without cancellation
  *                 2: delays x[p,k] formed on the host, as float-float pairs (devices without
@@ -160,9 +165,12 @@ inline int load_term(DELAY_ARGS, AMP_ARGS, int p, int k, int K, real2 *a, delay_
 #if REAL_DOUBLE
 #define FRACV(m0, x) phase_fracv(vloadv(0, freq + (m0)), (x))
 #define FRAC_STEP(x) phase_frac(fstepv, (x))
+#define FRAC_CENTRE(x) phase_frac(freq[0], (x))
 #else
 #define FRACV(m0, x) phase_fracv_ff(vloadv(0, freq_hi + (m0)), vloadv(0, freq_lo + (m0)), (x).x, (x).y)
 #define FRAC_STEP(x) phase_frac_ff(fstepv_hi, fstepv_lo, (x).x, (x).y)
+#define FRAC_STEP2(x) phase_frac_ff2(fstepv_hi, fstepv_lo, (x).x, (x).y)
+#define FRAC_CENTRE(x) phase_frac_ff(freq_hi[0], freq_lo[0], (x).x, (x).y)
 #endif
 
 inline void storev(__global real2 *out, size_t base, int m0, int M, int NP, realv re, realv im)
@@ -182,6 +190,8 @@ __kernel void echo_direct(const int M, const int NP, const int K, const int KC,
     const int m0 = VW * get_global_id(0);
     const int p = get_global_id(1);
     const int c = get_global_id(2);
+    if (p >= NP) /* the pulse range is rounded up to whole work-groups */
+        return;
     const int k0 = c * KC;
     const int k1 = min(k0 + KC, K);
     realv acc_re = (realv)(0), acc_im = (realv)(0);
@@ -243,6 +253,8 @@ __kernel void echo_recurrence(const int M, const int NP, const int K, const int 
     const int t0 = TILE * get_global_id(0);
     const int p = get_global_id(1);
     const int c = get_global_id(2);
+    if (p >= NP) /* the pulse range is rounded up to whole work-groups */
+        return;
     const int k0 = c * KC;
     const int k1 = min(k0 + KC, K);
     const int nb = min(TILE, ((M - t0 + VW - 1) / VW) * VW) / VW; /* blocks this tile really needs */
@@ -284,5 +296,92 @@ __kernel void echo_recurrence(const int M, const int NP, const int K, const int 
     }
     for (int b = 0; b < nb; ++b)
         storev(out, (size_t)c * M * NP + p, t0 + VW * b, M, NP, acc_re[b], acc_im[b]);
+}
+#endif
+
+#if METHOD == 3
+#if !defined(NUFFT_W) || !defined(NUFFT_DEG) || NUFFT_W > VW
+#error "METHOD 3 needs NUFFT_W <= VW and NUFFT_DEG"
+#endif
+#ifndef NUFFT_GROUP
+#define NUFFT_GROUP 4
+#endif
+/* global size (NP, chunks). Each work-item owns the padded grid out[(c * NP + p) * GP ...] of
+ * GP = G + 2 VW cells: cell i + VW holds grid index i - G/2 (the host folds the pads and
+ * rolls), so no atomics and no modulo in the inner loop; the grid stays in cache.
+ * fcen / fcen_hi,lo: the frequency at index M/2 (strength phase); fstepv*: df (point position). */
+__kernel void echo_nufft_spread(const int G, const int NP, const int K, const int KC,
+                                FREQ_ARGS, DELAY_ARGS, AMP_ARGS,
+                                __global const realv *coef, __global real2 *out)
+{
+    const int p = get_global_id(0);
+    const int c = get_global_id(1);
+    if (p >= NP) /* the pulse range is rounded up to whole work-groups */
+        return;
+    const int k0 = c * KC;
+    const int k1 = min(k0 + KC, K);
+    const int GP = G + 2 * VW;
+    __global real2 *grid = out + ((size_t)c * NP + p) * GP;
+    for (int i = 0; i < GP; ++i)
+        grid[i] = (real2)(0);
+    /* points are gathered in groups of NUFFT_GROUP so that their polynomial evaluations
+     * (dependent chains of NUFFT_DEG multiply-adds) run side by side */
+    real2 gw[NUFFT_GROUP];
+    real gt[NUFFT_GROUP];
+    int gi[NUFFT_GROUP];
+    int ng = 0;
+    for (int k = k0; k < k1 || ng > 0; ++k) {
+        if (k < k1) {
+            real2 a;
+            delay_t x;
+            if (!load_term(DELAY_PASS, amps, p, k, K, &a, &x))
+                continue;
+            /* strength: a * exp(-j 2 pi f_c x) */
+            real sc, ss = sincos_turns(FRAC_CENTRE(x), &sc);
+            gw[ng] = (real2)(a.x * sc + a.y * ss, a.y * sc - a.x * ss);
+            /* position s = tau * G in cells (G a power of two: exact scaling), first cell i0 and
+             * the offset t = i0 + W/2 - s in [0, 1) of the kernel's support */
+#if REAL_DOUBLE
+            double s_hi = FRAC_STEP(x) * G;
+            double i0 = ceil(s_hi - 0.5 * NUFFT_W);
+            double t = (i0 + 0.5 * NUFFT_W) - s_hi;
+#else
+            float2 tau = FRAC_STEP2(x);
+            float s_hi = tau.x * G, s_lo = tau.y * G;
+            float i0 = ceil(s_hi - 0.5f * NUFFT_W);
+            float t = ((i0 + 0.5f * NUFFT_W) - s_hi) - s_lo; /* first difference exact (Sterbenz) */
+            if (t >= 1.0f) { i0 -= 1.0f; t -= 1.0f; }
+            if (t < 0.0f) { i0 += 1.0f; t += 1.0f; }
+#endif
+            gt[ng] = (real)2 * (real)t - (real)1; /* polynomial variable in [-1, 1) */
+            gi[ng] = (int)i0 + G / 2 + VW;
+            if (++ng < NUFFT_GROUP)
+                continue;
+        }
+        for (int j = ng; j < NUFFT_GROUP; ++j) { /* last group: silent points */
+            gw[j] = (real2)(0);
+            gt[j] = (real)0;
+            gi[j] = VW;
+        }
+        realv wt[NUFFT_GROUP];
+#pragma unroll
+        for (int q = 0; q < NUFFT_GROUP; ++q)
+            wt[q] = coef[NUFFT_DEG];
+        for (int d = NUFFT_DEG - 1; d >= 0; --d) {
+            realv cd = coef[d];
+#pragma unroll
+            for (int q = 0; q < NUFFT_GROUP; ++q)
+                wt[q] = wt[q] * gt[q] + cd;
+        }
+#pragma unroll
+        for (int q = 0; q < NUFFT_GROUP; ++q) {
+            real wl[VW];
+            vstorev(wt[q], 0, wl);
+            __global real2 *g0 = grid + gi[q];
+            for (int j = 0; j < NUFFT_W; ++j)
+                g0[j] += gw[q] * wl[j];
+        }
+        ng = 0;
+    }
 }
 #endif

@@ -289,7 +289,7 @@ GOOD = dict(ranges_m=np.full((2, 3), 1e6), amplitudes=np.ones(3), freqs_hz=np.ar
         (dict(freqs_hz=np.array([1e10, 2e10], np.float32)), clisar.ClisarTypeError, "freqs_hz: expected a float64 array"),
         (dict(ref_range_m=np.ones(3)), clisar.ClisarValueError, r"ref_range_m: expected shape \(2,\)"),
         (dict(precision="half"), clisar.ClisarValueError, "precision: expected one of 'single', 'double', got 'half'"),
-        (dict(method="fast"), clisar.ClisarValueError, "method: expected one of 'auto', 'direct', 'recurrence', 'numpy', got 'fast'"),
+        (dict(method="fast"), clisar.ClisarValueError, "method: expected one of 'auto', 'direct', 'recurrence', 'nufft', 'numpy', got 'fast'"),
         (dict(pulse_mask=np.ones(3, bool)), clisar.ClisarValueError, r"pulse_mask: expected a boolean array of shape \(2,\)"),
     ],
 )
