@@ -375,11 +375,12 @@ def _slabs(dev: Device, job: _Job, engine, double: bool, memory_limit_bytes):
     target_items = 16 * dev.info.compute_units if dev.is_cpu else 65536
 
     def chunk(nc, ks):
-        # smaller chunks when parallelism is short (few pulses), never below _KC_MIN
+        # smaller chunks when parallelism is short (few pulses), never below _KC_MIN; a
+        # multiple of engine.kc_step (the NUFFT kernel takes scatterers VW at a time)
         kc = min(engine.kc_max, ks)
         while kc > _KC_MIN and engine.width * nc * -(-ks // kc) < target_items:
             kc //= 2
-        return kc
+        return max(engine.kc_step, -(-kc // engine.kc_step) * engine.kc_step)
 
     def sizes(nc, ks):
         kc = chunk(nc, ks)
@@ -412,6 +413,7 @@ class _Launcher:
     """Uploads one slab, runs the direct or recurrence kernel, returns the chunk-summed echo."""
 
     kc_max = _KC_MAX
+    kc_step = 1
 
     def __init__(self, dev: Device, job: _Job, defines: dict, step_hz: float):
         import pyopencl as cl
@@ -588,7 +590,7 @@ class _NufftLauncher(_Launcher):
     c_k = a_k exp(-j 2π frac(f_{M//2}·x_k)), both reduced exactly like the other methods.
     """
 
-    kc_max = 16384  # points per work-item grid: bounds float32 accumulation per cell
+    kc_max = 16384  # points per work-item grid (a multiple of VW): bounds float32 accumulation per cell
 
     def __init__(self, dev: Device, job: _Job, defines: dict, step_hz: float, plan: _NufftPlan):
         import pyopencl as cl
@@ -607,22 +609,66 @@ class _NufftLauncher(_Launcher):
         self.delay_mode = defines["DELAY_MODE"]
         self.kernel = dev.kernel("echo.cl", "echo_nufft_spread", self.defines)
         self.width = 1
+        self.kc_step = lanes
         self.cells = plan.grid + 2 * lanes
         centre = job.freqs[job.freqs.size // 2]
         self.freq_args = self._freq_args(np.array([centre]), step_hz)
         mf = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
         self.coef_buf = cl.Buffer(dev.context, mf, hostbuf=np.ascontiguousarray(plan.coef.astype(self.real)))
 
+    def _inputs(self, p0, p1, k0, k1) -> tuple[list, int]:
+        """Slab buffers padded to a multiple of VW scatterers (silent ones), poses as planes."""
+        cl, job, vw = self.cl, self.job, self.vw
+        ctx = self.dev.context
+        mf = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+        ks = k1 - k0
+        kp = -(-ks // vw) * vw
+
+        def padded(a, value=0.0):  # pad the last axis to kp
+            if kp == ks:
+                return np.ascontiguousarray(a)
+            width = [(0, 0)] * (a.ndim - 1) + [(0, kp - ks)]
+            return np.ascontiguousarray(np.pad(a, width, constant_values=value))
+
+        cull = None
+        if self.delay_mode == 0:
+            r = job.ranges[p0:p1, k0:k1]
+            if kp != ks:
+                r = np.concatenate([r, np.repeat(job.mids[p0:p1, None], kp - ks, axis=1)], axis=1)
+            args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(r)),
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.mids[p0:p1]))]
+        elif self.delay_mode == 1:
+            nrm = job.normals[k0:k1] if job.normals is not None else np.zeros((ks, 3))
+            args = [cl.Buffer(ctx, mf, hostbuf=padded(job.offsets[k0:k1].T)),
+                    cl.Buffer(ctx, mf, hostbuf=padded(nrm.T)),
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.rots[p0:p1].reshape(-1))),
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los[p0:p1])),
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los_norm[p0:p1])),
+                    np.float64(job.specular or 0.0)]
+        else:
+            x, cull = _host_delays(job, p0, p1, k0, k1)
+            hi, lo = _split_ff(x)
+            args = [cl.Buffer(ctx, mf, hostbuf=padded(np.stack([hi, lo], axis=-1).reshape(p1 - p0, -1), 0.0)
+                              if kp == ks else
+                              np.ascontiguousarray(np.pad(np.stack([hi, lo], axis=-1), [(0, 0), (0, kp - ks), (0, 0)])))]
+        amps = self._amps(p0, p1, k0, k1, cull)
+        if np.iscomplexobj(amps):
+            amps = padded(amps)
+        else:
+            amps = padded(amps)
+        args.append(cl.Buffer(ctx, mf, hostbuf=amps))
+        return args, kp
+
     def launch(self, p0, p1, k0, k1, kc):
         cl, job, queue, plan = self.cl, self.job, self.dev.queue, self.plan
-        np_, ks = p1 - p0, k1 - k0
+        np_ = p1 - p0
         g, lanes, m = plan.grid, self.vw, job.freqs.size
-        inputs = self._inputs(p0, p1, k0, k1)
-        n_chunks = -(-ks // kc)
+        inputs, kp = self._inputs(p0, p1, k0, k1)
+        n_chunks = -(-kp // kc)
         partial = np.empty((n_chunks, np_, self.cells), self.cplx)
         out_buf = cl.Buffer(self.dev.context, cl.mem_flags.READ_WRITE, partial.nbytes)
         glob, loc = self._ranges(None, np_, n_chunks)
-        self.kernel(queue, glob, loc, np.int32(g), np.int32(np_), np.int32(ks), np.int32(kc),
+        self.kernel(queue, glob, loc, np.int32(g), np.int32(np_), np.int32(kp), np.int32(kc),
                     *self.freq_args, *inputs, self.coef_buf, out_buf)
         cl.enqueue_copy(queue, partial, out_buf)
         padded = partial.sum(axis=0, dtype=np.complex128)  # (np_, G + 2·lanes)

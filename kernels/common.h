@@ -118,6 +118,20 @@ inline floatv phase_fracv_ff(floatv fh, floatv fl, float xh, float xl)
     floatv u = r + t;
     return u - rint(u);
 }
+/* Lane-wise over delays instead of frequencies: frac(f * x) for one frequency and VW delays,
+ * returned as a float-float pair (hi in [-0.5, 0.5], lo). */
+inline floatv phase_frac_ffx(float fh, float fl, floatv xh, floatv xl, floatv *lo)
+{
+#pragma OPENCL FP_CONTRACT OFF
+    floatv p = fh * xh;
+    floatv e = fma((floatv)(fh), xh, -p);
+    floatv t = e + (fh * xl + fl * xh);
+    floatv r = p - rint(p);
+    floatv u = r + t;
+    floatv bb = u - r;
+    *lo = (r - (u - bb)) + (t - bb);
+    return u - rint(u);
+}
 #define PHASE_TO_REALV(fr) ((fr) * (float)CLISAR_TWO_PI_D)
 #define PHASE_TO_REAL(fr) ((fr) * (float)CLISAR_TWO_PI_D)
 #endif

@@ -303,16 +303,96 @@ __kernel void echo_recurrence(const int M, const int NP, const int K, const int 
 #if !defined(NUFFT_W) || !defined(NUFFT_DEG) || NUFFT_W > VW
 #error "METHOD 3 needs NUFFT_W <= VW and NUFFT_DEG"
 #endif
-#ifndef NUFFT_GROUP
-#define NUFFT_GROUP 4
+/* NUFFT spreading, VW scatterers at a time in vector lanes (the per-point work, delays,
+ * strengths and positions, is as costly as the spreading itself and vectorises only this way).
+ * The host pads K to a multiple of VW with silent scatterers, and passes poses' offsets and
+ * normals as planes (x[K], y[K], z[K]). */
+#if DELAY_MODE == 1
+#define NU_DELAY_ARGS __global const double *offs, __global const double *nrms, __global const double *rots, \
+                      __global const double *los, __global const double *los_norm, const double spec_n
+#else
+#define NU_DELAY_ARGS DELAY_ARGS
 #endif
+
+#if REAL_DOUBLE
+typedef doublev delayv_t;
+#else
+typedef floatv delayv_t; /* hi part; lo part alongside */
+#endif
+
+/* Amplitudes (re, im) and delays of scatterers k .. k+VW-1 at pulse p; culled lanes get a = 0. */
+inline void load_terms_v(NU_DELAY_ARGS, AMP_ARGS, int p, int k, int K,
+                         realv *are, realv *aim, delayv_t *xh, delayv_t *xl)
+{
+#if AMP_PER_PULSE
+    size_t ia = (size_t)p * K + k;
+#else
+    size_t ia = k;
+#endif
+#if AMP_COMPLEX
+    __global const real *ap = (__global const real *)(amps + ia);
+    realv a0 = vloadv(0, ap), a1 = vloadv(0, ap + VW);
+    *are = (realv)(a0.even, a1.even);
+    *aim = (realv)(a0.odd, a1.odd);
+#else
+    *are = vloadv(0, amps + ia);
+    *aim = (realv)(0);
+#endif
+#if DELAY_MODE == 2
+    __global const float *dp = (__global const float *)(delays + (size_t)p * K + k);
+    floatv d0 = vloadv(0, dp), d1 = vloadv(0, dp + VW);
+    *xh = (floatv)(d0.even, d1.even);
+    *xl = (floatv)(d0.odd, d1.odd);
+#else
+#if DELAY_MODE == 0
+    doublev dr = vloadv(0, ranges + (size_t)p * K + k) - refs[p];
+#else
+    __global const double *r = rots + 9 * (size_t)p;
+    doublev ox = vloadv(0, offs + k), oy = vloadv(0, offs + K + k), oz = vloadv(0, offs + 2 * (size_t)K + k);
+    doublev qx = r[0] * ox + r[1] * oy + r[2] * oz;
+    doublev qy = r[3] * ox + r[4] * oy + r[5] * oz;
+    doublev qz = r[6] * ox + r[7] * oy + r[8] * oz;
+    double rx = los[3 * p], ry = los[3 * p + 1], rz = los[3 * p + 2];
+    doublev vx = rx + qx, vy = ry + qy, vz = rz + qz;
+    doublev nv = sqrt(vx * vx + vy * vy + vz * vz);
+#if CULL
+    doublev nx = vloadv(0, nrms + k), ny = vloadv(0, nrms + K + k), nz = vloadv(0, nrms + 2 * (size_t)K + k);
+    doublev facing = (r[0] * nx + r[1] * ny + r[2] * nz) * vx + (r[3] * nx + r[4] * ny + r[5] * nz) * vy
+                   + (r[6] * nx + r[7] * ny + r[8] * nz) * vz;
+    realv keep = -convert_realv(facing < 0.0); /* comparisons give -1 for true */
+#if SPECULAR
+    keep *= convert_realv(pow(fmax(-facing / nv, 0.0), spec_n));
+#endif
+    *are *= keep;
+    *aim *= keep;
+#endif
+    /* |rho + q| - |rho| without cancellation */
+    doublev dr = (2.0 * (rx * qx + ry * qy + rz * qz) + (qx * qx + qy * qy + qz * qz)) / (nv + los_norm[p]);
+#endif
+    doublev x = dr * CLISAR_TWO_OVER_C_D;
+#if REAL_DOUBLE
+    *xh = x;
+    *xl = (doublev)(0);
+#else
+    *xh = V_(convert_float)(x);
+    *xl = V_(convert_float)(x - V_(convert_double)(*xh));
+#endif
+#endif
+}
+
+#if DELAY_MODE == 1
+#define NU_DELAY_PASS offs, nrms, rots, los, los_norm, spec_n
+#else
+#define NU_DELAY_PASS DELAY_PASS
+#endif
+
 /* global size (NP, chunks). Each work-item owns the padded grid out[(c * NP + p) * GP ...] of
- * GP = G + 2 VW cells: cell i + VW holds grid index i - G/2 (the host folds the pads and
- * rolls), so no atomics and no modulo in the inner loop; the grid stays in cache.
- * fcen / fcen_hi,lo: the frequency at index M/2 (strength phase); fstepv*: df (point position). */
+ * GP = G + 2 VW cells: cell i + G/2 + VW holds grid index i (the host folds the pads), so no
+ * atomics and no modulo in the inner loop; the grid stays in cache.
+ * freq[0] (or freq_hi/lo[0]): the frequency at index M/2 (strength phase); fstepv*: df. */
 __kernel void echo_nufft_spread(const int G, const int NP, const int K, const int KC,
-                                FREQ_ARGS, DELAY_ARGS, AMP_ARGS,
-                                __global const realv *coef, __global real2 *out)
+                                FREQ_ARGS, NU_DELAY_ARGS, AMP_ARGS,
+                                __global const real *coef, __global real2 *out)
 {
     const int p = get_global_id(0);
     const int c = get_global_id(1);
@@ -324,64 +404,58 @@ __kernel void echo_nufft_spread(const int G, const int NP, const int K, const in
     __global real2 *grid = out + ((size_t)c * NP + p) * GP;
     for (int i = 0; i < GP; ++i)
         grid[i] = (real2)(0);
-    /* points are gathered in groups of NUFFT_GROUP so that their polynomial evaluations
-     * (dependent chains of NUFFT_DEG multiply-adds) run side by side */
-    real2 gw[NUFFT_GROUP];
-    real gt[NUFFT_GROUP];
-    int gi[NUFFT_GROUP];
-    int ng = 0;
-    for (int k = k0; k < k1 || ng > 0; ++k) {
-        if (k < k1) {
-            real2 a;
-            delay_t x;
-            if (!load_term(DELAY_PASS, amps, p, k, K, &a, &x))
-                continue;
-            /* strength: a * exp(-j 2 pi f_c x) */
-            real sc, ss = sincos_turns(FRAC_CENTRE(x), &sc);
-            gw[ng] = (real2)(a.x * sc + a.y * ss, a.y * sc - a.x * ss);
-            /* position s = tau * G in cells (G a power of two: exact scaling), first cell i0 and
-             * the offset t = i0 + W/2 - s in [0, 1) of the kernel's support */
+    for (int k = k0; k < k1; k += VW) {
+        realv are, aim;
+        delayv_t xh, xl;
+        load_terms_v(NU_DELAY_PASS, amps, p, k, K, &are, &aim, &xh, &xl);
+        /* strengths a exp(-j 2 pi frac(f_c x)); positions s = tau G (exact: G is a power of 2),
+         * first support cell i0 and offset t = i0 + W/2 - s in [0, 1) */
 #if REAL_DOUBLE
-            double s_hi = FRAC_STEP(x) * G;
-            double i0 = ceil(s_hi - 0.5 * NUFFT_W);
-            double t = (i0 + 0.5 * NUFFT_W) - s_hi;
+        doublev uc = freq[0] * xh;
+        realv sc, ss = sincos_turnsv(uc - rint(uc), &sc);
+        doublev us = fstepv * xh;
+        doublev s_hi = (us - rint(us)) * G;
+        doublev i0 = ceil(s_hi - 0.5 * NUFFT_W);
+        doublev t = (i0 + 0.5 * NUFFT_W) - s_hi;
 #else
-            float2 tau = FRAC_STEP2(x);
-            float s_hi = tau.x * G, s_lo = tau.y * G;
-            float i0 = ceil(s_hi - 0.5f * NUFFT_W);
-            float t = ((i0 + 0.5f * NUFFT_W) - s_hi) - s_lo; /* first difference exact (Sterbenz) */
-            if (t >= 1.0f) { i0 -= 1.0f; t -= 1.0f; }
-            if (t < 0.0f) { i0 += 1.0f; t += 1.0f; }
+        floatv lo_c, lo_s;
+        floatv fc = phase_frac_ffx(freq_hi[0], freq_lo[0], xh, xl, &lo_c);
+        realv sc, ss = sincos_turnsv(fc + lo_c, &sc);
+        floatv tau = phase_frac_ffx(fstepv_hi, fstepv_lo, xh, xl, &lo_s);
+        floatv s_hi = tau * G, s_lo = lo_s * G;
+        floatv i0 = ceil(s_hi - 0.5f * NUFFT_W);
+        floatv t = ((i0 + 0.5f * NUFFT_W) - s_hi) - s_lo; /* first difference exact (Sterbenz) */
+        i0 = select(i0, i0 - 1.0f, t >= 1.0f);
+        t = select(t, t - 1.0f, t >= 1.0f);
+        i0 = select(i0, i0 + 1.0f, t < 0.0f);
+        t = select(t, t + 1.0f, t < 0.0f);
 #endif
-            gt[ng] = (real)2 * (real)t - (real)1; /* polynomial variable in [-1, 1) */
-            gi[ng] = (int)i0 + G / 2 + VW;
-            if (++ng < NUFFT_GROUP)
-                continue;
-        }
-        for (int j = ng; j < NUFFT_GROUP; ++j) { /* last group: silent points */
-            gw[j] = (real2)(0);
-            gt[j] = (real)0;
-            gi[j] = VW;
-        }
-        realv wt[NUFFT_GROUP];
+        realv wre = are * sc + aim * ss, wim = aim * sc - are * ss;
+        realv tt = (realv)2 * convert_realv(t) - (realv)1; /* polynomial variable in [-1, 1) */
+        /* kernel weights of the W support cells, each a polynomial in tt over the VW points:
+         * W independent Horner chains */
+        real wl[NUFFT_W][VW];
 #pragma unroll
-        for (int q = 0; q < NUFFT_GROUP; ++q)
-            wt[q] = coef[NUFFT_DEG];
-        for (int d = NUFFT_DEG - 1; d >= 0; --d) {
-            realv cd = coef[d];
-#pragma unroll
-            for (int q = 0; q < NUFFT_GROUP; ++q)
-                wt[q] = wt[q] * gt[q] + cd;
+        for (int j = 0; j < NUFFT_W; ++j) {
+            realv wj = (realv)(coef[NUFFT_DEG * VW + j]);
+            for (int d = NUFFT_DEG - 1; d >= 0; --d)
+                wj = wj * tt + coef[d * VW + j];
+            vstorev(wj, 0, wl[j]);
         }
+        real lre[VW], lim[VW];
+        int lix[VW];
+        vstorev(wre, 0, lre);
+        vstorev(wim, 0, lim);
+        vstorev(V_(convert_int)(i0) + (G / 2 + VW), 0, lix);
+        for (int q = 0; q < VW; ++q) {
+            if (lre[q] == (real)0 && lim[q] == (real)0)
+                continue; /* silent: zero amplitude, culled or padding */
+            real2 w = (real2)(lre[q], lim[q]);
+            __global real2 *g0 = grid + lix[q];
 #pragma unroll
-        for (int q = 0; q < NUFFT_GROUP; ++q) {
-            real wl[VW];
-            vstorev(wt[q], 0, wl);
-            __global real2 *g0 = grid + gi[q];
             for (int j = 0; j < NUFFT_W; ++j)
-                g0[j] += gw[q] * wl[j];
+                g0[j] += w * wl[j][q];
         }
-        ng = 0;
     }
 }
 #endif
