@@ -8,6 +8,10 @@ Public API (everything else is internal):
   :func:`beam_switching_mask`, :func:`as_mask`, :func:`observed_pulses` (module :mod:`clisar.aperture`)
 * noise: :func:`awgn`, :func:`class_a_noise`, :func:`class_a_sample`, :func:`add_noise`,
   :func:`noise_power_for_snr` (module :mod:`clisar.noise`)
+* orbits and sites: :class:`Satellite`, :class:`Site`, :func:`find_passes`, :func:`next_pass`,
+  :func:`earth_occludes`, frames (module :mod:`clisar.orbit`)
+* imaging geometry: :func:`cpi_poses`, :func:`turntable_poses`, :class:`Attitude`,
+  :class:`CPIGeometry` (module :mod:`clisar.geometry`)
 * errors: :class:`ClisarError` and its subclasses
 """
 
@@ -23,11 +27,75 @@ from .errors import (
     KernelBuildError,
     PrecisionError,
 )
+from .geometry import (
+    Attitude,
+    CPIGeometry,
+    Migration,
+    MigrationWarning,
+    NoRotationError,
+    cpi_poses,
+    lvlh_rotations,
+    turntable_poses,
+    turntable_ranges_m,
+)
 from .noise import ClassASample, NoisyEcho, add_noise, awgn, class_a_noise, class_a_sample, noise_power_for_snr
+from .orbit import (
+    EarthOrientation,
+    EpochWarning,
+    NotVisibleError,
+    Observation,
+    Pass,
+    PropagationError,
+    Satellite,
+    Site,
+    TemeStates,
+    TLEError,
+    datetimes_from_jd,
+    default_satellite,
+    default_site,
+    earth_occludes,
+    find_passes,
+    gmst82_rad,
+    itrs_to_teme,
+    julian_dates,
+    load_tles,
+    next_pass,
+    teme_to_itrs,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Attitude",
+    "CPIGeometry",
+    "Migration",
+    "MigrationWarning",
+    "NoRotationError",
+    "cpi_poses",
+    "lvlh_rotations",
+    "turntable_poses",
+    "turntable_ranges_m",
+    "EarthOrientation",
+    "EpochWarning",
+    "NotVisibleError",
+    "Observation",
+    "Pass",
+    "PropagationError",
+    "Satellite",
+    "Site",
+    "TemeStates",
+    "TLEError",
+    "datetimes_from_jd",
+    "default_satellite",
+    "default_site",
+    "earth_occludes",
+    "find_passes",
+    "gmst82_rad",
+    "itrs_to_teme",
+    "julian_dates",
+    "load_tles",
+    "next_pass",
+    "teme_to_itrs",
     "ACCURACY_BOUNDS",
     "ClassASample",
     "NoisyEcho",

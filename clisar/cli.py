@@ -95,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--freqs", type=int, default=256)
     p.add_argument("--scatterers", type=int, default=4096)
     p.set_defaults(func=_cmd_demo)
+
+    from .orbit import add_cli as add_orbit_cli
+
+    add_orbit_cli(sub)
     return parser
 
 
