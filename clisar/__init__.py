@@ -12,6 +12,9 @@ Public API (everything else is internal):
   :func:`earth_occludes`, frames (module :mod:`clisar.orbit`)
 * imaging geometry: :func:`cpi_poses`, :func:`turntable_poses`, :class:`Attitude`,
   :class:`CPIGeometry` (module :mod:`clisar.geometry`)
+* targets: :class:`Target`, :func:`load_target`, :func:`extract_scatterers`, :func:`echo_inputs`,
+  visibility models (module :mod:`clisar.target`); the built-in satellite :func:`satellite_mesh`
+  (module :mod:`clisar.models`)
 * errors: :class:`ClisarError` and its subclasses
 """
 
@@ -39,6 +42,7 @@ from .geometry import (
     turntable_ranges_m,
 )
 from .noise import ClassASample, NoisyEcho, add_noise, awgn, class_a_noise, class_a_sample, noise_power_for_snr
+from .models import export_model, satellite_mesh, satellite_parts, satellite_scene
 from .orbit import (
     EarthOrientation,
     EpochWarning,
@@ -62,10 +66,48 @@ from .orbit import (
     next_pass,
     teme_to_itrs,
 )
+from .target import (
+    DEFAULT_RANGE_RESOLUTION_M,
+    EchoInputs,
+    MeshFileError,
+    Scatterers,
+    Target,
+    TargetSummary,
+    UnitsWarning,
+    aspect_groups,
+    available_ray_backends,
+    backface_visible,
+    echo_inputs,
+    extract_scatterers,
+    load_target,
+    occlusion_visible,
+    radar_directions_body,
+    specular_amplitudes,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "export_model",
+    "satellite_mesh",
+    "satellite_parts",
+    "satellite_scene",
+    "DEFAULT_RANGE_RESOLUTION_M",
+    "EchoInputs",
+    "MeshFileError",
+    "Scatterers",
+    "Target",
+    "TargetSummary",
+    "UnitsWarning",
+    "aspect_groups",
+    "available_ray_backends",
+    "backface_visible",
+    "echo_inputs",
+    "extract_scatterers",
+    "load_target",
+    "occlusion_visible",
+    "radar_directions_body",
+    "specular_amplitudes",
     "Attitude",
     "CPIGeometry",
     "Migration",

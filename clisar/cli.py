@@ -99,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .orbit import add_cli as add_orbit_cli
 
     add_orbit_cli(sub)
+    from .models import add_cli as add_model_cli
+
+    add_model_cli(sub)
     return parser
 
 

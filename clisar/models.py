@@ -1,0 +1,184 @@
+"""The built-in satellite: a procedural, deterministic CAD-like model needing no file.
+
+Body frame (metres, origin at the bus centre): x along the magnetometer boom (−x), y along the
+solar-array wings, z along the antenna boresight (the dish opens towards +z).
+
+Parts (each a closed, outward-oriented triangle mesh):
+
+* ``bus`` — a 2.0 × 1.8 × 2.4 m box;
+* ``adapter`` — the launch-adapter ring under the bus (cylinder, r = 0.5 m);
+* ``wing+y/-y_yoke`` — booms from the bus to the arrays;
+* ``wing±y_panel1/2`` — two 2.0 × 2.4 × 0.05 m panels per wing (span tip to tip 13.6 m);
+* ``dish_mast``, ``dish`` (parabolic reflector, 2.2 m aperture, f = 0.9 m, 3 cm shell),
+  ``feed_strut``, ``feed`` (at the focus);
+* ``mag_boom``, ``magnetometer`` — a 3 m instrument boom with a sensor box at its tip.
+
+13.6 m (y) × 5.25 m (x) × 4.23 m (z) overall, 3 048 triangles at the default tessellation.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import trimesh
+
+from ._io import write_atomic
+from .errors import ClisarValueError
+
+__all__ = ["satellite_parts", "satellite_scene", "satellite_mesh", "export_model", "EXPORT_FORMATS", "add_cli"]
+
+#: File formats :func:`export_model` writes. GLB keeps the parts as named meshes; the others
+#: hold one concatenated mesh.
+EXPORT_FORMATS = ("stl", "obj", "ply", "off", "glb")
+
+_BUS_M = (2.0, 1.8, 2.4)
+_PANEL_M = (2.0, 2.4, 0.05)  # x width, y length, z thickness
+_PANEL_GAP_M = 0.1
+_YOKE_M = 1.0
+_DISH_RADIUS_M, _DISH_FOCAL_M, _DISH_SHELL_M = 1.1, 0.9, 0.03
+_MAST_M = 0.5
+_MAG_BOOM_M = 3.0
+
+
+def _box(extents, center, rot=None) -> trimesh.Trimesh:
+    tf = np.eye(4)
+    if rot is not None:
+        tf[:3, :3] = rot
+    tf[:3, 3] = center
+    return trimesh.creation.box(extents=extents, transform=tf)
+
+
+def _rod(p0, p1, radius, sections) -> trimesh.Trimesh:
+    return trimesh.creation.cylinder(radius=radius, segment=np.array([p0, p1], float), sections=sections)
+
+
+def _dish(vertex_z: float, sections: int) -> trimesh.Trimesh:
+    """Paraboloid shell z = r²/(4f) + vertex_z, revolved from a closed (r, z) profile."""
+    r = np.linspace(0.0, _DISH_RADIUS_M, 13)
+    z = r * r / (4.0 * _DISH_FOCAL_M)
+    profile = np.vstack([np.column_stack([r, z - _DISH_SHELL_M]), np.column_stack([r[::-1], z[::-1]])])
+    dish = trimesh.creation.revolve(profile, sections=2 * sections)
+    if dish.volume < 0:  # the profile's direction fixes the winding; keep normals outward
+        dish.invert()
+    dish.apply_translation([0.0, 0.0, vertex_z])
+    return dish
+
+
+def satellite_parts(*, panel_tilt_deg: float = 0.0, sections: int = 24) -> dict[str, trimesh.Trimesh]:
+    """The built-in satellite as named parts, body frame, metres.
+
+    Parameters
+    ----------
+    panel_tilt_deg : float
+        Rotation of both solar-array wings about the y axis (sun tracking), degrees; 0 puts the
+        panels in the x–y plane, their faces towards ±z.
+    sections : int, >= 8
+        Segments around booms and the adapter (the dish uses twice as many).
+
+    Returns
+    -------
+    dict name → closed trimesh.Trimesh with outward normals. Same inputs, same meshes.
+    """
+    tilt = float(panel_tilt_deg)
+    if not np.isfinite(tilt):
+        raise ClisarValueError(f"panel_tilt_deg: expected a finite angle in degrees, got {panel_tilt_deg!r}")
+    if isinstance(sections, bool) or not isinstance(sections, (int, np.integer)) or sections < 8:
+        raise ClisarValueError(f"sections: expected an integer >= 8, got {sections!r}")
+    sections = int(sections)
+    bx, by, bz = _BUS_M
+    a = np.radians(tilt)
+    rot_y = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+    parts: dict[str, trimesh.Trimesh] = {"bus": _box(_BUS_M, [0.0, 0.0, 0.0])}
+    parts["adapter"] = _rod([0.0, 0.0, -bz / 2 - 0.3], [0.0, 0.0, -bz / 2 + 0.01], 0.5, sections)
+    for sign, tag in ((1.0, "+y"), (-1.0, "-y")):
+        y0 = sign * by / 2
+        y_root = y0 + sign * _YOKE_M
+        parts[f"wing{tag}_yoke"] = _rod([0.0, y0 - sign * 0.01, 0.0], [0.0, y_root + sign * 0.02, 0.0], 0.04, sections)
+        for i in (0, 1):
+            start = _YOKE_M + i * (_PANEL_M[1] + _PANEL_GAP_M)
+            yc = sign * (by / 2 + start + _PANEL_M[1] / 2)
+            parts[f"wing{tag}_panel{i + 1}"] = _box(_PANEL_M, [0.0, yc, 0.0], rot_y)
+    top = bz / 2
+    parts["dish_mast"] = _rod([0.0, 0.0, top - 0.01], [0.0, 0.0, top + _MAST_M + 0.01], 0.08, sections)
+    vertex_z = top + _MAST_M + _DISH_SHELL_M
+    parts["dish"] = _dish(vertex_z, sections)
+    focus_z = vertex_z + _DISH_FOCAL_M
+    parts["feed_strut"] = _rod([0.0, 0.0, vertex_z - 0.01], [0.0, 0.0, focus_z - 0.1], 0.015, sections)
+    parts["feed"] = _rod([0.0, 0.0, focus_z - 0.1], [0.0, 0.0, focus_z + 0.1], 0.06, sections)
+    x0 = -bx / 2
+    tip = x0 - _MAG_BOOM_M
+    parts["mag_boom"] = _rod([x0 + 0.01, 0.0, -0.8], [tip, 0.0, -0.8], 0.03, sections)
+    parts["magnetometer"] = _box((0.15, 0.15, 0.15), [tip - 0.075, 0.0, -0.8])
+    return parts
+
+
+def satellite_scene(**kwargs) -> trimesh.Scene:
+    """:func:`satellite_parts` as a trimesh.Scene of named geometries (for GLB export)."""
+    scene = trimesh.Scene()
+    for name, part in satellite_parts(**kwargs).items():
+        scene.add_geometry(part, geom_name=name, node_name=name)
+    return scene
+
+
+def satellite_mesh(**kwargs) -> trimesh.Trimesh:
+    """:func:`satellite_parts` concatenated into one trimesh.Trimesh (parts not merged)."""
+    return trimesh.util.concatenate(list(satellite_parts(**kwargs).values()))
+
+
+def export_model(path, *, file_type: str | None = None, **kwargs) -> str:
+    """Write the built-in satellite to ``path`` atomically (temporary file, then rename).
+
+    ``file_type`` defaults to the extension of ``path``: one of :data:`EXPORT_FORMATS`.
+    Keyword arguments go to :func:`satellite_parts`. Returns the path written.
+    """
+    path = os.fspath(path)
+    ext = (file_type or os.path.splitext(path)[1].lstrip(".")).lower()
+    if ext not in EXPORT_FORMATS:
+        raise ClisarValueError(
+            f"path: cannot tell the format of {path!r} (got {ext or 'no extension'!r}); expected an "
+            f"extension or file_type among {', '.join(EXPORT_FORMATS)}")
+    data = (satellite_scene(**kwargs) if ext == "glb" else satellite_mesh(**kwargs)).export(file_type=ext)
+    if isinstance(data, str):
+        data = data.encode()
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ClisarValueError(f"path: folder {folder!r} does not exist; create it or choose another path")
+    return write_atomic(path, data)
+
+
+# ---------------------------------------------------------------------------------------------
+# command line: `clisar model export PATH`, `clisar model info [PATH]`
+# ---------------------------------------------------------------------------------------------
+def _cmd_export(args) -> int:
+    written = export_model(args.path, file_type=args.format, panel_tilt_deg=args.panel_tilt_deg)
+    size = os.path.getsize(written)
+    print(f"wrote the built-in satellite to {written} ({size / 1024:.1f} KiB)")
+    return 0
+
+
+def _cmd_info(args) -> int:
+    from .target import Target
+
+    if args.path is None:
+        target = Target.builtin(origin=args.origin)
+    else:
+        target = Target.from_file(args.path, scale=args.scale, origin=args.origin)
+    print(target.summary().describe())
+    return 0
+
+
+def add_cli(subparsers) -> None:
+    """Register ``model export PATH`` and ``model info [PATH]`` on an argparse subparsers object."""
+    p = subparsers.add_parser("model", help="the built-in satellite model and mesh summaries")
+    sub = p.add_subparsers(dest="model_command", required=True)
+    e = sub.add_parser("export", help="write the built-in satellite to a mesh file")
+    e.add_argument("path", help=f"output file; format from the extension ({', '.join(EXPORT_FORMATS)}; glb keeps the parts)")
+    e.add_argument("--format", default=None, choices=EXPORT_FORMATS, help="override the format given by the extension")
+    e.add_argument("--panel-tilt-deg", type=float, default=0.0, help="solar-array rotation about the wing axis, degrees")
+    e.set_defaults(func=_cmd_export)
+    i = sub.add_parser("info", help="summarise a mesh file as a target (default: the built-in satellite)")
+    i.add_argument("path", nargs="?", default=None, help="STL, OBJ, PLY, OFF, GLB or GLTF file")
+    i.add_argument("--scale", type=float, default=1.0, help="multiply coordinates by this (0.001 for millimetre CAD)")
+    i.add_argument("--origin", default="mass", choices=("mass", "bbox", "file"), help="where the body-frame origin goes")
+    i.set_defaults(func=_cmd_info)
