@@ -17,10 +17,12 @@ work-item sums a chunk of at most ~1024 scatterers in the working precision; chu
 the host in complex128.
 
 Methods: ``"direct"`` (one sincos per term, any frequency spacing), ``"recurrence"`` (uniformly
-spaced frequencies: exact seeds for 8 lanes, then phasor steps over blocks of 8 frequencies,
-re-seeded every tile of ≤ 256 frequencies), ``"numpy"`` (the exact double-double reference in
-:mod:`clisar.reference`, written independently of the kernels) and ``"auto"`` (recurrence when
-the spacing is uniform, else direct). Accuracy (relative Frobenius error against the exact sum):
+spaced frequencies: exact seeds for VW lanes, then phasor steps over blocks of VW frequencies,
+re-seeded every tile of ≤ 256 frequencies), ``"nufft"`` (uniform spacing: a type-1 non-uniform
+FFT per pulse, O(K·w + G log G) instead of O(K·M), accuracy set by ``eps``), ``"numpy"`` (the
+exact double-double reference in :mod:`clisar.reference`, written independently of the
+kernels) and ``"auto"`` (on CPUs the NUFFT for uniform spacing, on GPUs the recurrence; the
+direct sum otherwise). Accuracy (relative Frobenius error against the exact sum):
 ≤ 1e-5 for ``"single"``, ≤ 1e-9 for ``"double"``, for LEO to GEO ranges, 1–110 GHz and
 scatterer offsets up to ±200 m.
 """
@@ -318,7 +320,7 @@ def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes
         )
     step = _uniform_step(freqs, job.dr_max_m, budget_rad / (2 * math.pi))
     if method == "auto":
-        method = _auto_method(step is not None, m_len, job.n_scatterers, job.per_pulse)
+        method = _auto_method(step is not None, m_len, dev.is_cpu)
     if method in ("recurrence", "nufft") and step is None:
         raise ClisarValueError(
             f"method: {method!r} needs uniformly spaced freqs_hz (f_m = f0 + m·Δf); these are not "
@@ -352,14 +354,13 @@ def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes
     return out
 
 
-def _auto_method(uniform: bool, m_len: int, k: int, per_pulse: bool) -> str:
-    """Fastest method meeting the bound, by the crossovers measured on a 2-core PoCL CPU
-    (bench/results/echo-*): NUFFT wins once K·M is large and M is not tiny."""
-    if not uniform:
+def _auto_method(uniform: bool, m_len: int, is_cpu: bool) -> str:
+    """Fastest method meeting the bound. On the 2-core PoCL CPU the NUFFT beats the recurrence
+    at every size measured (K 512–32768, M 16–1024; bench/results/echo-*), so it is the choice
+    for uniform spacing there; GPUs keep the recurrence, whose work-items need no private grid."""
+    if not uniform or m_len < 2:
         return "direct"
-    if m_len >= 64 and k >= _NUFFT_MIN_K:
-        return "nufft"
-    return "recurrence" if m_len >= 16 else "direct"
+    return "nufft" if is_cpu else "recurrence"
 
 
 def _slabs(dev: Device, job: _Job, engine, double: bool, memory_limit_bytes):
@@ -517,7 +518,6 @@ class _Launcher:
 # ---------------------------------------------------------------------------------------------
 # NUFFT path (uniformly spaced frequencies)
 # ---------------------------------------------------------------------------------------------
-_NUFFT_MIN_K = 2048  # below this the recurrence wins on the CI machine (see bench/results)
 _NUFFT_EPS_FLOOR = {"single": 1e-6, "double": 1e-12}
 _NUFFT_DEFAULT_EPS = {"single": 1e-6, "double": 1e-10}
 

@@ -361,7 +361,9 @@ inline void load_terms_v(NU_DELAY_ARGS, AMP_ARGS, int p, int k, int K,
                    + (r[6] * nx + r[7] * ny + r[8] * nz) * vz;
     realv keep = -convert_realv(facing < 0.0); /* comparisons give -1 for true */
 #if SPECULAR
-    keep *= convert_realv(pow(fmax(-facing / nv, 0.0), spec_n));
+    /* culled lanes have keep = 0; keep pow's argument positive there (pow(0, n) is not
+     * reliable in every vector math library) */
+    keep *= convert_realv(pow(fmax(-facing / nv, 1e-300), spec_n));
 #endif
     *are *= keep;
     *aim *= keep;

@@ -58,7 +58,7 @@ def test_phase_sum_regime_matrix(device, nofp64_device, r0, fc, compensated):
     ref = r0 + np.linspace(0, 1000.0, n) + rng.uniform(-5, 5, n) if compensated else None
     exact = phase_sum_reference(ranges, amps, freqs, ref)
     for label, dev, precision in variants(device, nofp64_device):
-        for method in ("direct", "recurrence"):
+        for method in ("direct", "recurrence", "nufft", "auto"):
             got = clisar.phase_sum(ranges, amps, freqs, ref_range_m=ref, precision=precision, method=method, device=dev)
             assert got.dtype == (np.complex64 if precision == "single" else np.complex128)
             assert got.shape == (m, n)
@@ -79,7 +79,7 @@ def test_echo_from_poses_regime_matrix(device, nofp64_device, r0, fc, compensate
     rots = random_rotations(rng, n)
     exact = echo_from_poses_reference(offsets, amps, freqs, los, rots, compensate=compensate)
     for label, dev, precision in variants(device, nofp64_device):
-        for method in ("direct", "recurrence"):
+        for method in ("direct", "recurrence", "nufft", "auto"):
             got = clisar.echo_from_poses(offsets, amps, freqs, los, rots, compensate=compensate,
                                          precision=precision, method=method, device=dev)
             err = rel_err(got, exact)
@@ -246,8 +246,10 @@ def test_backface_culling_hand_computed(device, nofp64_device):
     expect_amps = np.array([[1.0, 0.0, 7.0 * sideways_visible[0]], [0.0, 5.0, 7.0 * sideways_visible[1]]])
     exact = echo_from_poses_reference(offsets, expect_amps, freqs, los, rots)  # no culling: amplitudes say who counts
     for label, dev, precision in variants(device, nofp64_device):
-        got = clisar.echo_from_poses(offsets, amps, freqs, los, rots, normals=normals, precision=precision, device=dev)
-        assert rel_err(got, exact) <= BOUND[precision], label
+        for method in ("direct", "recurrence", "nufft"):
+            got = clisar.echo_from_poses(offsets, amps, freqs, los, rots, normals=normals, precision=precision,
+                                         method=method, device=dev)
+            assert rel_err(got, exact) <= BOUND[precision], f"{label} {method}"
 
 
 def test_specular_lobe_matches_host_gain(device, nofp64_device):
@@ -262,9 +264,10 @@ def test_specular_lobe_matches_host_gain(device, nofp64_device):
     gain = clisar.echo.specular_gain(offsets, normals, los, rots, 4.0)
     exact = echo_from_poses_reference(offsets, amps * gain, freqs, los, rots)
     for label, dev, precision in variants(device, nofp64_device):
-        got = clisar.echo_from_poses(offsets, amps, freqs, los, rots, normals=normals, specular_exponent=4.0,
-                                     precision=precision, device=dev)
-        assert rel_err(got, exact) <= BOUND[precision], label
+        for method in ("direct", "recurrence", "nufft"):
+            got = clisar.echo_from_poses(offsets, amps, freqs, los, rots, normals=normals, specular_exponent=4.0,
+                                         precision=precision, method=method, device=dev)
+            assert rel_err(got, exact) <= BOUND[precision], f"{label} {method}"
     # a lobe narrower than the aspect change makes pulses differ in power
     assert np.ptp(np.abs(gain).sum(axis=1)) > 0
 
