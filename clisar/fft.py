@@ -1,0 +1,226 @@
+"""FFT providers: unitary 2-D transforms of complex device buffers, behind one plan interface.
+
+Two providers:
+
+* ``"vkfft"``: VkFFT through pyvkfft's OpenCL backend. The transform runs on the device; plan
+  creation compiles kernels (0.2–2.5 s on PoCL), so plans are cached per (context, shape, dtype).
+* ``"host"``: the host's pocketfft (``scipy.fft``, all cores) on the device buffer mapped into
+  host memory. On a CPU device the map is zero-copy, so this is the fast path there; on a GPU
+  the map moves the data both ways (it works, but slowly).
+
+``"auto"`` chooses by device type: ``"host"`` on CPU devices, ``"vkfft"`` otherwise.
+
+Convention (both providers, checked by the tests against NumPy): ``forward`` is
+``numpy.fft.fft2(x, norm="ortho")`` (kernel ``exp(-j·2π·k·n/L)``) and ``inverse`` is
+``numpy.fft.ifft2(x, norm="ortho")``, in place on a C-contiguous (rows, cols) array of complex64
+or complex128. Plans with ``ndim=1`` transform each row instead (``numpy.fft.fft(x, axis=-1,
+norm="ortho")``), a batch of contiguous 1-D transforms.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import numpy as np
+
+from .device import Device, get_device
+from .errors import ClisarTypeError, ClisarValueError, DeviceError, PrecisionError
+
+__all__ = ["FFT_PROVIDERS", "FFTPlan", "fft_plan", "resolve_provider", "fft2", "clear_plan_cache"]
+
+FFT_PROVIDERS = ("auto", "vkfft", "host")
+_DTYPES = (np.dtype(np.complex64), np.dtype(np.complex128))
+
+
+def resolve_provider(device: Device, fft: str = "auto") -> str:
+    """The concrete provider (``"vkfft"`` or ``"host"``) that ``fft`` names on ``device``."""
+    if not isinstance(fft, str) or fft not in FFT_PROVIDERS:
+        raise ClisarValueError(f"fft: expected one of {', '.join(repr(p) for p in FFT_PROVIDERS)}, got {fft!r}")
+    if fft != "auto":
+        return fft
+    # Measured on the CI machine class: pocketfft on mapped buffers is 1.7-5x faster than VkFFT
+    # on PoCL; on GPUs VkFFT avoids two host transfers per transform.
+    return "host" if device.is_cpu else "vkfft"
+
+
+class FFTPlan:
+    """A cached in-place unitary 2-D FFT for one (context, shape, dtype).
+
+    Attributes: ``provider`` (``"vkfft"`` / ``"host"``), ``shape``, ``dtype``, ``ndim`` (2: both
+    axes, 1: along each row), ``plan_s`` (seconds
+    spent creating the plan, VkFFT kernel compilation or the host's first transform).
+    ``forward(a)`` / ``inverse(a)`` transform a ``pyopencl.array.Array`` of that shape and dtype
+    in place and return it; commands go on the device's queue in order with its kernels.
+    """
+
+    provider = ""
+
+    def __init__(self, device: Device, shape: tuple, dtype, ndim: int = 2):
+        self.device = device
+        self.shape = tuple(shape)
+        self.dtype = np.dtype(dtype)
+        self.ndim = int(ndim)
+        self.plan_s = 0.0
+
+    def _check(self, a) -> None:
+        if tuple(a.shape) != self.shape or a.dtype != self.dtype or not a.flags.c_contiguous:
+            raise ClisarValueError(
+                f"array: this {self.provider} plan transforms C-contiguous {self.shape} {self.dtype} arrays, "
+                f"got shape {tuple(a.shape)} dtype {a.dtype} (c_contiguous={a.flags.c_contiguous})"
+            )
+
+    def forward(self, a):
+        raise NotImplementedError
+
+    def inverse(self, a):
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"<FFTPlan {self.provider} {self.shape} {self.dtype} {self.ndim}-D plan {self.plan_s:.3f} s>"
+
+
+class _VkFFTPlan(FFTPlan):
+    provider = "vkfft"
+
+    def __init__(self, device, shape, dtype, ndim=2):
+        super().__init__(device, shape, dtype, ndim)
+        try:
+            from pyvkfft.opencl import VkFFTApp
+        except ImportError as exc:  # pragma: no cover - pyvkfft is a hard dependency
+            raise DeviceError(f"fft: 'vkfft' needs pyvkfft with its OpenCL backend ({exc}); pip install pyvkfft, or use fft='host'") from None
+        t0 = time.perf_counter()
+        try:
+            self._app = VkFFTApp(self.shape, self.dtype, queue=device.queue, ndim=self.ndim, inplace=True,
+                                 norm="ortho")
+        except Exception as exc:  # VkFFT reports unsupported sizes/devices with assorted exception types
+            raise DeviceError(
+                f"fft: VkFFT cannot plan a {self.shape} {self.dtype} transform on {device.info.describe()}: {exc}; "
+                f"use fft='host'"
+            ) from None
+        self.plan_s = time.perf_counter() - t0
+
+    def forward(self, a):
+        self._check(a)
+        self._app.fft(a, queue=self.device.queue)
+        return a
+
+    def inverse(self, a):
+        self._check(a)
+        self._app.ifft(a, queue=self.device.queue)
+        return a
+
+
+def _host_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class _HostPlan(FFTPlan):
+    provider = "host"
+
+    def __init__(self, device, shape, dtype, ndim=2):
+        super().__init__(device, shape, dtype, ndim)
+        import scipy.fft
+
+        self._axes = (-2, -1) if self.ndim == 2 else (-1,)
+        self._fwd, self._inv = scipy.fft.fftn, scipy.fft.ifftn
+        self.workers = _host_workers()
+        t0 = time.perf_counter()
+        # pocketfft caches twiddle factors per length on first use: pay that here, not in a solver loop
+        scratch = np.zeros(self.shape, self.dtype)
+        self._fwd(scratch, axes=self._axes, norm="ortho", overwrite_x=True, workers=self.workers)
+        self._inv(scratch, axes=self._axes, norm="ortho", overwrite_x=True, workers=self.workers)
+        self.plan_s = time.perf_counter() - t0
+
+    def _run(self, a, forward: bool):
+        import pyopencl as cl
+
+        self._check(a)
+        queue = self.device.queue
+        view, _ = cl.enqueue_map_buffer(queue, a.base_data, cl.map_flags.READ | cl.map_flags.WRITE,
+                                        a.offset, self.shape, self.dtype, is_blocking=True)
+        try:
+            fn = self._fwd if forward else self._inv
+            out = fn(view, axes=self._axes, norm="ortho", overwrite_x=True, workers=self.workers)
+            if not np.shares_memory(out, view):  # scipy writes in place for contiguous complex input
+                view[...] = out
+        finally:
+            view.base.release(queue)
+        return a
+
+    def forward(self, a):
+        return self._run(a, True)
+
+    def inverse(self, a):
+        return self._run(a, False)
+
+
+_PLANS: dict = {}
+_PLANS_LOCK = threading.Lock()
+
+
+def fft_plan(device=None, shape=None, dtype=np.complex64, fft: str = "auto", ndim: int = 2) -> FFTPlan:
+    """The cached plan for an in-place unitary FFT of a (rows, cols) array of ``dtype``.
+
+    ``fft``: ``"auto"`` | ``"vkfft"`` | ``"host"`` (see the module docstring). ``ndim``: 2 (the
+    2-D transform) or 1 (a 1-D transform of every row). complex128 with ``"vkfft"`` needs
+    cl_khr_fp64 on the device.
+    """
+    dev = get_device(device)
+    provider = resolve_provider(dev, fft)
+    if shape is None or len(tuple(shape)) != 2 or any((not isinstance(s, (int, np.integer))) or s < 1 for s in shape):
+        raise ClisarValueError(f"shape: expected two positive integers (rows, cols), got {shape!r}")
+    shape = (int(shape[0]), int(shape[1]))
+    if ndim not in (1, 2) or isinstance(ndim, bool):
+        raise ClisarValueError(f"ndim: expected 1 (along rows) or 2, got {ndim!r}")
+    dt = np.dtype(dtype)
+    if dt not in _DTYPES:
+        raise ClisarTypeError(f"dtype: expected complex64 or complex128, got {dt}")
+    if provider == "vkfft" and dt == np.complex128 and not dev.fp64:
+        raise PrecisionError(f"dtype: complex128 FFTs with fft='vkfft' need cl_khr_fp64, which {dev.info.describe()} lacks; use complex64 or fft='host'")
+    key = (dev.context.int_ptr, dev.queue.int_ptr, shape, dt.str, provider, int(ndim))
+    with _PLANS_LOCK:
+        plan = _PLANS.get(key)
+        if plan is None:
+            cls = _VkFFTPlan if provider == "vkfft" else _HostPlan
+            plan = cls(dev, shape, dt, int(ndim))
+            _PLANS[key] = plan
+    if plan.device is not dev:  # an emulated twin shares the queue: return a view bound to it
+        twin = object.__new__(type(plan))
+        twin.__dict__.update(plan.__dict__)
+        twin.device = dev
+        return twin
+    return plan
+
+
+def clear_plan_cache() -> None:
+    """Drop every cached plan (frees VkFFT's device resources)."""
+    with _PLANS_LOCK:
+        _PLANS.clear()
+
+
+def fft2(x, *, inverse: bool = False, device=None, fft: str = "auto") -> np.ndarray:
+    """Unitary 2-D FFT of a host array through a provider (upload, transform, download).
+
+    ``x``: (rows, cols) complex64 or complex128 (real input is promoted). Returns a new array of
+    the same dtype: ``numpy.fft.fft2(x, norm="ortho")`` or, with ``inverse``, ``ifft2``.
+    """
+    import pyopencl.array as cla
+
+    a = np.asarray(x)
+    if a.ndim != 2 or a.size == 0:
+        raise ClisarValueError(f"x: expected a non-empty 2-D array, got shape {a.shape}")
+    if a.dtype == np.float32:
+        a = a.astype(np.complex64)
+    elif a.dtype in (np.float64,) or np.issubdtype(a.dtype, np.integer):
+        a = a.astype(np.complex128)
+    if a.dtype not in _DTYPES:
+        raise ClisarTypeError(f"x: expected complex64 or complex128 (or real float), got dtype {a.dtype}")
+    plan = fft_plan(device, a.shape, a.dtype, fft)
+    buf = cla.to_device(plan.device.queue, np.ascontiguousarray(a))
+    (plan.inverse if inverse else plan.forward)(buf)
+    return buf.get(queue=plan.device.queue)

@@ -1,0 +1,409 @@
+"""The shared forward model, the result type and the device workspace of every imaging method.
+
+Forward model (NUMERICS.md §3). The image X is an R × C grid (R = upsample·M range bins,
+C = upsample·N cross-range bins). The data are the samples of its unitary 2-D DFT
+``F(X) = numpy.fft.fft2(X, norm="ortho")`` at rows 0..M-1 and columns 0..N-1 where ``mask`` is
+true: ``y = P·F(X)``. ``A = P·F`` has ``‖A‖ = 1`` and ``A^H A = F^H diag(P) F``.
+
+Orientation of every returned image: **rows = range bins, columns = cross-range (Doppler)
+bins**, ``fftshift``-ed, so row ``i`` is range bin ``i − R//2`` and column ``j`` cross-range bin
+``j − C//2`` (bin 0 at index R//2, C//2; for odd sizes too). A point target whose echo is
+``exp(-j·2π·(m·p/R + n·q/C))`` (range delay growing with p, per-pulse phase step ``-2π·q/C``)
+lands on bin (p, q). With the echo convention ``exp(-j·4π·f·ΔR/c)`` positive p is a larger
+range; on the native grid one range bin is ``c/(2B)`` and one cross-range bin is
+``λc·PRF/(2N|Ω_eff|)``, halved on the ``upsample=2`` grid.
+
+Separable form. When every range row is observed on every observed pulse (a per-pulse mask on
+the native range grid), ``P = 1 ⊗ p`` and ``A^H A = I ⊗ (F_c^H diag(p) F_c)``: the range
+transform cancels out of every solver iteration. The device solvers then work on the
+range-compressed data ``ỹ = F_r^H y`` (one 1-D inverse FFT over frequency, once) with 1-D FFTs
+over the pulses only, which halves the FFT work and is exactly the same iteration.
+
+Internally the solvers work on the unshifted grid (bin 0 at index 0) and on data divided by
+``scale = max|A^H y|``, so every quantity is O(1) whatever the data's units (the scaled ADMM,
+FISTA and OMP iterations are invariant under this scaling); images and histories are reported
+in the caller's units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from ..errors import ClisarTypeError, ClisarValueError, PrecisionError
+
+__all__ = ["Problem", "History", "ImagingResult", "prepare", "DeviceOps"]
+
+
+# ---------------------------------------------------------------------------------------------
+# problem preparation
+# ---------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Problem:
+    """A validated imaging problem on the unshifted R × C grid.
+
+    ``y``: (R, C) data placed on the DFT grid (zero where unobserved), working dtype.
+    ``d``: (R, C) bool, observed samples. ``scale``: ``max|A^H y|`` (0 for all-zero data).
+    ``truth``: (R, C) unshifted truth image in the working dtype, or None.
+    ``separable``: the mask is per pulse on the native range grid; ``y_rc = F_r^H y`` (the
+    range-compressed data, along axis 0) is then the data of the 1-D-over-pulses form.
+    """
+
+    y: np.ndarray
+    d: np.ndarray
+    data_shape: tuple
+    image_shape: tuple
+    dtype: np.dtype
+    scale: float
+    aty_norm: float
+    truth: np.ndarray | None
+    range_axis: np.ndarray
+    cross_range_axis: np.ndarray
+    axis_unit: str
+    separable: bool = False
+
+    @property
+    def y_rc(self) -> np.ndarray:
+        return np.fft.ifft(self.y.astype(np.complex128), axis=0, norm="ortho").astype(self.dtype)
+
+    @property
+    def observed(self) -> int:
+        return int(self.d.sum())
+
+    def adjoint(self, y=None) -> np.ndarray:
+        """A^H y on the unshifted grid, complex128 (NumPy)."""
+        y = self.y if y is None else y
+        return np.fft.ifft2(np.where(self.d, y, 0).astype(np.complex128), norm="ortho")
+
+
+def _as_complex(name: str, value, dtype=None) -> np.ndarray:
+    a = np.asarray(value)
+    if a.dtype == np.bool_ or not (np.issubdtype(a.dtype, np.number)):
+        raise ClisarTypeError(f"{name}: expected a complex (or real) numeric array, got dtype {a.dtype}")
+    if dtype is None:
+        dtype = np.complex64 if a.dtype in (np.complex64, np.float32, np.float16) else np.complex128
+    a = a.astype(dtype, copy=False)
+    if not np.all(np.isfinite(a)):
+        bad = np.unravel_index(int(np.flatnonzero(~np.isfinite(a).ravel())[0]), a.shape)
+        raise ClisarValueError(f"{name}: expected finite values, got {a[bad]!r} at index {tuple(int(i) for i in bad)}")
+    return a
+
+
+def _axis(name: str, value, native: int, size: int) -> np.ndarray:
+    """Axis in metres on the image grid from one given for the native (length ``native``) or
+    the image (length ``size``) grid, uniformly spaced and fftshift-ordered."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.ndim != 1 or a.size not in (native, size):
+        raise ClisarValueError(f"{name}: expected a 1-D axis of length {native} (native grid) or {size} (image grid), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ClisarValueError(f"{name}: expected finite values in metres")
+    if a.size == size:
+        return a
+    if a.size == 1:
+        raise ClisarValueError(f"{name}: a 1-sample axis cannot be refined to {size} image bins; pass the image-grid axis (length {size})")
+    step = (a[-1] - a[0]) / (a.size - 1)
+    if not np.allclose(np.diff(a), step, rtol=1e-6, atol=1e-12 * max(1.0, abs(step))):
+        raise ClisarValueError(f"{name}: expected a uniformly spaced axis, got steps from {np.diff(a).min():.6g} to {np.diff(a).max():.6g} m")
+    centre = a[native // 2]  # bin 0 of an fftshift-ordered axis
+    return centre + (np.arange(size) - size // 2) * (step * native / size)
+
+
+def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=None,
+            cross_range_axis_m=None, separable=None) -> Problem:
+    """Validate the inputs of :func:`clisar.reconstruct` and build the :class:`Problem`."""
+    if precision is not None and precision not in ("single", "double"):
+        raise ClisarValueError(f"precision: expected 'single', 'double' or None (from the data's dtype), got {precision!r}")
+    dtype = None if precision is None else (np.complex64 if precision == "single" else np.complex128)
+    y = _as_complex("data", data, dtype)
+    if y.ndim != 2 or y.size == 0:
+        raise ClisarValueError(f"data: expected a non-empty 2-D array (M frequencies x N pulses), got shape {y.shape}")
+    m, n = y.shape
+    mk = np.asarray(mask)
+    if mk.dtype != np.bool_:
+        if not np.issubdtype(mk.dtype, np.integer) or not np.all((mk == 0) | (mk == 1)):
+            raise ClisarTypeError(f"mask: expected a boolean array (True = observed), got dtype {mk.dtype}")
+        mk = mk.astype(bool)
+    if mk.shape == (n,):
+        mk = np.broadcast_to(mk[None, :], (m, n))
+    elif mk.shape != (m, n):
+        raise ClisarValueError(f"mask: expected shape ({m}, {n}) like data, or ({n},) per pulse, got shape {mk.shape}")
+    if not mk.any():
+        raise ClisarValueError("mask: no observed samples (every entry is False); expected at least one True")
+    if isinstance(upsample, bool) or not isinstance(upsample, (int, np.integer)) or upsample < 1:
+        raise ClisarValueError(f"upsample: expected a positive integer (1: native grid, 2: super-resolution grid), got {upsample!r}")
+    up = int(upsample)
+    r, c = up * m, up * n
+    yy = np.zeros((r, c), y.dtype)
+    dd = np.zeros((r, c), bool)
+    yy[:m, :n] = np.where(mk, y, 0)
+    dd[:m, :n] = mk
+    aty = np.fft.ifft2(yy.astype(np.complex128), norm="ortho")
+    scale = float(np.abs(aty).max())
+    t = None
+    if truth is not None:
+        tt = _as_complex("truth", truth, y.dtype)
+        if tt.shape != (r, c):
+            raise ClisarValueError(f"truth: expected the image grid's shape ({r}, {c}) (rows = range, columns = cross-range, fftshifted), got {tt.shape}")
+        if not np.any(tt != 0):
+            raise ClisarValueError("truth: all zero; NMSE against it is undefined (pass truth=None)")
+        t = np.ascontiguousarray(np.fft.ifftshift(tt))
+    if (range_axis_m is None) != (cross_range_axis_m is None):
+        raise ClisarValueError("range_axis_m, cross_range_axis_m: pass both axes in metres, or neither (axes in bins)")
+    if range_axis_m is None:
+        ra = (np.arange(r) - r // 2) / up
+        ca = (np.arange(c) - c // 2) / up
+        unit = "bins"
+    else:
+        ra = _axis("range_axis_m", range_axis_m, m, r)
+        ca = _axis("cross_range_axis_m", cross_range_axis_m, n, c)
+        unit = "m"
+    can_separate = up == 1 and bool(np.all(mk == mk[:1]))
+    if separable is None:
+        separable = can_separate
+    elif not isinstance(separable, (bool, np.bool_)):
+        raise ClisarValueError(f"separable: expected None (automatic), True or False, got {separable!r}")
+    elif separable and not can_separate:
+        raise ClisarValueError("separable: True needs a per-pulse mask (every range row observed on each observed pulse) "
+                               f"and upsample=1; got upsample={up} and a mask that varies along range; pass None or False")
+    return Problem(y=yy, d=dd, data_shape=(m, n), image_shape=(r, c), dtype=np.dtype(y.dtype), scale=scale,
+                   aty_norm=float(np.linalg.norm(aty)), truth=t, range_axis=ra, cross_range_axis=ca, axis_unit=unit,
+                   separable=bool(separable))
+
+
+# ---------------------------------------------------------------------------------------------
+# results
+# ---------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class History:
+    """Per-iteration record, one entry per iteration (arrays of equal length).
+
+    ``objective``: ½‖A·X − y‖² + λ‖X‖₁ at the method's primary iterate (ADMM: X; FISTA: the
+    extrapolated point V; OMP: ½‖residual‖², no λ term). ``primal_residual``: ADMM ‖X − Z‖,
+    FISTA ‖X_k − X_{k−1}‖, OMP ‖residual‖. ``dual_residual``: ADMM ρ‖Z_k − Z_{k−1}‖, NaN
+    elsewhere. ``penalty``: ADMM ρ (δ), FISTA the step (1), NaN for OMP. ``wall_s``: seconds
+    since the first iteration started. ``nmse``: ‖X − truth‖²/‖truth‖² of the returned iterate
+    (Z for ADMM) when a truth was given, else NaN. Units are the caller's data units.
+    """
+
+    objective: np.ndarray
+    primal_residual: np.ndarray
+    dual_residual: np.ndarray
+    penalty: np.ndarray
+    wall_s: np.ndarray
+    nmse: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.objective.size)
+
+
+class _Recorder:
+    """Collects history rows and drives the user's callback."""
+
+    FIELDS = ("objective", "primal_residual", "dual_residual", "penalty", "wall_s", "nmse")
+
+    def __init__(self, callback=None):
+        self.rows = {f: [] for f in self.FIELDS}
+        self.callback = callback
+        self.t0 = time.perf_counter()
+
+    def add(self, iteration: int, **values) -> bool:
+        """Record one iteration; True when the callback asks to stop."""
+        values["wall_s"] = time.perf_counter() - self.t0
+        for f in self.FIELDS:
+            self.rows[f].append(float(values.get(f, math.nan)))
+        if self.callback is not None:
+            record = {"iteration": iteration, **{f: self.rows[f][-1] for f in self.FIELDS}}
+            return bool(self.callback(record))
+        return False
+
+    def history(self) -> History:
+        return History(**{f: np.asarray(self.rows[f], dtype=np.float64) for f in self.FIELDS})
+
+
+@dataclasses.dataclass
+class ImagingResult:
+    """What :func:`clisar.reconstruct` returns, for every method.
+
+    ``image``: (R, C) complex, rows = range, columns = cross-range, fftshifted (see
+    :mod:`clisar.imaging.problem`). ``range_axis`` (R,), ``cross_range_axis`` (C,) in
+    ``axis_unit`` ("m" when the caller passed metric axes, else "bins", fractional on an
+    upsampled grid). ``lam``: the absolute λ used; ``lam_rel``: λ / max|A^H y|.
+    ``objective``: the final ½‖A·image − y‖² + λ‖image‖₁, evaluated exactly on the host (NaN
+    for rd; ½‖residual‖² for omp, whose λ is 0). ``nmse``: final ‖image − truth‖²/‖truth‖²
+    (NaN without truth). ``elapsed_s``: wall time of the whole call; ``setup_s``: the part spent
+    on validation, plans, kernel builds and buffers. ``support``: OMP's atoms in the order
+    chosen, as (row, column) of ``image`` (K, 2); None for the other methods. ``fft``: the
+    provider used ("none" for the NumPy engine); ``device``: the device's description or "numpy".
+    ``sweep``: for ``lam="auto"``, one dict per λ tried (lam_rel, lam, entropy, iterations,
+    converged, elapsed_s), else None.
+    """
+
+    image: np.ndarray
+    range_axis: np.ndarray
+    cross_range_axis: np.ndarray
+    axis_unit: str
+    method: str
+    engine: str
+    fft: str
+    lam: float
+    lam_rel: float
+    iterations: int
+    converged: bool
+    elapsed_s: float
+    setup_s: float
+    objective: float
+    nmse: float
+    history: History
+    support: np.ndarray | None = None
+    sweep: list | None = None
+    device: str = ""
+
+
+def objective(prob: Problem, image_unshifted: np.ndarray, lam: float) -> float:
+    """½‖P·F(X) − y‖² + λ‖X‖₁ in complex128 on the host."""
+    x = image_unshifted.astype(np.complex128)
+    r = np.where(prob.d, np.fft.fft2(x, norm="ortho") - prob.y, 0)
+    return float(0.5 * np.vdot(r, r).real + lam * np.abs(x).sum())
+
+
+# ---------------------------------------------------------------------------------------------
+# device workspace
+# ---------------------------------------------------------------------------------------------
+NSUM = 8
+
+
+class DeviceOps:
+    """Device buffers, fused kernels and the FFT plan of one (device, grid, dtype).
+
+    Each kernel call enqueues one pass; ``sums(k)`` blocks and returns the kernel's NSUM
+    reductions, added in float64. ``layout`` ("cpu" contiguous chunks or "gpu" interleaved
+    work-items) defaults to the device type. ``ndim``: 2 for the 2-D FFT, 1 for the separable
+    form (FFTs along each row only).
+    """
+
+    def __init__(self, device, shape: tuple, dtype, fft: str = "auto", layout: str | None = None, ndim: int = 2):
+        import pyopencl as cl
+        import pyopencl.array as cla
+
+        from .. import fft as _fft
+        from ..device import get_device
+
+        self.cl, self.cla = cl, cla
+        dev = get_device(device)
+        self.dtype = np.dtype(dtype)
+        self.double = self.dtype == np.complex128
+        if self.double and not dev.fp64:
+            raise PrecisionError(
+                f"data: complex128 (precision 'double') needs cl_khr_fp64, which {dev.info.describe()} lacks; "
+                f"pass complex64 data or precision='single'"
+            )
+        self.dev, self.queue = dev, dev.queue
+        self.real = np.dtype(np.float64 if self.double else np.float32)
+        self.shape = tuple(shape)
+        t0 = time.perf_counter()
+        self.plan = _fft.fft_plan(dev, self.shape, self.dtype, fft, ndim=ndim)
+        layout = layout or ("cpu" if dev.is_cpu else "gpu")
+        if layout not in ("cpu", "gpu"):
+            raise ClisarValueError(f"layout: expected 'cpu' or 'gpu', got {layout!r}")
+        n = self.shape[0] * self.shape[1]
+        if n >= 2**30:  # the kernels index interleaved pairs with 32-bit ints
+            raise ClisarValueError(f"data: an image grid of {self.shape} ({n} pixels) exceeds the device kernels' limit of 2^30 pixels")
+        nq = n // 4
+        cu = max(1, dev.info.compute_units)
+        if layout == "cpu":
+            wg = 1
+            groups = max(1, min(8 * cu, -(-nq // 64)))
+            chunk = max(1, -(-nq // groups))
+            groups = max(1, -(-nq // chunk))
+            qa, ql, qs = chunk, chunk, 1
+            gsize = groups
+        else:
+            wg = int(min(256, dev.cl_device.max_work_group_size))
+            wg = 1 << (wg.bit_length() - 1)
+            groups = max(1, min(-(-max(nq, 1) // wg), 16 * cu))
+            gsize = groups * wg
+            qa, ql, qs = 1, nq, gsize
+        self.layout = layout
+        self.groups, self.wg, self.gsize = groups, wg, gsize
+        self._args = (np.int32(n), np.int32(nq), np.int32(qa), np.int32(ql), np.int32(qs))
+        self.n = n
+        defines = {"REAL_DOUBLE": int(self.double), "WG": wg}
+        k = {name: dev.kernel("imaging.cl", name, defines)
+             for name in ("fourier_update", "admm_shrink", "admm_rescale", "fista_shrink", "omp_argmax_clear", "omp_scatter")}
+        r = self.real.type
+        i32 = np.int32
+        k["fourier_update"].set_scalar_arg_dtypes([None, None, None, r, r, r, i32, i32, i32, i32, i32, None])
+        k["admm_shrink"].set_scalar_arg_dtypes([None, None, None, None, r, i32, i32, i32, i32, i32, i32, None])
+        k["admm_rescale"].set_scalar_arg_dtypes([None, None, r, i32])
+        k["fista_shrink"].set_scalar_arg_dtypes([None, None, None, r, r, i32, i32, i32, i32, i32, i32, None])
+        k["omp_argmax_clear"].set_scalar_arg_dtypes([None, i32, i32, i32, i32, i32, None, None])
+        k["omp_scatter"].set_scalar_arg_dtypes([None, None, None, i32])
+        self.k = k
+        self._partial = [cla.zeros(self.queue, groups * NSUM, self.real) for _ in range(2)]
+        self._host_partial = [np.empty(groups * NSUM, self.real) for _ in range(2)]
+        self._best_val = cla.zeros(self.queue, groups, self.real)
+        self._best_idx = cla.zeros(self.queue, groups, np.int32)
+        self.setup_s = time.perf_counter() - t0
+
+    # -- buffers ---------------------------------------------------------------------------
+    def to_device(self, host: np.ndarray):
+        return self.cla.to_device(self.queue, np.ascontiguousarray(host))
+
+    def zeros(self):
+        return self.cla.zeros(self.queue, self.shape, self.dtype)
+
+    def get(self, a) -> np.ndarray:
+        return a.get(queue=self.queue)
+
+    # -- kernels ---------------------------------------------------------------------------
+    def _run(self, name, *args):
+        self.k[name](self.queue, (self.gsize,), (self.wg,), *args)
+
+    def fourier_update(self, W, Y, D, a, b, e, slot=0):
+        self._run("fourier_update", W.data, Y.data, D.data, a, b, e, *self._args, self._partial[slot].data)
+
+    def admm_shrink(self, W, Z, U, T, t, slot=1):
+        has = T is not None
+        self._run("admm_shrink", W.data, Z.data, U.data, (T if has else W).data, t, np.int32(has), *self._args,
+                  self._partial[slot].data)
+
+    def admm_rescale(self, W, U, kappa):
+        n2 = 2 * self.n
+        self.k["admm_rescale"](self.queue, (n2,), None, W.data, U.data, kappa, np.int32(n2))
+
+    def fista_shrink(self, W, X, T, t, beta, slot=1):
+        has = T is not None
+        self._run("fista_shrink", W.data, X.data, (T if has else W).data, t, beta, np.int32(has), *self._args,
+                  self._partial[slot].data)
+
+    def argmax_clear(self, W) -> tuple[int, float]:
+        """Index (flat, unshifted) and value of max |W|²; W is zeroed."""
+        self._run("omp_argmax_clear", W.data, *self._args, self._best_val.data, self._best_idx.data)
+        vals = np.empty(self.groups, self.real)
+        idx = np.empty(self.groups, np.int32)
+        # two non-blocking reads and one wait: every blocking call is a queue round trip
+        self.cl.enqueue_copy(self.queue, vals, self._best_val.data, is_blocking=False)
+        self.cl.enqueue_copy(self.queue, idx, self._best_idx.data, is_blocking=False)
+        self.queue.finish()
+        ok = idx >= 0
+        vals, idx = vals[ok], idx[ok]
+        best = np.flatnonzero(vals == vals.max())
+        j = int(idx[best].min())
+        return j, float(vals[best[0]])
+
+    def scatter(self, W, idx_dev, vals_dev, idx: np.ndarray, vals: np.ndarray, s: int):
+        """W[idx[k]] = vals[k] for k < s; the host arrays must stay alive until the queue drains
+        (the uploads are not blocking)."""
+        self.cl.enqueue_copy(self.queue, idx_dev.data, idx, is_blocking=False)
+        self.cl.enqueue_copy(self.queue, vals_dev.data, vals, is_blocking=False)
+        self.k["omp_scatter"](self.queue, (max(1, s),), None, W.data, idx_dev.data, vals_dev.data, np.int32(s))
+
+    def sums(self, *slots) -> list[np.ndarray]:
+        """Blocking read of the partial sums of the given slots, each reduced to NSUM float64."""
+        for s in slots:
+            self.cl.enqueue_copy(self.queue, self._host_partial[s], self._partial[s].data, is_blocking=False)
+        self.queue.finish()
+        return [self._host_partial[s].reshape(self.groups, NSUM).astype(np.float64).sum(axis=0) for s in slots]

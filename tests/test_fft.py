@@ -1,0 +1,98 @@
+"""FFT providers against NumPy's unitary FFT: both providers on every device, odd and even
+sizes, single and double precision, plan caching and error messages."""
+
+import numpy as np
+import pyopencl.array as cla
+import pytest
+
+from clisar import fft as cfft
+from clisar.errors import ClisarTypeError, ClisarValueError, PrecisionError
+
+# relative L2 tolerance per precision (pyvkfft's accuracy table: ~2e-6 + 5e-7·log10 N in single)
+TOL = {np.complex64: 2e-6, np.complex128: 1e-13}
+
+
+def _rand(shape, dtype, seed=0):
+    rng = np.random.default_rng(seed)
+    return (rng.standard_normal(shape) + 1j * rng.standard_normal(shape)).astype(dtype)
+
+
+def _rel(a, b):
+    return np.linalg.norm(a - b) / np.linalg.norm(b)
+
+
+# keep VkFFT plans few: each compiles kernels on PoCL (0.2-2.5 s)
+CASES = [("host", (32, 48), np.complex64), ("host", (33, 47), np.complex64), ("host", (33, 47), np.complex128),
+         ("vkfft", (32, 48), np.complex64), ("vkfft", (33, 47), np.complex64), ("vkfft", (32, 48), np.complex128)]
+
+
+@pytest.mark.parametrize("provider,shape,dtype", CASES, ids=lambda v: str(v))
+def test_forward_inverse_match_numpy(device, provider, shape, dtype):
+    if dtype == np.complex128 and provider == "vkfft" and not device.fp64:
+        pytest.skip("no fp64")
+    x = _rand(shape, dtype)
+    tol = TOL[dtype] * (1 + 0.5 * np.log10(x.size))
+    f = cfft.fft2(x, device=device, fft=provider)
+    assert f.dtype == dtype
+    assert _rel(f, np.fft.fft2(x.astype(np.complex128), norm="ortho")) < tol
+    b = cfft.fft2(x, inverse=True, device=device, fft=provider)
+    assert _rel(b, np.fft.ifft2(x.astype(np.complex128), norm="ortho")) < tol
+    # round trip on one buffer, in place
+    plan = cfft.fft_plan(device, shape, dtype, provider)
+    buf = cla.to_device(device.queue, x)
+    plan.inverse(plan.forward(buf))
+    assert _rel(buf.get(), x) < 2 * tol
+    assert plan.provider == provider and plan.plan_s >= 0
+
+
+def test_providers_agree_and_leave_neighbours_untouched(device):
+    """Both providers transform exactly their own array; a sentinel buffer beside it is unchanged."""
+    x = _rand((32, 48), np.complex64, seed=3)
+    outs = []
+    for provider in ("host", "vkfft"):
+        plan = cfft.fft_plan(device, x.shape, x.dtype, provider)
+        a = cla.to_device(device.queue, x)
+        sentinel = cla.to_device(device.queue, np.full(16, 7 + 7j, np.complex64))
+        plan.forward(a)
+        outs.append(a.get())
+        assert np.all(sentinel.get() == 7 + 7j)
+    assert _rel(outs[0], outs[1]) < 1e-5
+
+
+def test_auto_picks_by_device_type(device):
+    expected = "host" if device.is_cpu else "vkfft"
+    assert cfft.resolve_provider(device, "auto") == expected
+    assert cfft.fft_plan(device, (32, 48), np.complex64, "auto").provider == expected
+
+
+def test_plans_are_cached(device):
+    a = cfft.fft_plan(device, (32, 48), np.complex64, "host")
+    b = cfft.fft_plan(device, (32, 48), np.complex64, "host")
+    assert a is b
+    c = cfft.fft_plan(device, (32, 48), np.complex128, "host")
+    assert c is not a
+
+
+def test_emulated_device_shares_plans(device):
+    twin = device.emulate(fp64=False)
+    plan = cfft.fft_plan(twin, (32, 48), np.complex64, "host")
+    assert plan.device is twin
+    with pytest.raises(PrecisionError, match="complex128.*cl_khr_fp64"):
+        cfft.fft_plan(twin, (32, 48), np.complex128, "vkfft")
+
+
+def test_errors_name_the_argument(device):
+    with pytest.raises(ClisarValueError, match="fft: expected one of 'auto', 'vkfft', 'host', got 'fftw'"):
+        cfft.fft_plan(device, (8, 8), np.complex64, "fftw")
+    with pytest.raises(ClisarValueError, match="shape: expected two positive integers"):
+        cfft.fft_plan(device, (8, 0), np.complex64, "host")
+    with pytest.raises(ClisarTypeError, match="dtype: expected complex64 or complex128, got float32"):
+        cfft.fft_plan(device, (8, 8), np.float32, "host")
+    plan = cfft.fft_plan(device, (32, 48), np.complex64, "host")
+    wrong = cla.zeros(device.queue, (48, 32), np.complex64)
+    with pytest.raises(ClisarValueError, match=r"array: this host plan transforms C-contiguous \(32, 48\) complex64"):
+        plan.forward(wrong)
+    with pytest.raises(ClisarValueError, match="x: expected a non-empty 2-D array"):
+        cfft.fft2(np.zeros(5, np.complex64), device=device)
+    with pytest.raises(ClisarTypeError, match="x: expected complex64 or complex128"):
+        cfft.fft2(np.zeros((4, 4), np.complex256 if hasattr(np, "complex256") else object), device=device)
