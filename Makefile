@@ -8,7 +8,7 @@ setup:
 	@bash scripts/setup.sh
 
 demo: setup
-	@$(VENV)/bin/clisar demo
+	@$(VENV)/bin/clisar demo --out out/demo --force
 
 test: setup
 	@$(PY) -m pytest -q -m "not large" tests
@@ -17,7 +17,7 @@ test-large: setup
 	@$(PY) -m pytest -q -m large tests
 
 bench: setup
-	@for b in echo noise; do $(PY) bench/$$b.py || exit 1; done
+	@for b in echo noise imaging geometry target; do $(PY) bench/$$b.py || exit 1; done
 
 devices: setup
 	@$(VENV)/bin/clisar devices

@@ -15,6 +15,10 @@ Public API (everything else is internal):
 * targets: :class:`Target`, :func:`load_target`, :func:`extract_scatterers`, :func:`echo_inputs`,
   visibility models (module :mod:`clisar.target`); the built-in satellite :func:`satellite_mesh`
   (module :mod:`clisar.models`)
+* imaging: :func:`reconstruct` (rd, omp, admm, iadmm, fista) with :class:`ImagingResult`;
+  metrics :func:`entropy`, :func:`contrast`, :func:`tbr`, :func:`nmse`; FFT plans :func:`fft_plan`
+* end to end: :class:`Scene`, :func:`load_scene`, :func:`simulate`, :func:`image`, :func:`run`,
+  :func:`write_outputs` (modules :mod:`clisar.scene`, :mod:`clisar.pipeline`, :mod:`clisar.report`)
 * errors: :class:`ClisarError` and its subclasses
 """
 
@@ -30,6 +34,7 @@ from .errors import (
     KernelBuildError,
     PrecisionError,
 )
+from .fft import FFTPlan, fft_plan
 from .geometry import (
     Attitude,
     CPIGeometry,
@@ -42,6 +47,8 @@ from .geometry import (
     turntable_ranges_m,
 )
 from .noise import ClassASample, NoisyEcho, add_noise, awgn, class_a_noise, class_a_sample, noise_power_for_snr
+from .imaging import History, ImagingResult, reconstruct
+from .metrics import contrast, entropy, nmse, target_mask, tbr
 from .models import export_model, satellite_mesh, satellite_parts, satellite_scene
 from .orbit import (
     EarthOrientation,
@@ -84,10 +91,35 @@ from .target import (
     radar_directions_body,
     specular_amplitudes,
 )
+from .pipeline import MethodResult, RunResult, Simulation, image, run, simulate
+from .report import write_outputs
+from .scene import DEFAULT_SCENE, Scene, SceneError, load_scene, scene_to_toml
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "FFTPlan",
+    "fft_plan",
+    "History",
+    "ImagingResult",
+    "reconstruct",
+    "contrast",
+    "entropy",
+    "nmse",
+    "target_mask",
+    "tbr",
+    "MethodResult",
+    "RunResult",
+    "Simulation",
+    "image",
+    "run",
+    "simulate",
+    "write_outputs",
+    "DEFAULT_SCENE",
+    "Scene",
+    "SceneError",
+    "load_scene",
+    "scene_to_toml",
     "export_model",
     "satellite_mesh",
     "satellite_parts",

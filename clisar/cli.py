@@ -1,6 +1,7 @@
-"""Command-line interface: ``clisar devices``, ``clisar demo``.
+"""Command-line interface: ``clisar demo | run | scene init | devices | passes | model | echo-check``.
 
-A thin driver over the Python API; the only layer that prints.
+A thin driver over the Python API; the only layer (with :mod:`clisar.report`) that prints.
+Exit codes: 0 success, 2 bad input (one clear message, no traceback), 1 internal error.
 """
 
 from __future__ import annotations
@@ -50,7 +51,90 @@ def _demo_scene(n_pulses: int, n_freqs: int, n_scatterers: int, seed: int = 0):
     return offsets, amps, freqs, los, rot
 
 
+class _Progress:
+    """Stage lines on stderr with elapsed time (quiet: nothing)."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.t0 = time.perf_counter()
+
+    def __call__(self, stage: str) -> None:
+        if not self.quiet:
+            print(f"  [{time.perf_counter() - self.t0:6.2f} s] {stage} ...", file=sys.stderr, flush=True)
+
+
+def _run_scene(scene, args) -> int:
+    from .device import get_device
+    from .pipeline import run
+    from .report import write_outputs
+
+    if args.seed is not None:
+        scene = scene.replace(**{"scene.seed": args.seed})
+    if args.device is not None:
+        scene = scene.replace(**{"scene.device": args.device})
+    dev = get_device(scene.device or None)
+    out = args.out
+    from pathlib import Path
+
+    if Path(out).is_dir() and any(Path(out).iterdir()) and not args.force:
+        raise _bad_input(f"--out: folder {out!r} is not empty; choose another or pass --force")
+    say = (lambda *a: None) if args.quiet else print
+    say(f"clisar {__version__}: scene {scene.name!r} on {dev.info.describe()}")
+    result = run(scene, device=dev, progress=_Progress(args.quiet))
+    progress = _Progress(args.quiet)
+    progress("writing outputs")
+    files = write_outputs(result, out, force=args.force, device_description=dev.info.describe())
+    g = result.simulation.geometry
+    say(f"\n{g.los_m.shape[0]} pulses × {result.simulation.freqs_hz.size} frequencies, "
+        f"{result.simulation.scatterers.offsets_m.shape[0]} scatterers; resolution {g.range_resolution_m:.3f} m (range) × "
+        f"{g.cross_range_resolution_m:.3f} m (cross-range)")
+    say(f"{'method':<8}{'entropy':>9}{'contrast':>10}{'NMSE dB':>9}{'TBR dB':>8}{'iters':>7}{'time s':>9}")
+    for name, m in result.methods.items():
+        x = m.metrics
+        say(f"{name:<8}{x['entropy']:>9.3f}{x['contrast']:>10.3f}{x['nmse_db']:>9.2f}{x['tbr_db']:>8.1f}"
+            f"{x['iterations']:>7d}{x['runtime_s']:>9.3f}")
+    for w in result.simulation.warnings:
+        say(f"warning: {w}")
+    say(f"\nwrote {len(files)} files to {out}/ (report.md, report.json, figures, data.npz, data.mat, scene.toml)")
+    return 0
+
+
+def _bad_input(message: str):
+    from .errors import ClisarValueError
+
+    return ClisarValueError(message)
+
+
 def _cmd_demo(args) -> int:
+    from .scene import DEFAULT_SCENE
+
+    return _run_scene(DEFAULT_SCENE, args)
+
+
+def _cmd_run(args) -> int:
+    from .scene import load_scene
+
+    return _run_scene(load_scene(args.scene), args)
+
+
+def _cmd_scene_init(args) -> int:
+    from pathlib import Path
+
+    from ._io import write_atomic
+    from .scene import DEFAULT_SCENE, scene_to_toml
+
+    text = scene_to_toml(DEFAULT_SCENE)
+    if args.path in (None, "-"):
+        print(text, end="")
+        return 0
+    if Path(args.path).exists() and not args.force:
+        raise _bad_input(f"path: {args.path!r} exists; choose another name or pass --force")
+    write_atomic(args.path, text.encode())
+    print(f"wrote the default scene to {args.path}")
+    return 0
+
+
+def _cmd_echo_check(args) -> int:
     from .device import get_device
     from .echo import ACCURACY_BOUNDS, echo_from_poses
 
@@ -67,7 +151,7 @@ def _cmd_demo(args) -> int:
     print(f"echo of K = {k} scatterers, M = {m} frequencies x N = {n} pulses at 800 km, 9.5-10.5 GHz")
     print(f"{'method':<12}{'precision':<11}{'time':>10}{'terms/s':>12}{'rel. error':>12}  bound")
     print(f"{'numpy':<12}{'exact':<11}{t_ref:>9.3f}s{n * m * k / t_ref:>12.3g}{'-':>12}  (reference; time extrapolated from 8 pulses)")
-    for method in ("recurrence", "direct"):
+    for method in ("nufft", "recurrence", "direct"):
         for precision in ("single", "double"):
             if precision == "double" and not dev.fp64:
                 continue
@@ -89,12 +173,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_devices)
 
-    p = sub.add_parser("demo", help="list devices and run the echo engine with timing and error")
-    p.add_argument("--device", default=None, help="device selection (see `clisar devices`; default: CLISAR_DEVICE, then GPU, then CPU)")
+    def common(p):
+        p.add_argument("--device", default=None, help="device selection (see `clisar devices`; default: the scene's, "
+                       "then CLISAR_DEVICE, then GPU, then CPU)")
+        p.add_argument("--seed", type=int, default=None, help="override the scene's seed")
+        p.add_argument("--out", default="clisar-out", help="output folder (default: clisar-out)")
+        p.add_argument("--force", action="store_true", help="write into a non-empty output folder")
+        p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+        p.add_argument("--verbose", "-v", action="store_true", help="tracebacks on internal errors")
+
+    p = sub.add_parser("demo", help="run the built-in default scene (ISS pass, built-in satellite, 60%% of pulses "
+                       "missing, Class A noise at -10 dB; rd, omp, admm, iadmm) and write the report")
+    common(p)
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("run", help="run a scene file and write the report")
+    p.add_argument("scene", help="scene TOML file (start from `clisar scene init`)")
+    common(p)
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("scene", help="scene files")
+    ssub = p.add_subparsers(dest="scene_command", required=True)
+    q = ssub.add_parser("init", help="write the default scene as a commented TOML file")
+    q.add_argument("path", nargs="?", default=None, help="file to write (default: print it)")
+    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    q.set_defaults(func=_cmd_scene_init)
+
+    p = sub.add_parser("echo-check", help="run the echo engine with every method and precision: time and error "
+                       "against the exact NumPy reference")
+    p.add_argument("--device", default=None, help="device selection (see `clisar devices`)")
     p.add_argument("--pulses", type=int, default=256)
     p.add_argument("--freqs", type=int, default=256)
     p.add_argument("--scatterers", type=int, default=4096)
-    p.set_defaults(func=_cmd_demo)
+    p.set_defaults(func=_cmd_echo_check)
 
     from .orbit import add_cli as add_orbit_cli
 
@@ -102,6 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .models import add_cli as add_model_cli
 
     add_model_cli(sub)
+    from .imaging import add_cli as add_imaging_cli
+
+    add_imaging_cli(sub)
     return parser
 
 
@@ -114,6 +228,14 @@ def main(argv=None) -> int:
     except ClisarError as exc:
         print(f"clisar: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("clisar: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # an internal error: one line, the traceback with --verbose
+        if getattr(args, "verbose", False):
+            raise
+        print(f"clisar: internal error: {type(exc).__name__}: {exc} (run with --verbose for the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,0 +1,280 @@
+"""End to end: scene → geometry → scatterers → echo → mask/noise → imaging → metrics.
+
+The only module that knows every stage. :func:`simulate` makes the data, :func:`image` judges
+the methods on it, :func:`run` does both. Nothing here prints or plots (see :mod:`clisar.report`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+
+import numpy as np
+
+from . import aperture, geometry, metrics, noise, orbit, target
+from .echo import C_M_S, echo_from_poses
+from .imaging import ImagingResult, reconstruct
+from .scene import Scene
+
+__all__ = ["Simulation", "MethodResult", "RunResult", "simulate", "image", "run", "radar_frequencies",
+           "image_cross_range_axis_m"]
+
+
+@dataclasses.dataclass
+class Simulation:
+    """Everything simulated for one scene.
+
+    ``clean``: (M, N) full-aperture, noise-free echo; ``mask``: (M, N) bool (True = observed);
+    ``noisy``: the observed echo with noise (zeros where unobserved); ``truth``: (M, N) truth map
+    on the image grid (rows = range, columns = cross-range, fftshifted like every image), the
+    summed visible amplitude of the scatterers falling in each cell; ``noise_power``: the noise
+    power per sample; ``timings_s``: seconds per stage.
+    """
+
+    scene: Scene
+    freqs_hz: np.ndarray
+    geometry: geometry.CPIGeometry
+    scatterers: target.Scatterers
+    echo_inputs: target.EchoInputs
+    clean: np.ndarray
+    mask: np.ndarray
+    noisy: np.ndarray
+    noise_power: float
+    truth: np.ndarray
+    timings_s: dict
+    warnings: list
+    pass_track: tuple | None = None  # (azimuth_deg, elevation_deg) over the whole pass, TLE scenes
+
+    @property
+    def range_axis_m(self) -> np.ndarray:
+        return self.geometry.range_axis_m
+
+    @property
+    def cross_range_axis_m(self) -> np.ndarray:
+        return image_cross_range_axis_m(self.geometry)
+
+
+def image_cross_range_axis_m(geom: geometry.CPIGeometry) -> np.ndarray:
+    """Cross-range axis (N,) of the columns of :func:`clisar.reconstruct`'s images.
+
+    The imaging model is ``S = F_a X F_r^T`` with unitary DFTs, so images come from the
+    *inverse* DFT over pulses; the geometry's axis is for a forward DFT over pulses (the textbook
+    range-Doppler image). Inverse-DFT bin k holds Doppler ``-doppler_axis_hz[k]``, so the axis is
+    mirrored: x = -cross_range_axis_m[k].
+    """
+    return -geom.cross_range_axis_m
+
+
+@dataclasses.dataclass
+class MethodResult:
+    """One method's reconstruction and its scores.
+
+    ``reference``: the same method on the full-aperture noise-free echo (NMSE reference).
+    ``metrics``: entropy, contrast (of |image|²), nmse_db (gain-corrected magnitudes against
+    ``reference``), nmse_truth_db (the same against the truth map), tbr_db (mean target over
+    mean background, target region from the truth map), runtime_s, iterations, converged.
+    """
+
+    name: str
+    result: ImagingResult
+    reference: ImagingResult
+    metrics: dict
+
+
+@dataclasses.dataclass
+class RunResult:
+    simulation: Simulation
+    methods: dict  # name -> MethodResult
+    timings_s: dict
+
+
+def radar_frequencies(scene: Scene) -> np.ndarray:
+    """(M,) stepped frequencies f_m = carrier − B/2 + m·B/M, Hz."""
+    r = scene.radar
+    return r.carrier_hz - 0.5 * r.bandwidth_hz + r.bandwidth_hz * np.arange(r.n_freqs) / r.n_freqs
+
+
+def _target(scene: Scene):
+    t = scene.target
+    if t.model == "builtin":
+        return target.Target.builtin()
+    return target.Target.from_file(t.model, scale=t.scale, origin=t.origin)
+
+
+def _satellite(scene: Scene) -> orbit.Satellite:
+    t = scene.target
+    if t.tle_file:
+        return orbit.Satellite.from_tle_file(t.tle_file, select=t.tle_name or None)
+    return orbit.Satellite.from_tle(t.tle)
+
+
+def _attitude(scene: Scene):
+    t = scene.target
+    if t.attitude == "spin":
+        return geometry.Attitude.spin(np.deg2rad(t.spin_rate_deg_s), axis_body=tuple(t.spin_axis))
+    return t.attitude
+
+
+def _mask(scene: Scene, shape) -> np.ndarray:
+    a = scene.aperture
+    seed = scene.seed
+    if a.pattern == "none":
+        return np.ones(shape, bool)
+    if a.pattern == "random":
+        return aperture.pulse_dropout_mask(shape, a.missing_fraction, seed=seed)
+    if a.pattern == "gaps":
+        return aperture.gap_mask(shape, a.n_gaps, a.gap_length, seed=seed)
+    return aperture.beam_switching_mask(shape, a.dwell_on, a.dwell_off, jitter=a.jitter, seed=seed)
+
+
+def _truth_map(geom: geometry.CPIGeometry, inputs: target.EchoInputs) -> np.ndarray:
+    """Visible amplitude of each scatterer (mean over pulses) summed into its nearest cell."""
+    r_axis, x_axis = geom.range_axis_m, image_cross_range_axis_m(geom)
+    m, n = r_axis.size, x_axis.size
+    amp = np.abs(inputs.effective_amplitudes(geom.los_m, geom.rotations)).mean(axis=0)
+    dr = r_axis[1] - r_axis[0] if m > 1 else 1.0
+    dx = x_axis[1] - x_axis[0] if n > 1 else 1.0
+    rows = np.rint((geom.scatterer_range_m - r_axis[0]) / dr).astype(int)
+    cols = np.rint((geom.scatterer_cross_range_m - x_axis[0]) / dx).astype(int)
+    inside = (rows >= 0) & (rows < m) & (cols >= 0) & (cols < n) & (amp > 0)
+    truth = np.zeros((m, n))
+    np.add.at(truth, (rows[inside], cols[inside]), amp[inside])
+    return truth
+
+
+def _pass_track(sat, site, t_ref) -> tuple | None:
+    """Azimuth and elevation over the pass containing ``t_ref`` (every 5 s), for the sky plot."""
+    span = np.timedelta64(20, "m")
+    passes = orbit.find_passes(sat, site, t_ref - span, t_ref + span)
+    hit = [p for p in passes if (p.rise is None or p.rise <= t_ref) and (p.set is None or p.set >= t_ref)]
+    if not hit:
+        return None
+    p = hit[0]
+    t0 = p.rise if p.rise is not None else t_ref - span
+    t1 = p.set if p.set is not None else t_ref + span
+    times = np.arange(t0, t1, np.timedelta64(5, "s"))
+    obs = site.observe(sat, times)
+    return obs.azimuth_deg, obs.elevation_deg
+
+
+def simulate(scene: Scene, *, device=None, progress=None) -> Simulation:
+    """Geometry, scatterers, clean echo, mask, noisy echo and truth map for ``scene``.
+
+    ``device`` overrides ``scene.device``; ``progress(stage: str)`` is called before each stage.
+    """
+    step = progress or (lambda stage: None)
+    dev = device if device is not None else (scene.device or None)
+    timings, caught = {}, []
+    t0 = time.perf_counter()
+    freqs = radar_frequencies(scene)
+    r = scene.radar
+    range_res = C_M_S / (2 * r.bandwidth_hz)
+
+    step("target")
+    body = _target(scene)
+    t = scene.target
+    scat = target.extract_scatterers(
+        body, t.scatterers, amplitude=t.amplitude, specular_exponent=t.specular_exponent, seed=scene.seed,
+        **({"spacing_m": t.spacing_m} if t.spacing_m else {"range_resolution_m": range_res}))
+    timings["target"] = time.perf_counter() - t0
+
+    step("geometry")
+    t1 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as wlist:
+        warnings.simplefilter("always")
+        track = None
+        if t.orbit == "turntable":
+            geom = geometry.turntable_poses(freqs, prf_hz=r.prf_hz, n_pulses=r.n_pulses,
+                                            rotation_rate_rad_s=np.deg2rad(t.turntable_rate_deg_s),
+                                            range_m=t.turntable_range_m, offsets_m=scat.offsets_m)
+        else:
+            s = scene.site
+            site = orbit.Site(s.latitude_deg, s.longitude_deg, s.height_m, min_elevation_deg=s.min_elevation_deg)
+            timing = ({"start_utc": scene.interval.start_utc} if scene.interval.start_utc else
+                      {"search_from_utc": scene.interval.search_from_utc, "search_days": scene.interval.search_days})
+            sat = _satellite(scene)
+            geom = geometry.cpi_poses(sat, site, freqs, prf_hz=r.prf_hz, n_pulses=r.n_pulses,
+                                      attitude=_attitude(scene), offsets_m=scat.offsets_m, **timing)
+            track = _pass_track(sat, site, geom.reference_time_utc)
+    caught += [str(w.message) for w in wlist]
+    timings["geometry"] = time.perf_counter() - t1
+
+    step("visibility")
+    t1 = time.perf_counter()
+    inputs = target.echo_inputs(scat, geom.los_m, geom.rotations, visibility=t.visibility, target=body)
+    timings["visibility"] = time.perf_counter() - t1
+
+    step("echo")
+    t1 = time.perf_counter()
+    clean = echo_from_poses(freqs_hz=freqs, los_m=geom.los_m, rotations=geom.rotations, compensate=True,
+                            precision=r.precision, device=dev, **inputs.kwargs())
+    timings["echo"] = time.perf_counter() - t1
+
+    step("noise")
+    t1 = time.perf_counter()
+    mask = _mask(scene, clean.shape)
+    observed = np.where(mask, clean, 0)
+    nz = scene.noise
+    if nz.model == "none":
+        noisy, power = observed, 0.0
+    else:
+        out = noise.add_noise(observed, nz.snr_db, mask=mask, model=nz.model,
+                              **({"A": nz.A, "gamma": nz.gamma} if nz.model == "class_a" else {}),
+                              convention=nz.convention, seed=scene.seed, precision=r.precision, device=dev)
+        noisy, power = out.echo, float(out.noise_power)
+    timings["noise"] = time.perf_counter() - t1
+
+    truth = _truth_map(geom, inputs)
+    timings["simulate"] = time.perf_counter() - t0
+    return Simulation(scene=scene, freqs_hz=freqs, geometry=geom, scatterers=scat, echo_inputs=inputs,
+                      clean=clean, mask=mask, noisy=noisy, noise_power=power, truth=truth,
+                      timings_s=timings, warnings=caught, pass_track=track)
+
+
+def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
+    img = res.image
+    out = {
+        "entropy": metrics.entropy(img),
+        "contrast": metrics.contrast(img),
+        "nmse_db": metrics.nmse(img, ref.image, db=True, magnitude=True, gain_correct=True),
+        "nmse_truth_db": metrics.nmse(img, truth, db=True, magnitude=True, gain_correct=True),
+        "tbr_db": metrics.tbr(img, truth=truth) if truth.any() and not truth.all() else float("nan"),
+        "runtime_s": res.elapsed_s,
+        "iterations": int(res.iterations),
+        "converged": bool(res.converged),
+        "lam_rel": float(res.lam_rel),
+    }
+    return out
+
+
+def image(sim: Simulation, methods=None, *, device=None, progress=None) -> dict:
+    """Reconstruct ``sim.noisy`` with each method and score it.
+
+    ``methods``: names (default: the scene's ``imaging.methods``). Returns {name: MethodResult}.
+    """
+    scene = sim.scene
+    names = list(methods) if methods is not None else list(scene.imaging.methods)
+    dev = device if device is not None else (scene.device or None)
+    step = progress or (lambda stage: None)
+    full = np.ones(sim.mask.shape, bool)
+    axes = dict(range_axis_m=sim.range_axis_m, cross_range_axis_m=sim.cross_range_axis_m)
+    out = {}
+    for name in names:
+        settings = scene.imaging.settings(name)
+        step(f"imaging {name}")
+        ref = reconstruct(sim.clean, full, device=dev, **settings, **axes)
+        # the reference as "truth": the history then holds the relative error per iteration
+        res = reconstruct(sim.noisy, sim.mask, device=dev, truth=ref.image, **settings, **axes)
+        out[name] = MethodResult(name=name, result=res, reference=ref, metrics=_scores(res, ref, sim.truth))
+    return out
+
+
+def run(scene: Scene, *, device=None, progress=None) -> RunResult:
+    """:func:`simulate` then :func:`image`."""
+    t0 = time.perf_counter()
+    sim = simulate(scene, device=device, progress=progress)
+    t1 = time.perf_counter()
+    methods = image(sim, device=device, progress=progress)
+    t2 = time.perf_counter()
+    return RunResult(simulation=sim, methods=methods, timings_s={"simulate": t1 - t0, "image": t2 - t1, "total": t2 - t0})

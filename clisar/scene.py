@@ -1,0 +1,395 @@
+"""Scene descriptions: TOML files and the equivalent dataclasses, validated with clear errors.
+
+A scene says everything a run needs: the radar site, the radar, the target (orbit or turntable,
+mesh, scatterers, visibility, attitude), the imaging interval, the sparse aperture, the noise
+and the imaging methods, plus device and seed. :func:`load_scene` reads a TOML file,
+:func:`scene_to_toml` writes one (commented), :data:`DEFAULT_SCENE` is what ``clisar demo`` runs.
+
+Optional values are written as ``""`` (strings) or ``0`` (numbers) in TOML, which has no null;
+each field's comment says what the empty value means.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from pathlib import Path
+
+from .data import DEFAULT_SEARCH_START_UTC, DEFAULT_SITE, ISS_TLE
+from .errors import ClisarValueError
+
+__all__ = ["Scene", "SiteSpec", "RadarSpec", "TargetSpec", "IntervalSpec", "ApertureSpec", "NoiseSpec",
+           "ImagingSpec", "MethodSpec", "SceneError", "DEFAULT_SCENE", "load_scene", "scene_from_dict",
+           "scene_to_dict", "scene_to_toml", "IMAGING_METHODS"]
+
+IMAGING_METHODS = ("rd", "omp", "admm", "iadmm", "fista")
+
+
+class SceneError(ClisarValueError):
+    """A scene file or dictionary is invalid; the message names the key path."""
+
+
+def _f(default, doc, *, choices=None, lo=None, hi=None, lo_open=False):
+    if isinstance(default, (list, dict)):
+        return dataclasses.field(default_factory=lambda d=default: type(d)(d),
+                                 metadata=dict(doc=doc, choices=choices, lo=lo, hi=hi, lo_open=lo_open))
+    return dataclasses.field(default=default, metadata=dict(doc=doc, choices=choices, lo=lo, hi=hi, lo_open=lo_open))
+
+
+@dataclasses.dataclass
+class SiteSpec:
+    """The radar site (WGS84)."""
+
+    latitude_deg: float = _f(DEFAULT_SITE[0], "geodetic latitude, degrees north", lo=-90, hi=90)
+    longitude_deg: float = _f(DEFAULT_SITE[1], "longitude, degrees east", lo=-180, hi=360)
+    height_m: float = _f(DEFAULT_SITE[2], "height above the ellipsoid, metres", lo=-500, hi=1e4)
+    min_elevation_deg: float = _f(10.0, "elevation mask, degrees", lo=-5, hi=90)
+
+
+@dataclasses.dataclass
+class RadarSpec:
+    """Stepped-frequency radar: f_m = carrier - B/2 + m·B/M, m = 0..M-1."""
+
+    carrier_hz: float = _f(10.0e9, "band centre, Hz", lo=1e6, hi=1e12, lo_open=True)
+    bandwidth_hz: float = _f(0.5e9, "bandwidth B, Hz (range resolution c/2B)", lo=0, hi=1e12, lo_open=True)
+    n_freqs: int = _f(128, "frequencies per burst M (range window M·c/2B)", lo=1, hi=65536)
+    prf_hz: float = _f(40.0, "burst repetition frequency, Hz", lo=0, hi=1e7, lo_open=True)
+    n_pulses: int = _f(128, "bursts (pulses) in the CPI N; CPI = N/PRF", lo=1, hi=1_000_000)
+    precision: str = _f("single", "echo precision", choices=("single", "double"))
+
+
+@dataclasses.dataclass
+class TargetSpec:
+    """Where the target is and what it is made of."""
+
+    orbit: str = _f("tle", "motion model: a TLE seen from the site, or a turntable", choices=("tle", "turntable"))
+    tle: str = _f(ISS_TLE, "TLE text (2 or 3 lines); used when tle_file is empty")
+    tle_file: str = _f("", "TLE file (overrides tle); empty: use tle")
+    tle_name: str = _f("", "satellite name or catalogue number to pick from a file of several; empty: the first")
+    attitude: str = _f("lvlh", "attitude: nadir pointing, inertially fixed, or spinning", choices=("lvlh", "inertial", "spin"))
+    spin_rate_deg_s: float = _f(0.0, "attitude = spin: rate, degrees per second")
+    spin_axis: list = _f([0.0, 0.0, 1.0], "attitude = spin: body axis")
+    turntable_rate_deg_s: float = _f(1.0, "orbit = turntable: rotation rate, degrees per second")
+    turntable_range_m: float = _f(1.0e6, "orbit = turntable: range to the rotation centre, metres", lo=0, lo_open=True)
+    model: str = _f("builtin", "mesh file (STL, OBJ, PLY, OFF, GLB/GLTF) or \"builtin\" (the built-in satellite)")
+    scale: float = _f(1.0, "mesh unit in metres (0.001 for millimetre CAD)", lo=0, lo_open=True)
+    origin: str = _f("mass", "body origin", choices=("mass", "bbox", "file"))
+    scatterers: str = _f("edges", "scatterer extraction", choices=("edges", "vertices", "surface", "facets"))
+    spacing_m: float = _f(0.0, "contour sample spacing, metres; 0: half the range resolution", lo=0)
+    amplitude: str = _f("uniform", "amplitude model", choices=("uniform", "area", "specular"))
+    specular_exponent: float = _f(2.0, "amplitude = specular: cos^n lobe exponent", lo=0, lo_open=True)
+    visibility: str = _f("backface", "visibility per pulse", choices=("none", "backface", "occlusion"))
+
+
+@dataclasses.dataclass
+class IntervalSpec:
+    """When the CPI is: an explicit start, or centred on the best pass after a time."""
+
+    start_utc: str = _f("", "first pulse, ISO 8601 UTC; empty: search for a pass")
+    search_from_utc: str = _f(DEFAULT_SEARCH_START_UTC, "start of the pass search (start_utc empty), ISO 8601 UTC")
+    search_days: float = _f(7.0, "how far to search, days", lo=0, hi=30, lo_open=True)
+
+
+@dataclasses.dataclass
+class ApertureSpec:
+    """Which pulses are lost."""
+
+    pattern: str = _f("random", "dropout pattern", choices=("none", "random", "gaps", "beam"))
+    missing_fraction: float = _f(0.6, "pattern = random: fraction of pulses missing, [0, 1)", lo=0, hi=1)
+    n_gaps: int = _f(2, "pattern = gaps: number of contiguous gaps", lo=0)
+    gap_length: int = _f(16, "pattern = gaps: pulses per gap", lo=0)
+    dwell_on: int = _f(8, "pattern = beam: pulses per dwell", lo=1)
+    dwell_off: int = _f(8, "pattern = beam: pulses between dwells", lo=0)
+    jitter: int = _f(0, "pattern = beam: dwell start jitter, pulses", lo=0)
+
+
+@dataclasses.dataclass
+class NoiseSpec:
+    """Receiver noise on the observed samples."""
+
+    model: str = _f("class_a", "noise model", choices=("none", "awgn", "class_a"))
+    snr_db: float = _f(-10.0, "SNR: mean signal power over observed samples / noise power, dB")
+    A: float = _f(0.1, "model = class_a: impulsive index A (> 0)", lo=0, lo_open=True)
+    gamma: float = _f(0.01, "model = class_a: Gaussian-to-impulsive power ratio Γ (> 0)", lo=0, lo_open=True)
+    convention: str = _f("total", "noise power in the SNR: total (Gaussian + impulsive) or Gaussian background",
+                         choices=("total", "gaussian"))
+
+
+@dataclasses.dataclass
+class MethodSpec:
+    """Per-method overrides of the imaging defaults; 0 / "" keep the default."""
+
+    lam: float = _f(0.0, "sparsity weight relative to max|A^H y|; 0: the imaging default", lo=0)
+    max_iter: int = _f(0, "iterations (ADMM, FISTA) or atoms (OMP); 0: the method's default", lo=0)
+    tol: float = _f(0.0, "stopping tolerance; 0: the method's default", lo=0)
+    window: str = _f("", "rd: window; empty: the imaging window", choices=("", "none", "hann", "hamming", "taylor"))
+    rho: float = _f(0.0, "admm/iadmm: penalty δ (the start for iadmm); 0: the default 1", lo=0)
+    mu: float = _f(0.0, "iadmm: residual-balancing ratio μ; 0: the default 10", lo=0)
+    tau: float = _f(0.0, "iadmm: penalty factor τ; 0: the default 2", lo=0)
+    balance: str = _f("", "iadmm: residual balancing on absolute or relative residuals; empty: absolute",
+                      choices=("", "absolute", "relative"))
+
+
+@dataclasses.dataclass
+class ImagingSpec:
+    """Reconstruction methods and their parameters."""
+
+    methods: list = _f(["rd", "omp", "admm", "iadmm"], "methods to run, in order", choices=IMAGING_METHODS)
+    lam: float = _f(0.3, "sparsity weight λ relative to max|A^H y| (ADMM, iADMM, FISTA); 0.3 is what the "
+                    "minimum-entropy rule picks on the default scene", lo=0)
+    max_iter: int = _f(0, "iterations / atoms; 0: each method's default", lo=0)
+    tol: float = _f(0.0, "stopping tolerance; 0: each method's default", lo=0)
+    window: str = _f("none", "range-Doppler window", choices=("none", "hann", "hamming", "taylor"))
+    fft: str = _f("auto", "FFT provider", choices=("auto", "vkfft", "host"))
+    rd: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for rd"))
+    omp: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for omp"))
+    admm: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for admm"))
+    iadmm: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for iadmm"))
+    fista: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for fista"))
+
+    def settings(self, method: str) -> dict:
+        """Keyword arguments for ``clisar.reconstruct`` for one method (defaults resolved)."""
+        over = getattr(self, method)
+        out = {"method": method, "fft": self.fft}
+        if method in ("admm", "iadmm", "fista"):
+            out["lam"] = over.lam or self.lam
+        max_iter = over.max_iter or self.max_iter
+        if max_iter and method != "rd":
+            out["max_iter"] = int(max_iter)
+        tol = over.tol or self.tol
+        if tol and method != "rd":
+            out["tol"] = float(tol)
+        if method == "rd":
+            out["window"] = over.window or self.window
+        if method in ("admm", "iadmm") and over.rho:
+            out["rho"] = float(over.rho)
+        if method == "iadmm":
+            for key in ("mu", "tau"):
+                if getattr(over, key):
+                    out[key] = float(getattr(over, key))
+            if over.balance:
+                out["balance"] = over.balance
+        return out
+
+
+@dataclasses.dataclass
+class Scene:
+    """A complete, reproducible run description."""
+
+    name: str = _f("default", "a label for reports")
+    seed: int = _f(1, "seed of every random choice (mask, noise, surface sampling)", lo=0)
+    device: str = _f("", "OpenCL device selection (see `clisar devices`); empty: CLISAR_DEVICE, then GPU, then CPU")
+    site: SiteSpec = dataclasses.field(default_factory=SiteSpec, metadata=dict(doc=SiteSpec.__doc__))
+    radar: RadarSpec = dataclasses.field(default_factory=RadarSpec, metadata=dict(doc=RadarSpec.__doc__))
+    target: TargetSpec = dataclasses.field(default_factory=TargetSpec, metadata=dict(doc=TargetSpec.__doc__))
+    interval: IntervalSpec = dataclasses.field(default_factory=IntervalSpec, metadata=dict(doc=IntervalSpec.__doc__))
+    aperture: ApertureSpec = dataclasses.field(default_factory=ApertureSpec, metadata=dict(doc=ApertureSpec.__doc__))
+    noise: NoiseSpec = dataclasses.field(default_factory=NoiseSpec, metadata=dict(doc=NoiseSpec.__doc__))
+    imaging: ImagingSpec = dataclasses.field(default_factory=ImagingSpec, metadata=dict(doc=ImagingSpec.__doc__))
+
+    def replace(self, **changes) -> "Scene":
+        """A copy with dotted-key changes, e.g. ``replace(**{"noise.snr_db": 10})``; validated."""
+        data = scene_to_dict(self)
+        for key, value in changes.items():
+            node = data
+            parts = key.split(".")
+            for p in parts[:-1]:
+                node = node.setdefault(p, {})
+            node[parts[-1]] = value
+        return scene_from_dict(data)
+
+
+#: What ``clisar demo`` runs (the default of every field).
+DEFAULT_SCENE = Scene()
+
+
+# ---------------------------------------------------------------------------------------------
+# dict <-> dataclass with validation
+# ---------------------------------------------------------------------------------------------
+def _closest(key: str, options) -> str:
+    near = difflib.get_close_matches(key, list(options), n=1, cutoff=0.5)
+    return f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(options)}"
+
+
+def _convert(path: str, f: dataclasses.Field, value):
+    meta = f.metadata
+    want = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    if want == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(f"{path}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise SceneError(f"{path}: expected a finite number, got {value!r}")
+    elif want == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SceneError(f"{path}: expected an integer, got {value!r}")
+    elif want == "str":
+        if not isinstance(value, str):
+            raise SceneError(f"{path}: expected a string, got {value!r}")
+    elif want == "list":
+        if not isinstance(value, list):
+            raise SceneError(f"{path}: expected a list, got {value!r}")
+    choices = meta.get("choices")
+    if choices is not None:
+        items = value if isinstance(value, list) else [value]
+        for item in items:
+            if item not in choices:
+                raise SceneError(f"{path}: expected one of {', '.join(repr(c) for c in choices)}, got {item!r}"
+                                 + _closest(str(item), [c for c in choices if c]).replace("valid keys", "choices"))
+        if isinstance(value, list) and not value:
+            raise SceneError(f"{path}: expected at least one of {', '.join(repr(c) for c in choices)}, got []")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and isinstance(value, (int, float)):
+        if value < lo or (meta.get("lo_open") and value == lo):
+            raise SceneError(f"{path}: expected a value {'>' if meta.get('lo_open') else '>='} {lo}, got {value!r}")
+    if hi is not None and isinstance(value, (int, float)) and value > hi:
+        raise SceneError(f"{path}: expected a value <= {hi}, got {value!r}")
+    if path.endswith("spin_axis") and (len(value) != 3 or not all(isinstance(v, (int, float)) for v in value)):
+        raise SceneError(f"{path}: expected three numbers (a body axis), got {value!r}")
+    return value
+
+
+def _build(cls, data, path: str):
+    if not isinstance(data, dict):
+        raise SceneError(f"{path or 'scene'}: expected a table of keys, got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        where = f"{path}.{key}" if path else key
+        if key not in fields:
+            raise SceneError(f"{where}: unknown key" + _closest(key, fields))
+        f = fields[key]
+        if dataclasses.is_dataclass(f.default_factory() if f.default_factory is not dataclasses.MISSING else None):
+            kwargs[key] = _build(type(f.default_factory()), value, where)
+        else:
+            kwargs[key] = _convert(where, f, value)
+    return cls(**kwargs)
+
+
+def scene_from_dict(data: dict) -> Scene:
+    """Validated :class:`Scene` from nested dictionaries (missing keys take their defaults).
+
+    The top-level keys of the ``[scene]`` table (name, seed, device) may be given either at the
+    top level or inside ``scene``."""
+    data = dict(data)
+    top = data.pop("scene", {})
+    if not isinstance(top, dict):
+        raise SceneError(f"scene: expected a table of keys, got {top!r}")
+    merged = {**top, **data}
+    scene = _build(Scene, merged, "")
+    _cross_checks(scene)
+    return scene
+
+
+def _cross_checks(scene: Scene) -> None:
+    t = scene.target
+    if t.orbit == "tle" and not (t.tle.strip() or t.tle_file):
+        raise SceneError("target.tle: expected TLE text or a target.tle_file, got neither")
+    if t.tle_file and not Path(t.tle_file).expanduser().is_file():
+        raise SceneError(f"target.tle_file: {t.tle_file!r} is not a readable file")
+    if t.model != "builtin" and not Path(t.model).expanduser().is_file():
+        raise SceneError(f"target.model: {t.model!r} is neither \"builtin\" nor an existing mesh file")
+    if t.attitude == "spin" and t.spin_rate_deg_s == 0:
+        raise SceneError("target.spin_rate_deg_s: attitude = spin needs a non-zero rate, got 0.0")
+    a = scene.aperture
+    if a.pattern == "random" and not a.missing_fraction < 1:
+        raise SceneError(f"aperture.missing_fraction: expected a fraction in [0, 1), got {a.missing_fraction!r}")
+    if not scene.interval.start_utc and not scene.interval.search_from_utc and t.orbit == "tle":
+        raise SceneError("interval.start_utc: expected a start time or interval.search_from_utc, got neither")
+
+
+def scene_to_dict(scene: Scene) -> dict:
+    """Nested dictionaries (TOML tables) of a scene; name, seed and device under ``scene``."""
+    out = dataclasses.asdict(scene)
+    out = {"scene": {k: out.pop(k) for k in ("name", "seed", "device")}, **out}
+    return out
+
+
+def load_scene(path) -> Scene:
+    """Read and validate a TOML scene file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SceneError(f"scene file {str(path)!r}: cannot be read ({exc.strerror or exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"scene file {str(path)!r}: not valid TOML ({exc})") from None
+    base = path.parent
+    scene = scene_from_dict(_resolve_paths(data, base))
+    return scene
+
+
+def _resolve_paths(data: dict, base: Path) -> dict:
+    """Mesh and TLE file names relative to the scene file's folder."""
+    target = data.get("target")
+    if isinstance(target, dict):
+        target = dict(target)
+        for key in ("tle_file", "model"):
+            value = target.get(key)
+            if isinstance(value, str) and value and value != "builtin" and not Path(value).expanduser().is_absolute():
+                candidate = base / value
+                if candidate.exists():
+                    target[key] = str(candidate)
+        data = {**data, "target": target}
+    return data
+
+
+# ---------------------------------------------------------------------------------------------
+# TOML output (commented)
+# ---------------------------------------------------------------------------------------------
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    text = str(value)
+    if "\n" in text:
+        if "'''" in text:
+            raise SceneError("cannot write a multi-line string containing ''' to TOML")
+        return "'''\n" + text.strip("\n") + "\n'''"
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def scene_to_toml(scene: Scene, *, comments: bool = True) -> str:
+    """The scene as a TOML document (every key written; comments give units and choices)."""
+    lines = ["# clisar scene: every key is optional; missing keys take the defaults shown here.", ""]
+
+    def emit(obj, header: str):
+        lines.append(f"[{header}]")
+        doc = type(obj).__doc__
+        if comments and doc and "\n" not in doc.strip():
+            lines[-1] += f"  # {doc.strip()}"
+        subtables = []
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if dataclasses.is_dataclass(value):
+                subtables.append((f.name, value))
+                continue
+            text = f"{f.name} = {_toml_value(value)}"
+            if comments:
+                note = f.metadata.get("doc", "")
+                choices = f.metadata.get("choices")
+                if choices:
+                    note += " (" + " | ".join(c or '""' for c in choices) + ")"
+                lines.append(f"# {note}")
+            lines.append(text)
+        lines.append("")
+        for name, sub in subtables:
+            emit(sub, f"{header}.{name}")
+
+    lines.append("[scene]")
+    for key in ("name", "seed", "device"):
+        f = next(f for f in dataclasses.fields(Scene) if f.name == key)
+        if comments:
+            lines.append(f"# {f.metadata['doc']}")
+        lines.append(f"{key} = {_toml_value(getattr(scene, key))}")
+    lines.append("")
+    for section in ("site", "radar", "target", "interval", "aperture", "noise", "imaging"):
+        emit(getattr(scene, section), section)
+    return "\n".join(lines).rstrip() + "\n"
