@@ -17,6 +17,7 @@ test-large: setup
 	@$(PY) -m pytest -q -m large tests
 
 bench: setup
+	@$(PY) -m pip install -q --disable-pip-version-check -e ".[test,bench]" 2>&1 | grep -v "is ignored" || true
 	@for b in echo noise imaging geometry target; do $(PY) bench/$$b.py || exit 1; done
 
 devices: setup

@@ -45,21 +45,27 @@ def finufft_echo(points, strengths, m, eps):
     return out
 
 
-def finufft_inputs(offsets, amps, freqs, los, rots):
-    """Points 2π·frac(Δf·x) and strengths a·exp(-j 2π frac(f_c x)) per pulse, formed exactly."""
+def finufft_inputs(offsets, amps, freqs, los, rots, chunk=8):
+    """Points 2π·frac(Δf·x) and strengths a·exp(-j 2π frac(f_c x)) per pulse, formed exactly,
+    a few pulses at a time so K = 1e6 stays within memory."""
     from clisar._exact import cycles_frac
 
-    q = np.einsum("nij,kj->nki", rots, offsets)
-    rho = los[:, None, :]
-    v = rho + q
-    dr = (2 * np.einsum("nki,nki->nk", np.broadcast_to(rho, q.shape), q) + np.einsum("nki,nki->nk", q, q)) / (
-        np.linalg.norm(v, axis=2) + np.linalg.norm(los, axis=1)[:, None])
+    n, k = los.shape[0], offsets.shape[0]
     df = freqs[1] - freqs[0]
     fc = freqs[freqs.size // 2]
-    # cycles_frac gives frac(2 f d / c): the delay x = 2 dR / c is folded in
-    tau = cycles_frac(df, dr)
-    strengths = amps[None, :] * np.exp(-2j * np.pi * cycles_frac(fc, dr))
-    return 2 * np.pi * tau, strengths
+    points = np.empty((n, k))
+    strengths = np.empty((n, k), np.complex128)
+    for p0 in range(0, n, chunk):
+        p1 = min(n, p0 + chunk)
+        q = np.einsum("nij,kj->nki", rots[p0:p1], offsets)
+        rho = los[p0:p1, None, :]
+        v = rho + q
+        dr = (2 * np.einsum("nki,nki->nk", np.broadcast_to(rho, q.shape), q) + np.einsum("nki,nki->nk", q, q)) / (
+            np.linalg.norm(v, axis=2) + np.linalg.norm(los[p0:p1], axis=1)[:, None])
+        # cycles_frac gives frac(2 f d / c): the delay x = 2 dR / c is folded in
+        points[p0:p1] = 2 * np.pi * cycles_frac(df, dr)
+        strengths[p0:p1] = amps[None, :] * np.exp(-2j * np.pi * cycles_frac(fc, dr))
+    return points, strengths
 
 
 def _scene_exact(n, m, k, pulses):
