@@ -615,6 +615,12 @@ class _NufftLauncher(_Launcher):
         self.freq_args = self._freq_args(np.array([centre]), step_hz)
         mf = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
         self.coef_buf = cl.Buffer(dev.context, mf, hostbuf=np.ascontiguousarray(plan.coef.astype(self.real)))
+        import pyopencl.array as cl_array
+
+        self.fold = dev.kernel("echo.cl", "echo_nufft_fold", self.defines)
+        self.deconv = dev.kernel("echo.cl", "echo_nufft_deconv", self.defines)
+        # the unitary FFT divides by sqrt(G): undo it together with the kernel's transform
+        self.deconv_buf = cl_array.to_device(dev.queue, (plan.deconv * math.sqrt(plan.grid)).astype(self.real))
 
     def _inputs(self, p0, p1, k0, k1) -> tuple[list, int]:
         """Slab buffers padded to a multiple of VW scatterers (silent ones), poses as planes."""
@@ -665,20 +671,24 @@ class _NufftLauncher(_Launcher):
         g, lanes, m = plan.grid, self.vw, job.freqs.size
         inputs, kp = self._inputs(p0, p1, k0, k1)
         n_chunks = -(-kp // kc)
-        partial = np.empty((n_chunks, np_, self.cells), self.cplx)
-        out_buf = cl.Buffer(self.dev.context, cl.mem_flags.READ_WRITE, partial.nbytes)
+        out_buf = cl.Buffer(self.dev.context, cl.mem_flags.READ_WRITE,
+                            n_chunks * np_ * self.cells * np.dtype(self.cplx).itemsize)
         glob, loc = self._ranges(None, np_, n_chunks)
         self.kernel(queue, glob, loc, np.int32(g), np.int32(np_), np.int32(kp), np.int32(kc),
                     *self.freq_args, *inputs, self.coef_buf, out_buf)
-        cl.enqueue_copy(queue, partial, out_buf)
-        padded = partial.sum(axis=0, dtype=np.complex128)  # (np_, G + 2·lanes)
-        # fold the pads: padded cell i + G/2 + lanes holds grid index i (mod G)
-        grid = np.roll(padded[:, lanes:lanes + g], g // 2, axis=1)
-        grid[:, g // 2 - lanes:g // 2] += padded[:, :lanes]
-        grid[:, g // 2:g // 2 + lanes] += padded[:, lanes + g:]
-        spectrum = scipy.fft.fft(grid, axis=1, workers=-1)
-        modes = (np.arange(m) - m // 2) % g
-        return (spectrum[:, modes] * plan.deconv[None, :]).T
+        # finish on the device: fold the chunks' grids, FFT every pulse's grid through the FFT
+        # provider (VkFFT, or the host's pocketfft on a CPU device's mapped buffer), deconvolve
+        import pyopencl.array as cl_array
+
+        from .fft import fft_plan
+
+        grid = cl_array.empty(queue, (np_, g), self.cplx)
+        self.fold(queue, (g, np_), None, np.int32(g), np.int32(np_), np.int32(n_chunks), out_buf, grid.data)
+        fft_plan(self.dev, (np_, g), self.cplx, ndim=1).forward(grid)
+        echo = cl_array.empty(queue, (m, np_), self.cplx)
+        self.deconv(queue, (m, np_), None, np.int32(g), np.int32(np_), np.int32(m), grid.data, self.deconv_buf.data,
+                    echo.data)
+        return echo.get().astype(np.complex128)
 
 
 def _lanes(dev: Device) -> int:

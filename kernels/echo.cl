@@ -460,4 +460,40 @@ __kernel void echo_nufft_spread(const int G, const int NP, const int K, const in
         }
     }
 }
+
+/* Fold the chunks' padded grids into one grid of G cells per pulse, in place of the FFT's
+ * input: padded position j holds grid index (j - G/2 - VW) mod G. global size (G, NP). */
+__kernel void echo_nufft_fold(const int G, const int NP, const int NC, __global const real2 *partial,
+                              __global real2 *grid)
+{
+    const int g = get_global_id(0);
+    const int p = get_global_id(1);
+    if (g >= G || p >= NP)
+        return;
+    const int GP = G + 2 * VW;
+    const int j0 = (g + G / 2) % G + VW; /* the main block; j0 - G and j0 + G are the pads */
+    real2 acc = (real2)(0);
+    for (int c = 0; c < NC; ++c) {
+        __global const real2 *row = partial + ((size_t)c * NP + p) * GP;
+        acc += row[j0];
+        if (j0 - G >= 0)
+            acc += row[j0 - G];
+        if (j0 + G < GP)
+            acc += row[j0 + G];
+    }
+    grid[(size_t)p * G + g] = acc;
+}
+
+/* Deconvolve and crop the spectra: out[m, p] = B_p[(m - M/2) mod G] * deconv[m], M x NP like
+ * the other methods' output. global size (M, NP). */
+__kernel void echo_nufft_deconv(const int G, const int NP, const int M, __global const real2 *spectra,
+                                __global const real *deconv, __global real2 *out)
+{
+    const int m = get_global_id(0);
+    const int p = get_global_id(1);
+    if (m >= M || p >= NP)
+        return;
+    const int k = ((m - M / 2) % G + G) % G;
+    out[(size_t)m * NP + p] = spectra[(size_t)p * G + k] * deconv[m];
+}
 #endif
