@@ -54,7 +54,10 @@ _ULP_FACTOR = {"double": 3 * 2.0**-53, "single": 2.0**-45}  # relative phase rou
 _KC_MAX = 1024  # scatterers per work-item chunk: bounds float32 accumulation error
 _KC_MIN = 32
 _MAX_CHUNKS = 64  # partial sums per slab
-_GROUP_PULSES = int(os.environ.get("CLISAR_ECHO_GROUP_PULSES", "8"))  # work-group size on CPUs
+# Tuning knobs for CPU drivers (defaults measured on PoCL): pulses per work-group, and the
+# vector width in frequencies (8 or 16; default from the device's native float width).
+_env_group = os.environ.get("CLISAR_ECHO_GROUP_PULSES", "")
+_GROUP_PULSES = int(_env_group) if _env_group.isdigit() and 1 <= int(_env_group) <= 256 else 8
 
 
 # ---------------------------------------------------------------------------------------------
