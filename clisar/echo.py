@@ -586,6 +586,25 @@ def _nufft_plan_cached(eps: float, precision: str, m_len: int, lanes: int) -> _N
     return _NufftPlan(eps, width, beta, degree, grid, padded, 1.0 / phihat)
 
 
+#: How the NUFFT spreads: None chooses by device (a work-group grid in local memory on GPUs that
+#: have room for it, one private grid per work-item on CPUs); "local" or "private" force one.
+_NUFFT_SPREAD = None
+_NUFFT_LOCAL_GROUP = 64
+
+
+def _nufft_local_grid(dev: Device, cells: int, double: bool) -> bool:
+    choice = _NUFFT_SPREAD if _NUFFT_SPREAD is not None else ("private" if dev.is_cpu else "local")
+    if choice == "private":
+        return False
+    need = 2 * cells * (8 if double else 4)
+    fits = int(dev.cl_device.local_mem_size) >= need + 1024
+    atomics = not double or "cl_khr_int64_base_atomics" in dev.cl_device.extensions
+    if _NUFFT_SPREAD == "local" and not (fits and atomics):
+        raise PrecisionError(f"the local-memory NUFFT grid needs {need} bytes of local memory"
+                             f"{' and 64-bit local atomics' if double else ''}, which {dev.info.describe()} lacks")
+    return fits and atomics
+
+
 class _NufftLauncher(_Launcher):
     """Spreads each slab's points on the device, then FFT and deconvolution per pulse.
 
@@ -603,8 +622,9 @@ class _NufftLauncher(_Launcher):
         if lanes != plan.coef.shape[1]:
             plan = dataclasses.replace(plan, coef=np.ascontiguousarray(plan.coef[:, :lanes]))
             self.plan = plan
-        self.defines = dict(defines, VW=lanes, NUFFT_W=plan.width, NUFFT_DEG=plan.degree)
         double = bool(defines["REAL_DOUBLE"])
+        self.local = _nufft_local_grid(dev, plan.grid + 2 * lanes, double)
+        self.defines = dict(defines, VW=lanes, NUFFT_W=plan.width, NUFFT_DEG=plan.degree, NUFFT_LOCAL=int(self.local))
         self.vw = lanes
         self.real = np.float64 if double else np.float32
         self.cplx = np.complex128 if double else np.complex64
@@ -676,9 +696,14 @@ class _NufftLauncher(_Launcher):
         n_chunks = -(-kp // kc)
         out_buf = cl.Buffer(self.dev.context, cl.mem_flags.READ_WRITE,
                             n_chunks * np_ * self.cells * np.dtype(self.cplx).itemsize)
-        glob, loc = self._ranges(None, np_, n_chunks)
-        self.kernel(queue, glob, loc, np.int32(g), np.int32(np_), np.int32(kp), np.int32(kc),
-                    *self.freq_args, *inputs, self.coef_buf, out_buf)
+        args = [np.int32(g), np.int32(np_), np.int32(kp), np.int32(kc), *self.freq_args, *inputs, self.coef_buf, out_buf]
+        if self.local:
+            group = _NUFFT_LOCAL_GROUP
+            local_grid = cl.LocalMemory(2 * self.cells * np.dtype(self.real).itemsize)
+            self.kernel(queue, (group, np_, n_chunks), (group, 1, 1), *args, local_grid)
+        else:
+            glob, loc = self._ranges(None, np_, n_chunks)
+            self.kernel(queue, glob, loc, *args)
         # finish on the device: fold the chunks' grids, FFT every pulse's grid through the FFT
         # provider (VkFFT, or the host's pocketfft on a CPU device's mapped buffer), deconvolve
         import pyopencl.array as cl_array

@@ -15,6 +15,8 @@
  *                    in VW lanes); the host finishes with an FFT and deconvolution
  *   GROUP         METHOD 2: scatterers stepped together (independent chains hide latency)
  *   NUFFT_W, NUFFT_DEG  METHOD 3: kernel width (cells, <= VW) and polynomial degree
+ *   NUFFT_LOCAL   METHOD 3: 1 spreads through a work-group grid in local memory (GPUs), 0 through
+ *                 one private grid per work-item (CPUs)
  *   DELAY_MODE    0: ranges R[p,k] (double) and a per-pulse reference ref[p]: dR = R - ref
  *                 1: poses: dR = |rho + Rot p_k| - |rho| formed without cancellation
  *                 2: delays x[p,k] formed on the host, as float-float pairs (devices without
@@ -50,8 +52,10 @@
 /* ---- kernel arguments shared by both methods --------------------------------------------- */
 #if REAL_DOUBLE
 #define FREQ_ARGS __global const double *freq, const double fstepv
+#define FREQ_PASS freq, fstepv
 #else
 #define FREQ_ARGS __global const float *freq_hi, __global const float *freq_lo, const float fstepv_hi, const float fstepv_lo
+#define FREQ_PASS freq_hi, freq_lo, fstepv_hi, fstepv_lo
 #endif
 
 #if DELAY_MODE == 0
@@ -300,8 +304,8 @@ __kernel void echo_recurrence(const int M, const int NP, const int K, const int 
 #endif
 
 #if METHOD == 3
-#if !defined(NUFFT_W) || !defined(NUFFT_DEG) || NUFFT_W > VW
-#error "METHOD 3 needs NUFFT_W <= VW and NUFFT_DEG"
+#if !defined(NUFFT_W) || !defined(NUFFT_DEG) || NUFFT_W > VW || !defined(NUFFT_LOCAL)
+#error "METHOD 3 needs NUFFT_W <= VW, NUFFT_DEG and NUFFT_LOCAL"
 #endif
 /* NUFFT spreading, VW scatterers at a time in vector lanes (the per-point work, delays,
  * strengths and positions, is as costly as the spreading itself and vectorises only this way).
@@ -388,10 +392,57 @@ inline void load_terms_v(NU_DELAY_ARGS, AMP_ARGS, int p, int k, int K,
 #define NU_DELAY_PASS DELAY_PASS
 #endif
 
-/* global size (NP, chunks). Each work-item owns the padded grid out[(c * NP + p) * GP ...] of
- * GP = G + 2 VW cells: cell i + G/2 + VW holds grid index i (the host folds the pads), so no
- * atomics and no modulo in the inner loop; the grid stays in cache.
- * freq[0] (or freq_hi/lo[0]): the frequency at index M/2 (strength phase); fstepv*: df. */
+/* Strengths, first support cells and kernel weights of scatterers k .. k+VW-1 at pulse p:
+ * lre/lim[q] strength of lane q (0: silent), lix[q] its first padded cell, wl[j][q] the weight
+ * of support cell j. Positions s = tau G are exact (G is a power of 2); t = i0 + W/2 - s in
+ * [0, 1) is the offset of the support, the kernel a polynomial in 2t - 1 per support cell. */
+inline void nufft_points(FREQ_ARGS, NU_DELAY_ARGS, AMP_ARGS, __global const real *coef, const int G,
+                         const int p, const int k, const int K,
+                         real *lre, real *lim, int *lix, real wl[NUFFT_W][VW])
+{
+    realv are, aim;
+    delayv_t xh, xl;
+    load_terms_v(NU_DELAY_PASS, amps, p, k, K, &are, &aim, &xh, &xl);
+#if REAL_DOUBLE
+    doublev uc = freq[0] * xh;
+    realv sc, ss = sincos_turnsv(uc - rint(uc), &sc);
+    doublev us = fstepv * xh;
+    doublev s_hi = (us - rint(us)) * G;
+    doublev i0 = ceil(s_hi - 0.5 * NUFFT_W);
+    doublev t = (i0 + 0.5 * NUFFT_W) - s_hi;
+#else
+    floatv lo_c, lo_s;
+    floatv fc = phase_frac_ffx(freq_hi[0], freq_lo[0], xh, xl, &lo_c);
+    realv sc, ss = sincos_turnsv(fc + lo_c, &sc);
+    floatv tau = phase_frac_ffx(fstepv_hi, fstepv_lo, xh, xl, &lo_s);
+    floatv s_hi = tau * G, s_lo = lo_s * G;
+    floatv i0 = ceil(s_hi - 0.5f * NUFFT_W);
+    floatv t = ((i0 + 0.5f * NUFFT_W) - s_hi) - s_lo; /* first difference exact (Sterbenz) */
+    i0 = select(i0, i0 - 1.0f, t >= 1.0f);
+    t = select(t, t - 1.0f, t >= 1.0f);
+    i0 = select(i0, i0 + 1.0f, t < 0.0f);
+    t = select(t, t + 1.0f, t < 0.0f);
+#endif
+    realv wre = are * sc + aim * ss, wim = aim * sc - are * ss; /* a exp(-j 2 pi frac(f_c x)) */
+    realv tt = (realv)2 * convert_realv(t) - (realv)1;
+    /* W independent Horner chains, each over the VW points */
+#pragma unroll
+    for (int j = 0; j < NUFFT_W; ++j) {
+        realv wj = (realv)(coef[NUFFT_DEG * VW + j]);
+        for (int d = NUFFT_DEG - 1; d >= 0; --d)
+            wj = wj * tt + coef[d * VW + j];
+        vstorev(wj, 0, wl[j]);
+    }
+    vstorev(wre, 0, lre);
+    vstorev(wim, 0, lim);
+    vstorev(V_(convert_int)(i0) + (G / 2 + VW), 0, lix);
+}
+
+#if !NUFFT_LOCAL
+/* CPU form, global size (NP, chunks). Each work-item owns the padded grid
+ * out[(c * NP + p) * GP ...] of GP = G + 2 VW cells: cell i + G/2 + VW holds grid index i (the
+ * fold kernel wraps the pads), so no atomics and no modulo in the inner loop; the grid stays
+ * in cache. freq[0] (or freq_hi/lo[0]): the frequency at index M/2; fstepv*: df. */
 __kernel void echo_nufft_spread(const int G, const int NP, const int K, const int KC,
                                 FREQ_ARGS, NU_DELAY_ARGS, AMP_ARGS,
                                 __global const real *coef, __global real2 *out)
@@ -407,48 +458,9 @@ __kernel void echo_nufft_spread(const int G, const int NP, const int K, const in
     for (int i = 0; i < GP; ++i)
         grid[i] = (real2)(0);
     for (int k = k0; k < k1; k += VW) {
-        realv are, aim;
-        delayv_t xh, xl;
-        load_terms_v(NU_DELAY_PASS, amps, p, k, K, &are, &aim, &xh, &xl);
-        /* strengths a exp(-j 2 pi frac(f_c x)); positions s = tau G (exact: G is a power of 2),
-         * first support cell i0 and offset t = i0 + W/2 - s in [0, 1) */
-#if REAL_DOUBLE
-        doublev uc = freq[0] * xh;
-        realv sc, ss = sincos_turnsv(uc - rint(uc), &sc);
-        doublev us = fstepv * xh;
-        doublev s_hi = (us - rint(us)) * G;
-        doublev i0 = ceil(s_hi - 0.5 * NUFFT_W);
-        doublev t = (i0 + 0.5 * NUFFT_W) - s_hi;
-#else
-        floatv lo_c, lo_s;
-        floatv fc = phase_frac_ffx(freq_hi[0], freq_lo[0], xh, xl, &lo_c);
-        realv sc, ss = sincos_turnsv(fc + lo_c, &sc);
-        floatv tau = phase_frac_ffx(fstepv_hi, fstepv_lo, xh, xl, &lo_s);
-        floatv s_hi = tau * G, s_lo = lo_s * G;
-        floatv i0 = ceil(s_hi - 0.5f * NUFFT_W);
-        floatv t = ((i0 + 0.5f * NUFFT_W) - s_hi) - s_lo; /* first difference exact (Sterbenz) */
-        i0 = select(i0, i0 - 1.0f, t >= 1.0f);
-        t = select(t, t - 1.0f, t >= 1.0f);
-        i0 = select(i0, i0 + 1.0f, t < 0.0f);
-        t = select(t, t + 1.0f, t < 0.0f);
-#endif
-        realv wre = are * sc + aim * ss, wim = aim * sc - are * ss;
-        realv tt = (realv)2 * convert_realv(t) - (realv)1; /* polynomial variable in [-1, 1) */
-        /* kernel weights of the W support cells, each a polynomial in tt over the VW points:
-         * W independent Horner chains */
-        real wl[NUFFT_W][VW];
-#pragma unroll
-        for (int j = 0; j < NUFFT_W; ++j) {
-            realv wj = (realv)(coef[NUFFT_DEG * VW + j]);
-            for (int d = NUFFT_DEG - 1; d >= 0; --d)
-                wj = wj * tt + coef[d * VW + j];
-            vstorev(wj, 0, wl[j]);
-        }
-        real lre[VW], lim[VW];
+        real wl[NUFFT_W][VW], lre[VW], lim[VW];
         int lix[VW];
-        vstorev(wre, 0, lre);
-        vstorev(wim, 0, lim);
-        vstorev(V_(convert_int)(i0) + (G / 2 + VW), 0, lix);
+        nufft_points(FREQ_PASS, NU_DELAY_PASS, amps, coef, G, p, k, K, lre, lim, lix, wl);
         for (int q = 0; q < VW; ++q) {
             if (lre[q] == (real)0 && lim[q] == (real)0)
                 continue; /* silent: zero amplitude, culled or padding */
@@ -460,6 +472,65 @@ __kernel void echo_nufft_spread(const int G, const int NP, const int K, const in
         }
     }
 }
+#else
+/* GPU form, global size (LS, NP, chunks), work-groups (LS, 1, 1): the LS work-items of a group
+ * share one padded grid in local memory (GP real2, passed as `lgrid`), take the chunk's points
+ * VW at a time in turn, and add into it with atomic compare-and-swap; the group then writes the
+ * grid out. Needs the local memory and (double) 64-bit local atomics, checked on the host. */
+#if REAL_DOUBLE
+#pragma OPENCL EXTENSION cl_khr_int64_base_atomics : enable
+inline void local_add(volatile __local double *addr, double v)
+{
+    union { ulong u; double f; } old, upd;
+    do {
+        old.f = *addr;
+        upd.f = old.f + v;
+    } while (atom_cmpxchg((volatile __local ulong *)addr, old.u, upd.u) != old.u);
+}
+#else
+inline void local_add(volatile __local float *addr, float v)
+{
+    union { uint u; float f; } old, upd;
+    do {
+        old.f = *addr;
+        upd.f = old.f + v;
+    } while (atomic_cmpxchg((volatile __local uint *)addr, old.u, upd.u) != old.u);
+}
+#endif
+
+__kernel void echo_nufft_spread(const int G, const int NP, const int K, const int KC,
+                                FREQ_ARGS, NU_DELAY_ARGS, AMP_ARGS,
+                                __global const real *coef, __global real2 *out, __local real *lgrid)
+{
+    const int lid = get_local_id(0);
+    const int ls = get_local_size(0);
+    const int p = get_global_id(1);
+    const int c = get_global_id(2);
+    const int k0 = c * KC;
+    const int k1 = min(k0 + KC, K);
+    const int GP = G + 2 * VW;
+    for (int i = lid; i < 2 * GP; i += ls)
+        lgrid[i] = (real)0;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (int k = k0 + lid * VW; k < k1; k += ls * VW) {
+        real wl[NUFFT_W][VW], lre[VW], lim[VW];
+        int lix[VW];
+        nufft_points(FREQ_PASS, NU_DELAY_PASS, amps, coef, G, p, k, K, lre, lim, lix, wl);
+        for (int q = 0; q < VW; ++q) {
+            if (lre[q] == (real)0 && lim[q] == (real)0)
+                continue;
+            for (int j = 0; j < NUFFT_W; ++j) {
+                local_add(lgrid + 2 * (lix[q] + j), lre[q] * wl[j][q]);
+                local_add(lgrid + 2 * (lix[q] + j) + 1, lim[q] * wl[j][q]);
+            }
+        }
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    __global real2 *grid = out + ((size_t)c * NP + p) * GP;
+    for (int i = lid; i < GP; i += ls)
+        grid[i] = (real2)(lgrid[2 * i], lgrid[2 * i + 1]);
+}
+#endif
 
 /* Fold the chunks' padded grids into one grid of G cells per pulse, in place of the FFT's
  * input: padded position j holds grid index (j - G/2 - VW) mod G. global size (G, NP). */

@@ -101,3 +101,22 @@ def test_nonuniform_frequencies_are_refused(device):
     freqs = np.array([1e10, 1.01e10, 1.03e10, 1.04e10])
     with pytest.raises(clisar.ClisarValueError, match="method: 'nufft' needs uniformly spaced freqs_hz"):
         clisar.phase_sum(np.array([[1e6, 1e6 + 3.0], [1e6, 1e6 - 2.0]]), np.ones(2), freqs, method="nufft", device=device)
+
+
+@pytest.mark.parametrize("precision", ["single", "double"])
+def test_local_memory_spreading_matches(device, poses_case, monkeypatch, precision):
+    """The GPU form (a work-group grid in local memory, atomic adds) gives the same echo; forced
+    here so that it is tested on every device, the CPU included."""
+    if precision == "double" and not device.fp64:
+        pytest.skip("no fp64")
+    import clisar.echo as echo
+
+    offsets, amps, freqs, los, rots = poses_case
+    normals = np.random.default_rng(5).normal(size=offsets.shape)
+    exact = echo_from_poses_reference(offsets, amps, freqs, los, rots, normals=normals)
+    monkeypatch.setattr(echo, "_NUFFT_SPREAD", "local")
+    monkeypatch.setattr(echo, "_NUFFT_LOCAL_GROUP", 8)
+    eps = 1e-6 if precision == "single" else 1e-9
+    got = clisar.echo_from_poses(offsets, amps, freqs, los, rots, normals=normals, method="nufft", eps=eps,
+                                 precision=precision, device=device, memory_limit_bytes=60_000)
+    assert rel_err(got, exact) <= FACTOR * eps
