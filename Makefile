@@ -2,7 +2,7 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test test-large bench devices setup
+.PHONY: demo test test-large bench bench-quick devices setup
 
 setup:
 	@bash scripts/setup.sh
@@ -18,7 +18,10 @@ test-large: setup
 
 bench: setup
 	@$(PY) -m pip install -q --disable-pip-version-check -e ".[test,bench]" 2>&1 | grep -v "is ignored" || true
-	@for b in echo noise imaging geometry target; do $(PY) bench/$$b.py || exit 1; done
+	@$(PY) -m bench
+
+bench-quick: setup
+	@$(PY) -m bench --suite all --quick
 
 devices: setup
 	@$(VENV)/bin/clisar devices
