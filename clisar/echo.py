@@ -480,6 +480,16 @@ class _Launcher:
             return np.ascontiguousarray(a.astype(self.cplx))
         return np.ascontiguousarray(a.astype(self.real))
 
+    def _pose_args(self, p0, p1) -> list:
+        """Per-pulse pose buffers (rotations, LOS vectors and norms) and the lobe exponent."""
+        cl, job = self.cl, self.job
+        mf = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+        ctx = self.dev.context
+        return [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.rots[p0:p1].reshape(-1))),
+                cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los[p0:p1])),
+                cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los_norm[p0:p1])),
+                np.float64(job.specular or 0.0)]
+
     def _inputs(self, p0, p1, k0, k1) -> list:
         """Device buffers for the slab's delays (or geometry) and amplitudes."""
         cl, job = self.cl, self.job
@@ -492,11 +502,7 @@ class _Launcher:
         elif self.delay_mode == 1:
             nrm = job.normals[k0:k1] if job.normals is not None else np.zeros((1, 3))
             args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.offsets[k0:k1])),
-                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(nrm)),
-                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.rots[p0:p1].reshape(-1))),
-                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los[p0:p1])),
-                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los_norm[p0:p1])),
-                    np.float64(job.specular or 0.0)]
+                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(nrm)), *self._pose_args(p0, p1)]
         else:
             x, cull = _host_delays(job, p0, p1, k0, k1)
             hi, lo = _split_ff(x)
@@ -669,22 +675,13 @@ class _NufftLauncher(_Launcher):
         elif self.delay_mode == 1:
             nrm = job.normals[k0:k1] if job.normals is not None else np.zeros((ks, 3))
             args = [cl.Buffer(ctx, mf, hostbuf=padded(job.offsets[k0:k1].T)),
-                    cl.Buffer(ctx, mf, hostbuf=padded(nrm.T)),
-                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.rots[p0:p1].reshape(-1))),
-                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los[p0:p1])),
-                    cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(job.los_norm[p0:p1])),
-                    np.float64(job.specular or 0.0)]
+                    cl.Buffer(ctx, mf, hostbuf=padded(nrm.T)), *self._pose_args(p0, p1)]
         else:
             x, cull = _host_delays(job, p0, p1, k0, k1)
             hi, lo = _split_ff(x)
-            args = [cl.Buffer(ctx, mf, hostbuf=padded(np.stack([hi, lo], axis=-1).reshape(p1 - p0, -1), 0.0)
-                              if kp == ks else
-                              np.ascontiguousarray(np.pad(np.stack([hi, lo], axis=-1), [(0, 0), (0, kp - ks), (0, 0)])))]
-        amps = self._amps(p0, p1, k0, k1, cull)
-        if np.iscomplexobj(amps):
-            amps = padded(amps)
-        else:
-            amps = padded(amps)
+            pairs = np.pad(np.stack([hi, lo], axis=-1), [(0, 0), (0, kp - ks), (0, 0)])  # silent padding
+            args = [cl.Buffer(ctx, mf, hostbuf=np.ascontiguousarray(pairs))]
+        amps = padded(self._amps(p0, p1, k0, k1, cull))
         args.append(cl.Buffer(ctx, mf, hostbuf=amps))
         return args, kp
 
