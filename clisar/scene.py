@@ -137,8 +137,8 @@ class ImagingSpec:
     """Reconstruction methods and their parameters."""
 
     methods: list = _f(["rd", "omp", "admm", "iadmm"], "methods to run, in order", choices=IMAGING_METHODS)
-    lam: float = _f(0.3, "sparsity weight λ relative to max|A^H y| (ADMM, iADMM, FISTA); 0.3 is what the "
-                    "minimum-entropy rule picks on the default scene", lo=0)
+    lam: float = _f(0.3, "sparsity weight λ relative to max|A^H y| (ADMM, iADMM, FISTA); 0.3 is the top of "
+                    "the default λ sweep, which the minimum-entropy rule picks on the default scene", lo=0)
     max_iter: int = _f(0, "iterations / atoms; 0: each method's default", lo=0)
     tol: float = _f(0.0, "stopping tolerance; 0: each method's default", lo=0)
     window: str = _f("none", "range-Doppler window", choices=("none", "hann", "hamming", "taylor"))
