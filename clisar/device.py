@@ -20,13 +20,12 @@ import tempfile
 import threading
 from pathlib import Path
 
-from .errors import DeviceError, DeviceNotFoundError, KernelBuildError
+from .errors import DeviceError, DeviceNotFoundError, KernelBuildError, PrecisionError
 
-__all__ = ["DeviceInfo", "Device", "devices", "get_device", "kernel_dir"]
+__all__ = ["DeviceInfo", "Device", "devices", "get_device", "device_for_precision", "kernel_dir"]
 
 ENV_VAR = "CLISAR_DEVICE"
 _TYPE_RANK = {"GPU": 0, "ACCELERATOR": 1, "CPU": 2}
-_FORBIDDEN_OPTIONS = ("-cl-fast-relaxed-math", "-cl-unsafe-math-optimizations", "-cl-finite-math-only")
 
 
 def _cl():
@@ -275,8 +274,7 @@ def _options(defines: dict) -> tuple:
         if value is None or value is False:
             continue
         opts.append(f"-D{name}" if value is True else f"-D{name}={value}")
-    for bad in _FORBIDDEN_OPTIONS:
-        assert bad not in opts  # simulation kernels never use relaxed math (NUMERICS §6)
+    # only -D defines: the phase reduction needs IEEE arithmetic, so no relaxed-math options ever
     return tuple(opts)
 
 
@@ -326,6 +324,18 @@ def get_device(device=None) -> Device:
         if dev is None:
             dev = Device(info, cl_device)
             _DEVICES[key] = dev
+    return dev
+
+
+def device_for_precision(device, precision: str, alternative: str) -> Device:
+    """:func:`get_device`, refusing ``precision="double"`` on a device without cl_khr_fp64;
+    ``alternative`` completes the message ("use precision='single' ...")."""
+    dev = get_device(device)
+    if precision == "double" and not dev.fp64:
+        raise PrecisionError(
+            f"precision: 'double' needs cl_khr_fp64, which {dev.info.describe()} lacks; "
+            f"use precision='single'{alternative}"
+        )
     return dev
 
 

@@ -39,7 +39,7 @@ import scipy.fft
 
 from . import _checks
 from ._exact import C_M_S, cycles_frac, norm3_dd, two_sum
-from .device import Device, get_device
+from .device import Device, device_for_precision
 from .errors import ClisarValueError, PrecisionError
 
 __all__ = ["phase_sum", "echo_from_poses", "C_M_S", "ACCURACY_BOUNDS"]
@@ -281,13 +281,7 @@ def specular_gain(offsets_m, normals, los_m, rotations, exponent: float) -> np.n
 
 
 def _device_for(device, precision: str) -> Device:
-    dev = get_device(device)
-    if precision == "double" and not dev.fp64:
-        raise PrecisionError(
-            f"precision: 'double' needs cl_khr_fp64, which {dev.info.describe()} lacks; "
-            f"use precision='single' (exact phase reduction in float-float) or another device"
-        )
-    return dev
+    return device_for_precision(device, precision, " (exact phase reduction in float-float) or another device")
 
 
 def _uniform_step(freqs: np.ndarray, dr_max_m: float, budget_cycles: float):

@@ -19,6 +19,7 @@ norm="ortho")``), a batch of contiguous 1-D transforms.
 
 from __future__ import annotations
 
+import abc
 import os
 import threading
 import time
@@ -45,7 +46,7 @@ def resolve_provider(device: Device, fft: str = "auto") -> str:
     return "host" if device.is_cpu else "vkfft"
 
 
-class FFTPlan:
+class FFTPlan(abc.ABC):
     """A cached in-place unitary 2-D FFT for one (context, shape, dtype).
 
     Attributes: ``provider`` (``"vkfft"`` / ``"host"``), ``shape``, ``dtype``, ``ndim`` (2: both
@@ -71,11 +72,13 @@ class FFTPlan:
                 f"got shape {tuple(a.shape)} dtype {a.dtype} (c_contiguous={a.flags.c_contiguous})"
             )
 
+    @abc.abstractmethod
     def forward(self, a):
-        raise NotImplementedError
+        """Forward unitary transform of ``a`` in place; returns ``a``."""
 
+    @abc.abstractmethod
     def inverse(self, a):
-        raise NotImplementedError
+        """Inverse unitary transform of ``a`` in place; returns ``a``."""
 
     def __repr__(self) -> str:
         return f"<FFTPlan {self.provider} {self.shape} {self.dtype} {self.ndim}-D plan {self.plan_s:.3f} s>"

@@ -45,7 +45,7 @@ import numpy as np
 
 from . import _checks
 from .aperture import as_mask
-from .device import Device, get_device
+from .device import Device, device_for_precision
 from .errors import ClisarTypeError, ClisarValueError, PrecisionError
 
 __all__ = [
@@ -332,13 +332,7 @@ def _check_range(precision: str, power: float, w_max: float) -> None:
 
 
 def _device(device, precision: str) -> Device:
-    dev = get_device(device)
-    if precision == "double" and not dev.fp64:
-        raise PrecisionError(
-            f"precision: 'double' needs cl_khr_fp64, which {dev.info.describe()} lacks; "
-            f"use precision='single' or method='numpy'"
-        )
-    return dev
+    return device_for_precision(device, precision, " or method='numpy'")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -8,7 +8,7 @@
  *                    enough (~2e-9 cycles) and much faster than double on most devices.
  *   USE_FP64      1: the kernel may use double (device has cl_khr_fp64), e.g. to form delays.
  *   VW            lanes per vector (8 or 16): frequencies handled together by one vector op.
- * Never build these kernels with -cl-fast-relaxed-math or -cl-unsafe-math-optimizations:
+ * Never build these kernels with relaxed or unsafe math options:
  * the phase reduction relies on exact rint/fma and IEEE products.
  */
 #ifndef CLISAR_COMMON_H

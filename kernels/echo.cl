@@ -479,24 +479,21 @@ __kernel void echo_nufft_spread(const int G, const int NP, const int K, const in
  * grid out. Needs the local memory and (double) 64-bit local atomics, checked on the host. */
 #if REAL_DOUBLE
 #pragma OPENCL EXTENSION cl_khr_int64_base_atomics : enable
-inline void local_add(volatile __local double *addr, double v)
-{
-    union { ulong u; double f; } old, upd;
-    do {
-        old.f = *addr;
-        upd.f = old.f + v;
-    } while (atom_cmpxchg((volatile __local ulong *)addr, old.u, upd.u) != old.u);
-}
+typedef ulong real_bits;
+#define LOCAL_CMPXCHG atom_cmpxchg
 #else
-inline void local_add(volatile __local float *addr, float v)
+typedef uint real_bits;
+#define LOCAL_CMPXCHG atomic_cmpxchg
+#endif
+/* *addr += v for a real in local memory, by compare-and-swap on its bits */
+inline void local_add(volatile __local real *addr, real v)
 {
-    union { uint u; float f; } old, upd;
+    union { real_bits u; real f; } old, upd;
     do {
         old.f = *addr;
         upd.f = old.f + v;
-    } while (atomic_cmpxchg((volatile __local uint *)addr, old.u, upd.u) != old.u);
+    } while (LOCAL_CMPXCHG((volatile __local real_bits *)addr, old.u, upd.u) != old.u);
 }
-#endif
 
 __kernel void echo_nufft_spread(const int G, const int NP, const int K, const int KC,
                                 FREQ_ARGS, NU_DELAY_ARGS, AMP_ARGS,

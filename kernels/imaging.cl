@@ -17,7 +17,7 @@
  * The n - 4*nq trailing elements are handled by work-item 0 with the scalar twin of each body.
  * Sums are accumulated in blocks of SUM_BLOCK quads and the blocks added, which keeps float32
  * sums of 2048^2 elements at ~1e-6 relative error instead of ~1e-4.
- * Never build with -cl-fast-relaxed-math: the soft threshold relies on IEEE division and sqrt.
+ * Never build with relaxed math options: the soft threshold relies on IEEE division and sqrt.
  */
 #ifndef REAL_DOUBLE
 #error "REAL_DOUBLE must be defined (0 or 1)"
