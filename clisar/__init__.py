@@ -19,6 +19,8 @@ Public API (everything else is internal):
   metrics :func:`entropy`, :func:`contrast`, :func:`tbr`, :func:`nmse`; FFT plans :func:`fft_plan`
 * end to end: :class:`Scene`, :func:`load_scene`, :func:`simulate`, :func:`image`, :func:`run`,
   :func:`write_outputs` (modules :mod:`clisar.scene`, :mod:`clisar.pipeline`, :mod:`clisar.report`)
+* parameter sweeps on Dask: :func:`sweep`, :class:`SweepSpec`, :class:`SweepResult`, :func:`load_sweep`
+  (package :mod:`clisar.sweeps`; imported on first use, as it loads dask.distributed)
 * errors: :class:`ClisarError` and its subclasses
 """
 
@@ -97,7 +99,23 @@ from .scene import DEFAULT_SCENE, Scene, SceneError, load_scene, scene_to_toml
 
 __version__ = "0.1.0"
 
+# The sweep package imports dask.distributed (0.3 s): load it on first use only.
+_SWEEP_NAMES = ("sweep", "SweepSpec", "SweepResult", "load_sweep")
+
+
+def __getattr__(name):
+    if name in _SWEEP_NAMES:
+        from . import sweeps
+
+        return getattr(sweeps, name)
+    raise AttributeError(f"module 'clisar' has no attribute {name!r}")
+
+
 __all__ = [
+    "sweep",
+    "SweepSpec",
+    "SweepResult",
+    "load_sweep",
     "FFTPlan",
     "fft_plan",
     "History",

@@ -1,7 +1,8 @@
-"""Command-line interface: ``clisar demo | run | scene init | devices | passes | model | echo-check``.
+"""Command-line interface: ``clisar demo | run | sweep | scene init | devices | passes | model | echo-check``.
 
 A thin driver over the Python API; the only layer (with :mod:`clisar.report`) that prints.
-Exit codes: 0 success, 2 bad input (one clear message, no traceback), 1 internal error.
+Exit codes: 0 success, 2 bad input (one clear message, no traceback), 1 internal error,
+3 a sweep finished with failed cases (recorded in its results), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -216,6 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .imaging import add_cli as add_imaging_cli
 
     add_imaging_cli(sub)
+    from .sweeps.cli import add_cli as add_sweep_cli
+
+    add_sweep_cli(sub)
     return parser
 
 

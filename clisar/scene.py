@@ -307,17 +307,23 @@ def scene_to_dict(scene: Scene) -> dict:
     return out
 
 
-def load_scene(path) -> Scene:
-    """Read and validate a TOML scene file."""
+def read_toml(path, what: str = "scene file") -> dict:
+    """The tables of a TOML file; a SceneError names the file when it cannot be read or parsed."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
-        raise SceneError(f"scene file {str(path)!r}: cannot be read ({exc.strerror or exc})") from None
+        raise SceneError(f"{what} {str(path)!r}: cannot be read ({exc.strerror or exc})") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"scene file {str(path)!r}: not valid TOML ({exc})") from None
+        raise SceneError(f"{what} {str(path)!r}: not valid TOML ({exc})") from None
+
+
+def load_scene(path) -> Scene:
+    """Read and validate a TOML scene file."""
+    path = Path(path)
+    data = read_toml(path)
     base = path.parent
     scene = scene_from_dict(_resolve_paths(data, base))
     return scene

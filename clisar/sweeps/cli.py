@@ -1,0 +1,119 @@
+"""``clisar sweep SPEC.toml --out DIR [--scheduler ADDRESS | --workers N]``: the console driver."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+
+def add_cli(subparsers) -> None:
+    p = subparsers.add_parser(
+        "sweep", help="run a parameter sweep (a scene file plus a [sweep] table) as Dask tasks; re-running resumes",
+        description="Run every case of a sweep file on a dask.distributed cluster (default: a local cluster, one "
+                    "worker per GPU, or one CPU worker) and write one row per case to DIR/results.csv, each "
+                    "case's record to DIR/cases/, arrays on request to DIR/data/, and summary.md with plots. "
+                    "Re-running the same command skips the finished cases.")
+    p.add_argument("spec", nargs="?", help="sweep TOML file (print an example with --example)")
+    p.add_argument("--out", default=None, help="results folder (default: sweep-out/<sweep name>)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="address of a running Dask scheduler, e.g. tcp://head:8786")
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="local cluster size (default: one per GPU, else 1); 0 runs in this process without Dask")
+    p.add_argument("--device", default=None, help="device selection for every worker (default: one GPU per worker, "
+                   "else the scene's device, CLISAR_DEVICE, first GPU, first CPU)")
+    p.add_argument("--seeds", type=int, default=None, help="override sweep.seeds with a count")
+    p.add_argument("--save", default=None, help="override sweep.save, comma separated: metrics,images,echo,history")
+    p.add_argument("--no-retry", action="store_true", help="keep cases recorded as failed instead of re-running them")
+    p.add_argument("--dry-run", action="store_true", help="list the cases (and which are finished) and stop")
+    p.add_argument("--example", action="store_true", help="print an example sweep file and stop")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    p.add_argument("--verbose", "-v", action="store_true", help="tracebacks on internal errors")
+    p.set_defaults(func=_cmd_sweep)
+
+
+class _Console:
+    """One line per finished case, with the rate and the time left."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.t0 = time.perf_counter()
+        self.started = 0
+
+    def __call__(self, event: dict) -> None:
+        if self.quiet:
+            return
+        if event["kind"] == "start":
+            self.t0 = time.perf_counter()
+            self.started = event["total"] - event["todo"]
+            where = event["scheduler"]
+            if event.get("workers") is not None:
+                where += f", {event['workers']} worker{'s' * (event['workers'] != 1)}"
+            print(f"{event['total']} cases: {event['skipped']} already finished, {event['todo']} to run ({where})",
+                  flush=True)
+            if event.get("dashboard"):
+                print(f"Dask dashboard: {event['dashboard']}", flush=True)
+            return
+        rec, case = event["record"], event["case"]
+        done, total = event["done"], event["total"]
+        elapsed = time.perf_counter() - self.t0
+        rate = (done - self.started) / elapsed if elapsed > 0 else 0.0
+        left = (total - done) / rate if rate > 0 else float("nan")
+        width = len(str(total))
+        status = "ok" if rec["status"] == "ok" else "FAILED"
+        line = f"[{done:>{width}}/{total}] {status:<6} {rec.get('case_s', float('nan')):6.2f} s  {case.label}"
+        if rec.get("worker") is not None:
+            line += f"  (worker {rec['worker']})"
+        if rec["status"] != "ok":
+            err = rec.get("error", {})
+            line += f"\n      {err.get('type', '')}: {err.get('message', '')}"
+        if total - done and rate > 0:
+            line += f"  · {60 * rate:.0f} cases/min, {left:.0f} s left"
+        print(line, flush=True)
+
+
+def _cmd_sweep(args) -> int:
+    from pathlib import Path
+
+    from ..errors import ClisarValueError
+    from .runner import sweep
+    from .spec import EXAMPLE, load_sweep
+    from .store import SweepStore
+    from .summary import write_summary
+
+    if args.example:
+        print(EXAMPLE, end="")
+        return 0
+    if not args.spec:
+        raise ClisarValueError("spec: expected a sweep TOML file (clisar sweep --example prints one)")
+    spec = load_sweep(args.spec)
+    if args.seeds is not None:
+        spec.seeds = args.seeds  # a count from the base scene's seed; validated below
+    if args.save is not None:
+        spec.save = [s.strip() for s in args.save.split(",") if s.strip()]
+    spec.__post_init__()  # re-validate the overrides
+    out = Path(args.out) if args.out else Path("sweep-out") / spec.name
+    say = (lambda *a: None) if args.quiet else print
+    if args.dry_run:
+        cases = spec.expand()
+        store = SweepStore(out)
+        for c in cases:
+            done = store.finished(c, spec.save) is not None if out.is_dir() else False
+            say(f"{c.index:>5}  {c.case_id}  {'finished' if done else 'to run  '}  {c.label}")
+        say(f"{len(cases)} cases; results would go to {out}/")
+        return 0
+    console = _Console(args.quiet)
+    workers = args.workers
+    try:
+        result = sweep(spec, out, client=args.scheduler, workers=workers, device=args.device,
+                       retry_failed=not args.no_retry, progress=console)
+    except KeyboardInterrupt:
+        print(f"clisar: interrupted; finished cases are kept in {out}/: run the same command again to resume",
+              file=sys.stderr)
+        return 130
+    files = write_summary(result)
+    n_ok, n_err = len(result.ok), len(result.failed)
+    say(f"\n{len(result.cases)} cases: {n_ok} ok, {n_err} failed ({result.ran} ran now in {result.wall_s:.1f} s, "
+        f"{result.skipped} were already finished)")
+    say(f"wrote {out}/results.csv, {out}/summary.md and {len([f for f in files if f.suffix == '.png'])} plots")
+    return 0 if n_err == 0 else 3

@@ -1,0 +1,226 @@
+"""Running a sweep: cases as Dask tasks on a cluster (or one by one in this process).
+
+:func:`sweep` expands the spec, skips the cases the results folder already holds, submits the
+rest to a ``dask.distributed`` cluster and stores each result as it arrives. Without a client
+it starts a ``LocalCluster`` sized to the machine's OpenCL devices: one worker per GPU, each
+pinned to its GPU; on a machine with only CPU devices one worker (an OpenCL CPU device already
+uses every core, so more workers would compete for them). ``workers=0`` runs the cases in this
+process, one after the other, with no Dask at all: the serial reference and a debugging aid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+from ..errors import ClisarValueError
+from ..scene import scene_to_dict
+from .spec import Case, SweepSpec, load_sweep, sweep_from_dict
+from .store import SweepStore, table_rows
+from .worker import CaseTask, WorkerSetup, run_case
+
+__all__ = ["sweep", "SweepResult", "local_cluster_plan"]
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """What :func:`sweep` returns.
+
+    ``cases``: every :class:`~clisar.sweeps.spec.Case` in sweep order; ``records``: case_id →
+    record (status "ok" or "error", metrics per method, timings, device, worker, error);
+    ``arrays``: case_id → arrays of the cases run now, kept only when there is no ``out``
+    folder; ``ran`` / ``skipped``: how many cases ran now / were already finished;
+    ``wall_s``: seconds for the whole call; ``files``: what was written (empty without ``out``).
+    """
+
+    spec: SweepSpec
+    cases: list
+    records: dict
+    arrays: dict
+    ran: int
+    skipped: int
+    wall_s: float
+    out: Path | None = None
+    files: list = dataclasses.field(default_factory=list)
+    scheduler: str = ""
+
+    @property
+    def failed(self) -> list:
+        """Cases whose record says error."""
+        return [c for c in self.cases if self.records.get(c.case_id, {}).get("status") == "error"]
+
+    @property
+    def ok(self) -> list:
+        return [c for c in self.cases if self.records.get(c.case_id, {}).get("status") == "ok"]
+
+    def rows(self) -> list:
+        """The results table as one dict per case (the rows of results.csv)."""
+        return table_rows(self.cases, self.records, self.spec.varied_keys, self.spec.methods)
+
+
+def local_cluster_plan(device=None, workers=None) -> tuple[int, list | None]:
+    """(number of workers, device selection per worker or None) for a LocalCluster here.
+
+    ``device``: one selection for every worker (default one worker unless ``workers``);
+    otherwise one worker per GPU, pinned, or one CPU worker."""
+    from ..device import devices
+
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+        raise ClisarValueError(f"workers: expected an integer >= 0 (0: run in this process), got {workers!r}")
+    if device is not None:
+        return (workers or 1), [device]
+    infos = devices()
+    gpus = [i for i in infos if i.type.upper() == "GPU"]
+    if gpus:
+        return (workers or len(gpus)), [f"{i.index}" for i in gpus]
+    return (workers or 1), None
+
+
+def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_failed=True, progress=None,
+          dashboard=None) -> SweepResult:
+    """Run every case of a sweep; resume from ``out`` when it holds an earlier run.
+
+    ``spec``: a :class:`SweepSpec`, a sweep TOML file, or its dictionary. ``out``: results
+    folder (see :mod:`clisar.sweeps.store`); None keeps everything in memory and resumes nothing.
+    ``client``: a ``distributed.Client`` or a scheduler address (``"tcp://host:8786"``); None
+    starts a LocalCluster (see :func:`local_cluster_plan`) for this call. ``workers``: LocalCluster
+    size (0: run in this process without Dask). ``device``: a device selection for every worker
+    (default: per-worker pinning to GPUs, else the scene's device). ``retry_failed``: re-run
+    cases recorded as failed. ``progress(event: dict)``: called once at the start (``kind``
+    "start") and after each case (``kind`` "case": done, total, case, record). ``dashboard``:
+    the LocalCluster's dashboard address (default ":0", a free port, when bokeh is installed).
+    """
+    t0 = time.perf_counter()
+    if isinstance(spec, (str, os.PathLike)):
+        spec = load_sweep(spec)
+    elif isinstance(spec, dict):
+        spec = sweep_from_dict(spec)
+    elif not isinstance(spec, SweepSpec):
+        raise ClisarValueError(f"spec: expected a SweepSpec, a sweep TOML file or a dict, got {type(spec).__name__}")
+    if client is not None and workers is not None:
+        raise ClisarValueError("workers: give either a client (an existing cluster) or workers (a local one), not both")
+    cases = spec.expand()
+    save = list(spec.save)
+    store = SweepStore(out) if out is not None else None
+    records, todo = {}, []
+    if store is not None:
+        store.open(spec, cases)
+        for case in cases:
+            rec = store.finished(case, save)
+            if rec is None and not retry_failed:
+                old = store.load(case.case_id)
+                rec = old if old is not None and old.get("status") == "error" else None
+            if rec is not None:
+                records[case.case_id] = rec
+            else:
+                todo.append(case)
+    else:
+        todo = list(cases)
+    skipped = len(cases) - len(todo)
+    notify = progress or (lambda event: None)
+    arrays_kept = {}
+
+    def finish(case: Case, record: dict, arrays: dict):
+        if store is not None:
+            record = store.write(case, record, arrays, save)
+        else:
+            record = dict(record, params=case.params, seed=case.seed, saved=save)
+            if arrays:
+                arrays_kept[case.case_id] = arrays
+        records[case.case_id] = record
+        notify({"kind": "case", "done": len(records), "total": len(cases), "case": case, "record": record})
+
+    tasks = {c.case_id: CaseTask(case_id=c.case_id, index=c.index, scene=scene_to_dict(c.scene), save=save,
+                                 device=device) for c in todo}
+    scheduler = "in-process"
+    try:
+        if todo and workers == 0:
+            notify({"kind": "start", "total": len(cases), "skipped": skipped, "todo": len(todo),
+                    "scheduler": scheduler, "dashboard": None})
+            for case in todo:
+                finish(case, *run_case(tasks[case.case_id]))
+        elif todo:
+            scheduler = _run_dask(spec, todo, tasks, finish, notify, len(cases), skipped, client, workers, device,
+                                  dashboard)
+    finally:
+        # whatever happened (Ctrl-C included), the table shows every case, finished or pending
+        files = []
+        if store is not None:
+            files.append(store.write_table(cases, records, spec.varied_keys, spec.methods))
+    result = SweepResult(spec=spec, cases=cases, records=records, arrays=arrays_kept, ran=len(todo), skipped=skipped,
+                         wall_s=time.perf_counter() - t0, out=None if store is None else store.root, files=files,
+                         scheduler=scheduler)
+    return result
+
+
+def _run_dask(spec, todo, tasks, finish, notify, total, skipped, client, workers, device, dashboard) -> str:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:  # pragma: no cover - a declared dependency
+        raise ClisarValueError(f"client: dask.distributed is not importable ({exc}); pip install distributed, "
+                               "or run with workers=0") from None
+    own_cluster = own_client = None
+    if client is None:
+        n, pins = local_cluster_plan(device, workers)
+        if dashboard is None:
+            dashboard = ":0" if _has_bokeh() else None
+        own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard)
+        client = own_client = Client(own_cluster)
+        client.register_plugin(WorkerSetup(pins if device is None else None))
+    elif isinstance(client, str):
+        try:
+            client = own_client = Client(client, timeout="20s")
+        except OSError as exc:
+            raise ClisarValueError(f"scheduler: cannot connect to {client!r} ({exc})") from None
+    elif not isinstance(client, Client):
+        raise ClisarValueError(f"client: expected a distributed.Client, a scheduler address or None, got "
+                               f"{type(client).__name__}")
+    by_key = {}
+    futures = []
+    try:
+        n_workers = len(client.scheduler_info().get("workers", {}))
+        link = getattr(client, "dashboard_link", None) if (own_cluster is None or dashboard) else None
+        notify({"kind": "start", "total": total, "skipped": skipped, "todo": len(todo),
+                "scheduler": client.scheduler.address, "workers": n_workers, "dashboard": link})
+        for case in todo:
+            fut = client.submit(run_case, tasks[case.case_id], key=f"clisar-case-{case.case_id}", pure=False)
+            by_key[fut.key] = case
+            futures.append(fut)
+        for fut in as_completed(futures):
+            case = by_key[fut.key]
+            try:
+                record, arrays = fut.result()
+            except Exception as exc:  # the worker died (KilledWorker) or the task was lost: record it
+                record, arrays = _lost(case, exc), {}
+            finish(case, record, arrays)
+            fut.release()
+        return str(client.scheduler.address)
+    except BaseException:
+        if futures:
+            try:
+                client.cancel(futures)
+            except Exception:  # the cluster may already be gone; nothing more to cancel
+                pass
+        raise
+    finally:
+        if own_client is not None:
+            own_client.close()
+        if own_cluster is not None:
+            own_cluster.close()
+
+
+def _lost(case: Case, exc: BaseException) -> dict:
+    return {"case_id": case.case_id, "index": case.index, "status": "error",
+            "error": {"type": type(exc).__name__, "message": str(exc) or type(exc).__name__,
+                      "traceback": "the task failed outside the case (worker lost or task cancelled)"}}
+
+
+def _has_bokeh() -> bool:
+    try:
+        import bokeh  # noqa: F401
+    except ImportError:
+        return False
+    return True
+

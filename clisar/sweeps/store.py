@@ -1,0 +1,164 @@
+"""The results folder of a sweep: one record per case, arrays on request, one table.
+
+Layout of ``DIR``::
+
+    sweep.toml        the resolved sweep (axes as lists, complete base scene): reproduces it
+    sweep.json        the same as JSON, with every case's id, parameters and seed
+    cases/<id>.json   one record per finished case (the source of truth; written atomically)
+    data/<id>.npz     the case's arrays when ``save`` asks for images, echo or history
+    results.csv       one row per case of the current sweep (rebuilt from the records)
+
+A case's arrays are written before its record, both atomically, so a record on disk always
+means a complete case: a crash or Ctrl-C loses at most the cases in flight, and a re-run skips
+every case with a record. Cases are keyed by a hash of their resolved scene, so records of
+other sweeps sharing the folder are never mistaken for this one's.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .._io import write_atomic
+from ..scene import SceneError
+from .spec import Case, SweepSpec, sweep_to_toml
+
+__all__ = ["SweepStore", "table_rows", "METRIC_COLUMNS", "TIMING_COLUMNS"]
+
+#: per-method metrics in the table, as ``<method>.<metric>`` columns
+METRIC_COLUMNS = ("entropy", "contrast", "nmse_db", "nmse_truth_db", "tbr_db", "runtime_s", "iterations", "converged",
+                  "lam_rel")
+#: timings in the table (seconds): the pipeline's stages and the whole case on its worker
+TIMING_COLUMNS = ("target", "geometry", "visibility", "echo", "noise", "simulate", "image", "total")
+
+
+class SweepStore:
+    """A sweep's results folder (see the module docstring)."""
+
+    def __init__(self, out):
+        self.root = Path(out)
+
+    # -- set-up ---------------------------------------------------------------------------
+    def open(self, spec: SweepSpec, cases: list) -> None:
+        """Create the folder or reopen one of an earlier run; write the resolved spec."""
+        root = self.root
+        if root.exists() and not root.is_dir():
+            raise SceneError(f"out: {str(root)!r} exists and is not a folder")
+        if root.is_dir() and any(root.iterdir()) and not (root / "sweep.json").is_file():
+            raise SceneError(f"out: folder {str(root)!r} is not empty and holds no sweep results "
+                             "(no sweep.json); choose a new or empty folder")
+        (root / "cases").mkdir(parents=True, exist_ok=True)
+        if any(s != "metrics" for s in spec.save):
+            (root / "data").mkdir(exist_ok=True)
+        resolved = spec.resolved() | {"case_list": [
+            {"index": c.index, "case_id": c.case_id, "params": c.params, "seed": c.seed} for c in cases]}
+        write_atomic(root / "sweep.json", json.dumps(resolved, indent=1, default=_json_default).encode())
+        write_atomic(root / "sweep.toml", sweep_to_toml(spec).encode())
+
+    # -- records --------------------------------------------------------------------------
+    def record_path(self, cid: str) -> Path:
+        return self.root / "cases" / f"{cid}.json"
+
+    def data_path(self, cid: str) -> Path:
+        return self.root / "data" / f"{cid}.npz"
+
+    def load(self, cid: str) -> dict | None:
+        """The record of case ``cid``, or None (missing or unreadable: the case re-runs)."""
+        try:
+            return json.loads(self.record_path(cid).read_text())
+        except (OSError, ValueError):
+            return None
+
+    def finished(self, case: Case, save) -> dict | None:
+        """The record of a case that needs no re-run: status ok, with every array ``save`` asks for."""
+        rec = self.load(case.case_id)
+        if rec is None or rec.get("status") != "ok":
+            return None
+        if not set(save) <= set(rec.get("saved", ["metrics"])):
+            return None
+        if set(save) - {"metrics"} and not self.data_path(case.case_id).is_file():
+            return None
+        return rec
+
+    def write(self, case: Case, record: dict, arrays: dict, save) -> dict:
+        """Store one case: the arrays (if any, and only for a successful case), then the record."""
+        record = dict(record, params=case.params, seed=case.seed, saved=list(save) if record.get("status") == "ok"
+                      else ["metrics"])
+        if arrays and record["status"] == "ok":
+            buf = io.BytesIO()
+            meta = json.dumps({"case_id": case.case_id, "params": case.params, "seed": case.seed}, default=_json_default)
+            np.savez_compressed(buf, case_json=np.array(meta), **arrays)
+            write_atomic(self.data_path(case.case_id), buf.getvalue())
+            record["data_file"] = str(Path("data") / f"{case.case_id}.npz")
+        write_atomic(self.record_path(case.case_id), json.dumps(record, indent=1, default=_json_default).encode())
+        return record
+
+    # -- table ----------------------------------------------------------------------------
+    def write_table(self, cases: list, records: dict, varied_keys: list, methods: list) -> Path:
+        """results.csv: one row per case in sweep order (status "pending" for cases not run)."""
+        rows = table_rows(cases, records, varied_keys, methods)
+        columns = list(rows[0]) if rows else ["case_id"]
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: _csv(v) for k, v in row.items()})
+        path = self.root / "results.csv"
+        write_atomic(path, buf.getvalue().encode())
+        return path
+
+
+def table_rows(cases: list, records: dict, varied_keys: list, methods: list) -> list:
+    """One flat dict per case: id, status, seed, varied keys, ``<method>.<metric>``,
+    ``time.<stage>_s``, case_s, device, worker, error, data_file."""
+    rows = []
+    for case in cases:
+        rec = records.get(case.case_id) or {"status": "pending"}
+        row = {"index": case.index, "case_id": case.case_id, "status": rec.get("status", "pending"), "seed": case.seed}
+        for k in varied_keys:
+            row[k] = case.params.get(k, _lookup(case.scene, k))
+        metrics = rec.get("metrics", {})
+        for m in methods:
+            for col in METRIC_COLUMNS:
+                row[f"{m}.{col}"] = metrics.get(m, {}).get(col, math.nan)
+        timings = rec.get("timings_s", {})
+        for col in TIMING_COLUMNS:
+            row[f"time.{col}_s"] = timings.get(col, math.nan)
+        row["case_s"] = rec.get("case_s", math.nan)
+        row["device"] = rec.get("device", "")
+        row["worker"] = rec.get("worker", "")
+        err = rec.get("error")
+        row["error"] = f"{err['type']}: {err['message']}" if err else ""
+        row["data_file"] = rec.get("data_file", "")
+        rows.append(row)
+    return rows
+
+
+def _lookup(scene, key: str):
+    node = scene
+    for part in key.split(".")[(1 if key.startswith("scene.") else 0):]:
+        node = getattr(node, part)
+    return node
+
+
+def _csv(v):
+    if isinstance(v, list):
+        return "+".join(str(x) for x in v)
+    if isinstance(v, float) and not math.isfinite(v):
+        return "" if math.isnan(v) else str(v)
+    return v
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)

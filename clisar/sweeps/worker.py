@@ -1,0 +1,176 @@
+"""What runs on a worker: one sweep case in, one record (and its arrays) out.
+
+A worker process resolves its OpenCL device once (cached by :func:`clisar.get_device`) and keeps
+it, with its built programs and FFT plans, for every case it runs. :class:`WorkerSetup` (a
+Dask worker plugin) pins each worker of a cluster to one device; without it a worker uses the
+scene's ``device``, then ``CLISAR_DEVICE``, then the first GPU, then the first CPU.
+
+:func:`run_case` never raises for a failing case: the error (type, message, traceback) goes
+into the record, so one bad case cannot stop a sweep.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import signal
+import threading
+import time
+import traceback
+import warnings
+import zlib
+
+import numpy as np
+
+__all__ = ["CaseTask", "run_case", "WorkerSetup", "pinned_device", "device_state"]
+
+# The device this process is pinned to (a selection string), set by WorkerSetup.
+_PINNED: str | None = None
+# One case at a time per process: a worker with several threads still shares one in-order queue,
+# and timings stay those of one case.
+_CASE_LOCK = threading.Lock()
+
+
+class CaseTask(dict):
+    """What a worker needs for one case (plain data, cheap to send): ``case_id``, ``index``,
+    ``scene`` (nested dicts), ``save`` (list), ``device`` (a selection or None)."""
+
+
+def pinned_device() -> str | None:
+    """The device selection this process is pinned to, or None."""
+    return _PINNED
+
+
+def device_state(dev) -> dict:
+    """Counters that show reuse: the context's id, programs built and FFT plans cached."""
+    from .. import fft
+
+    return {"context_id": f"{os.getpid()}:{id(dev.context):x}", "programs_built": len(dev._programs),
+            "fft_plans": len(fft._PLANS)}
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        w = get_worker()
+        return str(w.name)
+    except (ImportError, ValueError):
+        return f"local-{os.getpid()}"
+
+
+def run_case(task: dict) -> tuple[dict, dict]:
+    """Run one case: (record, arrays). ``arrays`` holds what ``task["save"]`` asks for."""
+    from ..device import get_device
+    from ..pipeline import run
+    from ..scene import scene_from_dict
+
+    with _CASE_LOCK:
+        t0 = time.perf_counter()
+        record = {"case_id": task["case_id"], "index": task["index"], "status": "error",
+                  "worker": _worker_name(), "host": platform.node(), "pid": os.getpid(), "started_utc": _now()}
+        arrays = {}
+        try:
+            scene = scene_from_dict(task["scene"])
+            selection = task.get("device") or _PINNED or scene.device or None
+            dev = get_device(selection)
+            record["device"] = dev.info.describe()
+            record["reuse_before"] = device_state(dev)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # recorded by the pipeline into the record
+                result = run(scene, device=dev)
+            record["metrics"] = {name: _plain(m.metrics) for name, m in result.methods.items()}
+            sim = result.simulation
+            record["timings_s"] = _plain({**sim.timings_s, **result.timings_s})
+            record["warnings"] = list(sim.warnings)
+            record["reuse_after"] = device_state(dev)
+            arrays = _arrays(result, task.get("save", ()))
+            record["status"] = "ok"
+        except Exception as exc:  # any failure of the case itself is data, not a crash of the sweep
+            record["error"] = {"type": type(exc).__name__, "message": str(exc),
+                               "traceback": traceback.format_exc(limit=20)}
+        record["case_s"] = time.perf_counter() - t0
+        record["finished_utc"] = _now()
+        return record, arrays
+
+
+def _plain(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (bool, np.bool_)):
+            out[k] = bool(v)
+        elif isinstance(v, (int, np.integer)):
+            out[k] = int(v)
+        else:
+            out[k] = float(v)
+    return out
+
+
+def _arrays(result, save) -> dict:
+    """The arrays a training pipeline reads, by the ``save`` options (see SAVE_OPTIONS)."""
+    sim = result.simulation
+    out = {}
+    if "images" in save:
+        out["truth"] = sim.truth.astype(np.float32)
+        out["range_axis_m"] = np.asarray(sim.range_axis_m, np.float64)
+        out["cross_range_axis_m"] = np.asarray(sim.cross_range_axis_m, np.float64)
+        for name, m in result.methods.items():
+            out[f"image_{name}"] = np.asarray(m.result.image, np.complex64)
+            out[f"reference_{name}"] = np.asarray(m.reference.image, np.complex64)
+    if "echo" in save:
+        out["freqs_hz"] = np.asarray(sim.freqs_hz, np.float64)
+        out["echo_clean"] = np.asarray(sim.clean, np.complex64)
+        out["echo_noisy"] = np.asarray(sim.noisy, np.complex64)
+        out["mask"] = np.asarray(sim.mask, bool)
+    if "history" in save:
+        for name, m in result.methods.items():
+            h = m.result.history
+            for field in ("objective", "primal_residual", "dual_residual", "penalty", "wall_s", "nmse"):
+                out[f"history_{name}_{field}"] = np.asarray(getattr(h, field), np.float64)
+    return out
+
+
+try:
+    from distributed.diagnostics.plugin import WorkerPlugin as _WorkerPlugin
+except ImportError:  # pragma: no cover - distributed is a dependency; keep the module importable
+    _WorkerPlugin = object
+
+
+class WorkerSetup(_WorkerPlugin):
+    """Dask worker plugin for sweep workers: optional device pinning, and Ctrl-C left to the client.
+
+    ``selections``: pin worker ``i`` to ``selections[i % len(selections)]``, where ``i`` is the
+    worker's name when it is an integer (as in a ``LocalCluster``; start external workers with
+    ``dask worker --name 0 ...``), else a stable hash of its name; None: no pinning. A pinned
+    worker resolves its device at once, so its context is built once. Local workers share the
+    terminal's process group, so they would get Ctrl-C too and print tracebacks while the client
+    is still saving: they ignore SIGINT and stop when the client closes the cluster."""
+
+    name = "clisar-sweep-worker"
+
+    def __init__(self, selections=None, *, ignore_interrupt: bool = True):
+        self.selections = None if selections is None else [str(s) for s in selections]
+        if self.selections is not None and not self.selections:
+            raise ValueError("WorkerSetup: selections: expected at least one device selection or None, got []")
+        self.ignore_interrupt = ignore_interrupt
+
+    def setup(self, worker):
+        global _PINNED
+        if self.ignore_interrupt and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if self.selections is None:
+            return
+        try:
+            i = int(worker.name)
+        except (TypeError, ValueError):
+            i = zlib.crc32(str(worker.name).encode())  # stable across processes, unlike hash()
+        _PINNED = self.selections[i % len(self.selections)]
+        os.environ["CLISAR_DEVICE"] = _PINNED
+        from ..device import get_device
+
+        get_device(_PINNED)

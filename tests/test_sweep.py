@@ -1,0 +1,376 @@
+"""Parameter sweeps: the sweep file, case expansion, Dask execution, results, resume."""
+
+import csv
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import clisar
+from clisar.scene import SceneError
+from clisar.sweeps import case_id, load_sweep, sweep, sweep_from_dict, sweep_to_toml, write_summary
+from clisar.sweeps.runner import local_cluster_plan
+from clisar.sweeps.spec import EXAMPLE
+
+# a small, fast base scene: the built-in satellite on a turntable, 32 x 32 samples
+BASE = {"target": {"orbit": "turntable"}, "radar": {"n_freqs": 32, "n_pulses": 32, "bandwidth_hz": 0.25e9},
+        "imaging": {"methods": ["rd", "admm"]}}
+AXES = {"aperture.missing_fraction": [0.6, 0.8], "noise.snr_db": [-10.0, 10.0]}
+
+
+def spec_dict(**sweep_table):
+    table = {"name": "t", "seeds": 2, "axes": AXES} | sweep_table
+    return {**BASE, "sweep": table}
+
+
+def _read_csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _no_timing(metrics: dict) -> dict:
+    return {m: {k: v for k, v in d.items() if k != "runtime_s"} for m, d in metrics.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# the sweep file
+# ---------------------------------------------------------------------------------------------
+def test_product_of_axes_and_seeds_in_a_fixed_order():
+    spec = sweep_from_dict(spec_dict())
+    cases = spec.expand()
+    assert len(spec) == len(cases) == 8
+    got = [(c.params["aperture.missing_fraction"], c.params["noise.snr_db"], c.seed) for c in cases]
+    assert got == [(m, s, seed) for m in (0.6, 0.8) for s in (-10.0, 10.0) for seed in (1, 2)]
+    assert len({c.case_id for c in cases}) == 8
+    c = cases[5]
+    assert c.scene.aperture.missing_fraction == 0.8 and c.scene.noise.snr_db == -10.0 and c.scene.seed == 2
+    assert c.scene.radar.n_freqs == 32 and c.scene.target.orbit == "turntable"
+    assert c.case_id == case_id(c.scene)
+
+
+def test_ranges_nested_tables_seed_lists_and_explicit_cases():
+    spec = sweep_from_dict({**BASE, "sweep": {
+        "seeds": [3, 7],
+        "axes": {"noise": {"snr_db": {"start": -10, "stop": 10, "num": 3}},
+                 "imaging.lam": {"start": 0.1, "stop": 0.5, "step": 0.2},
+                 "radar.n_pulses": {"start": 16, "stop": 64, "num": 3, "scale": "log"}},
+        "cases": [{"aperture.missing_fraction": 0.5}, {"aperture": {"missing_fraction": 0.7}}]}})
+    assert spec.axes["noise.snr_db"] == [-10.0, 0.0, 10.0]
+    assert spec.axes["imaging.lam"] == [0.1, 0.3, 0.5]
+    assert spec.axes["radar.n_pulses"] == [16, 32, 64] and all(isinstance(v, int) for v in spec.axes["radar.n_pulses"])
+    assert spec.seeds == [3, 7]
+    cases = spec.expand()
+    assert len(cases) == 2 * 3 * 3 * 3 * 2
+    assert spec.varied_keys == ["aperture.missing_fraction", "noise.snr_db", "imaging.lam", "radar.n_pulses"]
+    assert {c.scene.aperture.missing_fraction for c in cases} == {0.5, 0.7}
+
+
+def test_count_of_seeds_starts_at_the_scene_seed():
+    spec = sweep_from_dict({**BASE, "scene": {"seed": 10}, "sweep": {"seeds": 3, "axes": {"noise.snr_db": [0.0]}}})
+    assert spec.seeds == [10, 11, 12]
+
+
+def test_written_sweep_reads_back_to_the_same_cases(tmp_path):
+    spec = sweep_from_dict(spec_dict(cases=[{"imaging.lam": 0.1}, {"imaging.lam": 0.2}], save=["images"]))
+    path = tmp_path / "again.toml"
+    path.write_text(sweep_to_toml(spec))
+    again = load_sweep(path)
+    assert [c.case_id for c in again.expand()] == [c.case_id for c in spec.expand()]
+    assert again.save == ["metrics", "images"]
+
+
+def test_example_file_is_a_valid_sweep(tmp_path):
+    path = tmp_path / "example.toml"
+    path.write_text(EXAMPLE)
+    spec = load_sweep(path)
+    assert len(spec) == 8 and spec.base.radar.n_freqs == 64
+
+
+def test_base_scene_file_is_overridden_by_the_sweep_file(tmp_path):
+    (tmp_path / "base.toml").write_text('[radar]\nn_freqs = 48\nn_pulses = 40\n')
+    (tmp_path / "s.toml").write_text('[sweep]\nbase = "base.toml"\n[sweep.axes]\n"noise.snr_db" = [0.0]\n'
+                                     '[radar]\nn_pulses = 24\n')
+    spec = load_sweep(tmp_path / "s.toml")
+    assert (spec.base.radar.n_freqs, spec.base.radar.n_pulses) == (48, 24)
+
+
+@pytest.mark.parametrize("table, words", [
+    ({"axes": {"noise.snr": [1.0]}}, ["sweep.axes", "noise.snr", "did you mean 'noise.snr_db'"]),
+    ({"axes": {"seed": [1, 2]}}, ["sweep.seeds"]),
+    ({"axes": {"noise": [1.0]}}, ["'noise' is a table"]),
+    ({"axes": {"aperture.missing_fraction": [0.5, 1.5]}}, ["missing_fraction", "1.5", "<= 1"]),
+    ({"axes": {"noise.snr_db": [1.0, 1.0]}}, ["listed twice"]),
+    ({"axes": {"noise.snr_db": 3.0}}, ["expected a list of values or a range"]),
+    ({"axes": {"noise.snr_db": {"start": 0, "stop": 1}}}, ["exactly one of num"]),
+    ({"axes": {"noise.snr_db": {"start": 0, "stop": 1, "step": -1}}}, ["never reaches stop"]),
+    ({"axes": {"radar.n_pulses": {"start": 16, "stop": 20, "num": 4}}}, ["takes integers"]),
+    ({"axes": {"imaging.methods": ["rd", "omp"]}}, ["list of lists"]),
+    ({"axes": {"noise.snr_db": [0.0]}, "save": ["pictures"]}, ["sweep.save", "'images'", "pictures"]),
+    ({"axes": {"noise.snr_db": [0.0]}, "seeds": 0}, ["sweep.seeds", ">= 1"]),
+    ({"axes": {"noise.snr_db": [0.0]}, "speed": 1}, ["sweep.speed", "unknown key"]),
+    ({"axes": {"noise.snr_db": [0.0]}, "cases": [{"noise.snr_db": 1.0}]}, ["also an axis"]),
+    ({"axes": {"noise.snr_db": [0.0, 0.0e0]}}, ["listed twice"]),
+])
+def test_bad_sweep_names_the_key(table, words):
+    with pytest.raises(SceneError) as info:
+        sweep_from_dict({**BASE, "sweep": table}).expand()
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))
+
+
+def test_bad_base_scene_and_missing_sweep_table():
+    with pytest.raises(SceneError, match=r"sweep base scene: radar.n_freqs: expected an integer"):
+        sweep_from_dict({"radar": {"n_freqs": "many"}, "sweep": {"axes": {"noise.snr_db": [0.0]}}})
+    with pytest.raises(SceneError, match=r"no \[sweep\] table"):
+        sweep_from_dict(BASE)
+
+
+def test_cases_that_are_the_same_scene_are_refused():
+    with pytest.raises(SceneError, match="same scene"):
+        sweep_from_dict({**BASE, "sweep": {"cases": [{"noise.snr_db": -10.0}, {"noise.model": "class_a"}]}}).expand()
+
+
+def test_local_cluster_plan_follows_the_devices():
+    infos = clisar.devices()
+    gpus = [i for i in infos if i.type.upper() == "GPU"]
+    n, pins = local_cluster_plan()
+    if gpus:
+        assert n == len(gpus) and len(pins) == len(gpus)
+    else:
+        assert (n, pins) == (1, None)  # one CPU worker: an OpenCL CPU device already uses every core
+    assert local_cluster_plan("cpu", 3) == (3, ["cpu"])
+    with pytest.raises(clisar.ClisarValueError, match="workers"):
+        local_cluster_plan(None, -1)
+
+
+# ---------------------------------------------------------------------------------------------
+# running: a LocalCluster with two workers on the test device
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    from clisar.sweeps.worker import WorkerSetup
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    c = Client(cluster)
+    c.register_plugin(WorkerSetup())
+    yield c
+    c.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def two_worker_run(client, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "dask"
+    spec = sweep_from_dict(spec_dict(save=["images", "echo", "history"]))
+    return spec, sweep(spec, out, client=client)
+
+
+def test_two_workers_finish_every_case_into_one_table(two_worker_run):
+    spec, res = two_worker_run
+    assert res.ran == 8 and res.skipped == 0 and len(res.ok) == 8 and not res.failed
+    rows = _read_csv(res.out / "results.csv")
+    assert [r["case_id"] for r in rows] == [c.case_id for c in spec.expand()]
+    for row, case in zip(rows, spec.expand()):
+        assert row["status"] == "ok"
+        assert float(row["aperture.missing_fraction"]) == case.params["aperture.missing_fraction"]
+        assert float(row["noise.snr_db"]) == case.params["noise.snr_db"] and int(row["seed"]) == case.seed
+        for m in ("rd", "admm"):
+            assert np.isfinite(float(row[f"{m}.nmse_db"])) and float(row[f"{m}.runtime_s"]) > 0
+        assert row["device"] and row["worker"] in ("0", "1")
+        assert (res.out / row["data_file"]).is_file()
+    assert {r["worker"] for r in rows} == {"0", "1"}  # both workers took cases
+    saved = json.loads((res.out / "sweep.json").read_text())
+    assert [c["case_id"] for c in saved["case_list"]] == [r["case_id"] for r in rows]
+    assert load_sweep(res.out / "sweep.toml").expand()[3].case_id == rows[3]["case_id"]
+
+
+def test_each_worker_builds_its_context_once_and_reuses_programs_and_plans(two_worker_run):
+    _, res = two_worker_run
+    by_worker = {}
+    for case in res.cases:
+        rec = res.records[case.case_id]
+        by_worker.setdefault(rec["worker"], []).append(rec)
+    for worker, recs in by_worker.items():
+        recs.sort(key=lambda r: r["started_utc"])
+        assert len({r["reuse_before"]["context_id"] for r in recs}) == 1, worker
+        for prev, rec in zip(recs, recs[1:]):  # same shapes: nothing new to build after the first case
+            assert rec["reuse_before"] == prev["reuse_after"] == rec["reuse_after"], worker
+
+
+def test_dask_results_equal_a_serial_run_bit_for_bit(two_worker_run, tmp_path):
+    spec, res = two_worker_run
+    serial = sweep(spec, tmp_path / "serial", workers=0)
+    assert serial.scheduler == "in-process" and serial.ran == 8
+    for case in spec.expand():
+        a, b = res.records[case.case_id], serial.records[case.case_id]
+        assert _no_timing(a["metrics"]) == _no_timing(b["metrics"])
+        with np.load(res.out / a["data_file"]) as fa, np.load(serial.out / b["data_file"]) as fb:
+            assert sorted(fa.files) == sorted(fb.files)
+            for key in fa.files:
+                if "wall_s" not in key:
+                    np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
+    # and equal to the plain pipeline on the same scene
+    case = spec.expand()[6]
+    direct = clisar.run(case.scene)
+    with np.load(res.out / res.records[case.case_id]["data_file"]) as f:
+        np.testing.assert_array_equal(f["image_admm"], direct.methods["admm"].result.image.astype(np.complex64))
+        np.testing.assert_array_equal(f["echo_noisy"], direct.simulation.noisy.astype(np.complex64))
+        assert json.loads(str(f["case_json"]))["case_id"] == case.case_id
+    assert _no_timing(res.records[case.case_id]["metrics"]) == _no_timing(
+        {n: {k: (bool(v) if isinstance(v, (bool, np.bool_)) else v) for k, v in m.metrics.items()}
+         for n, m in direct.methods.items()})
+
+
+def test_rerun_skips_every_finished_case(two_worker_run, client):
+    spec, res = two_worker_run
+    stamps = {p: os.stat(p).st_mtime_ns for p in glob.glob(str(res.out / "cases" / "*.json"))}
+    again = sweep(spec, res.out, client=client)
+    assert again.ran == 0 and again.skipped == 8 and len(again.ok) == 8
+    assert stamps == {p: os.stat(p).st_mtime_ns for p in glob.glob(str(res.out / "cases" / "*.json"))}
+
+
+def test_a_failing_case_is_recorded_and_the_rest_finish(client, tmp_path):
+    broken = tmp_path / "broken.stl"
+    broken.write_text("solid nothing\nthis is not a mesh\n")
+    spec = sweep_from_dict({**BASE, "sweep": {"seeds": 2, "axes": {"target.model": ["builtin", str(broken)]}}})
+    res = sweep(spec, tmp_path / "out", client=client)
+    assert len(res.ok) == 2 and len(res.failed) == 2
+    rows = _read_csv(tmp_path / "out" / "results.csv")
+    assert [r["status"] for r in rows] == ["ok", "ok", "error", "error"]
+    for r in rows[2:]:
+        assert "broken.stl" in r["error"] and r["rd.nmse_db"] == ""
+        rec = res.records[r["case_id"]]
+        assert rec["error"]["type"] and "Traceback" in rec["error"]["traceback"]
+    files = write_summary(res)
+    text = (tmp_path / "out" / "summary.md").read_text()
+    assert "2 ok, 2 failed" in text and "## Failed cases" in text and "broken.stl" in text
+    assert all(Path(f).is_file() for f in files)
+    # a re-run retries the failed cases (they fail again) and keeps the finished ones
+    again = sweep(spec, tmp_path / "out", client=client)
+    assert again.ran == 2 and again.skipped == 2 and len(again.failed) == 2
+    kept = sweep(spec, tmp_path / "out", workers=0, retry_failed=False)
+    assert kept.ran == 0 and len(kept.failed) == 2
+
+
+# ---------------------------------------------------------------------------------------------
+# in process: saving, resuming after new save options, summaries
+# ---------------------------------------------------------------------------------------------
+def test_asking_for_more_arrays_reruns_only_cases_without_them(tmp_path):
+    spec = sweep_from_dict({**BASE, "sweep": {"seeds": 2, "axes": {"noise.snr_db": [10.0]}}})
+    first = sweep(spec, tmp_path / "out", workers=0)
+    assert first.ran == 2 and not (tmp_path / "out" / "data").exists()
+    spec.save = ["metrics", "images"]
+    second = sweep(spec, tmp_path / "out", workers=0)
+    assert second.ran == 2
+    third = sweep(spec, tmp_path / "out", workers=0)
+    assert third.ran == 0 and third.skipped == 2
+    spec_more = sweep_from_dict({**BASE, "sweep": {"seeds": 3, "axes": {"noise.snr_db": [10.0]}, "save": ["images"]}})
+    fourth = sweep(spec_more, tmp_path / "out", workers=0)
+    assert fourth.ran == 1 and fourth.skipped == 2  # a new seed: only the new case runs
+
+
+def test_without_a_folder_results_stay_in_memory():
+    spec = sweep_from_dict({**BASE, "sweep": {"seeds": 1, "axes": {"noise.snr_db": [0.0, 10.0]}, "save": ["echo"]}})
+    res = sweep(spec, workers=0)
+    assert res.out is None and res.files == [] and len(res.ok) == 2
+    arrays = res.arrays[res.cases[1].case_id]
+    assert arrays["echo_clean"].shape == (32, 32) and arrays["mask"].dtype == bool
+    rows = res.rows()
+    assert [r["noise.snr_db"] for r in rows] == [0.0, 10.0]
+
+
+def test_summary_averages_over_seeds_and_plots_each_axis(tmp_path):
+    spec = sweep_from_dict(spec_dict(seeds=3, axes={"aperture.missing_fraction": [0.5, 0.8], "noise.snr_db": [10.0]}))
+    res = sweep(spec, tmp_path / "out", workers=0)
+    write_summary(res)
+    rows = _read_csv(tmp_path / "out" / "summary.csv")
+    assert len(rows) == 2 * 2  # (missing) x (rd, admm)
+    for r in rows:
+        members = [res.records[c.case_id]["metrics"][r["method"]]["nmse_db"] for c in res.cases
+                   if c.params["aperture.missing_fraction"] == float(r["aperture.missing_fraction"])]
+        assert int(r["n"]) == 3
+        assert float(r["nmse_db_mean"]) == pytest.approx(np.mean(members))
+        assert float(r["nmse_db_std"]) == pytest.approx(np.std(members, ddof=1))
+    assert (tmp_path / "out" / "plots" / "aperture.missing_fraction.png").stat().st_size > 5000
+    assert not (tmp_path / "out" / "plots" / "noise.snr_db.png").exists()  # one value: no curve
+
+
+def test_a_folder_that_is_not_a_sweep_is_refused(tmp_path):
+    (tmp_path / "keep.txt").write_text("mine")
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {"noise.snr_db": [0.0]}}})
+    with pytest.raises(SceneError, match="holds no sweep results"):
+        sweep(spec, tmp_path, workers=0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
+
+
+# ---------------------------------------------------------------------------------------------
+# the command line: interrupt, kill, resume
+# ---------------------------------------------------------------------------------------------
+def _cli(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "clisar.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)
+
+
+def _stop_after(proc, cases_dir: Path, n: int, sig) -> int:
+    """Send ``sig`` to the CLI's whole process group (as a terminal or a batch system would)
+    once ``n`` case records exist; returns how many existed at that moment."""
+    t0 = time.time()
+    while len(list(cases_dir.glob("*.json"))) < n and proc.poll() is None and time.time() - t0 < 120:
+        time.sleep(0.01)
+    done = len(list(cases_dir.glob("*.json")))
+    os.killpg(proc.pid, sig)
+    proc.communicate(timeout=120)
+    return done
+
+
+def test_cli_interrupted_then_killed_then_resumed_recomputes_nothing(tmp_path):
+    (tmp_path / "s.toml").write_text(
+        '[sweep]\nname = "resume"\nseeds = 12\n[sweep.axes]\n"noise.snr_db" = [-10.0, 10.0]\n'
+        '[target]\norbit = "turntable"\n[radar]\nn_freqs = 32\nn_pulses = 32\nbandwidth_hz = 0.25e9\n'
+        '[imaging]\nmethods = ["rd", "admm"]\n')
+    out = tmp_path / "out"
+    args = ("sweep", str(tmp_path / "s.toml"), "--out", str(out), "--workers", "1")
+    proc = _cli(*args)
+    done = _stop_after(proc, out / "cases", 2, signal.SIGINT)
+    assert proc.returncode == 130 and 2 <= done < 24
+    rows = _read_csv(out / "results.csv")
+    assert len(rows) == 24 and {r["status"] for r in rows} == {"ok", "pending"}
+    proc = _cli(*args)
+    killed_at = _stop_after(proc, out / "cases", done + 3, signal.SIGKILL)
+    assert proc.returncode == -signal.SIGKILL and killed_at < 24
+    assert not list((out / "cases").glob(".clisar-*"))  # no half-written record is taken for a case
+    before = {p.name: p.read_bytes() for p in (out / "cases").glob("*.json")}
+    proc = _cli(*args)
+    text, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, text
+    assert f"{len(before)} already finished, {24 - len(before)} to run" in text
+    after = {p.name: p.read_bytes() for p in (out / "cases").glob("*.json")}
+    assert len(after) == 24 and all(after[k] == v for k, v in before.items())
+    rows = _read_csv(out / "results.csv")
+    assert [r["status"] for r in rows] == ["ok"] * 24
+    assert (out / "summary.md").is_file() and (out / "plots" / "noise.snr_db.png").is_file()
+
+
+def test_cli_bad_spec_is_one_clear_message(tmp_path):
+    (tmp_path / "bad.toml").write_text('[sweep]\n[sweep.axes]\n"noise.snr" = [1.0]\n')
+    r = subprocess.run([sys.executable, "-m", "clisar.cli", "sweep", str(tmp_path / "bad.toml"), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2 and "noise.snr_db" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()  # nothing written for a sweep that cannot start
+
+
+def test_cli_dry_run_lists_the_cases(tmp_path):
+    (tmp_path / "s.toml").write_text(EXAMPLE)
+    r = subprocess.run([sys.executable, "-m", "clisar.cli", "sweep", str(tmp_path / "s.toml"), "--dry-run",
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 0 and "8 cases" in r.stdout and r.stdout.count("to run") == 8
+    assert not (tmp_path / "o").exists()
