@@ -20,7 +20,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 def provenance(device) -> dict:
     """Machine, device, platform and package versions, git commit."""
     versions = {}
-    for pkg in ("clisar", "numpy", "scipy", "pyopencl", "pyvkfft", "sgp4", "trimesh"):
+    for pkg in ("clisar", "numpy", "scipy", "pyopencl", "pyvkfft", "sgp4", "trimesh", "distributed"):
         try:
             versions[pkg] = importlib.metadata.version(pkg)
         except importlib.metadata.PackageNotFoundError:
@@ -84,6 +84,22 @@ def write(name: str, device, meta: dict, rows: list, markdown: str) -> tuple[Pat
         os.replace(tmp, path)
         out[ext] = path
     return out[".json"], out[".md"]
+
+
+def provenance_lines(meta: dict, run_note: str = "") -> list:
+    """The device / machine / commit lines every result file starts with (markdown bullets)."""
+    return [f"- device: {meta['device']} [{meta['device_type']}], {meta['platform']} ({meta['platform_version']})",
+            f"- machine: {meta['machine']}; python {meta['python']}; "
+            + ", ".join(f"{p} {v}" for p, v in meta["packages"].items() if v),
+            f"- commit {meta['git_commit']}, {meta['date_utc']}" + (f"; {run_note}" if run_note else "")]
+
+
+def publish(name: str, device, meta: dict, rows: list, markdown: str) -> int:
+    """Write the result files (see :func:`write`), print the table and where it went; 0."""
+    json_path, md_path = write(name, device, meta, rows, markdown)
+    print(markdown)
+    print(f"written {json_path} and {md_path}")
+    return 0
 
 
 def jsonable(obj):

@@ -194,10 +194,8 @@ def main(argv=None) -> int:
         r["x_naive_numpy"] = r["terms_per_s"] / naive_rate
     meta = _common.provenance(dev) | {"case": dict(pulses=n, freqs=m, scatterers=k, repeats=args.repeats,
                                                     scene="K scatterers ±7.5 m at 800 km, 9.5-10.5 GHz, 2.3° rotation")}
-    md = [f"# Echo engine benchmark\n",
-          f"- device: {meta['device']} [{meta['device_type']}], {meta['platform']} ({meta['platform_version']})",
-          f"- machine: {meta['machine']}; python {meta['python']}; " + ", ".join(f"{p} {v}" for p, v in meta["packages"].items() if v),
-          f"- commit {meta['git_commit']}, {meta['date_utc']}",
+    md = ["# Echo engine benchmark\n",
+          *_common.provenance_lines(meta),
           f"- case: M = {m} frequencies × N = {n} pulses × K = {k} scatterers = {terms:.3g} terms; "
           f"error = relative Frobenius error against the exact reference; min/median of {args.repeats} runs; "
           f"build = first call minus min (program compilation)\n",
@@ -219,10 +217,7 @@ def main(argv=None) -> int:
     for r in cross:
         md.append(f"| {r['K']} | {r['M']} | {r['recurrence_s'] * 1e3:.1f} | {r['nufft_s'] * 1e3:.1f} | {r['faster']} |")
     text = "\n".join(md) + "\n"
-    json_path, md_path = _common.write("echo", dev, meta, rows + sweep + cross, text)
-    print(text)
-    print(f"written {json_path} and {md_path}")
-    return 0
+    return _common.publish("echo", dev, meta, rows + sweep + cross, text)
 
 
 if __name__ == "__main__":

@@ -46,7 +46,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 import _common  # noqa: E402
 
-SUITES = ("echo", "noise", "imaging", "geometry", "target", "e2e", "paper")
+SUITES = ("echo", "noise", "imaging", "geometry", "target", "e2e", "sweep", "paper")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,6 +78,7 @@ CASES = {
     "geometry": [Case("geometry", "geometry", "geometry", full=(), quick=("--repeats", "1", "--pulses", "512"))],
     "target": [Case("target", "target", "target", full=(), quick=("--quick", "--repeats", "1"), device=False)],
     "e2e": [Case("e2e", "pipeline", "e2e", full=("--repeats", "5"), quick=("--quick", "--repeats", "2"))],
+    "sweep": [Case("sweep", "sweep", "sweep", full=(), quick=("--quick",))],
     "paper": [Case("paper", "paper", "paper", full=(), quick=("--quick",))],
 }
 
@@ -270,6 +271,13 @@ def headline(suite: str, rows: list) -> list:
                     err = r.get("echo_rel_error_vs_double")
                     out.append(f"{r['case']} {r['stage']}: min {1e3 * r['min_s']:.1f} ms (first {r['first_s']:.2f} s)"
                                + (f", echo rel. error vs double {err:.2g}" if err is not None else ""))
+        elif suite == "sweep":
+            for r in rows:
+                if r["save"] == "metrics" and r["mode"] in ("in process", "dask"):
+                    where = f"{r['workers']} worker(s)" if r["workers"] else "in process"
+                    out.append(f"sweep, {r['size']} cases, {where}: {r['cases_per_min']:.0f} cases/min, overhead "
+                               f"{1e3 * r['overhead_s']:.1f} ms/case, max metric difference vs in process "
+                               f"{r['max_metric_diff']:.2g}")
         elif suite == "paper":
             rt = {(r["method"], r["runs"]): r for r in rows if r.get("kind") == "runtime"}
             n = max((k[1] for k in rt), default=0)

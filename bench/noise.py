@@ -100,10 +100,7 @@ def main(argv=None) -> int:
 
     meta = _common.provenance(dev) | {"case": dict(sizes=sizes, repeats=args.repeats, models=MODELS)}
     md = ["# Noise generator benchmark\n",
-          f"- device: {meta['device']} [{meta['device_type']}], {meta['platform']} ({meta['platform_version']})",
-          f"- machine: {meta['machine']}; python {meta['python']}; "
-          + ", ".join(f"{p} {v}" for p, v in meta["packages"].items() if v),
-          f"- commit {meta['git_commit']}, {meta['date_utc']}",
+          *_common.provenance_lines(meta),
           "- complex samples per second (output array included: allocation and read-back); min/median of "
           f"{args.repeats} runs; build = first call minus min. Errors are statistics of the timed output: "
           "relative power error with its 1σ statistical error, and the excess kurtosis of Re(n) with theory. "
@@ -117,10 +114,7 @@ def main(argv=None) -> int:
                   f"| {r['build_s']:.2f} | {r['samples_per_s']:.3g} | {r.get('x_numpy', float('nan')):.2f} "
                   f"| {r['power_rel_error']:+.2g} | {r['power_sigma']:.1g} | {r['kurtosis']:.3g} | {r['kurtosis_theory']:.3g} |")
     text = "\n".join(md) + "\n"
-    json_path, md_path = _common.write("noise", dev, meta, rows, text)
-    print(text)
-    print(f"written {json_path} and {md_path}")
-    return 0
+    return _common.publish("noise", dev, meta, rows, text)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@
 
 Every run goes through :func:`clisar.pipeline.run` (or :func:`clisar.pipeline.simulate` and
 :func:`clisar.imaging.reconstruct` with the scene's own settings), so the numbers are those a
-user gets from ``clisar run``. The seed changes the pulse-dropout mask, the noise and the
+user gets from ``clisar run``; the condition and λ experiments are :func:`clisar.sweep` sweeps
+(Dask workers; ``--workers``, ``--sweep-dir`` to keep and resume them). The seed changes the pulse-dropout mask, the noise and the
 surface sampling; the spread is the standard deviation over seeds.
 
 Experiments:
@@ -34,6 +35,7 @@ import argparse
 import json
 import math
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -45,11 +47,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import _common  # noqa: E402
 
 import clisar  # noqa: E402
-from clisar import metrics, orbit  # noqa: E402
+from clisar import orbit  # noqa: E402
 from clisar.data import DEFAULT_SEARCH_START_UTC, DEFAULT_SITE, ISS_TLE  # noqa: E402
 from clisar.imaging import reconstruct  # noqa: E402
 from clisar.pipeline import run, simulate  # noqa: E402
 from clisar.scene import DEFAULT_SCENE  # noqa: E402
+from clisar.sweeps import SweepSpec, sweep  # noqa: E402
 
 METHODS = ("rd", "omp", "admm", "iadmm")
 METRICS = ("entropy", "contrast", "nmse_db", "nmse_truth_db", "tbr_db", "runtime_s", "iterations")
@@ -87,22 +90,36 @@ def _stats(values) -> tuple[float, float]:
 # ---------------------------------------------------------------------------------------------
 # experiments
 # ---------------------------------------------------------------------------------------------
-def exp_conditions(base, seeds, dev, log):
-    """Experiments 1 and 2 (the (60 %, −10 dB) condition is shared); per-seed rows and the
-    admm / iadmm histories of that shared condition."""
+def _sweep(name, base, seeds, sweep_args, *, axes=None, cases=None, save=("metrics",)):
+    """Run one experiment as a clisar sweep; (spec, result) with every case finished."""
+    spec = SweepSpec(base=base, axes=axes or {}, cases=cases or [{}], seeds=list(seeds), save=list(save), name=name)
+    out = Path(sweep_args["dir"]) / name
+    res = sweep(spec, out, workers=sweep_args["workers"], device=sweep_args["device"])
+    if res.failed:
+        err = res.records[res.failed[0].case_id]["error"]
+        raise RuntimeError(f"{name}: {len(res.failed)} cases failed, first: {err['type']}: {err['message']}")
+    return spec, res
+
+
+def exp_conditions(base, seeds, sweep_args, log):
+    """Experiments 1 and 2 (the (60 %, −10 dB) condition is shared), as one sweep of explicit
+    cases × seeds; per-seed rows and the admm / iadmm histories of that shared condition."""
     conditions = [(m, -10.0) for m in MISSING] + [(0.6, s) for s in SNRS_DB if s != -10.0]
+    cases = [{"aperture.missing_fraction": m, "noise.snr_db": s} for m, s in conditions]
+    t0 = time.perf_counter()
+    spec, res = _sweep("conditions", base, seeds, sweep_args, cases=cases, save=("history",))
     rows, histories = [], {"admm": [], "iadmm": []}
-    for missing, snr in conditions:
-        for seed in seeds:
-            scene = base.replace(**{"aperture.missing_fraction": missing, "noise.snr_db": snr, "seed": seed})
-            t0 = time.perf_counter()
-            res = run(scene, device=dev)
-            for name, mr in res.methods.items():
-                rows.append({"experiment": "conditions", "missing": missing, "snr_db": snr, "seed": seed, "method": name,
-                             **{k: _clean(mr.metrics[k]) for k in METRICS}, "converged": bool(mr.metrics["converged"])})
-                if (missing, snr) == (0.6, -10.0) and name in histories:
-                    histories[name].append(np.asarray(mr.result.history.nmse, float))
-            log(f"  missing {missing:.0%} SNR {snr:+.0f} dB seed {seed}: {time.perf_counter() - t0:.2f} s")
+    for case in res.cases:
+        missing, snr = case.params["aperture.missing_fraction"], case.params["noise.snr_db"]
+        rec = res.records[case.case_id]
+        for name, m in rec["metrics"].items():
+            rows.append({"experiment": "conditions", "missing": missing, "snr_db": snr, "seed": case.seed, "method": name,
+                         **{k: _clean(m[k]) for k in METRICS}, "converged": bool(m["converged"])})
+        if (missing, snr) == (0.6, -10.0):
+            with np.load(res.out / rec["data_file"]) as f:
+                for name in histories:
+                    histories[name].append(np.asarray(f[f"history_{name}_nmse"], float))
+    log(f"  conditions: {len(res.cases)} cases ({res.ran} run, {res.skipped} reused) in {time.perf_counter() - t0:.1f} s")
     return rows, histories
 
 
@@ -122,20 +139,20 @@ def exp_convergence_extra(base, seeds, dev, lam, log):
     return out
 
 
-def exp_lambda(base, seeds, dev, lambdas, log):
+def exp_lambda(base, seeds, sweep_args, lambdas, log):
+    """iadmm entropy and NMSE against the truth map over λ × SNR × seeds, as one sweep."""
+    t0 = time.perf_counter()
+    scene = base.replace(**{"imaging.methods": ["iadmm"]})
+    spec, res = _sweep("lambda", scene, seeds, sweep_args,
+                       axes={"noise.snr_db": list(LAMBDA_SNRS_DB), "imaging.lam": list(lambdas)})
     rows = []
-    for snr in LAMBDA_SNRS_DB:
-        for seed in seeds:
-            scene = base.replace(**{"noise.snr_db": snr, "seed": seed})
-            sim = simulate(scene, device=dev)
-            settings = scene.imaging.settings("iadmm")
-            for lam in lambdas:
-                res = reconstruct(sim.noisy, sim.mask, device=dev, **{**settings, "lam": lam})
-                ent = metrics.entropy(res.image) if np.any(res.image) else math.nan
-                nt = metrics.nmse(res.image, sim.truth, db=True, magnitude=True, gain_correct=True) if np.any(res.image) else 0.0
-                rows.append({"experiment": "lambda", "snr_db": snr, "seed": seed, "lam": lam, "entropy": _clean(ent),
-                             "nmse_truth_db": _clean(nt), "iterations": res.iterations, "runtime_s": res.elapsed_s})
-        log(f"  λ sweep at SNR {snr:+.0f} dB: done")
+    for case in res.cases:
+        m = res.records[case.case_id]["metrics"]["iadmm"]
+        rows.append({"experiment": "lambda", "snr_db": case.params["noise.snr_db"], "seed": case.seed,
+                     "lam": case.params["imaging.lam"], "entropy": _clean(m["entropy"]),
+                     "nmse_truth_db": _clean(m["nmse_truth_db"]), "iterations": m["iterations"],
+                     "runtime_s": m["runtime_s"]})
+    log(f"  λ sweep: {len(res.cases)} cases ({res.ran} run, {res.skipped} reused) in {time.perf_counter() - t0:.1f} s")
     return rows
 
 
@@ -537,9 +554,7 @@ def findings(table, conv, rt, lam_table, intervals) -> list[str]:
 
 def markdown(meta, table, conv, rt, lam_table, intervals, pass_info, pareto, plots, wall_s, args) -> str:
     md = ["# Paper experiments on the default scene\n",
-          f"- device: {meta['device']} [{meta['device_type']}], {meta['platform']} ({meta['platform_version']})",
-          f"- machine: {meta['machine']}; python {meta['python']}; " + ", ".join(f"{p} {v}" for p, v in meta["packages"].items() if v),
-          f"- commit {meta['git_commit']}, {meta['date_utc']}; wall time of this run {wall_s:.0f} s",
+          *_common.provenance_lines(meta, f"wall time of this run {wall_s:.0f} s"),
           f"- scene: {meta['case']['scene']}; seeds {meta['case']['seeds']}; mean ± std (sample std) over seeds. "
           "NMSE: gain-corrected magnitudes against the same method on the full-aperture noise-free echo; "
           "NMSE (truth): the same against the scatterer truth map. Timings on a shared 2-core machine are noisy.\n",
@@ -601,6 +616,10 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="64 × 64 scene, two seeds, short sweeps (a smoke run)")
     ap.add_argument("--intervals", type=int, default=7, help="CPIs along the pass (>= 4; odd includes the culmination)")
     ap.add_argument("--results-dir", default=None, help="where to write (default bench/results)")
+    ap.add_argument("--workers", type=int, default=None, help="Dask workers of the experiments' sweeps "
+                    "(default: one per GPU, else 1; 0: in this process)")
+    ap.add_argument("--sweep-dir", default=None, help="keep the sweeps' result folders here; a re-run resumes "
+                    "(default: a temporary folder)")
     args = ap.parse_args(argv)
     if args.results_dir:
         _common.RESULTS = Path(args.results_dir).resolve()
@@ -626,13 +645,17 @@ def main(argv=None) -> int:
     log = lambda s: print(s, flush=True)  # noqa: E731
     log(f"device: {dev.info.describe()}; seeds {seeds}")
     t0 = time.perf_counter()
-    rows, hist = exp_conditions(base, seeds, dev, log)
+    tmp = tempfile.TemporaryDirectory() if args.sweep_dir is None else None
+    sweep_args = {"dir": args.sweep_dir or tmp.name, "workers": args.workers, "device": args.device}
+    rows, hist = exp_conditions(base, seeds, sweep_args, log)
     table = aggregate_conditions(rows)
     conv = aggregate_convergence(hist, base.imaging.lam)
     for lam in CONVERGENCE_LAMS:
         if lam != base.imaging.lam:
             conv += aggregate_convergence(exp_convergence_extra(base, seeds, dev, lam, log), lam)
-    lam_rows = exp_lambda(base, seeds, dev, lambdas, log)
+    lam_rows = exp_lambda(base, seeds, sweep_args, lambdas, log)
+    if tmp is not None:
+        tmp.cleanup()
     lam_table = aggregate_lambda(lam_rows)
     rt_rows = exp_runtime(base, max(counts), dev, log)
     rt = aggregate_runtime(rt_rows, counts)

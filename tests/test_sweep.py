@@ -159,7 +159,7 @@ def client():
 
     from clisar.sweeps.worker import WorkerSetup
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
     c = Client(cluster)
     c.register_plugin(WorkerSetup())
     yield c

@@ -90,7 +90,8 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
     (default: per-worker pinning to GPUs, else the scene's device). ``retry_failed``: re-run
     cases recorded as failed. ``progress(event: dict)``: called once at the start (``kind``
     "start") and after each case (``kind`` "case": done, total, case, record). ``dashboard``:
-    the LocalCluster's dashboard address (default ":0", a free port, when bokeh is installed).
+    the LocalCluster's dashboard address (default ":0", a free port; the dashboard needs bokeh,
+    the ``dashboard`` extra).
     """
     t0 = time.perf_counter()
     if isinstance(spec, (str, os.PathLike)):
@@ -164,8 +165,8 @@ def _run_dask(spec, todo, tasks, finish, notify, total, skipped, client, workers
     own_cluster = own_client = None
     if client is None:
         n, pins = local_cluster_plan(device, workers)
-        if dashboard is None:
-            dashboard = ":0" if _has_bokeh() else None
+        # a free port: two sweeps (or a notebook's cluster) on one machine never collide on 8787
+        dashboard = ":0" if dashboard is None else dashboard
         own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard)
         client = own_client = Client(own_cluster)
         client.register_plugin(WorkerSetup(pins if device is None else None))
@@ -181,7 +182,8 @@ def _run_dask(spec, todo, tasks, finish, notify, total, skipped, client, workers
     futures = []
     try:
         n_workers = len(client.scheduler_info().get("workers", {}))
-        link = getattr(client, "dashboard_link", None) if (own_cluster is None or dashboard) else None
+        # a LocalCluster serves the dashboard only with bokeh installed; a remote scheduler may have it
+        link = getattr(client, "dashboard_link", None) if (own_cluster is None or _has_bokeh()) else None
         notify({"kind": "start", "total": total, "skipped": skipped, "todo": len(todo),
                 "scheduler": client.scheduler.address, "workers": n_workers, "dashboard": link})
         for case in todo:
