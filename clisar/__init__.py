@@ -104,10 +104,11 @@ _SWEEP_NAMES = ("sweep", "SweepSpec", "SweepResult", "load_sweep")
 
 
 def __getattr__(name):
-    if name in _SWEEP_NAMES:
-        from . import sweeps
+    if name in _SWEEP_NAMES or name == "sweeps":
+        import importlib
 
-        return getattr(sweeps, name)
+        sweeps = importlib.import_module(".sweeps", __name__)
+        return sweeps if name == "sweeps" else getattr(sweeps, name)
     raise AttributeError(f"module 'clisar' has no attribute {name!r}")
 
 
