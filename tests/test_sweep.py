@@ -374,3 +374,17 @@ def test_cli_dry_run_lists_the_cases(tmp_path):
                         "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 0 and "8 cases" in r.stdout and r.stdout.count("to run") == 8
     assert not (tmp_path / "o").exists()
+
+
+def test_workers_can_be_pinned_to_a_device(client, tmp_path):
+    from clisar.sweeps.worker import WorkerSetup
+
+    info = clisar.devices()[0]
+    client.register_plugin(WorkerSetup([info.index]))  # replaces the fixture's plugin (same name)
+    try:
+        spec = sweep_from_dict({**BASE, "sweep": {"seeds": 2, "axes": {"noise.snr_db": [10.0]}}})
+        res = sweep(spec, tmp_path / "out", client=client)
+        for rec in res.records.values():
+            assert rec["pinned"] == info.index and rec["device"] == info.describe()
+    finally:
+        client.register_plugin(WorkerSetup())

@@ -21,7 +21,10 @@ from .spec import Case, SweepSpec, load_sweep, sweep_from_dict
 from .store import SweepStore, table_rows
 from .worker import CaseTask, WorkerSetup, run_case
 
-__all__ = ["sweep", "SweepResult", "local_cluster_plan"]
+__all__ = ["sweep", "SweepResult", "local_cluster_plan", "TABLE_EVERY_S"]
+
+#: results.csv is rewritten at least this often (seconds) while a sweep runs, and at its end
+TABLE_EVERY_S = 30.0
 
 
 @dataclasses.dataclass
@@ -122,10 +125,14 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
     skipped = len(cases) - len(todo)
     notify = progress or (lambda event: None)
     arrays_kept = {}
+    last_table = [time.perf_counter()]
 
     def finish(case: Case, record: dict, arrays: dict):
         if store is not None:
             record = store.write(case, record, arrays, save)
+            if time.perf_counter() - last_table[0] > TABLE_EVERY_S:  # a long sweep's table stays current
+                store.write_table(cases, records | {case.case_id: record}, spec.varied_keys, spec.methods)
+                last_table[0] = time.perf_counter()
         else:
             record = dict(record, params=case.params, seed=case.seed, saved=save)
             if arrays:

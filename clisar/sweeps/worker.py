@@ -80,6 +80,7 @@ def run_case(task: dict) -> tuple[dict, dict]:
             selection = task.get("device") or _PINNED or scene.device or None
             dev = get_device(selection)
             record["device"] = dev.info.describe()
+            record["pinned"] = _PINNED
             record["reuse_before"] = device_state(dev)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # recorded by the pipeline into the record
@@ -164,6 +165,7 @@ class WorkerSetup(_WorkerPlugin):
         if self.ignore_interrupt and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         if self.selections is None:
+            _PINNED = None
             return
         try:
             i = int(worker.name)
