@@ -347,7 +347,6 @@ def test_cli_interrupted_then_killed_then_resumed_recomputes_nothing(tmp_path):
     proc = _cli(*args)
     killed_at = _stop_after(proc, out / "cases", done + 3, signal.SIGKILL)
     assert proc.returncode == -signal.SIGKILL and killed_at < 24
-    assert not list((out / "cases").glob(".clisar-*"))  # no half-written record is taken for a case
     before = {p.name: p.read_bytes() for p in (out / "cases").glob("*.json")}
     proc = _cli(*args)
     text, _ = proc.communicate(timeout=300)
@@ -355,6 +354,7 @@ def test_cli_interrupted_then_killed_then_resumed_recomputes_nothing(tmp_path):
     assert f"{len(before)} already finished, {24 - len(before)} to run" in text
     after = {p.name: p.read_bytes() for p in (out / "cases").glob("*.json")}
     assert len(after) == 24 and all(after[k] == v for k, v in before.items())
+    assert not list(out.glob("**/.clisar-*.tmp"))  # what a kill left half-written is cleared, never read
     rows = _read_csv(out / "results.csv")
     assert [r["status"] for r in rows] == ["ok"] * 24
     assert (out / "summary.md").is_file() and (out / "plots" / "noise.snr_db.png").is_file()
@@ -388,3 +388,148 @@ def test_workers_can_be_pinned_to_a_device(client, tmp_path):
             assert rec["pinned"] == info.index and rec["device"] == info.describe()
     finally:
         client.register_plugin(WorkerSetup())
+
+
+# ---------------------------------------------------------------------------------------------
+# keys, paths, folders
+# ---------------------------------------------------------------------------------------------
+def test_scene_device_wins_over_the_workers_pin(client, tmp_path):
+    from clisar.sweeps.worker import WorkerSetup
+
+    client.register_plugin(WorkerSetup([clisar.devices()[0].index]))
+    try:
+        spec = sweep_from_dict({**BASE, "sweep": {"axes": {"device": ["cpu", "no-such-device"]}}})
+        res = sweep(spec, tmp_path / "out", client=client)
+        ok, bad = (res.records[c.case_id] for c in res.cases)
+        assert ok["status"] == "ok"
+        assert bad["status"] == "error" and bad["error"]["type"] == "DeviceNotFoundError"
+    finally:
+        client.register_plugin(WorkerSetup())
+
+
+@pytest.mark.parametrize("axes, words", [
+    ({"scene.radar.n_freqs": [64]}, ["scene. prefix is for name, seed and device", "'radar.n_freqs'"]),
+    ({"scene.seed": [1, 2]}, ["sweep.seeds"]),
+    ({"noise.snr_db": {"start": 0, "stop": 1, "nums": 3}}, ["range table takes start, stop", "nums"]),
+    ({"noise.snr_db": {}}, ["range table", "empty table"]),
+    ({"noise": {}}, ["'noise' is an empty table"]),
+])
+def test_key_spellings_and_range_tables_are_checked(axes, words):
+    with pytest.raises(SceneError) as info:
+        sweep_from_dict({**BASE, "sweep": {"axes": axes}})
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))
+
+
+def test_nested_tables_of_value_keys_and_canonical_spellings():
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {"target": {"scale": [1.0, 0.5]}, "scene.name": ["a", "b"]}}})
+    assert list(spec.axes) == ["target.scale", "name"]
+    assert [c.scene.target.scale for c in spec.expand()] == [1.0, 1.0, 0.5, 0.5]
+
+
+def test_ranges_through_zero_land_on_zero_and_values_take_the_scene_types():
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {
+        "noise.snr_db": {"start": -0.3, "stop": 0.3, "step": 0.1}, "imaging.lam": [0, 0.5]}}})
+    assert spec.axes["noise.snr_db"] == [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3]
+    assert str(spec.axes["noise.snr_db"][3]) == "0.0"
+    params = [c.params["imaging.lam"] for c in spec.expand()]
+    assert all(isinstance(v, float) for v in params) and params[0] == 0.0
+
+
+def _box(path, size=1.0):
+    import trimesh
+
+    trimesh.creation.box(extents=(size, 2 * size, 3 * size)).export(path)
+
+
+def test_mesh_paths_are_relative_to_the_sweep_file_and_ids_follow_the_content(tmp_path, monkeypatch):
+    (tmp_path / "meshes").mkdir()
+    _box(tmp_path / "meshes" / "box.stl")
+    (tmp_path / "s.toml").write_text('[sweep]\n[sweep.axes]\n"target.model" = ["builtin", "meshes/box.stl"]\n')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    a = load_sweep(tmp_path / "s.toml").expand()
+    assert a[1].scene.target.model == str((tmp_path / "meshes" / "box.stl").resolve())
+    monkeypatch.chdir(tmp_path)
+    b = load_sweep("s.toml").expand()
+    c = load_sweep(tmp_path / ".." / tmp_path.name / "s.toml").expand()
+    assert [x.case_id for x in a] == [x.case_id for x in b] == [x.case_id for x in c]
+    _box(tmp_path / "meshes" / "box.stl", size=2.0)  # the same file name, another body
+    d = load_sweep("s.toml").expand()
+    assert d[0].case_id == a[0].case_id and d[1].case_id != a[1].case_id
+
+
+def test_another_sweep_into_the_same_folder_needs_force_and_keeps_the_old_spec(tmp_path):
+    one = sweep_from_dict({**BASE, "sweep": {"name": "one", "axes": {"noise.snr_db": [10.0]}}})
+    two = sweep_from_dict({**BASE, "sweep": {"name": "two", "axes": {"noise.snr_db": [10.0, 0.0]}}})
+    sweep(one, tmp_path / "out", workers=0)
+    with pytest.raises(SceneError, match="holds the sweep 'one'.*--force"):
+        sweep(two, tmp_path / "out", workers=0)
+    res = sweep(two, tmp_path / "out", workers=0, force=True)
+    assert res.skipped == 1 and res.ran == 1  # the same scene is the same case, whatever the sweep's name
+    (old,) = (tmp_path / "out" / "history").glob("*-sweep.toml")
+    assert 'name = "one"' in old.read_text() and 'name = "two"' in (tmp_path / "out" / "sweep.toml").read_text()
+    more = sweep_from_dict({**BASE, "sweep": {"name": "two", "seeds": 2, "axes": {"noise.snr_db": [10.0, 0.0]}}})
+    assert sweep(more, tmp_path / "out", workers=0).ran == 2  # the same sweep, extended: no force needed
+
+
+def test_a_folder_in_use_is_refused_and_crash_leftovers_are_cleared(tmp_path):
+    from clisar.sweeps.store import SweepStore
+
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {"noise.snr_db": [10.0]}}})
+    cases = spec.expand()
+    first = SweepStore(tmp_path / "out")
+    first.open(spec, cases)
+    try:
+        with pytest.raises(SceneError, match="in use by another running sweep"):
+            sweep(spec, tmp_path / "out", workers=0)
+    finally:
+        first.close()
+    (tmp_path / "out" / "cases" / ".clisar-half.tmp").write_text("{")
+    assert sweep(spec, tmp_path / "out", workers=0).ran == 1
+    assert not list((tmp_path / "out").glob("**/.clisar-*.tmp"))
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--scheduler", "nonsense"], ["scheduler", "nonsense"]),
+    (["--workers", "-1"], ["workers", "-1"]),
+    (["--device", "no-such-device"], ["no-such-device"]),
+])
+def test_cli_bad_cluster_options_write_nothing(tmp_path, args, words):
+    (tmp_path / "s.toml").write_text(EXAMPLE)
+    r = subprocess.run([sys.executable, "-m", "clisar.cli", "sweep", str(tmp_path / "s.toml"), "--out",
+                        str(tmp_path / "o"), *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    for w in words:
+        assert w in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_runs_unchanged_on_a_running_dask_cluster(tmp_path):
+    """A scheduler and a worker started with Dask's own command line, as on a cluster."""
+    dask = str(Path(sys.executable).with_name("dask"))
+    info = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([dask, "scheduler", "--port", "0", "--dashboard-address", ":0", "--scheduler-file",
+                               str(info)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([dask, "worker", "--scheduler-file", str(info), "--nthreads", "1", "--name", "0",
+                                       "--no-nanny"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        t0 = time.time()
+        while not info.exists() and time.time() - t0 < 60:
+            time.sleep(0.1)
+        address = json.loads(info.read_text())["address"]
+        (tmp_path / "s.toml").write_text(
+            '[sweep]\nseeds = 2\n[sweep.axes]\n"noise.snr_db" = [10.0]\n[target]\norbit = "turntable"\n'
+            '[radar]\nn_freqs = 32\nn_pulses = 32\nbandwidth_hz = 0.25e9\n[imaging]\nmethods = ["rd"]\n')
+        r = subprocess.run([sys.executable, "-m", "clisar.cli", "sweep", str(tmp_path / "s.toml"), "--out",
+                            str(tmp_path / "out"), "--scheduler", address], capture_output=True, text=True, timeout=180)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert f"({address}, 1 worker)" in r.stdout
+        rows = _read_csv(tmp_path / "out" / "results.csv")
+        assert [row["status"] for row in rows] == ["ok", "ok"] and {row["worker"] for row in rows} == {"0"}
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)

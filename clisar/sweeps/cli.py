@@ -25,6 +25,8 @@ def add_cli(subparsers) -> None:
     p.add_argument("--seeds", type=int, default=None, help="override sweep.seeds with a count")
     p.add_argument("--save", default=None, help="override sweep.save, comma separated: metrics,images,echo,history")
     p.add_argument("--no-retry", action="store_true", help="keep cases recorded as failed instead of re-running them")
+    p.add_argument("--force", action="store_true", help="add this sweep's cases to a folder that holds another "
+                   "sweep (other name or base scene); the old spec is kept under DIR/history/")
     p.add_argument("--dry-run", action="store_true", help="list the cases (and which are finished) and stop")
     p.add_argument("--example", action="store_true", help="print an example sweep file and stop")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
@@ -106,7 +108,7 @@ def _cmd_sweep(args) -> int:
     workers = args.workers
     try:
         result = sweep(spec, out, client=args.scheduler, workers=workers, device=args.device,
-                       retry_failed=not args.no_retry, progress=console)
+                       retry_failed=not args.no_retry, progress=console, force=args.force)
     except KeyboardInterrupt:
         print(f"clisar: interrupted; finished cases are kept in {out}/: run the same command again to resume",
               file=sys.stderr)

@@ -10,7 +10,11 @@ process, one after the other, with no Dask at all: the serial reference and a de
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+import hashlib
+import importlib.util
 import os
 import time
 from pathlib import Path
@@ -63,65 +67,61 @@ class SweepResult:
         return table_rows(self.cases, self.records, self.spec.varied_keys, self.spec.methods)
 
 
-def local_cluster_plan(device=None, workers=None) -> tuple[int, list | None]:
+def local_cluster_plan(device=None, workers=None, *, check_only=False) -> tuple[int, list | None]:
     """(number of workers, device selection per worker or None) for a LocalCluster here.
 
     ``device``: one selection for every worker (default one worker unless ``workers``);
-    otherwise one worker per GPU, pinned, or one CPU worker."""
-    from ..device import devices
+    otherwise one worker per GPU, pinned, or one CPU worker. ``check_only``: validate
+    ``workers`` and ``device`` (it must name a device of this machine) and return (0, None)."""
+    from ..device import _select, devices
 
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
         raise ClisarValueError(f"workers: expected an integer >= 0 (0: run in this process), got {workers!r}")
     if device is not None:
-        return (workers or 1), [device]
-    infos = devices()
-    gpus = [i for i in infos if i.type.upper() == "GPU"]
+        _select(device)  # DeviceNotFoundError, naming the devices there are
+        return (0, None) if check_only else ((workers or 1), [device])
+    if check_only:
+        return 0, None
+    gpus = [i for i in devices() if i.type.upper() == "GPU"]
     if gpus:
         return (workers or len(gpus)), [f"{i.index}" for i in gpus]
     return (workers or 1), None
 
 
 def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_failed=True, progress=None,
-          dashboard=None) -> SweepResult:
+          dashboard=None, force=False) -> SweepResult:
     """Run every case of a sweep; resume from ``out`` when it holds an earlier run.
 
     ``spec``: a :class:`SweepSpec`, a sweep TOML file, or its dictionary. ``out``: results
     folder (see :mod:`clisar.sweeps.store`); None keeps everything in memory and resumes nothing.
     ``client``: a ``distributed.Client`` or a scheduler address (``"tcp://host:8786"``); None
     starts a LocalCluster (see :func:`local_cluster_plan`) for this call. ``workers``: LocalCluster
-    size (0: run in this process without Dask). ``device``: a device selection for every worker
-    (default: per-worker pinning to GPUs, else the scene's device). ``retry_failed``: re-run
-    cases recorded as failed. ``progress(event: dict)``: called once at the start (``kind``
-    "start") and after each case (``kind`` "case": done, total, case, record). ``dashboard``:
-    the LocalCluster's dashboard address (default ":0", a free port; the dashboard needs bokeh,
-    the ``dashboard`` extra).
+    size (0: run in this process without Dask). ``device``: a device selection for every worker,
+    over the scenes' own ``device`` (default: the scene's device, else per-worker pinning to the
+    GPUs, else ``CLISAR_DEVICE``, GPU, CPU). ``retry_failed``: re-run cases recorded as failed.
+    ``progress(event: dict)``: called once at the start (``kind`` "start") and after each case
+    (``kind`` "case": done, total, case, record). ``dashboard``: the LocalCluster's dashboard
+    address (default ":0", a free port; the dashboard needs bokeh, the ``dashboard`` extra).
+    ``force``: add this sweep's cases to a folder that holds a sweep with another name or base
+    scene (its spec is archived under ``history/``; its records stay).
+
+    Nothing is written before the spec is valid and the cluster is up; the folder is locked
+    while the sweep runs, so two sweeps never write into one folder at once.
     """
     t0 = time.perf_counter()
-    if isinstance(spec, (str, os.PathLike)):
-        spec = load_sweep(spec)
-    elif isinstance(spec, dict):
-        spec = sweep_from_dict(spec)
-    elif not isinstance(spec, SweepSpec):
-        raise ClisarValueError(f"spec: expected a SweepSpec, a sweep TOML file or a dict, got {type(spec).__name__}")
+    spec = _as_spec(spec)
     if client is not None and workers is not None:
         raise ClisarValueError("workers: give either a client (an existing cluster) or workers (a local one), not both")
+    if client is None:
+        local_cluster_plan(device, workers, check_only=True)
     cases = spec.expand()
     save = list(spec.save)
     store = SweepStore(out) if out is not None else None
-    records, todo = {}, []
+    records, todo = {}, list(cases)
     if store is not None:
-        store.open(spec, cases)
-        for case in cases:
-            rec = store.finished(case, save)
-            if rec is None and not retry_failed:
-                old = store.load(case.case_id)
-                rec = old if old is not None and old.get("status") == "error" else None
-            if rec is not None:
-                records[case.case_id] = rec
-            else:
-                todo.append(case)
-    else:
-        todo = list(cases)
+        store.check(spec, force=force)
+        records = {c.case_id: r for c in cases if (r := store.reusable(c, save, retry_failed)) is not None}
+        todo = [c for c in cases if c.case_id not in records]
     skipped = len(cases) - len(todo)
     notify = progress or (lambda event: None)
     arrays_kept = {}
@@ -140,61 +140,90 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
         records[case.case_id] = record
         notify({"kind": "case", "done": len(records), "total": len(cases), "case": case, "record": record})
 
-    tasks = {c.case_id: CaseTask(case_id=c.case_id, index=c.index, scene=scene_to_dict(c.scene), save=save,
-                                 device=device) for c in todo}
-    scheduler = "in-process"
-    try:
-        if todo and workers == 0:
-            notify({"kind": "start", "total": len(cases), "skipped": skipped, "todo": len(todo),
-                    "scheduler": scheduler, "dashboard": None})
-            for case in todo:
-                finish(case, *run_case(tasks[case.case_id]))
-        elif todo:
-            scheduler = _run_dask(spec, todo, tasks, finish, notify, len(cases), skipped, client, workers, device,
-                                  dashboard)
-    finally:
-        # whatever happened (Ctrl-C included), the table shows every case, finished or pending
-        files = []
+    tasks = [CaseTask(case_id=c.case_id, index=c.index, scene=scene_to_dict(c.scene), save=save, device=device)
+             for c in todo]
+    files = []
+    with _executor(todo, client, workers, device, dashboard) as (run_all, where):
         if store is not None:
-            files.append(store.write_table(cases, records, spec.varied_keys, spec.methods))
-    result = SweepResult(spec=spec, cases=cases, records=records, arrays=arrays_kept, ran=len(todo), skipped=skipped,
-                         wall_s=time.perf_counter() - t0, out=None if store is None else store.root, files=files,
-                         scheduler=scheduler)
-    return result
-
-
-def _run_dask(spec, todo, tasks, finish, notify, total, skipped, client, workers, device, dashboard) -> str:
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError as exc:  # pragma: no cover - a declared dependency
-        raise ClisarValueError(f"client: dask.distributed is not importable ({exc}); pip install distributed, "
-                               "or run with workers=0") from None
-    own_cluster = own_client = None
-    if client is None:
-        n, pins = local_cluster_plan(device, workers)
-        # a free port: two sweeps (or a notebook's cluster) on one machine never collide on 8787
-        dashboard = ":0" if dashboard is None else dashboard
-        own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard)
-        client = own_client = Client(own_cluster)
-        client.register_plugin(WorkerSetup(pins if device is None else None))
-    elif isinstance(client, str):
+            store.open(spec, cases)
         try:
-            client = own_client = Client(client, timeout="20s")
-        except OSError as exc:
-            raise ClisarValueError(f"scheduler: cannot connect to {client!r} ({exc})") from None
-    elif not isinstance(client, Client):
-        raise ClisarValueError(f"client: expected a distributed.Client, a scheduler address or None, got "
-                               f"{type(client).__name__}")
-    by_key = {}
-    futures = []
+            notify({"kind": "start", "total": len(cases), "skipped": skipped, "todo": len(todo), **where})
+            run_all(todo, tasks, finish)
+        finally:
+            # whatever happened (Ctrl-C included), the table shows every case, finished or pending
+            if store is not None:
+                files.append(store.write_table(cases, records, spec.varied_keys, spec.methods))
+                store.close()
+    return SweepResult(spec=spec, cases=cases, records=records, arrays=arrays_kept, ran=len(todo), skipped=skipped,
+                       wall_s=time.perf_counter() - t0, out=None if store is None else store.root, files=files,
+                       scheduler=where["scheduler"])
+
+
+def _as_spec(spec) -> SweepSpec:
+    if isinstance(spec, (str, os.PathLike)):
+        return load_sweep(spec)
+    if isinstance(spec, dict):
+        return sweep_from_dict(spec)
+    if not isinstance(spec, SweepSpec):
+        raise ClisarValueError(f"spec: expected a SweepSpec, a sweep TOML file or a dict, got {type(spec).__name__}")
+    return spec
+
+
+def _run_serial(todo, tasks, finish):
+    for case, task in zip(todo, tasks):
+        finish(case, *run_case(task))
+
+
+@contextlib.contextmanager
+def _executor(todo, client, workers, device, dashboard):
+    """(run_all(todo, tasks, finish), description) on the chosen scheduler; a cluster this
+    starts (or a client it opens) is closed on the way out."""
+    if not todo or workers == 0:
+        yield _run_serial, {"scheduler": "in-process", "workers": None, "dashboard": None}
+        return
+    from distributed import Client, LocalCluster
+
+    own_cluster = own_client = None
     try:
+        if client is None:
+            n, pins = local_cluster_plan(device, workers)
+            # a free port: two sweeps (or a notebook's cluster) on one machine never collide on 8787
+            own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0" if dashboard is None else dashboard)
+            client = own_client = Client(own_cluster)
+            client.register_plugin(WorkerSetup(pins if device is None else None))
+        elif isinstance(client, str):
+            address = client
+            try:
+                client = own_client = Client(address, timeout="20s")
+            except (OSError, ValueError, TimeoutError) as exc:
+                raise ClisarValueError(f"scheduler: cannot connect to {address!r} ({type(exc).__name__}: {exc}); "
+                                       "expected the address of a running Dask scheduler, e.g. tcp://host:8786") from None
+        elif not isinstance(client, Client):
+            raise ClisarValueError(f"client: expected a distributed.Client, a scheduler address or None, got "
+                                   f"{type(client).__name__}")
         n_workers = len(client.scheduler_info().get("workers", {}))
         # a LocalCluster serves the dashboard only with bokeh installed; a remote scheduler may have it
         link = getattr(client, "dashboard_link", None) if (own_cluster is None or _has_bokeh()) else None
-        notify({"kind": "start", "total": total, "skipped": skipped, "todo": len(todo),
-                "scheduler": client.scheduler.address, "workers": n_workers, "dashboard": link})
-        for case in todo:
-            fut = client.submit(run_case, tasks[case.case_id], key=f"clisar-case-{case.case_id}", pure=False)
+        where = {"scheduler": str(client.scheduler.address), "workers": n_workers, "dashboard": link}
+        yield functools.partial(_run_dask, client, device), where
+    finally:
+        if own_client is not None:
+            own_client.close()
+        if own_cluster is not None:
+            own_cluster.close()
+
+
+def _run_dask(client, device, todo, tasks, finish):
+    from distributed import as_completed
+
+    by_key, futures = {}, []
+    try:
+        for case, task in zip(todo, tasks):
+            # the key names what the result holds, so concurrent sweeps of the same case on one
+            # scheduler share a task only when they ask for the same arrays on the same device
+            variant = hashlib.sha256(repr((task["save"], device)).encode()).hexdigest()[:8]
+            fut = client.submit(run_case, task, key=f"clisar-case-{case.case_id}-{variant}", pure=False)
             by_key[fut.key] = case
             futures.append(fut)
         for fut in as_completed(futures):
@@ -205,7 +234,6 @@ def _run_dask(spec, todo, tasks, finish, notify, total, skipped, client, workers
                 record, arrays = _lost(case, exc), {}
             finish(case, record, arrays)
             fut.release()
-        return str(client.scheduler.address)
     except BaseException:
         if futures:
             try:
@@ -213,11 +241,6 @@ def _run_dask(spec, todo, tasks, finish, notify, total, skipped, client, workers
             except Exception:  # the cluster may already be gone; nothing more to cancel
                 pass
         raise
-    finally:
-        if own_client is not None:
-            own_client.close()
-        if own_cluster is not None:
-            own_cluster.close()
 
 
 def _lost(case: Case, exc: BaseException) -> dict:
@@ -227,9 +250,4 @@ def _lost(case: Case, exc: BaseException) -> dict:
 
 
 def _has_bokeh() -> bool:
-    try:
-        import bokeh  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
+    return importlib.util.find_spec("bokeh") is not None

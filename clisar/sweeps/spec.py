@@ -128,7 +128,8 @@ class SweepSpec:
                         raise SceneError(f"sweep: case {where} is the same scene as case {seen[cid]}; "
                                          "remove the duplicate value or explicit case")
                     seen[cid] = where
-                    ordered = {k: params[k] for k in self.varied_keys if k in params}
+                    # the scene's own values: converted types (an int given for a float is a float)
+                    ordered = {k: scene_value(scene, k) for k in self.varied_keys if k in params}
                     out.append(Case(index=len(out), case_id=cid, params=ordered, seed=int(seed), scene=scene))
         return out
 
@@ -139,9 +140,36 @@ class SweepSpec:
 
 
 def case_id(scene: Scene) -> str:
-    """Stable 16-hex-digit id of a resolved scene (SHA-256 of its canonical JSON)."""
-    text = json.dumps(scene_to_dict(scene), sort_keys=True, separators=(",", ":"), default=str)
+    """Stable 16-hex-digit id of a resolved scene: SHA-256 of its canonical JSON and of the
+    contents of the mesh and TLE files it names (an edited mesh is a new case)."""
+    data = scene_to_dict(scene)
+    t = scene.target
+    data["files_sha256"] = [_file_digest(f) for f in (t.model, t.tle_file) if f and f != "builtin"]
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+_DIGESTS: dict = {}
+
+
+def _file_digest(path: str) -> str:
+    p = Path(path).expanduser()
+    try:
+        st = p.stat()
+    except OSError:
+        return "missing"
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _DIGESTS:
+        _DIGESTS[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return _DIGESTS[key]
+
+
+def scene_value(scene: Scene, key: str):
+    """The value of a canonical dotted key in a scene."""
+    node = scene
+    for part in key.split("."):
+        node = getattr(node, part)
+    return node
 
 
 # ---------------------------------------------------------------------------------------------
@@ -171,7 +199,7 @@ def sweep_from_dict(data: dict, *, base_dir=None) -> SweepSpec:
     unknown = [k for k in table if k not in _SWEEP_KEYS]
     if unknown:
         raise SceneError(f"sweep.{unknown[0]}: unknown key; valid keys: {', '.join(_SWEEP_KEYS)}")
-    base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
+    base_dir = (Path(base_dir) if base_dir is not None else Path.cwd()).resolve()
 
     base_file = table.get("base", "")
     if not isinstance(base_file, str):
@@ -190,23 +218,28 @@ def sweep_from_dict(data: dict, *, base_dir=None) -> SweepSpec:
         base = scene_from_dict(scene_data)
     except SceneError as exc:
         raise SceneError(f"sweep base scene: {exc}") from None
+    files = {f"target.{k}": _path_value(f"target.{k}", getattr(base.target, k), base_dir) for k in ("model", "tle_file")}
+    if any(v != scene_value(base, k) for k, v in files.items()):
+        base = base.replace(**files)
 
     name = table.get("name", "sweep")
     if not isinstance(name, str) or not name:
         raise SceneError(f"sweep.name: expected a non-empty string, got {name!r}")
-    axes = {}
     raw_axes = table.get("axes", {})
     if not isinstance(raw_axes, dict):
         raise SceneError(f"sweep.axes: expected a table of scene keys, got {raw_axes!r}")
-    for key, value in _flatten_axes(raw_axes, "").items():
-        axes[key] = _axis_values(key, value, base)
+    axes = {}
+    for key, value in _flatten(raw_axes, "", base, "sweep.axes", ranges=True).items():
+        values = _axis_values(key, value, base)
+        axes[key] = [_path_value(key, v, base_dir) for v in values]
     cases = table.get("cases", None)
     if cases is None:
         cases = [{}]
     elif not isinstance(cases, list) or not cases or not all(isinstance(c, dict) for c in cases):
         raise SceneError(f"sweep.cases: expected a non-empty array of tables ([[sweep.cases]]), got {cases!r}")
     else:
-        cases = [{k: _path_value(k, v, base_dir) for k, v in _flatten_case(c, "").items()} for c in cases]
+        cases = [{k: _path_value(k, v, base_dir) for k, v in _flatten(c, "", base, f"sweep.cases[{i}]").items()}
+                 for i, c in enumerate(cases)]
     seeds = _seeds(table.get("seeds", 1), base.seed)
     save = table.get("save", ["metrics"])
     return SweepSpec(base=base, axes=axes, cases=cases, seeds=seeds, save=save, name=name)
@@ -219,37 +252,49 @@ def _merge(a: dict, b: dict) -> dict:
     return out
 
 
-def _is_range(value) -> bool:
-    return isinstance(value, dict) and bool(value) and set(value) <= _RANGE_KEYS
-
-
-def _flatten_axes(table: dict, prefix: str) -> dict:
+def _flatten(table: dict, prefix: str, base: Scene, where: str, *, ranges: bool = False) -> dict:
+    """Nested tables to canonical dotted keys. A table under a key that names a value (not a
+    table) of the scene is a range (axes) or an error (cases)."""
     out = {}
     for k, v in table.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict) and not _is_range(v):
-            out.update(_flatten_axes(v, key + "."))
+        key = canonical_key(f"{prefix}{k}", base, where)
+        if isinstance(v, dict) and _names_table(key, base):
+            if not v:
+                raise SceneError(f"{where}: {key!r} is an empty table; give one of its keys")
+            out.update(_flatten(v, key + ".", base, where, ranges=ranges))
+        elif isinstance(v, dict) and not ranges:
+            raise SceneError(f"{where}: {key!r} takes a value, got the table {v!r}")
         else:
+            if key in out:
+                raise SceneError(f"{where}: {key!r} is given twice")
             out[key] = v
     return out
 
 
-def _flatten_case(table: dict, prefix: str) -> dict:
-    out = {}
-    for k, v in table.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten_case(v, key + "."))
-        else:
-            out[key] = v
-    return out
+def _names_table(key: str, base: Scene) -> bool:
+    node = base
+    for part in key.split("."):
+        node = getattr(node, part)
+    return dataclasses.is_dataclass(node)
 
 
-def _field(key: str, base: Scene, where: str):
-    """The dataclass field a dotted scene key names (SceneError with a suggestion if none)."""
+def canonical_key(key: str, base: Scene, where: str) -> str:
+    """The one spelling of a dotted scene key (``scene.seed`` → ``seed``); SceneError if none."""
     parts = key.split(".")
     if parts[0] == "scene":
+        if len(parts) != 2 or parts[1] not in ("name", "seed", "device"):
+            raise SceneError(f"{where}: {key!r}: the scene. prefix is for name, seed and device only; "
+                             f"write {'.'.join(parts[1:])!r}")
         parts = parts[1:]
+    key = ".".join(parts)
+    _field(key, base, where, tables=True)
+    return key
+
+
+def _field(key: str, base: Scene, where: str, *, tables: bool = False):
+    """The dataclass field a dotted scene key names (SceneError with a suggestion if none);
+    ``tables``: a key naming a table is accepted too (while flattening nested tables)."""
+    parts = key.split(".")
     if parts == ["seed"]:
         raise SceneError(f"{where}: the seed is varied by sweep.seeds (a count or a list), not by an axis")
     node, path = base, []
@@ -265,7 +310,7 @@ def _field(key: str, base: Scene, where: str):
         path.append(part)
         value = getattr(node, part)
         if i == len(parts) - 1:
-            if dataclasses.is_dataclass(value):
+            if dataclasses.is_dataclass(value) and not tables:
                 raise SceneError(f"{where}: {key!r} is a table; vary one of its keys, e.g. {key}.{dataclasses.fields(value)[0].name}")
             return fields[part]
         node = value
@@ -276,7 +321,11 @@ def _axis_values(key: str, value, base: Scene) -> list:
     where = f"sweep.axes.{key!r}" if "." in key else f"sweep.axes.{key}"
     f = _field(key, base, where)
     kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
-    if _is_range(value):
+    if isinstance(value, dict):
+        bad = sorted(set(value) - _RANGE_KEYS)
+        if bad or not value:
+            raise SceneError(f"{where}: a range table takes start, stop and num or step (and scale), got "
+                             f"{', '.join(bad) if bad else 'an empty table'}")
         values = _range(where, value)
         if kind == "int":
             # geometric steps land a rounding error off an integer (31.999999999999993)
@@ -334,16 +383,30 @@ def _range(where: str, spec: dict) -> list:
         if count > 100_000:
             raise SceneError(f"{where}: the range has {count} values; expected at most 100000")
         values = start + step * np.arange(count)
-    # 12 significant digits: 0.1 + 2 x 0.1 is 0.3 in tables and case ids, not 0.30000000000000004
-    return [float(f"{v:.12g}") for v in values]
+    # 12 digits relative to the range's scale: 0.1 + 2 × 0.1 is 0.3, and -0.3 + 3 × 0.1 is 0, in
+    # tables and case ids (not 0.30000000000000004 and 5.6e-17); the ends stay as typed
+    out = [_snap(v, max(abs(start), abs(stop))) for v in values]
+    out[0] = start
+    if "num" in spec and len(out) > 1:
+        out[-1] = stop
+    return out
+
+
+def _snap(v: float, scale: float) -> float:
+    if scale == 0:
+        return float(v)
+    quantum = 10.0 ** (math.floor(math.log10(scale)) - 11)
+    return float(f"{round(v / quantum) * quantum:.12g}") + 0.0  # + 0.0: no -0.0
 
 
 def _path_value(key: str, value, base_dir: Path):
-    """Mesh and TLE file names in explicit cases are relative to the sweep file, like the scene's."""
+    """Mesh and TLE file names in axes and cases: relative to the sweep file's folder, like the
+    scene's, and made absolute, so a case's id does not depend on the working directory."""
     if key.rsplit(".", 1)[-1] in ("model", "tle_file") and isinstance(value, str) and value and value != "builtin":
         p = Path(value).expanduser()
-        if not p.is_absolute() and (base_dir / p).exists():
-            return str(base_dir / p)
+        if not p.is_absolute():
+            p = base_dir / p if (base_dir / p).exists() else p
+        return str(p.resolve()) if p.exists() else value
     return value
 
 
@@ -376,15 +439,30 @@ def _check_spec(spec: SweepSpec) -> None:
     spec.seeds = _seeds(spec.seeds, spec.base.seed)
     if not isinstance(spec.cases, list) or not spec.cases:
         spec.cases = [{}]
+    axes = {}
     for key, values in spec.axes.items():
+        where = f"sweep.axes.{key!r}"
         if not isinstance(values, list) or not values:
-            raise SceneError(f"sweep.axes.{key!r}: expected a non-empty list of values, got {values!r}")
-        _field(key, spec.base, f"sweep.axes.{key!r}")
+            raise SceneError(f"{where}: expected a non-empty list of values, got {values!r}")
+        ckey = canonical_key(key, spec.base, where)
+        _field(ckey, spec.base, where)
+        if ckey in axes:
+            raise SceneError(f"{where}: the same key as another axis")
+        axes[ckey] = values
+    spec.axes = axes
+    cases = []
     for i, case in enumerate(spec.cases):
-        for key in case:
-            _field(key, spec.base, f"sweep.cases[{i}]")
-            if key in spec.axes:
-                raise SceneError(f"sweep.cases[{i}]: {key!r} is also an axis; vary it in one place")
+        if not isinstance(case, dict):
+            raise SceneError(f"sweep.cases[{i}]: expected a table of scene keys, got {case!r}")
+        fixed = {}
+        for key, value in case.items():
+            ckey = canonical_key(key, spec.base, f"sweep.cases[{i}]")
+            _field(ckey, spec.base, f"sweep.cases[{i}]")
+            if ckey in spec.axes:
+                raise SceneError(f"sweep.cases[{i}]: {ckey!r} is also an axis; vary it in one place")
+            fixed[ckey] = value
+        cases.append(fixed)
+    spec.cases = cases
 
 
 def _short(v) -> str:

@@ -7,6 +7,8 @@ Layout of ``DIR``::
     cases/<id>.json   one record per finished case (the source of truth; written atomically)
     data/<id>.npz     the case's arrays when ``save`` asks for images, echo or history
     results.csv       one row per case of the current sweep (rebuilt from the records)
+    history/          earlier specs written into this folder, time-stamped
+    .lock             held while a sweep runs, so two sweeps never write here at once
 
 A case's arrays are written before its record, both atomically, so a record on disk always
 means a complete case: a crash or Ctrl-C loses at most the cases in flight, and a re-run skips
@@ -17,16 +19,19 @@ other sweeps sharing the folder are never mistaken for this one's.
 from __future__ import annotations
 
 import csv
+import datetime
+import fcntl
 import io
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 
 from .._io import write_atomic
 from ..scene import SceneError
-from .spec import Case, SweepSpec, sweep_to_toml
+from .spec import Case, SweepSpec, scene_value, sweep_to_toml
 
 __all__ = ["SweepStore", "table_rows", "METRIC_COLUMNS", "TIMING_COLUMNS"]
 
@@ -44,21 +49,74 @@ class SweepStore:
         self.root = Path(out)
 
     # -- set-up ---------------------------------------------------------------------------
-    def open(self, spec: SweepSpec, cases: list) -> None:
-        """Create the folder or reopen one of an earlier run; write the resolved spec."""
+    def check(self, spec: SweepSpec, *, force: bool = False) -> None:
+        """Refuse a folder that is not a sweep's, or holds another sweep (other name or base
+        scene) unless ``force``. Writes nothing."""
         root = self.root
         if root.exists() and not root.is_dir():
             raise SceneError(f"out: {str(root)!r} exists and is not a folder")
-        if root.is_dir() and any(root.iterdir()) and not (root / "sweep.json").is_file():
+        if not root.is_dir() or not any(root.iterdir()):
+            return
+        try:
+            old = json.loads((root / "sweep.json").read_text())
+        except FileNotFoundError:
             raise SceneError(f"out: folder {str(root)!r} is not empty and holds no sweep results "
-                             "(no sweep.json); choose a new or empty folder")
+                             "(no sweep.json); choose a new or empty folder") from None
+        except (OSError, ValueError) as exc:
+            raise SceneError(f"out: {str(root / 'sweep.json')!r} cannot be read ({exc})") from None
+        new = json.loads(json.dumps(spec.resolved(), default=_json_default))
+        if not force and (old.get("name"), old.get("base")) != (new["name"], new["base"]):
+            what = "name" if old.get("name") != new["name"] else "base scene"
+            raise SceneError(f"out: folder {str(root)!r} holds the sweep {old.get('name')!r} with another {what}; "
+                             "choose another folder, or pass --force (force=True) to add this sweep's cases to it "
+                             "(the old spec is kept under history/)")
+
+    def reusable(self, case: Case, save, retry_failed: bool = True) -> dict | None:
+        """The stored record of a case that needs no re-run (see :meth:`finished`), or, without
+        ``retry_failed``, its failed record."""
+        rec = self.finished(case, save)
+        if rec is None and not retry_failed:
+            old = self.load(case.case_id)
+            rec = old if old is not None and old.get("status") == "error" else None
+        return rec
+
+    def open(self, spec: SweepSpec, cases: list) -> None:
+        """Create the folder or reopen one of an earlier run: lock it, clear temporary files a
+        crash left, keep an earlier different spec under history/, write the resolved spec."""
+        root = self.root
         (root / "cases").mkdir(parents=True, exist_ok=True)
+        self._lock = open(root / ".lock", "w")
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._lock.close()
+            self._lock = None
+            raise SceneError(f"out: folder {str(root)!r} is in use by another running sweep; wait for it or "
+                             "choose another folder") from None
+        for tmp in [*root.glob(".clisar-*.tmp"), *root.glob("*/.clisar-*.tmp")]:
+            tmp.unlink(missing_ok=True)
         if any(s != "metrics" for s in spec.save):
             (root / "data").mkdir(exist_ok=True)
         resolved = spec.resolved() | {"case_list": [
             {"index": c.index, "case_id": c.case_id, "params": c.params, "seed": c.seed} for c in cases]}
-        write_atomic(root / "sweep.json", json.dumps(resolved, indent=1, default=_json_default).encode())
+        text = json.dumps(resolved, indent=1, default=_json_default)
+        previous = root / "sweep.json"
+        if previous.is_file() and previous.read_text() != text:
+            stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+            (root / "history").mkdir(exist_ok=True)
+            for name in ("sweep.json", "sweep.toml"):
+                if (root / name).is_file():
+                    os.replace(root / name, root / "history" / f"{stamp}-{name}")
+        write_atomic(previous, text.encode())
         write_atomic(root / "sweep.toml", sweep_to_toml(spec).encode())
+
+    def close(self) -> None:
+        """Release the folder's lock."""
+        lock = getattr(self, "_lock", None)
+        if lock is not None:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+            lock.close()
+            self._lock = None
 
     # -- records --------------------------------------------------------------------------
     def record_path(self, cid: str) -> Path:
@@ -121,7 +179,7 @@ def table_rows(cases: list, records: dict, varied_keys: list, methods: list) -> 
         rec = records.get(case.case_id) or {"status": "pending"}
         row = {"index": case.index, "case_id": case.case_id, "status": rec.get("status", "pending"), "seed": case.seed}
         for k in varied_keys:
-            row[k] = case.params.get(k, _lookup(case.scene, k))
+            row[k] = case.params.get(k, scene_value(case.scene, k))
         metrics = rec.get("metrics", {})
         for m in methods:
             for col in METRIC_COLUMNS:
@@ -137,13 +195,6 @@ def table_rows(cases: list, records: dict, varied_keys: list, methods: list) -> 
         row["data_file"] = rec.get("data_file", "")
         rows.append(row)
     return rows
-
-
-def _lookup(scene, key: str):
-    node = scene
-    for part in key.split(".")[(1 if key.startswith("scene.") else 0):]:
-        node = getattr(node, part)
-    return node
 
 
 def _csv(v):

@@ -2,8 +2,9 @@
 
 A worker process resolves its OpenCL device once (cached by :func:`clisar.get_device`) and keeps
 it, with its built programs and FFT plans, for every case it runs. :class:`WorkerSetup` (a
-Dask worker plugin) pins each worker of a cluster to one device; without it a worker uses the
-scene's ``device``, then ``CLISAR_DEVICE``, then the first GPU, then the first CPU.
+Dask worker plugin) pins each worker of a cluster to one device. A case runs on the sweep's
+``device`` if one was given, else the scene's ``device``, else the worker's pinned device,
+else ``CLISAR_DEVICE``, then the first GPU, then the first CPU.
 
 :func:`run_case` never raises for a failing case: the error (type, message, traceback) goes
 into the record, so one bad case cannot stop a sweep.
@@ -22,6 +23,8 @@ import warnings
 import zlib
 
 import numpy as np
+
+from .. import __version__
 
 __all__ = ["CaseTask", "run_case", "WorkerSetup", "pinned_device", "device_state"]
 
@@ -73,11 +76,13 @@ def run_case(task: dict) -> tuple[dict, dict]:
     with _CASE_LOCK:
         t0 = time.perf_counter()
         record = {"case_id": task["case_id"], "index": task["index"], "status": "error",
-                  "worker": _worker_name(), "host": platform.node(), "pid": os.getpid(), "started_utc": _now()}
+                  "worker": _worker_name(), "host": platform.node(), "pid": os.getpid(), "started_utc": _now(),
+                  "clisar_version": __version__}
         arrays = {}
         try:
             scene = scene_from_dict(task["scene"])
-            selection = task.get("device") or _PINNED or scene.device or None
+            # an explicit device for the sweep, then the scene's own, then this worker's pin
+            selection = task.get("device") or scene.device or _PINNED or None
             dev = get_device(selection)
             record["device"] = dev.info.describe()
             record["pinned"] = _PINNED
