@@ -552,12 +552,17 @@ def findings(table, conv, rt, lam_table, intervals) -> list[str]:
     return out
 
 
+def _workers(n) -> str:
+    return "in process" if n == 0 else f"{n} Dask worker{'s' * (n != 1)}"
+
+
 def markdown(meta, table, conv, rt, lam_table, intervals, pass_info, pareto, plots, wall_s, args) -> str:
     md = ["# Paper experiments on the default scene\n",
           *_common.provenance_lines(meta, f"wall time of this run {wall_s:.0f} s"),
           f"- scene: {meta['case']['scene']}; seeds {meta['case']['seeds']}; mean ± std (sample std) over seeds. "
           "NMSE: gain-corrected magnitudes against the same method on the full-aperture noise-free echo; "
-          "NMSE (truth): the same against the scatterer truth map. Timings on a shared 2-core machine are noisy.\n",
+          "NMSE (truth): the same against the scatterer truth map. Timings on a shared 2-core machine are noisy. "
+          f"The condition and λ experiments ran as `clisar.sweep` sweeps ({_workers(args.workers)}).\n",
           "## Findings\n", *findings(table, conv, rt, lam_table, intervals), "",
           "## Image quality against missing pulses (SNR −10 dB) and SNR (60 % missing)\n",
           f"![conditions]({plots['conditions']})\n",
@@ -616,8 +621,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="64 × 64 scene, two seeds, short sweeps (a smoke run)")
     ap.add_argument("--intervals", type=int, default=7, help="CPIs along the pass (>= 4; odd includes the culmination)")
     ap.add_argument("--results-dir", default=None, help="where to write (default bench/results)")
-    ap.add_argument("--workers", type=int, default=None, help="Dask workers of the experiments' sweeps "
-                    "(default: one per GPU, else 1; 0: in this process)")
+    ap.add_argument("--workers", type=int, default=1, help="Dask workers of the experiments' sweeps (default 1, "
+                    "so each method's run time in the tables is measured with no other case beside it; 0: in "
+                    "this process)")
     ap.add_argument("--sweep-dir", default=None, help="keep the sweeps' result folders here; a re-run resumes "
                     "(default: a temporary folder)")
     args = ap.parse_args(argv)

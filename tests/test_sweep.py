@@ -144,7 +144,7 @@ def test_local_cluster_plan_follows_the_devices():
     if gpus:
         assert n == len(gpus) and len(pins) == len(gpus)
     else:
-        assert (n, pins) == (1, None)  # one CPU worker: an OpenCL CPU device already uses every core
+        assert (n, pins) == (min(2, os.cpu_count()), None)
     assert local_cluster_plan("cpu", 3) == (3, ["cpu"])
     with pytest.raises(clisar.ClisarValueError, match="workers"):
         local_cluster_plan(None, -1)

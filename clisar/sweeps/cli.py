@@ -10,7 +10,7 @@ def add_cli(subparsers) -> None:
     p = subparsers.add_parser(
         "sweep", help="run a parameter sweep (a scene file plus a [sweep] table) as Dask tasks; re-running resumes",
         description="Run every case of a sweep file on a dask.distributed cluster (default: a local cluster, one "
-                    "worker per GPU, or one CPU worker) and write one row per case to DIR/results.csv, each "
+                    "worker per GPU, or two CPU workers) and write one row per case to DIR/results.csv, each "
                     "case's record to DIR/cases/, arrays on request to DIR/data/, and summary.md with plots. "
                     "Re-running the same command skips the finished cases.")
     p.add_argument("spec", nargs="?", help="sweep TOML file (print an example with --example)")
@@ -19,7 +19,7 @@ def add_cli(subparsers) -> None:
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="address of a running Dask scheduler, e.g. tcp://head:8786")
     where.add_argument("--workers", type=int, default=None, metavar="N",
-                       help="local cluster size (default: one per GPU, else 1); 0 runs in this process without Dask")
+                       help="local cluster size (default: one per GPU, else 2); 0 runs in this process without Dask")
     p.add_argument("--device", default=None, help="device selection for every worker (default: one GPU per worker, "
                    "else the scene's device, CLISAR_DEVICE, first GPU, first CPU)")
     p.add_argument("--seeds", type=int, default=None, help="override sweep.seeds with a count")

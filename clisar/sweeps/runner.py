@@ -3,8 +3,8 @@
 :func:`sweep` expands the spec, skips the cases the results folder already holds, submits the
 rest to a ``dask.distributed`` cluster and stores each result as it arrives. Without a client
 it starts a ``LocalCluster`` sized to the machine's OpenCL devices: one worker per GPU, each
-pinned to its GPU; on a machine with only CPU devices one worker (an OpenCL CPU device already
-uses every core, so more workers would compete for them). ``workers=0`` runs the cases in this
+pinned to its GPU; on a machine with only CPU devices two workers (see :data:`CPU_WORKERS`).
+``workers=0`` runs the cases in this
 process, one after the other, with no Dask at all: the serial reference and a debugging aid.
 """
 
@@ -26,6 +26,12 @@ from .store import SweepStore, table_rows
 from .worker import CaseTask, WorkerSetup, run_case
 
 __all__ = ["sweep", "SweepResult", "local_cluster_plan", "TABLE_EVERY_S"]
+
+#: LocalCluster workers on a machine without GPUs. An OpenCL CPU device spreads each kernel over
+#: every core, yet two workers measured 2.3-2.8x the cases per minute of one on a 2-core Xeon with
+#: PoCL (bench/results/sweep-*): one worker's Python stages and the solvers' gaps between small
+#: kernel launches leave the cores idle, and a second worker fills them.
+CPU_WORKERS = 2
 
 #: results.csv is rewritten at least this often (seconds) while a sweep runs, and at its end
 TABLE_EVERY_S = 30.0
@@ -71,7 +77,8 @@ def local_cluster_plan(device=None, workers=None, *, check_only=False) -> tuple[
     """(number of workers, device selection per worker or None) for a LocalCluster here.
 
     ``device``: one selection for every worker (default one worker unless ``workers``);
-    otherwise one worker per GPU, pinned, or one CPU worker. ``check_only``: validate
+    otherwise one worker per GPU, pinned, or :data:`CPU_WORKERS` (at most the core count) on the
+    CPU device. ``check_only``: validate
     ``workers`` and ``device`` (it must name a device of this machine) and return (0, None)."""
     from ..device import _select, devices
 
@@ -85,7 +92,7 @@ def local_cluster_plan(device=None, workers=None, *, check_only=False) -> tuple[
     gpus = [i for i in devices() if i.type.upper() == "GPU"]
     if gpus:
         return (workers or len(gpus)), [f"{i.index}" for i in gpus]
-    return (workers or 1), None
+    return (workers or max(1, min(CPU_WORKERS, os.cpu_count() or 1))), None
 
 
 def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_failed=True, progress=None,
