@@ -88,7 +88,7 @@ def bench_size(size: str, base, n_cases: int, device, log) -> list:
             t0 = time.perf_counter()
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
             client = Client(cluster)
-            client.register_plugin(WorkerSetup())
+            client.register_plugin(WorkerSetup(ignore_interrupt=True))
             start_s = time.perf_counter() - t0
             try:
                 t0 = time.perf_counter()

@@ -161,7 +161,7 @@ def client():
 
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
     c = Client(cluster)
-    c.register_plugin(WorkerSetup())
+    c.register_plugin(WorkerSetup(ignore_interrupt=True))
     yield c
     c.close()
     cluster.close()

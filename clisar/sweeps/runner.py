@@ -198,7 +198,7 @@ def _executor(todo, client, workers, device, dashboard):
             own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                        dashboard_address=":0" if dashboard is None else dashboard)
             client = own_client = Client(own_cluster)
-            client.register_plugin(WorkerSetup(pins if device is None else None))
+            client.register_plugin(WorkerSetup(pins if device is None else None, ignore_interrupt=True))
         elif isinstance(client, str):
             address = client
             try:

@@ -153,13 +153,14 @@ class WorkerSetup(_WorkerPlugin):
     ``selections``: pin worker ``i`` to ``selections[i % len(selections)]``, where ``i`` is the
     worker's name when it is an integer (as in a ``LocalCluster``; start external workers with
     ``dask worker --name 0 ...``), else a stable hash of its name; None: no pinning. A pinned
-    worker resolves its device at once, so its context is built once. Local workers share the
-    terminal's process group, so they would get Ctrl-C too and print tracebacks while the client
-    is still saving: they ignore SIGINT and stop when the client closes the cluster."""
+    worker resolves its device at once, so its context is built once. ``ignore_interrupt``: for
+    the workers of a LocalCluster, which share the terminal's process group and would get Ctrl-C
+    too, printing tracebacks while the client is still saving: they ignore SIGINT and stop when
+    the client closes the cluster."""
 
     name = "clisar-sweep-worker"
 
-    def __init__(self, selections=None, *, ignore_interrupt: bool = True):
+    def __init__(self, selections=None, *, ignore_interrupt: bool = False):
         self.selections = None if selections is None else [str(s) for s in selections]
         if self.selections is not None and not self.selections:
             raise ValueError("WorkerSetup: selections: expected at least one device selection or None, got []")
