@@ -464,7 +464,7 @@ def test_another_sweep_into_the_same_folder_needs_force_and_keeps_the_old_spec(t
     one = sweep_from_dict({**BASE, "sweep": {"name": "one", "axes": {"noise.snr_db": [10.0]}}})
     two = sweep_from_dict({**BASE, "sweep": {"name": "two", "axes": {"noise.snr_db": [10.0, 0.0]}}})
     sweep(one, tmp_path / "out", workers=0)
-    with pytest.raises(SceneError, match="holds the sweep 'one'.*--force"):
+    with pytest.raises(SceneError, match="holds the sweep named 'one', not 'two'.*--force"):
         sweep(two, tmp_path / "out", workers=0)
     res = sweep(two, tmp_path / "out", workers=0, force=True)
     assert res.skipped == 1 and res.ran == 1  # the same scene is the same case, whatever the sweep's name
@@ -533,3 +533,88 @@ def test_cli_runs_unchanged_on_a_running_dask_cluster(tmp_path):
             p.terminate()
         for p in procs:
             p.wait(timeout=30)
+
+
+# ---------------------------------------------------------------------------------------------
+# re-runs never lose what was saved; odd values
+# ---------------------------------------------------------------------------------------------
+def test_other_arrays_are_added_to_the_saved_ones(tmp_path):
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {"noise.snr_db": [10.0]}, "save": ["images"]}})
+    sweep(spec, tmp_path / "out", workers=0)
+    spec.save = ["metrics", "echo"]
+    res = sweep(spec, tmp_path / "out", workers=0)
+    rec = res.records[res.cases[0].case_id]
+    assert rec["saved"] == ["metrics", "images", "echo"]
+    with np.load(tmp_path / "out" / rec["data_file"]) as f:
+        assert "image_admm" in f.files and "echo_noisy" in f.files
+    spec.save = ["metrics", "images"]
+    assert sweep(spec, tmp_path / "out", workers=0).ran == 0
+
+
+def test_a_failed_rerun_keeps_the_finished_record(tmp_path, monkeypatch):
+    from clisar.sweeps import worker
+
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {"noise.snr_db": [10.0]}}})
+    first = sweep(spec, tmp_path / "out", workers=0)
+    cid = first.cases[0].case_id
+
+    def broken(result, save):
+        raise MemoryError("device out of memory")
+
+    monkeypatch.setattr(worker, "_arrays", broken)
+    spec.save = ["metrics", "images"]
+    res = sweep(spec, tmp_path / "out", workers=0)
+    rec = res.records[cid]
+    assert rec["status"] == "ok" and rec["rerun_error"]["type"] == "MemoryError"
+    assert rec["metrics"] == first.records[cid]["metrics"]
+    monkeypatch.undo()
+    assert sweep(spec, tmp_path / "out", workers=0).ran == 1  # still lacks the images: retried
+
+
+def test_the_folder_is_released_when_writing_fails(tmp_path, monkeypatch):
+    from clisar.sweeps.store import SweepStore
+
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {"noise.snr_db": [10.0]}}})
+
+    def full_disk(self, *args):
+        raise OSError(28, "No space left on device")
+
+    with monkeypatch.context() as m:
+        m.setattr(SweepStore, "write_table", full_disk)
+        with pytest.raises(OSError, match="No space left"):
+            sweep(spec, tmp_path / "out", workers=0)
+    assert sweep(spec, tmp_path / "out", workers=0).skipped == 1  # not "in use": the lock was released
+
+
+def test_exact_reconstructions_give_infinite_nmse_in_strict_json(tmp_path):
+    spec = sweep_from_dict({**BASE, "sweep": {"seeds": 2, "axes": {"noise.model": ["none"]}},
+                            "aperture": {"pattern": "none"}})
+    res = sweep(spec, tmp_path / "out", workers=0, summary=True)
+    for case in res.cases:
+        text = (tmp_path / "out" / "cases" / f"{case.case_id}.json").read_text()
+        json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    rows = {r["method"]: r for r in _read_csv(tmp_path / "out" / "summary.csv")}
+    # admm on the full noise-free aperture reproduces its reference exactly: NMSE -inf dB, counted
+    assert int(rows["admm"]["n"]) == 2 and float(rows["admm"]["nmse_db_mean"]) == -np.inf
+    again = sweep(spec, tmp_path / "out", workers=0)  # records read back from disk: floats again
+    assert again.skipped == 2 and again.records[res.cases[0].case_id]["metrics"]["admm"]["nmse_db"] == -np.inf
+    assert all(r["status"] == "ok" for r in res.rows())
+
+
+def test_summary_needs_a_folder_and_handles_list_and_string_axes(tmp_path):
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {"imaging.methods": [["rd"], ["admm"]],
+                                                       "noise.model": ["awgn", "class_a"]}}})
+    with pytest.raises(clisar.ClisarValueError, match="out="):
+        write_summary(sweep(spec, workers=0))
+    res = sweep(spec, tmp_path / "out", workers=0, summary=True)
+    assert (tmp_path / "out" / "plots" / "imaging.methods.png").is_file()
+    assert (tmp_path / "out" / "plots" / "noise.model.png").is_file()
+    assert {r["method"] for r in _read_csv(tmp_path / "out" / "summary.csv")} == {"rd", "admm"}
+    assert len(res.ok) == 4
+
+
+def test_log_ranges_keep_every_decade_and_the_scene_table_spelling():
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {
+        "imaging.lam": {"start": 1e-13, "stop": 10.0, "num": 15, "scale": "log"}, "scene": {"device": ["", "cpu"]}}}})
+    assert spec.axes["imaging.lam"][:3] == [1e-13, 1e-12, 1e-11] and spec.axes["imaging.lam"][-1] == 10.0
+    assert spec.axes["device"] == ["", "cpu"]

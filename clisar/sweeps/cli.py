@@ -20,8 +20,8 @@ def add_cli(subparsers) -> None:
                        help="address of a running Dask scheduler, e.g. tcp://head:8786")
     where.add_argument("--workers", type=int, default=None, metavar="N",
                        help="local cluster size (default: one per GPU, else 2); 0 runs in this process without Dask")
-    p.add_argument("--device", default=None, help="device selection for every worker (default: one GPU per worker, "
-                   "else the scene's device, CLISAR_DEVICE, first GPU, first CPU)")
+    p.add_argument("--device", default=None, help="device selection for every case, over the scenes' own device "
+                   "(default: the scene's device, else each worker's GPU, else CLISAR_DEVICE, first GPU, first CPU)")
     p.add_argument("--seeds", type=int, default=None, help="override sweep.seeds with a count")
     p.add_argument("--save", default=None, help="override sweep.save, comma separated: metrics,images,echo,history")
     p.add_argument("--no-retry", action="store_true", help="keep cases recorded as failed instead of re-running them")
@@ -81,7 +81,6 @@ def _cmd_sweep(args) -> int:
     from .runner import sweep
     from .spec import EXAMPLE, load_sweep
     from .store import SweepStore
-    from .summary import write_summary
 
     if args.example:
         print(EXAMPLE, end="")
@@ -108,12 +107,12 @@ def _cmd_sweep(args) -> int:
     workers = args.workers
     try:
         result = sweep(spec, out, client=args.scheduler, workers=workers, device=args.device,
-                       retry_failed=not args.no_retry, progress=console, force=args.force)
+                       retry_failed=not args.no_retry, progress=console, force=args.force, summary=True)
     except KeyboardInterrupt:
         print(f"clisar: interrupted; finished cases are kept in {out}/: run the same command again to resume",
               file=sys.stderr)
         return 130
-    files = write_summary(result)
+    files = result.files
     n_ok, n_err = len(result.ok), len(result.failed)
     say(f"\n{len(result.cases)} cases: {n_ok} ok, {n_err} failed ({result.ran} ran now in {result.wall_s:.1f} s, "
         f"{result.skipped} were already finished)")

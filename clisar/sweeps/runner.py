@@ -96,7 +96,7 @@ def local_cluster_plan(device=None, workers=None, *, check_only=False) -> tuple[
 
 
 def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_failed=True, progress=None,
-          dashboard=None, force=False) -> SweepResult:
+          dashboard=None, force=False, summary=False) -> SweepResult:
     """Run every case of a sweep; resume from ``out`` when it holds an earlier run.
 
     ``spec``: a :class:`SweepSpec`, a sweep TOML file, or its dictionary. ``out``: results
@@ -110,7 +110,9 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
     (``kind`` "case": done, total, case, record). ``dashboard``: the LocalCluster's dashboard
     address (default ":0", a free port; the dashboard needs bokeh, the ``dashboard`` extra).
     ``force``: add this sweep's cases to a folder that holds a sweep with another name or base
-    scene (its spec is archived under ``history/``; its records stay).
+    scene (its spec is archived under ``history/``; its records stay). ``summary``: also write
+    summary.md, summary.csv and plots/ (see :func:`clisar.sweeps.write_summary`) before the
+    folder is released.
 
     Nothing is written before the spec is valid and the cluster is up; the folder is locked
     while the sweep runs, so two sweeps never write into one folder at once.
@@ -125,10 +127,12 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
     save = list(spec.save)
     store = SweepStore(out) if out is not None else None
     records, todo = {}, list(cases)
+    save_for = {c.case_id: save for c in cases}
     if store is not None:
         store.check(spec, force=force)
         records = {c.case_id: r for c in cases if (r := store.reusable(c, save, retry_failed)) is not None}
         todo = [c for c in cases if c.case_id not in records]
+        save_for.update({c.case_id: store.save_for(c, save) for c in todo})
     skipped = len(cases) - len(todo)
     notify = progress or (lambda event: None)
     arrays_kept = {}
@@ -136,7 +140,7 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
 
     def finish(case: Case, record: dict, arrays: dict):
         if store is not None:
-            record = store.write(case, record, arrays, save)
+            record = store.write(case, record, arrays, save_for[case.case_id])
             if time.perf_counter() - last_table[0] > TABLE_EVERY_S:  # a long sweep's table stays current
                 store.write_table(cases, records | {case.case_id: record}, spec.varied_keys, spec.methods)
                 last_table[0] = time.perf_counter()
@@ -147,23 +151,32 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
         records[case.case_id] = record
         notify({"kind": "case", "done": len(records), "total": len(cases), "case": case, "record": record})
 
-    tasks = [CaseTask(case_id=c.case_id, index=c.index, scene=scene_to_dict(c.scene), save=save, device=device)
-             for c in todo]
+    tasks = [CaseTask(case_id=c.case_id, index=c.index, scene=scene_to_dict(c.scene), save=save_for[c.case_id],
+                      device=device) for c in todo]
     files = []
     with _executor(todo, client, workers, device, dashboard) as (run_all, where):
         if store is not None:
             store.open(spec, cases)
         try:
-            notify({"kind": "start", "total": len(cases), "skipped": skipped, "todo": len(todo), **where})
-            run_all(todo, tasks, finish)
+            try:
+                notify({"kind": "start", "total": len(cases), "skipped": skipped, "todo": len(todo), **where})
+                run_all(todo, tasks, finish)
+            finally:
+                # whatever happened (Ctrl-C included), the table shows every case, finished or pending
+                if store is not None:
+                    files.append(store.write_table(cases, records, spec.varied_keys, spec.methods))
+            result = SweepResult(spec=spec, cases=cases, records=records, arrays=arrays_kept, ran=len(todo),
+                                 skipped=skipped, wall_s=time.perf_counter() - t0,
+                                 out=None if store is None else store.root, files=files, scheduler=where["scheduler"])
+            if summary and store is not None:
+                from .summary import write_summary
+
+                files += write_summary(result)
+                result.wall_s = time.perf_counter() - t0
         finally:
-            # whatever happened (Ctrl-C included), the table shows every case, finished or pending
             if store is not None:
-                files.append(store.write_table(cases, records, spec.varied_keys, spec.methods))
                 store.close()
-    return SweepResult(spec=spec, cases=cases, records=records, arrays=arrays_kept, ran=len(todo), skipped=skipped,
-                       wall_s=time.perf_counter() - t0, out=None if store is None else store.root, files=files,
-                       scheduler=where["scheduler"])
+    return result
 
 
 def _as_spec(spec) -> SweepSpec:
@@ -185,7 +198,10 @@ def _run_serial(todo, tasks, finish):
 def _executor(todo, client, workers, device, dashboard):
     """(run_all(todo, tasks, finish), description) on the chosen scheduler; a cluster this
     starts (or a client it opens) is closed on the way out."""
-    if not todo or workers == 0:
+    if not todo:
+        yield _run_serial, {"scheduler": "none (every case was finished)", "workers": None, "dashboard": None}
+        return
+    if workers == 0:
         yield _run_serial, {"scheduler": "in-process", "workers": None, "dashboard": None}
         return
     from distributed import Client, LocalCluster

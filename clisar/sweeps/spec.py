@@ -257,6 +257,9 @@ def _flatten(table: dict, prefix: str, base: Scene, where: str, *, ranges: bool 
     table) of the scene is a range (axes) or an error (cases)."""
     out = {}
     for k, v in table.items():
+        if not prefix and k == "scene" and isinstance(v, dict):  # [sweep.axes.scene] device = [...]
+            out.update(_flatten(v, "scene.", base, where, ranges=ranges))
+            continue
         key = canonical_key(f"{prefix}{k}", base, where)
         if isinstance(v, dict) and _names_table(key, base):
             if not v:
@@ -385,7 +388,8 @@ def _range(where: str, spec: dict) -> list:
         values = start + step * np.arange(count)
     # 12 digits relative to the range's scale: 0.1 + 2 × 0.1 is 0.3, and -0.3 + 3 × 0.1 is 0, in
     # tables and case ids (not 0.30000000000000004 and 5.6e-17); the ends stay as typed
-    out = [_snap(v, max(abs(start), abs(stop))) for v in values]
+    # a geometric range spans decades: each value keeps its own 12 digits
+    out = [_snap(v, abs(v) if scale == "log" else max(abs(start), abs(stop))) for v in values]
     out[0] = start
     if "num" in spec and len(out) > 1:
         out[-1] = stop

@@ -24,14 +24,13 @@ import fcntl
 import io
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
 from .._io import write_atomic
 from ..scene import SceneError
-from .spec import Case, SweepSpec, scene_value, sweep_to_toml
+from .spec import SAVE_OPTIONS, Case, SweepSpec, scene_value, sweep_to_toml
 
 __all__ = ["SweepStore", "table_rows", "METRIC_COLUMNS", "TIMING_COLUMNS"]
 
@@ -64,12 +63,13 @@ class SweepStore:
                              "(no sweep.json); choose a new or empty folder") from None
         except (OSError, ValueError) as exc:
             raise SceneError(f"out: {str(root / 'sweep.json')!r} cannot be read ({exc})") from None
-        new = json.loads(json.dumps(spec.resolved(), default=_json_default))
+        new = json.loads(_dumps(spec.resolved()))
         if not force and (old.get("name"), old.get("base")) != (new["name"], new["base"]):
-            what = "name" if old.get("name") != new["name"] else "base scene"
-            raise SceneError(f"out: folder {str(root)!r} holds the sweep {old.get('name')!r} with another {what}; "
-                             "choose another folder, or pass --force (force=True) to add this sweep's cases to it "
-                             "(the old spec is kept under history/)")
+            what = (f"named {old.get('name')!r}, not {new['name']!r}" if old.get("name") != new["name"] else
+                    f"{old.get('name')!r} with another base scene")
+            raise SceneError(f"out: folder {str(root)!r} holds the sweep {what}; choose another folder, or pass "
+                             "--force (force=True) to add this sweep's cases to it (the old spec is kept under "
+                             "history/)")
 
     def reusable(self, case: Case, save, retry_failed: bool = True) -> dict | None:
         """The stored record of a case that needs no re-run (see :meth:`finished`), or, without
@@ -93,21 +93,30 @@ class SweepStore:
             self._lock = None
             raise SceneError(f"out: folder {str(root)!r} is in use by another running sweep; wait for it or "
                              "choose another folder") from None
+        try:
+            self._prepare(spec, cases)
+        except BaseException:
+            self.close()
+            raise
+
+    def _prepare(self, spec: SweepSpec, cases: list) -> None:
+        root = self.root
         for tmp in [*root.glob(".clisar-*.tmp"), *root.glob("*/.clisar-*.tmp")]:
             tmp.unlink(missing_ok=True)
         if any(s != "metrics" for s in spec.save):
             (root / "data").mkdir(exist_ok=True)
         resolved = spec.resolved() | {"case_list": [
             {"index": c.index, "case_id": c.case_id, "params": c.params, "seed": c.seed} for c in cases]}
-        text = json.dumps(resolved, indent=1, default=_json_default)
+        text = _dumps(resolved)
         previous = root / "sweep.json"
-        if previous.is_file() and previous.read_text() != text:
+        if previous.is_file() and previous.read_bytes() != text:
+            # copies first: a crash before the new spec is written leaves the old one in place
             stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
             (root / "history").mkdir(exist_ok=True)
             for name in ("sweep.json", "sweep.toml"):
                 if (root / name).is_file():
-                    os.replace(root / name, root / "history" / f"{stamp}-{name}")
-        write_atomic(previous, text.encode())
+                    write_atomic(root / "history" / f"{stamp}-{name}", (root / name).read_bytes())
+        write_atomic(previous, text)
         write_atomic(root / "sweep.toml", sweep_to_toml(spec).encode())
 
     def close(self) -> None:
@@ -128,9 +137,13 @@ class SweepStore:
     def load(self, cid: str) -> dict | None:
         """The record of case ``cid``, or None (missing or unreadable: the case re-runs)."""
         try:
-            return json.loads(self.record_path(cid).read_text())
+            rec = json.loads(self.record_path(cid).read_text())
         except (OSError, ValueError):
             return None
+        for key in ("metrics", "timings_s"):  # back to floats: "nan" / "inf" strings are only for the file
+            if isinstance(rec.get(key), dict):
+                rec[key] = _numbers(rec[key])
+        return rec
 
     def finished(self, case: Case, save) -> dict | None:
         """The record of a case that needs no re-run: status ok, with every array ``save`` asks for."""
@@ -143,17 +156,33 @@ class SweepStore:
             return None
         return rec
 
+    def save_for(self, case: Case, save) -> list:
+        """What a (re-)run of ``case`` must keep: ``save`` and whatever its stored ok record holds,
+        so asking for other arrays never drops the ones already saved."""
+        rec = self.load(case.case_id)
+        had = rec.get("saved", []) if rec is not None and rec.get("status") == "ok" else []
+        return [s for s in SAVE_OPTIONS if s in set(save) | set(had)]
+
     def write(self, case: Case, record: dict, arrays: dict, save) -> dict:
-        """Store one case: the arrays (if any, and only for a successful case), then the record."""
+        """Store one case: the arrays (if any, and only for a successful case), then the record.
+
+        A failed re-run of a case that has an ok record keeps that record (with the new error as
+        ``rerun_error``), so a transient failure never turns finished results into an error."""
         record = dict(record, params=case.params, seed=case.seed, saved=list(save) if record.get("status") == "ok"
                       else ["metrics"])
+        if record["status"] != "ok":
+            old = self.load(case.case_id)
+            if old is not None and old.get("status") == "ok":
+                record = dict(old, rerun_error=record.get("error"))
+                write_atomic(self.record_path(case.case_id), _dumps(record))
+                return record
         if arrays and record["status"] == "ok":
             buf = io.BytesIO()
             meta = json.dumps({"case_id": case.case_id, "params": case.params, "seed": case.seed}, default=_json_default)
             np.savez_compressed(buf, case_json=np.array(meta), **arrays)
             write_atomic(self.data_path(case.case_id), buf.getvalue())
             record["data_file"] = str(Path("data") / f"{case.case_id}.npz")
-        write_atomic(self.record_path(case.case_id), json.dumps(record, indent=1, default=_json_default).encode())
+        write_atomic(self.record_path(case.case_id), _dumps(record))
         return record
 
     # -- table ----------------------------------------------------------------------------
@@ -203,6 +232,29 @@ def _csv(v):
     if isinstance(v, float) and not math.isfinite(v):
         return "" if math.isnan(v) else str(v)
     return v
+
+
+def _dumps(obj) -> bytes:
+    """Strict JSON (non-finite numbers as the strings "inf", "-inf", "nan", as in report.json)."""
+    return json.dumps(_finite(obj), indent=1, default=_json_default, allow_nan=False).encode()
+
+
+def _finite(obj):
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (float, np.floating)) and not math.isfinite(obj):
+        return str(float(obj))
+    return obj
+
+
+def _numbers(obj):
+    if isinstance(obj, dict):
+        return {k: _numbers(v) for k, v in obj.items()}
+    if obj in ("nan", "inf", "-inf"):
+        return float(obj)
+    return obj
 
 
 def _json_default(o):

@@ -51,18 +51,26 @@ def aggregate(rows: list, varied_keys: list, methods: list, metrics=PLOT_METRICS
     out = []
     for combo, members in groups.items():
         for m in methods:
-            entry = dict(zip(varied_keys, combo)) | {"method": m}
-            have = [r for r in members if np.isfinite(_num(r.get(f"{m}.{metrics[0]}")))]
-            entry["n"] = len(have) if have else 0
-            if not any(f"{m}.runtime_s" in r and np.isfinite(_num(r[f"{m}.runtime_s"])) for r in members):
+            ran = [r for r in members if np.isfinite(_num(r.get(f"{m}.runtime_s")))]
+            if not ran:
                 continue  # the method did not run in this combination
+            entry = dict(zip(varied_keys, combo)) | {"method": m, "n": len(ran)}
             for metric in metrics:
-                vals = np.array([_num(r.get(f"{m}.{metric}")) for r in members], float)
-                vals = vals[np.isfinite(vals)]
-                entry[f"{metric}_mean"] = float(vals.mean()) if vals.size else math.nan
-                entry[f"{metric}_std"] = float(vals.std(ddof=1)) if vals.size > 1 else (0.0 if vals.size else math.nan)
+                vals = np.array([_num(r.get(f"{m}.{metric}")) for r in ran], float)
+                vals = vals[~np.isnan(vals)]  # ±inf stays (an exact reconstruction has NMSE -inf dB)
+                with np.errstate(invalid="ignore"):
+                    mean = float(vals.mean()) if vals.size else math.nan
+                    std = float(vals.std(ddof=1)) if vals.size > 1 else (0.0 if vals.size else math.nan)
+                entry[f"{metric}_mean"], entry[f"{metric}_std"] = mean, (std if np.isfinite(mean) else math.nan)
             out.append(entry)
     return out
+
+
+def _mean(values) -> float:
+    a = np.array(values, float)
+    a = a[~np.isnan(a)]
+    with np.errstate(invalid="ignore"):
+        return float(a.mean()) if a.size else math.nan
 
 
 def _num(v) -> float:
@@ -76,6 +84,10 @@ def write_summary(result, out=None) -> list:
     """summary.csv, summary.md and plots/*.png for a :class:`~clisar.sweeps.runner.SweepResult`.
 
     Returns the paths written (into ``out``, default the result's folder)."""
+    if out is None and result.out is None:
+        from ..errors import ClisarValueError
+
+        raise ClisarValueError("out: the sweep ran without a results folder; pass out= here or to clisar.sweep")
     out = Path(out if out is not None else result.out)
     rows = result.rows()
     keys = result.spec.varied_keys
@@ -144,9 +156,11 @@ def plot_axes(table: list, keys: list, methods: list, folder: Path, metrics=PLOT
                         by_x.setdefault(_key(e[axis]), []).append(e)
                     xv = [x for x in xs if x in by_x]
                     # averaged panels: the mean of the combinations' means, spread = their mean spread
-                    mean = [np.nanmean([e[f"{metric}_mean"] for e in by_x[x]]) for x in xv]
-                    std = [np.nanmean([e[f"{metric}_std"] for e in by_x[x]]) for x in xv]
-                    ax.errorbar([pos[x] for x in xv], mean, yerr=std, marker="o", ms=3, capsize=2, label=method)
+                    mean = [_mean([e[f"{metric}_mean"] for e in by_x[x]]) for x in xv]
+                    std = [_mean([e[f"{metric}_std"] for e in by_x[x]]) for x in xv]
+                    # one colour per method in every panel (a method may be missing from some)
+                    ax.errorbar([pos[x] for x in xv], mean, yerr=std, marker="o", ms=3, capsize=2,
+                                color=f"C{methods.index(method) % 10}", label=method)
                 ax.grid(alpha=0.3)
                 if j == 0:
                     ax.set_ylabel(_LABELS.get(metric, metric), fontsize=8)
@@ -159,7 +173,8 @@ def plot_axes(table: list, keys: list, methods: list, folder: Path, metrics=PLOT
                     if not numeric:
                         ax.set_xticks(range(len(xs)), [_fmt(x) for x in xs], fontsize=7, rotation=20)
                 ax.tick_params(labelsize=7)
-        axs[0][0].legend(fontsize=7)
+        handles = [plt.Line2D([], [], color=f"C{i % 10}", marker="o", ms=3, label=m) for i, m in enumerate(methods)]
+        fig.legend(handles=handles, loc="upper right", fontsize=7, ncol=min(len(methods), 5))
         fig.suptitle(f"metrics against {axis} (mean ± std over seeds)", fontsize=9)
         path = folder / f"{_slug(axis)}.png"
         write_atomic(path, _png(fig))
