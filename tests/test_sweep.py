@@ -618,3 +618,10 @@ def test_log_ranges_keep_every_decade_and_the_scene_table_spelling():
         "imaging.lam": {"start": 1e-13, "stop": 10.0, "num": 15, "scale": "log"}, "scene": {"device": ["", "cpu"]}}}})
     assert spec.axes["imaging.lam"][:3] == [1e-13, 1e-12, 1e-11] and spec.axes["imaging.lam"][-1] == 10.0
     assert spec.axes["device"] == ["", "cpu"]
+
+
+def test_methods_are_those_the_cases_run():
+    one = sweep_from_dict({**BASE, "sweep": {"axes": {"imaging.methods": [["rd"], ["iadmm", "rd"]]}}})
+    assert one.methods == ["rd", "iadmm"]
+    two = sweep_from_dict({**BASE, "sweep": {"cases": [{"imaging.methods": ["omp"]}, {"noise.snr_db": 0.0}]}})
+    assert two.methods == ["rd", "admm", "omp"]

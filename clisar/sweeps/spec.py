@@ -99,10 +99,14 @@ class SweepSpec:
 
     @property
     def methods(self) -> list:
-        """Every imaging method some case runs, in the base scene's order, then the others."""
-        names = list(self.base.imaging.methods)
-        lists = list(self.axes.get("imaging.methods", [])) + [c["imaging.methods"] for c in self.cases
-                                                               if "imaging.methods" in c]
+        """Every imaging method some case runs, in order of first appearance."""
+        key = "imaging.methods"
+        lists = [c[key] for c in self.cases if key in c]
+        if key in self.axes:
+            lists = list(self.axes[key]) + lists  # the axis sets the methods of every case
+        elif len(lists) < len(self.cases):
+            lists = [self.base.imaging.methods] + lists  # some cases keep the base scene's methods
+        names = []
         for value in lists:
             names += [m for m in value if m not in names]
         return names
