@@ -247,7 +247,7 @@ def test_a_failing_case_is_recorded_and_the_rest_finish(client, tmp_path):
     rows = _read_csv(tmp_path / "out" / "results.csv")
     assert [r["status"] for r in rows] == ["ok", "ok", "error", "error"]
     for r in rows[2:]:
-        assert "broken.stl" in r["error"] and r["rd.nmse_db"] == ""
+        assert str(broken) in r["error"] and r["rd.nmse_db"] == ""
         rec = res.records[r["case_id"]]
         assert rec["error"]["type"] and "Traceback" in rec["error"]["traceback"]
     files = write_summary(res)
@@ -625,3 +625,28 @@ def test_methods_are_those_the_cases_run():
     assert one.methods == ["rd", "iadmm"]
     two = sweep_from_dict({**BASE, "sweep": {"cases": [{"imaging.methods": ["omp"]}, {"noise.snr_db": 0.0}]}})
     assert two.methods == ["rd", "admm", "omp"]
+
+
+def test_workers_get_mesh_bytes_and_need_no_shared_files(client, tmp_path):
+    from clisar.scene import scene_to_dict
+    from clisar.sweeps.worker import run_case
+
+    _box(tmp_path / "box.stl")
+    spec = sweep_from_dict({**BASE, "target": {"orbit": "turntable", "model": str(tmp_path / "box.stl")},
+                            "sweep": {"seeds": 2, "axes": {"noise.snr_db": [10.0]}}})
+    res = sweep(spec, tmp_path / "out", client=client)
+    assert len(res.ok) == 2
+    rec = res.records[res.cases[0].case_id]
+    import hashlib
+
+    assert rec["files_sha256"]["target.model"] == hashlib.sha256((tmp_path / "box.stl").read_bytes()).hexdigest()
+    direct = clisar.run(res.cases[0].scene)
+    assert _no_timing(rec["metrics"]) == _no_timing({n: m.metrics for n, m in direct.methods.items()})
+    # a worker on a machine without the file: only the bytes travel
+    task = {"case_id": "x", "index": 0, "save": ["metrics"], "device": None,
+            "scene": scene_to_dict(res.cases[0].scene) | {"target": {**scene_to_dict(res.cases[0].scene)["target"],
+                                                                    "model": "/nowhere/box.stl"}},
+            "files": {"target.model": {"name": "box.stl", "data": (tmp_path / "box.stl").read_bytes()}}}
+    record, _ = run_case(task)
+    assert record["status"] == "ok", record.get("error")
+    assert _no_timing(record["metrics"]) == _no_timing(rec["metrics"])

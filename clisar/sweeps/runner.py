@@ -151,8 +151,9 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
         records[case.case_id] = record
         notify({"kind": "case", "done": len(records), "total": len(cases), "case": case, "record": record})
 
+    contents = _file_contents(todo)
     tasks = [CaseTask(case_id=c.case_id, index=c.index, scene=scene_to_dict(c.scene), save=save_for[c.case_id],
-                      device=device) for c in todo]
+                      device=device, files=_files_of(c, contents)) for c in todo]
     files = []
     with _executor(todo, client, workers, device, dashboard) as (run_all, where):
         if store is not None:
@@ -187,6 +188,27 @@ def _as_spec(spec) -> SweepSpec:
     if not isinstance(spec, SweepSpec):
         raise ClisarValueError(f"spec: expected a SweepSpec, a sweep TOML file or a dict, got {type(spec).__name__}")
     return spec
+
+
+def _file_contents(cases) -> dict:
+    """path → bytes of every mesh and TLE file the cases name (read once: workers get the bytes,
+    so a cluster needs no shared filesystem, and every case uses the content its id hashed)."""
+    out = {}
+    for case in cases:
+        t = case.scene.target
+        for path in (t.model, t.tle_file):
+            if path and path != "builtin" and path not in out:
+                try:
+                    out[path] = Path(path).read_bytes()
+                except OSError as exc:
+                    raise ClisarValueError(f"target: file {path!r} cannot be read ({exc.strerror or exc})") from None
+    return out
+
+
+def _files_of(case: Case, contents: dict) -> dict:
+    t = case.scene.target
+    return {f"target.{k}": {"name": Path(p).name, "data": contents[p]}
+            for k, p in (("model", t.model), ("tle_file", t.tle_file)) if p and p != "builtin"}
 
 
 def _run_serial(todo, tasks, finish):
@@ -241,6 +263,13 @@ def _run_dask(client, device, todo, tasks, finish):
     from distributed import as_completed
 
     by_key, futures = {}, []
+    # each distinct file goes to the cluster once; tasks carry a reference to it
+    shared = {}
+    for task in tasks:
+        for info in task["files"].values():
+            if id(info["data"]) not in shared:
+                shared[id(info["data"])] = client.scatter(info["data"], hash=True)
+            info["data"] = shared[id(info["data"])]
     try:
         for case, task in zip(todo, tasks):
             # the key names what the result holds, so concurrent sweeps of the same case on one

@@ -37,7 +37,8 @@ _CASE_LOCK = threading.Lock()
 
 class CaseTask(dict):
     """What a worker needs for one case (plain data, cheap to send): ``case_id``, ``index``,
-    ``scene`` (nested dicts), ``save`` (list), ``device`` (a selection or None)."""
+    ``scene`` (nested dicts), ``save`` (list), ``device`` (a selection or None), ``files``
+    (scene key → {name, data}: the bytes of its mesh / TLE files, a Dask future on a cluster)."""
 
 
 def pinned_device() -> str | None:
@@ -80,7 +81,7 @@ def run_case(task: dict) -> tuple[dict, dict]:
                   "clisar_version": __version__}
         arrays = {}
         try:
-            scene = scene_from_dict(task["scene"])
+            scene = scene_from_dict(_with_local_files(task["scene"], task.get("files") or {}, record))
             # an explicit device for the sweep, then the scene's own, then this worker's pin
             selection = task.get("device") or scene.device or _PINNED or None
             dev = get_device(selection)
@@ -98,11 +99,41 @@ def run_case(task: dict) -> tuple[dict, dict]:
             arrays = _arrays(result, task.get("save", ()))
             record["status"] = "ok"
         except Exception as exc:  # any failure of the case itself is data, not a crash of the sweep
-            record["error"] = {"type": type(exc).__name__, "message": str(exc),
-                               "traceback": traceback.format_exc(limit=20)}
+            message, trace = str(exc), traceback.format_exc(limit=20)
+            for local, original in record.get("_local_files", {}).items():  # name the user's file
+                message, trace = message.replace(local, original), trace.replace(local, original)
+            record["error"] = {"type": type(exc).__name__, "message": message, "traceback": trace}
+        record.pop("_local_files", None)
         record["case_s"] = time.perf_counter() - t0
         record["finished_utc"] = _now()
         return record, arrays
+
+
+def _with_local_files(scene: dict, files: dict, record: dict) -> dict:
+    """The scene with its mesh / TLE files replaced by local copies of the bytes the client sent
+    (kept in a per-machine cache by content hash), so workers need no shared filesystem."""
+    if not files:
+        return scene
+    import hashlib
+    import tempfile
+    from pathlib import Path
+
+    from .._io import write_atomic
+
+    target = dict(scene.get("target", {}))
+    record["files_sha256"] = {}
+    for key, info in files.items():
+        data = info["data"]
+        digest = hashlib.sha256(data).hexdigest()
+        local = Path(tempfile.gettempdir()) / "clisar-sweep-files" / digest[:32] / info["name"]
+        if not local.is_file():
+            local.parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(local, data)
+        field = key.split(".", 1)[1]
+        record.setdefault("_local_files", {})[str(local)] = str(target.get(field, info["name"]))
+        target[field] = str(local)
+        record["files_sha256"][key] = digest
+    return {**scene, "target": target}
 
 
 def _plain(d: dict) -> dict:
