@@ -28,7 +28,7 @@ from .worker import CaseTask, WorkerSetup, run_case
 __all__ = ["sweep", "SweepResult", "local_cluster_plan", "TABLE_EVERY_S"]
 
 #: LocalCluster workers on a machine without GPUs. An OpenCL CPU device spreads each kernel over
-#: every core, yet two workers measured 2.3-2.8x the cases per minute of one on a 2-core Xeon with
+#: every core, yet two workers measured 2.2-2.9x the cases per minute of one on a 2-core Xeon with
 #: PoCL (bench/results/sweep-*): one worker's Python stages and the solvers' gaps between small
 #: kernel launches leave the cores idle, and a second worker fills them.
 CPU_WORKERS = 2
