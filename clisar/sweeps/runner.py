@@ -21,7 +21,7 @@ from pathlib import Path
 
 from ..errors import ClisarValueError
 from ..scene import scene_to_dict
-from .spec import Case, SweepSpec, load_sweep, sweep_from_dict
+from .spec import Case, SweepSpec, load_sweep, scene_files, sweep_from_dict
 from .store import SweepStore, table_rows
 from .worker import CaseTask, WorkerSetup, run_case
 
@@ -126,13 +126,13 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
     cases = spec.expand()
     save = list(spec.save)
     store = SweepStore(out) if out is not None else None
-    records, todo = {}, list(cases)
-    save_for = {c.case_id: save for c in cases}
+    plan = {c.case_id: (None, save) for c in cases}  # case id → (record to reuse, what a run keeps)
     if store is not None:
         store.check(spec, force=force)
-        records = {c.case_id: r for c in cases if (r := store.reusable(c, save, retry_failed)) is not None}
-        todo = [c for c in cases if c.case_id not in records]
-        save_for.update({c.case_id: store.save_for(c, save) for c in todo})
+        plan = {c.case_id: store.resume(c, save, retry_failed) for c in cases}
+    records = {cid: rec for cid, (rec, _) in plan.items() if rec is not None}
+    save_for = {cid: keep for cid, (_, keep) in plan.items()}
+    todo = [c for c in cases if c.case_id not in records]
     skipped = len(cases) - len(todo)
     notify = progress or (lambda event: None)
     arrays_kept = {}
@@ -195,20 +195,17 @@ def _file_contents(cases) -> dict:
     so a cluster needs no shared filesystem, and every case uses the content its id hashed)."""
     out = {}
     for case in cases:
-        t = case.scene.target
-        for path in (t.model, t.tle_file):
-            if path and path != "builtin" and path not in out:
+        for key, path in scene_files(case.scene).items():
+            if path not in out:
                 try:
                     out[path] = Path(path).read_bytes()
                 except OSError as exc:
-                    raise ClisarValueError(f"target: file {path!r} cannot be read ({exc.strerror or exc})") from None
+                    raise ClisarValueError(f"{key}: file {path!r} cannot be read ({exc.strerror or exc})") from None
     return out
 
 
 def _files_of(case: Case, contents: dict) -> dict:
-    t = case.scene.target
-    return {f"target.{k}": {"name": Path(p).name, "data": contents[p]}
-            for k, p in (("model", t.model), ("tle_file", t.tle_file)) if p and p != "builtin"}
+    return {k: {"name": Path(p).name, "path": p, "data": contents[p]} for k, p in scene_files(case.scene).items()}
 
 
 def _run_serial(todo, tasks, finish):
@@ -267,9 +264,9 @@ def _run_dask(client, device, todo, tasks, finish):
     shared = {}
     for task in tasks:
         for info in task["files"].values():
-            if id(info["data"]) not in shared:
-                shared[id(info["data"])] = client.scatter(info["data"], hash=True)
-            info["data"] = shared[id(info["data"])]
+            if info["path"] not in shared:
+                shared[info["path"]] = client.scatter(info["data"], hash=True)
+            info["data"] = shared[info["path"]]
     try:
         for case, task in zip(todo, tasks):
             # the key names what the result holds, so concurrent sweeps of the same case on one

@@ -143,12 +143,21 @@ class SweepSpec:
                 "seeds": self.seeds, "save": self.save, "n_cases": len(self)}
 
 
+#: scene keys that name files (the TLE and the mesh): resolved to absolute paths, hashed by content
+#: into case ids, and sent to the workers as bytes
+FILE_KEYS = ("target.model", "target.tle_file")
+
+
+def scene_files(scene: Scene) -> dict:
+    """The files a scene reads: {key of FILE_KEYS: path} (the built-in model and "" left out)."""
+    return {k: p for k in FILE_KEYS if (p := scene_value(scene, k)) and p != "builtin"}
+
+
 def case_id(scene: Scene) -> str:
     """Stable 16-hex-digit id of a resolved scene: SHA-256 of its canonical JSON and of the
     contents of the mesh and TLE files it names (an edited mesh is a new case)."""
     data = scene_to_dict(scene)
-    t = scene.target
-    data["files_sha256"] = [_file_digest(f) for f in (t.model, t.tle_file) if f and f != "builtin"]
+    data["files_sha256"] = [_file_digest(p) for p in scene_files(scene).values()]
     text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -222,8 +231,8 @@ def sweep_from_dict(data: dict, *, base_dir=None) -> SweepSpec:
         base = scene_from_dict(scene_data)
     except SceneError as exc:
         raise SceneError(f"sweep base scene: {exc}") from None
-    files = {f"target.{k}": _path_value(f"target.{k}", getattr(base.target, k), base_dir) for k in ("model", "tle_file")}
-    if any(v != scene_value(base, k) for k, v in files.items()):
+    files = {k: _path_value(k, p, base_dir) for k, p in scene_files(base).items()}
+    if any(p != scene_value(base, k) for k, p in files.items()):
         base = base.replace(**files)
 
     name = table.get("name", "sweep")
@@ -410,7 +419,7 @@ def _snap(v: float, scale: float) -> float:
 def _path_value(key: str, value, base_dir: Path):
     """Mesh and TLE file names in axes and cases: relative to the sweep file's folder, like the
     scene's, and made absolute, so a case's id does not depend on the working directory."""
-    if key.rsplit(".", 1)[-1] in ("model", "tle_file") and isinstance(value, str) and value and value != "builtin":
+    if key in FILE_KEYS and isinstance(value, str) and value and value != "builtin":
         p = Path(value).expanduser()
         if not p.is_absolute():
             p = base_dir / p if (base_dir / p).exists() else p

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import write_atomic
+from ..report import _num
 from ..scene import SceneError
 from .spec import SAVE_OPTIONS, Case, SweepSpec, scene_value, sweep_to_toml
 
@@ -70,15 +71,6 @@ class SweepStore:
             raise SceneError(f"out: folder {str(root)!r} holds the sweep {what}; choose another folder, or pass "
                              "--force (force=True) to add this sweep's cases to it (the old spec is kept under "
                              "history/)")
-
-    def reusable(self, case: Case, save, retry_failed: bool = True) -> dict | None:
-        """The stored record of a case that needs no re-run (see :meth:`finished`), or, without
-        ``retry_failed``, its failed record."""
-        rec = self.finished(case, save)
-        if rec is None and not retry_failed:
-            old = self.load(case.case_id)
-            rec = old if old is not None and old.get("status") == "error" else None
-        return rec
 
     def open(self, spec: SweepSpec, cases: list) -> None:
         """Create the folder or reopen one of an earlier run: lock it, clear temporary files a
@@ -145,23 +137,26 @@ class SweepStore:
                 rec[key] = _numbers(rec[key])
         return rec
 
+    def resume(self, case: Case, save, retry_failed: bool = True) -> tuple[dict | None, list]:
+        """(the stored record to reuse, or None; what a run of the case must keep), from one read.
+
+        A record is reused when the case needs no re-run (see :meth:`finished`), or, without
+        ``retry_failed``, when it failed. A re-run keeps ``save`` and whatever the case's ok
+        record holds, so asking for other arrays never drops the ones already saved."""
+        rec = self.load(case.case_id)
+        if self._complete(case, rec, save) or (not retry_failed and rec is not None and rec.get("status") == "error"):
+            return rec, list(save)
+        had = rec.get("saved", []) if rec is not None and rec.get("status") == "ok" else []
+        return None, [s for s in SAVE_OPTIONS if s in set(save) | set(had)]
+
     def finished(self, case: Case, save) -> dict | None:
         """The record of a case that needs no re-run: status ok, with every array ``save`` asks for."""
         rec = self.load(case.case_id)
-        if rec is None or rec.get("status") != "ok":
-            return None
-        if not set(save) <= set(rec.get("saved", ["metrics"])):
-            return None
-        if set(save) - {"metrics"} and not self.data_path(case.case_id).is_file():
-            return None
-        return rec
+        return rec if self._complete(case, rec, save) else None
 
-    def save_for(self, case: Case, save) -> list:
-        """What a (re-)run of ``case`` must keep: ``save`` and whatever its stored ok record holds,
-        so asking for other arrays never drops the ones already saved."""
-        rec = self.load(case.case_id)
-        had = rec.get("saved", []) if rec is not None and rec.get("status") == "ok" else []
-        return [s for s in SAVE_OPTIONS if s in set(save) | set(had)]
+    def _complete(self, case: Case, rec: dict | None, save) -> bool:
+        return (rec is not None and rec.get("status") == "ok" and set(save) <= set(rec.get("saved", ["metrics"]))
+                and (not set(save) - {"metrics"} or self.data_path(case.case_id).is_file()))
 
     def write(self, case: Case, record: dict, arrays: dict, save) -> dict:
         """Store one case: the arrays (if any, and only for a successful case), then the record.
@@ -178,7 +173,7 @@ class SweepStore:
                 return record
         if arrays and record["status"] == "ok":
             buf = io.BytesIO()
-            meta = json.dumps({"case_id": case.case_id, "params": case.params, "seed": case.seed}, default=_json_default)
+            meta = _dumps({"case_id": case.case_id, "params": case.params, "seed": case.seed}).decode()
             np.savez_compressed(buf, case_json=np.array(meta), **arrays)
             write_atomic(self.data_path(case.case_id), buf.getvalue())
             record["data_file"] = str(Path("data") / f"{case.case_id}.npz")
@@ -236,17 +231,18 @@ def _csv(v):
 
 def _dumps(obj) -> bytes:
     """Strict JSON (non-finite numbers as the strings "inf", "-inf", "nan", as in report.json)."""
-    return json.dumps(_finite(obj), indent=1, default=_json_default, allow_nan=False).encode()
+    return json.dumps(_plain(obj), indent=1, allow_nan=False).encode()
 
 
-def _finite(obj):
+def _plain(obj):
+    """Nested dicts / lists of JSON types: NumPy values plain, numbers through report's ``_num``."""
     if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, (float, np.floating)) and not math.isfinite(obj):
-        return str(float(obj))
-    return obj
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, (bool, int, float, np.bool_, np.number)):
+        return _num(obj)
+    return obj if obj is None or isinstance(obj, str) else str(obj)
 
 
 def _numbers(obj):
@@ -255,13 +251,3 @@ def _numbers(obj):
     if obj in ("nan", "inf", "-inf"):
         return float(obj)
     return obj
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)

@@ -13,20 +13,24 @@ into the record, so one bad case cannot stop a sweep.
 from __future__ import annotations
 
 import datetime
+import hashlib
 import os
 import platform
 import signal
+import tempfile
 import threading
 import time
 import traceback
 import warnings
 import zlib
+from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
+from .._io import write_atomic
 
-__all__ = ["CaseTask", "run_case", "WorkerSetup", "pinned_device", "device_state"]
+__all__ = ["CaseTask", "run_case", "WorkerSetup", "device_state"]
 
 # The device this process is pinned to (a selection string), set by WorkerSetup.
 _PINNED: str | None = None
@@ -39,11 +43,6 @@ class CaseTask(dict):
     """What a worker needs for one case (plain data, cheap to send): ``case_id``, ``index``,
     ``scene`` (nested dicts), ``save`` (list), ``device`` (a selection or None), ``files``
     (scene key → {name, data}: the bytes of its mesh / TLE files, a Dask future on a cluster)."""
-
-
-def pinned_device() -> str | None:
-    """The device selection this process is pinned to, or None."""
-    return _PINNED
 
 
 def device_state(dev) -> dict:
@@ -79,9 +78,12 @@ def run_case(task: dict) -> tuple[dict, dict]:
         record = {"case_id": task["case_id"], "index": task["index"], "status": "error",
                   "worker": _worker_name(), "host": platform.node(), "pid": os.getpid(), "started_utc": _now(),
                   "clisar_version": __version__}
-        arrays = {}
+        arrays, renamed = {}, {}
         try:
-            scene = scene_from_dict(_with_local_files(task["scene"], task.get("files") or {}, record))
+            scene_data, renamed, digests = _with_local_files(task["scene"], task.get("files") or {})
+            if digests:
+                record["files_sha256"] = digests
+            scene = scene_from_dict(scene_data)
             # an explicit device for the sweep, then the scene's own, then this worker's pin
             selection = task.get("device") or scene.device or _PINNED or None
             dev = get_device(selection)
@@ -100,40 +102,32 @@ def run_case(task: dict) -> tuple[dict, dict]:
             record["status"] = "ok"
         except Exception as exc:  # any failure of the case itself is data, not a crash of the sweep
             message, trace = str(exc), traceback.format_exc(limit=20)
-            for local, original in record.get("_local_files", {}).items():  # name the user's file
+            for local, original in renamed.items():  # name the user's file, not the worker's copy
                 message, trace = message.replace(local, original), trace.replace(local, original)
             record["error"] = {"type": type(exc).__name__, "message": message, "traceback": trace}
-        record.pop("_local_files", None)
         record["case_s"] = time.perf_counter() - t0
         record["finished_utc"] = _now()
         return record, arrays
 
 
-def _with_local_files(scene: dict, files: dict, record: dict) -> dict:
-    """The scene with its mesh / TLE files replaced by local copies of the bytes the client sent
-    (kept in a per-machine cache by content hash), so workers need no shared filesystem."""
+def _with_local_files(scene: dict, files: dict) -> tuple[dict, dict, dict]:
+    """(the scene with its mesh / TLE files replaced by local copies of the bytes the client sent,
+    {local path: the scene's path}, {scene key: SHA-256}). Copies live in a per-machine cache by
+    content hash, so workers need no shared filesystem."""
     if not files:
-        return scene
-    import hashlib
-    import tempfile
-    from pathlib import Path
-
-    from .._io import write_atomic
-
+        return scene, {}, {}
     target = dict(scene.get("target", {}))
-    record["files_sha256"] = {}
+    renamed, digests = {}, {}
     for key, info in files.items():
-        data = info["data"]
-        digest = hashlib.sha256(data).hexdigest()
+        digest = digests[key] = hashlib.sha256(info["data"]).hexdigest()
         local = Path(tempfile.gettempdir()) / "clisar-sweep-files" / digest[:32] / info["name"]
         if not local.is_file():
             local.parent.mkdir(parents=True, exist_ok=True)
-            write_atomic(local, data)
+            write_atomic(local, info["data"])
         field = key.split(".", 1)[1]
-        record.setdefault("_local_files", {})[str(local)] = str(target.get(field, info["name"]))
+        renamed[str(local)] = str(target.get(field, info["name"]))
         target[field] = str(local)
-        record["files_sha256"][key] = digest
-    return {**scene, "target": target}
+    return {**scene, "target": target}, renamed, digests
 
 
 def _plain(d: dict) -> dict:
