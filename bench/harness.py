@@ -285,9 +285,12 @@ def headline(suite: str, rows: list) -> list:
                 out.append(f"run time over {n} trials: omp {1e3 * rt['omp', n]['mean_s']:.1f} ms, admm "
                            f"{1e3 * rt['admm', n]['mean_s']:.1f} ms, iadmm {1e3 * rt['iadmm', n]['mean_s']:.1f} ms "
                            f"(iadmm/admm {rt['iadmm', n]['mean_s'] / rt['admm', n]['mean_s']:.2f})")
-            for c in (r for r in rows if r.get("kind") == "convergence"):
-                out.append(f"λ = {c['lam']} {c['method']}: {c['iterations_mean']:.0f} iterations, final relative error "
-                           f"{_fmt(c['final_rel_error_db_mean'], '.2f')} dB")
+            for c in (r for r in rows if r.get("kind") == "penalty_summary"):
+                out.append(f"iadmm ÷ admm(δ = 1) iterations over {c['cases']} cases: geometric mean "
+                           f"{_fmt(c['geo_mean_ratio'], '.3f')}, worst {_fmt(c['worst_ratio'], '.2f')}")
+            for c in (r for r in rows if r.get("kind") == "conditions" and r["method"] in ("iadmm", "iadmm_lad")
+                      and (r["missing"], r["snr_db"]) == (0.6, -10.0)):
+                out.append(f"{c['method']} at 60 % / −10 dB: NMSE vs truth {_fmt(c['nmse_truth_db'], '.2f')} dB")
     except (StopIteration, KeyError, TypeError, ZeroDivisionError) as exc:
         out.append(f"(no headline: {type(exc).__name__} {exc})")
     return out

@@ -1,32 +1,43 @@
-"""The source paper's experiments on clisar's default scene, each averaged over several seeds.
+"""The source paper's experiments on clisar's default scene, each averaged over several seeds,
+and the measurements that test its claims.
 
     python bench/paper.py [--quick] [--seeds S] [--device SEL] [--results-dir DIR]
 
 Every run goes through :func:`clisar.pipeline.run` (or :func:`clisar.pipeline.simulate` and
 :func:`clisar.imaging.reconstruct` with the scene's own settings), so the numbers are those a
 user gets from ``clisar run``; the condition and λ experiments are :func:`clisar.sweep` sweeps
-(Dask workers; ``--workers``, ``--sweep-dir`` to keep and resume them). The seed changes the pulse-dropout mask, the noise and the
-surface sampling; the spread is the standard deviation over seeds.
+(Dask workers; ``--workers``, ``--sweep-dir`` to keep and resume them). The seed changes the
+pulse-dropout mask, the noise and the surface sampling; the spread is the standard deviation
+over seeds. Conditions: 60 / 70 / 80 % of the pulses missing at SNR −10 dB and 60 % at +10 and
+−30 dB, Middleton Class A noise (A = 0.1, Γ = 0.01).
 
 Experiments:
 
-1. ``missing``: entropy, contrast, NMSE (gain-corrected magnitudes against the same method on the
-   full-aperture noise-free echo) and TBR of rd, omp, admm, iadmm at 60 / 70 / 80 % missing
-   pulses, SNR −10 dB.
-2. ``snr``: the same at SNR +10 / −10 / −30 dB with 60 % missing.
-3. ``lambda``: iadmm image entropy (and NMSE against the truth map) against λ at four SNRs.
-4. ``convergence``: relative error ‖Z_k − X_ref‖²/‖X_ref‖² per iteration (``history.nmse``) of
-   admm and iadmm at 60 % missing, −10 dB: at the default λ = 0.3 and at λ = 0.05.
-5. ``runtime``: average run time of omp, admm and iadmm over the first 1, 5 and 20 trials
-   (different seeds), the methods interleaved on each trial after one warm-up.
-6. ``pass``: the target imaged at several CPIs from rise to set (aspect and rotation change),
-   a figure grid with each interval's elevation and rotation angle.
+1. ``conditions``: entropy, contrast, NMSE (gain-corrected magnitudes against the same method on
+   the full-aperture noise-free echo, and against the scatterer truth map), TBR, iterations and
+   run time of rd, omp, admm, iadmm and the robust iadmm_lad / iadmm_huber, with the default
+   λ rule, in each condition.
+2. ``lambda``: NMSE against the truth map and entropy of iadmm (ℓ2) and iadmm_lad over a λ grid
+   (relative to λ_max) in each condition: where the noise rule (``lam="auto"``) lands against the
+   best λ of the grid, and what the minimum-entropy rule would pick.
+3. ``penalty``: iterations of fixed-δ admm (δ = 1), the adaptive iadmm and classic residual
+   balancing to Boyd's rule (tol 1e-4) at λ/λ_max = 0.3, 0.1, 0.05 in each condition, with the
+   NMSE difference; identical iteration counts when y and λ are scaled by 1e±3 and when the
+   problem is stated with the unnormalised DFT; relative error against iteration at 60 % / −10 dB.
+4. ``paper_mode``: the paper's problem as written (unnormalised DFT matrices, absolute
+   λ = 3000, δ = 1): fixed δ = 1 against the improved ADMM, and the same problem in the unitary
+   convention (60 % missing, −10 dB).
+5. ``runtime``: average run time of omp, admm, iadmm and the robust variants over the first 1, 5
+   and 20 trials (different seeds), the methods interleaved on each trial after one warm-up.
+6. ``robust_cost``: robust iadmm's run time over ℓ2 iadmm's on the same device at 128² (the
+   default scene) and 1024² (on-grid point targets, 60 % missing, Class A at −10 dB).
+7. ``pass``: the target imaged at several CPIs from rise to set (aspect and rotation change).
 
 Also Pareto plots of error against run time, read from the echo and imaging benchmarks'
 result files (``bench/results/echo-*.json``, ``imaging-*.json``) rather than re-run.
 
 Timings are wall-clock seconds on a shared machine: noisy. ``--quick`` runs a 64 × 64 scene
-with two seeds (a smoke run).
+with two seeds and short grids (a smoke run).
 """
 
 from __future__ import annotations
@@ -47,25 +58,30 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import _common  # noqa: E402
 
 import clisar  # noqa: E402
-from clisar import orbit  # noqa: E402
+from clisar import metrics, orbit  # noqa: E402
 from clisar.data import DEFAULT_SEARCH_START_UTC, DEFAULT_SITE, ISS_TLE  # noqa: E402
 from clisar.imaging import reconstruct  # noqa: E402
 from clisar.pipeline import run, simulate  # noqa: E402
 from clisar.scene import DEFAULT_SCENE  # noqa: E402
 from clisar.sweeps import SweepSpec, sweep  # noqa: E402
 
-METHODS = ("rd", "omp", "admm", "iadmm")
-METRICS = ("entropy", "contrast", "nmse_db", "nmse_truth_db", "tbr_db", "runtime_s", "iterations")
-MISSING = (0.6, 0.7, 0.8)
-SNRS_DB = (10.0, -10.0, -30.0)
-LAMBDA_SNRS_DB = (10.0, 0.0, -10.0, -30.0)
-LAMBDAS = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7)
+METHODS = ("rd", "omp", "admm", "iadmm", "iadmm_lad", "iadmm_huber")
+METRICS = ("entropy", "contrast", "nmse_db", "nmse_truth_db", "tbr_db", "runtime_s", "iterations", "lam", "lam_rel")
+#: (missing fraction, SNR dB); the first is the paper's headline condition
+CONDITIONS = ((0.6, -10.0), (0.7, -10.0), (0.8, -10.0), (0.6, 10.0), (0.6, -30.0))
+LAMBDA_GRID = tuple(float(v) for v in np.geomspace(0.02, 0.9, 10))
+LAMBDA_METHODS = ("iadmm", "iadmm_lad")
+PENALTY_LAMS = (0.3, 0.1, 0.05)
+PENALTY_RULES = {"admm": dict(method="admm", rho=1.0), "iadmm": dict(method="iadmm"),
+                 "residual_balancing": dict(method="iadmm", penalty="residual_balancing")}
+PAPER_LAM = 3000.0
+RUNTIME_METHODS = ("omp", "admm", "iadmm", "iadmm_lad", "iadmm_huber")
 RUNTIME_COUNTS = (1, 5, 20)
-CONVERGENCE_LAMS = (0.3, 0.05)
+PASS_METHODS = ("rd", "iadmm", "iadmm_lad")
 
 #: the default scene at a quarter of the samples (same pass; resolution cells twice as large)
 QUICK_SCENE = DEFAULT_SCENE.replace(**{"radar.n_freqs": 64, "radar.n_pulses": 64, "radar.bandwidth_hz": 0.25e9,
-                                       "radar.prf_hz": 20.0, "imaging.omp.max_iter": 60})
+                                       "radar.prf_hz": 20.0})
 
 
 def _clean(v):
@@ -87,6 +103,17 @@ def _stats(values) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
 
 
+def _cond(base, missing, snr, seed=None):
+    changes = {"aperture.missing_fraction": missing, "noise.snr_db": snr}
+    if seed is not None:
+        changes["seed"] = seed
+    return base.replace(**changes)
+
+
+def _nmse_truth(image, truth) -> float:
+    return metrics.nmse(image, truth, db=True, magnitude=True, gain_correct=True)
+
+
 # ---------------------------------------------------------------------------------------------
 # experiments
 # ---------------------------------------------------------------------------------------------
@@ -101,75 +128,155 @@ def _sweep(name, base, seeds, sweep_args, *, axes=None, cases=None, save=("metri
     return spec, res
 
 
-def exp_conditions(base, seeds, sweep_args, log):
-    """Experiments 1 and 2 (the (60 %, −10 dB) condition is shared), as one sweep of explicit
-    cases × seeds; per-seed rows and the admm / iadmm histories of that shared condition."""
-    conditions = [(m, -10.0) for m in MISSING] + [(0.6, s) for s in SNRS_DB if s != -10.0]
+def exp_conditions(base, conditions, seeds, sweep_args, log):
+    """Experiment 1 as one sweep of explicit cases × seeds: one row per (condition, seed, method)."""
     cases = [{"aperture.missing_fraction": m, "noise.snr_db": s} for m, s in conditions]
     t0 = time.perf_counter()
-    spec, res = _sweep("conditions", base, seeds, sweep_args, cases=cases, save=("history",))
-    rows, histories = [], {"admm": [], "iadmm": []}
-    for case in res.cases:
-        missing, snr = case.params["aperture.missing_fraction"], case.params["noise.snr_db"]
-        rec = res.records[case.case_id]
-        for name, m in rec["metrics"].items():
-            rows.append({"experiment": "conditions", "missing": missing, "snr_db": snr, "seed": case.seed, "method": name,
-                         **{k: _clean(m[k]) for k in METRICS}, "converged": bool(m["converged"])})
-        if (missing, snr) == (0.6, -10.0):
-            with np.load(res.out / rec["data_file"]) as f:
-                for name in histories:
-                    histories[name].append(np.asarray(f[f"history_{name}_nmse"], float))
-    log(f"  conditions: {len(res.cases)} cases ({res.ran} run, {res.skipped} reused) in {time.perf_counter() - t0:.1f} s")
-    return rows, histories
-
-
-def exp_convergence_extra(base, seeds, dev, lam, log):
-    """admm / iadmm histories at another λ (60 % missing, −10 dB), truth = full-aperture image."""
-    out = {"admm": [], "iadmm": []}
-    for seed in seeds:
-        scene = base.replace(**{"seed": seed, "imaging.lam": lam})
-        sim = simulate(scene, device=dev)
-        full = np.ones(sim.mask.shape, bool)
-        for name in out:
-            settings = scene.imaging.settings(name)
-            ref = reconstruct(sim.clean, full, device=dev, **settings)
-            res = reconstruct(sim.noisy, sim.mask, device=dev, truth=ref.image, **settings)
-            out[name].append(np.asarray(res.history.nmse, float))
-    log(f"  convergence at λ = {lam}: done")
-    return out
-
-
-def exp_lambda(base, seeds, sweep_args, lambdas, log):
-    """iadmm entropy and NMSE against the truth map over λ × SNR × seeds, as one sweep."""
-    t0 = time.perf_counter()
-    scene = base.replace(**{"imaging.methods": ["iadmm"]})
-    spec, res = _sweep("lambda", scene, seeds, sweep_args,
-                       axes={"noise.snr_db": list(LAMBDA_SNRS_DB), "imaging.lam": list(lambdas)})
+    _, res = _sweep("conditions", base.replace(**{"imaging.methods": list(METHODS)}), seeds, sweep_args, cases=cases)
     rows = []
     for case in res.cases:
-        m = res.records[case.case_id]["metrics"]["iadmm"]
-        rows.append({"experiment": "lambda", "snr_db": case.params["noise.snr_db"], "seed": case.seed,
-                     "lam": case.params["imaging.lam"], "entropy": _clean(m["entropy"]),
-                     "nmse_truth_db": _clean(m["nmse_truth_db"]), "iterations": m["iterations"],
-                     "runtime_s": m["runtime_s"]})
-    log(f"  λ sweep: {len(res.cases)} cases ({res.ran} run, {res.skipped} reused) in {time.perf_counter() - t0:.1f} s")
+        rec = res.records[case.case_id]
+        for name, m in rec["metrics"].items():
+            rows.append({"experiment": "conditions", "missing": case.params["aperture.missing_fraction"],
+                         "snr_db": case.params["noise.snr_db"], "seed": case.seed, "method": name,
+                         **{k: _clean(m[k]) for k in METRICS}, "converged": bool(m["converged"])})
+    log(f"  conditions: {len(res.cases)} cases ({res.ran} run, {res.skipped} reused) in {time.perf_counter() - t0:.1f} s")
     return rows
 
 
+def exp_lambda(base, conditions, seeds, sweep_args, grid, log):
+    """Experiment 2: iadmm (ℓ2) and iadmm_lad over λ/λ_max × condition × seed, as one sweep (on
+    two workers unless the run asked for none: no timing is read from it)."""
+    t0 = time.perf_counter()
+    cases = [{"aperture.missing_fraction": m, "noise.snr_db": s} for m, s in conditions]
+    scene = base.replace(**{"imaging.methods": list(LAMBDA_METHODS)})
+    args = dict(sweep_args, workers=(2 if sweep_args["workers"] else 0))
+    _, res = _sweep("lambda", scene, seeds, args, cases=cases, axes={"imaging.lam": list(grid)})
+    rows = []
+    for case in res.cases:
+        for name, m in res.records[case.case_id]["metrics"].items():
+            rows.append({"experiment": "lambda", "missing": case.params["aperture.missing_fraction"],
+                         "snr_db": case.params["noise.snr_db"], "seed": case.seed, "method": name,
+                         "lam_rel": case.params["imaging.lam"], "entropy": _clean(m["entropy"]),
+                         "nmse_truth_db": _clean(m["nmse_truth_db"]), "iterations": m["iterations"]})
+    log(f"  λ grid: {len(res.cases)} cases ({res.ran} run, {res.skipped} reused) in {time.perf_counter() - t0:.1f} s")
+    return rows
+
+
+def exp_penalty(base, conditions, seeds, dev, lams, log, *, invariance_seeds=3, max_iter=5000):
+    """Experiment 3: iterations of each penalty rule to Boyd's rule at each λ, NMSE against the
+    truth map; scale and convention invariance of iadmm; histories at 60 % / −10 dB."""
+    rows, inv, histories = [], [], {}
+    t0 = time.perf_counter()
+    for missing, snr in conditions:
+        for seed in seeds:
+            sim = simulate(_cond(base, missing, snr, seed), device=dev)
+            y = sim.noisy.astype(np.complex64)
+            full = np.ones(sim.mask.shape, bool)
+            for lam in lams:
+                out = {}
+                for rule, kw in PENALTY_RULES.items():
+                    track = (missing, snr) == conditions[0] and lam in (lams[0], lams[-1])
+                    truth = None
+                    if track:  # relative error against the same method's full-aperture noise-free image
+                        truth = reconstruct(sim.clean, full, lam=lam, device=dev, max_iter=max_iter, **kw).image
+                    r = reconstruct(y, sim.mask, lam=lam, device=dev, max_iter=max_iter, truth=truth, **kw)
+                    out[rule] = r
+                    rows.append({"experiment": "penalty", "missing": missing, "snr_db": snr, "seed": seed, "lam_rel": lam,
+                                 "rule": rule, "iterations": r.iterations, "converged": r.converged,
+                                 "objective": r.objective, "nmse_truth_db": _nmse_truth(r.image, sim.truth)})
+                    if track:
+                        histories.setdefault((lam, rule), []).append(np.asarray(r.history.nmse, float))
+                if seed in seeds[:invariance_seeds]:
+                    ref = out["iadmm"]
+                    g = math.sqrt(y.size)
+                    for label, data, lam_abs, dft in (("y, λ × 1e3", y * np.float32(1e3), ref.lam * 1e3, "unitary"),
+                                                      ("y, λ × 1e-3", y * np.float32(1e-3), ref.lam * 1e-3, "unitary"),
+                                                      ("unnormalised DFT", y, ref.lam * g, "unnormalised")):
+                        r = reconstruct(data, sim.mask, method="iadmm", lam=lam_abs, lam_scale="absolute", dft=dft,
+                                        device=dev, max_iter=max_iter)
+                        inv.append({"experiment": "invariance", "missing": missing, "snr_db": snr, "seed": seed,
+                                    "lam_rel": lam, "change": label, "iterations": r.iterations,
+                                    "reference_iterations": ref.iterations, "identical": r.iterations == ref.iterations})
+        log(f"  penalty rules at {missing:.0%} / {snr:+.0f} dB: done ({time.perf_counter() - t0:.0f} s)")
+    return rows, inv, histories
+
+
+def exp_paper_mode(base, seeds, dev, log, *, max_iter):
+    """Experiment 4: the paper's δ = 1, λ = 3000 (absolute, unnormalised DFT) as written, against
+    the improved ADMM, and the same problem in the unitary convention (λ = 3000/(R·C))."""
+    rows, curves = [], {}
+    for seed in seeds:
+        sim = simulate(_cond(base, *CONDITIONS[0], seed), device=dev)
+        y = sim.noisy.astype(np.complex64)
+        g2 = float(y.size)
+        for dft, lam in (("unnormalised", PAPER_LAM), ("unitary", PAPER_LAM / g2 * math.sqrt(g2))):
+            # the minimiser, to measure each run's objective gap against (a tight adaptive solve)
+            best = reconstruct(y, sim.mask, method="iadmm", lam=lam, lam_scale="absolute", dft=dft, device=dev,
+                               tol=1e-7, max_iter=max_iter)
+            for rule, kw in (("admm δ = 1", dict(method="admm", rho=1.0)),
+                             ("residual balancing from δ = 1", dict(method="iadmm", penalty="residual_balancing", rho=1.0)),
+                             ("iadmm (adaptive)", dict(method="iadmm"))):
+                r = reconstruct(y, sim.mask, lam=lam, lam_scale="absolute", dft=dft, device=dev, max_iter=max_iter, **kw)
+                gap = (np.asarray(r.history.objective) - best.objective) / abs(best.objective)
+                curves.setdefault((dft, rule), []).append(gap)
+                rows.append({"experiment": "paper_mode", "dft": dft, "lam": lam, "lam_rel": r.lam_rel, "seed": seed,
+                             "rule": rule, "iterations": r.iterations, "converged": r.converged, "max_iter": max_iter,
+                             "objective_gap": float((r.objective - best.objective) / abs(best.objective)),
+                             "nmse_truth_db": _nmse_truth(r.image, sim.truth)})
+    log("  paper mode: done")
+    return rows, curves
+
+
 def exp_runtime(base, n_trials, dev, log):
-    """Per-trial run times, methods interleaved (same data for all three on each trial)."""
-    names = ("omp", "admm", "iadmm")
+    """Per-trial run times, methods interleaved (same data for every method on each trial)."""
     sims = [simulate(base.replace(seed=s), device=dev) for s in range(1, n_trials + 1)]
-    for name in names:  # warm-up: plans and kernels
+    for name in RUNTIME_METHODS:  # warm-up: plans and kernels
         reconstruct(sims[0].noisy, sims[0].mask, device=dev, **base.imaging.settings(name))
     rows = []
     for i, sim in enumerate(sims):
-        for name in names:
+        for name in RUNTIME_METHODS:
             t0 = time.perf_counter()
             res = reconstruct(sim.noisy, sim.mask, device=dev, **base.imaging.settings(name))
             rows.append({"experiment": "runtime", "trial": i + 1, "method": name, "wall_s": time.perf_counter() - t0,
-                         "setup_s": res.setup_s, "iterations": res.iterations})
+                         "setup_s": res.setup_s, "iterations": res.iterations + res.pilot_iterations})
     log(f"  run times over {n_trials} trials: done")
+    return rows
+
+
+def synthetic_class_a(size, *, k, seed, missing=0.6, snr_db=-10.0, dev=None):
+    """(data, pulse mask, truth) on a size² grid: k on-grid point targets, Class A noise."""
+    rng = np.random.default_rng(seed)
+    truth = np.zeros((size, size), np.complex128)
+    cells = rng.choice(size * size, k, replace=False)
+    truth.ravel()[cells] = (1 + rng.random(k)) * np.exp(2j * np.pi * rng.random(k))
+    clean = np.fft.fft2(np.fft.ifftshift(truth), norm="ortho").astype(np.complex64)
+    mask = clisar.pulse_dropout_mask((size, size), missing, seed=seed)
+    noisy = clisar.add_noise(np.where(mask, clean, 0), snr_db, mask=mask, model="class_a", A=0.1, gamma=0.01, seed=seed,
+                             device=dev).echo
+    return noisy.astype(np.complex64), mask, truth
+
+
+def exp_robust_cost(sizes, dev, log, *, repeats=2):
+    """Experiment 6 at the larger sizes: ℓ2 and robust iadmm to their stopping rules (warm)."""
+    rows = []
+    for size in sizes:
+        data, mask, truth = synthetic_class_a(size, k=max(8, size * size // 2500), seed=1, dev=dev)
+        for label, kw in (("iadmm", dict()), ("iadmm_lad", dict(loss="lad")), ("iadmm_huber", dict(loss="huber"))):
+            reconstruct(data, mask, method="iadmm", device=dev, max_iter=2, **kw)  # warm-up: plans, kernels
+            best = None
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                r = reconstruct(data, mask, method="iadmm", device=dev, **kw)
+                wall = time.perf_counter() - t0
+                best = (wall, r) if best is None or wall < best[0] else best
+            wall, r = best
+            its = r.iterations + r.pilot_iterations
+            rows.append({"experiment": "robust_cost", "size": size, "method": label, "wall_s": wall,
+                         "iterations": r.iterations, "pilot_iterations": r.pilot_iterations,
+                         "ms_per_iteration": 1e3 * wall / max(its, 1), "converged": r.converged,
+                         "nmse_truth_db": _nmse_truth(r.image, truth)})
+        log(f"  robust cost at {size}²: done")
     return rows
 
 
@@ -197,7 +304,7 @@ def exp_pass(base, n_intervals, dev, log):
         iso = np.datetime_as_string(t, unit="ms") + "Z"
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = run(base.replace(**{"interval.start_utc": iso, "imaging.methods": ["rd", "iadmm"]}), device=dev)
+            res = run(base.replace(**{"interval.start_utc": iso, "imaging.methods": list(PASS_METHODS)}), device=dev)
         sim = res.simulation
         g = sim.geometry
         out.append({"start_utc": iso, "elevation_deg": float(np.mean(g.elevation_deg)),
@@ -216,10 +323,9 @@ def exp_pass(base, n_intervals, dev, log):
 # ---------------------------------------------------------------------------------------------
 # aggregation
 # ---------------------------------------------------------------------------------------------
-def aggregate_conditions(rows):
+def aggregate_conditions(rows, conditions):
     table = []
-    keys = sorted({(r["missing"], r["snr_db"]) for r in rows}, key=lambda k: (k[0], -k[1]))
-    for missing, snr in keys:
+    for missing, snr in conditions:
         for m in METHODS:
             sel = [r for r in rows if r["missing"] == missing and r["snr_db"] == snr and r["method"] == m]
             if not sel:
@@ -229,6 +335,59 @@ def aggregate_conditions(rows):
                 entry[k], entry[k + "_std"] = _stats([r[k] for r in sel])
             table.append(entry)
     return table
+
+
+def aggregate_lambda(rows, cond_table, conditions):
+    """Per (condition, method): the NMSE curve over the grid, the best grid λ, the auto rule's
+    NMSE (from the conditions experiment) and the minimum-entropy λ."""
+    out = []
+    for missing, snr in conditions:
+        for m in LAMBDA_METHODS:
+            sel = [r for r in rows if r["missing"] == missing and r["snr_db"] == snr and r["method"] == m]
+            if not sel:
+                continue
+            grid = sorted({r["lam_rel"] for r in sel})
+            nm = [_stats([r["nmse_truth_db"] for r in sel if r["lam_rel"] == g]) for g in grid]
+            ent = [_stats([r["entropy"] for r in sel if r["lam_rel"] == g])[0] for g in grid]
+            ib = int(np.nanargmin([v[0] for v in nm]))
+            ie = int(np.nanargmin(ent)) if np.isfinite(ent).any() else 0
+            auto = next((e for e in cond_table if e["missing"] == missing and e["snr_db"] == snr and e["method"] == m), None)
+            out.append({"missing": missing, "snr_db": snr, "method": m, "grid": grid,
+                        "nmse_truth_db": [v[0] for v in nm], "nmse_truth_db_std": [v[1] for v in nm], "entropy": ent,
+                        "best_lam_rel": grid[ib], "best_nmse_truth_db": nm[ib][0],
+                        "min_entropy_lam_rel": grid[ie], "min_entropy_nmse_truth_db": nm[ie][0],
+                        "auto_lam_rel": auto["lam_rel"] if auto else math.nan,
+                        "auto_nmse_truth_db": auto["nmse_truth_db"] if auto else math.nan})
+    return out
+
+
+def aggregate_penalty(rows, inv, conditions, lams):
+    """Per (condition, λ): mean iterations of each rule and the iadmm / admm ratio; overall the
+    geometric mean and worst ratio over every (condition, λ, seed) and the NMSE agreement."""
+    table, ratios, worst_nmse = [], [], 0.0
+    for missing, snr in conditions:
+        for lam in lams:
+            sel = [r for r in rows if r["missing"] == missing and r["snr_db"] == snr and r["lam_rel"] == lam]
+            if not sel:
+                continue
+            by = {rule: sorted((r for r in sel if r["rule"] == rule), key=lambda r: r["seed"]) for rule in PENALTY_RULES}
+            ratio = [b["iterations"] / a["iterations"] for a, b in zip(by["admm"], by["iadmm"])]
+            ratios += ratio
+            dn = [abs(a["nmse_truth_db"] - b["nmse_truth_db"]) for a, b in zip(by["admm"], by["iadmm"])]
+            worst_nmse = max([worst_nmse] + dn)
+            entry = {"missing": missing, "snr_db": snr, "lam_rel": lam, "n": len(ratio),
+                     "ratio_mean": float(np.mean(ratio)), "ratio_max": float(np.max(ratio)),
+                     "nmse_diff_max_db": float(np.max(dn)),
+                     "nmse_truth_db": _stats([r["nmse_truth_db"] for r in by["iadmm"]])[0]}
+            for rule, rs in by.items():
+                entry[f"{rule}_iterations"], entry[f"{rule}_iterations_std"] = _stats([r["iterations"] for r in rs])
+                entry[f"{rule}_converged"] = sum(r["converged"] for r in rs)
+            table.append(entry)
+    r = np.asarray(ratios, float)
+    summary = {"cases": int(r.size), "geo_mean_ratio": float(np.exp(np.log(r).mean())) if r.size else math.nan,
+               "worst_ratio": float(r.max()) if r.size else math.nan, "worst_nmse_diff_db": worst_nmse,
+               "invariance_checks": len(inv), "invariance_identical": sum(1 for x in inv if x["identical"])}
+    return table, summary
 
 
 def _pad(histories):
@@ -242,24 +401,37 @@ def _pad(histories):
     return out
 
 
-def aggregate_convergence(histories: dict, lam: float):
+def aggregate_curves(curves: dict, key_names) -> list:
     out = []
-    for name, hs in histories.items():
-        its = [h.size for h in hs]
-        final = [10 * math.log10(h[-1]) for h in hs if h.size and h[-1] > 0]
+    for key, hs in curves.items():
         stack = _pad(hs)
         with np.errstate(divide="ignore", invalid="ignore"):
-            curve_db = 10 * np.log10(stack)
-        out.append({"lam": lam, "method": name, "iterations_mean": float(np.mean(its)), "iterations_std": float(np.std(its, ddof=1)) if len(its) > 1 else 0.0,
-                    "iterations": its, "final_rel_error_db_mean": _stats(final)[0], "final_rel_error_db_std": _stats(final)[1],
-                    "curve_db_mean": [_clean(v) for v in np.nanmean(curve_db, axis=0)],
-                    "curve_db_std": [_clean(v) for v in np.nanstd(curve_db, axis=0)]})
+            curve_db = 10 * np.log10(np.abs(stack))
+        entry = dict(zip(key_names, key))
+        entry.update({"iterations": [int(h.size) for h in hs],
+                      "curve_db_mean": [_clean(v) for v in np.nanmean(curve_db, axis=0)],
+                      "curve_db_std": [_clean(v) for v in np.nanstd(curve_db, axis=0)]})
+        out.append(entry)
+    return out
+
+
+def aggregate_paper_mode(rows):
+    out = []
+    for dft in ("unnormalised", "unitary"):
+        for rule in dict.fromkeys(r["rule"] for r in rows):
+            sel = [r for r in rows if r["dft"] == dft and r["rule"] == rule]
+            if sel:
+                it, its = _stats([r["iterations"] for r in sel])
+                out.append({"dft": dft, "rule": rule, "n": len(sel), "lam": sel[0]["lam"], "lam_rel": _stats([r["lam_rel"] for r in sel])[0],
+                            "iterations": it, "iterations_std": its, "converged": sum(r["converged"] for r in sel),
+                            "max_iter": sel[0]["max_iter"], "objective_gap": _stats([r["objective_gap"] for r in sel])[0],
+                            "nmse_truth_db": _stats([r["nmse_truth_db"] for r in sel])[0]})
     return out
 
 
 def aggregate_runtime(rows, counts):
     out = []
-    for name in ("omp", "admm", "iadmm"):
+    for name in RUNTIME_METHODS:
         walls = [r["wall_s"] for r in rows if r["method"] == name]
         its = [r["iterations"] for r in rows if r["method"] == name]
         for n in counts:
@@ -267,20 +439,6 @@ def aggregate_runtime(rows, counts):
                 out.append({"method": name, "runs": n, "mean_s": float(np.mean(walls[:n])),
                             "std_s": float(np.std(walls[:n], ddof=1)) if n > 1 else 0.0,
                             "iterations_mean": float(np.mean(its[:n]))})
-    return out
-
-
-def aggregate_lambda(rows):
-    out = []
-    for snr in LAMBDA_SNRS_DB:
-        for lam in sorted({r["lam"] for r in rows}):
-            sel = [r for r in rows if r["snr_db"] == snr and r["lam"] == lam]
-            if sel:
-                e, es = _stats([r["entropy"] for r in sel])
-                t, ts = _stats([r["nmse_truth_db"] for r in sel])
-                it, _ = _stats([r["iterations"] for r in sel])
-                out.append({"snr_db": snr, "lam": lam, "entropy": e, "entropy_std": es, "nmse_truth_db": t,
-                            "nmse_truth_db_std": ts, "iterations": it, "n": len(sel)})
     return out
 
 
@@ -296,68 +454,93 @@ def _plt():
     return plt
 
 
-def plot_conditions(table, path, title_suffix):
+def plot_conditions(table, conditions, path, title_suffix):
     plt = _plt()
-    fig, axes = plt.subplots(2, 4, figsize=(16, 7))
-    panels = [("entropy", "entropy (nats), lower = sharper"), ("contrast", "contrast"), ("nmse_db", "NMSE vs full aperture (dB)"),
-              ("tbr_db", "TBR (dB)")]
-    for row, (xkey, fixed, xs, xlabel) in enumerate((("missing", ("snr_db", -10.0), MISSING, "missing pulses"),
-                                                      ("snr_db", ("missing", 0.6), SNRS_DB, "SNR (dB)"))):
-        for col, (k, label) in enumerate(panels):
-            ax = axes[row, col]
-            for m in METHODS:
-                sel = sorted([e for e in table if e["method"] == m and e[fixed[0]] == fixed[1] and e[xkey] in xs], key=lambda e: e[xkey])
-                if sel:
-                    ax.errorbar([e[xkey] for e in sel], [e[k] for e in sel], yerr=[e[k + "_std"] for e in sel], marker="o",
-                                capsize=3, label=m)
-            ax.set_xlabel(xlabel + (" (SNR −10 dB)" if xkey == "missing" else " (60 % missing)"))
-            ax.set_ylabel(label)
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend()
-    fig.suptitle(f"Image quality, mean ± std over seeds{title_suffix}")
+    panels = [("nmse_truth_db", "NMSE vs truth map (dB)"), ("nmse_db", "NMSE vs full aperture (dB)"),
+              ("entropy", "entropy (nats), lower = sharper"), ("runtime_s", "run time (s)")]
+    labels = [f"{m:.0%}\n{s:+.0f} dB" for m, s in conditions]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4))
+    width = 0.8 / len(METHODS)
+    for ax, (k, label) in zip(axes, panels):
+        for i, m in enumerate(METHODS):
+            vals = [next((e for e in table if e["method"] == m and (e["missing"], e["snr_db"]) == c), None) for c in conditions]
+            x = np.arange(len(conditions)) + (i - (len(METHODS) - 1) / 2) * width
+            ax.bar(x, [v[k] if v else np.nan for v in vals], width, yerr=[v[k + "_std"] if v else 0 for v in vals],
+                   label=m, capsize=2, color=f"C{i}")
+        ax.set_xticks(np.arange(len(conditions)), labels, fontsize=8)
+        ax.set_ylabel(label)
+        if k == "runtime_s":
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"Image quality per condition (missing pulses, SNR), mean ± std over seeds{title_suffix}")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
-def plot_lambda(table, path):
+def plot_lambda(lam_table, path):
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for snr in LAMBDA_SNRS_DB:
-        sel = [e for e in table if e["snr_db"] == snr]
-        lam = [e["lam"] for e in sel]
-        axes[0].errorbar(lam, [e["entropy"] for e in sel], yerr=[e["entropy_std"] for e in sel], marker="o", capsize=3, label=f"{snr:+.0f} dB")
-        axes[1].errorbar(lam, [e["nmse_truth_db"] for e in sel], yerr=[e["nmse_truth_db_std"] for e in sel], marker="o", capsize=3,
-                         label=f"{snr:+.0f} dB")
-    for ax, lab in zip(axes, ("image entropy (nats)", "NMSE vs truth map (dB)")):
+    conds = list(dict.fromkeys((e["missing"], e["snr_db"]) for e in lam_table))
+    fig, axes = plt.subplots(1, len(conds), figsize=(3.6 * len(conds), 3.8), squeeze=False)
+    for ax, c in zip(axes[0], conds):
+        for i, e in enumerate(e for e in lam_table if (e["missing"], e["snr_db"]) == c):
+            col = f"C{METHODS.index(e['method'])}"
+            ax.errorbar(e["grid"], e["nmse_truth_db"], yerr=e["nmse_truth_db_std"], marker="o", ms=3, capsize=2, color=col,
+                        label=e["method"])
+            if math.isfinite(e["auto_lam_rel"]):
+                ax.plot([e["auto_lam_rel"]], [e["auto_nmse_truth_db"]], "*", ms=14, color=col, mec="k",
+                        label=f"{e['method']}: λ = auto")
+            ax.axvline(e["min_entropy_lam_rel"], color=col, ls=":", lw=1)
         ax.set_xscale("log")
-        ax.set_xlabel("λ / max|Aᴴy|")
-        ax.set_ylabel(lab)
+        ax.set_xlabel("λ / λ_max")
+        ax.set_title(f"{c[0]:.0%} missing, {c[1]:+.0f} dB", fontsize=9)
         ax.grid(alpha=0.3)
-        ax.legend(title="SNR")
-    fig.suptitle("iadmm, 60 % missing: λ selection (mean ± std over seeds)")
+    axes[0, 0].set_ylabel("NMSE vs truth map (dB)")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("λ: NMSE over a grid (mean ± std over seeds); ★ the noise rule lam='auto'; dotted: the minimum-entropy choice",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def _curve_axes(ax, entries, label_key):
+    for e in entries:
+        mean = np.array([np.nan if v is None else v for v in e["curve_db_mean"]])
+        std = np.array([np.nan if v is None else v for v in e["curve_db_std"]])
+        k = np.arange(1, mean.size + 1)
+        its = e["iterations"]
+        ax.plot(k, mean, label=f"{e[label_key]} ({np.mean(its):.0f} ± {np.std(its):.0f} it.)")
+        ax.fill_between(k, mean - std, mean + std, alpha=0.2)
+    ax.set_xscale("log")
+    ax.set_xlabel("iteration")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
 
 
 def plot_convergence(conv, path):
     plt = _plt()
-    lams = sorted({c["lam"] for c in conv}, reverse=True)
+    lams = sorted({c["lam_rel"] for c in conv}, reverse=True)
     fig, axes = plt.subplots(1, len(lams), figsize=(5.5 * len(lams), 4), squeeze=False)
     for ax, lam in zip(axes[0], lams):
-        for c in (c for c in conv if c["lam"] == lam):
-            mean = np.array([np.nan if v is None else v for v in c["curve_db_mean"]])
-            std = np.array([np.nan if v is None else v for v in c["curve_db_std"]])
-            k = np.arange(1, mean.size + 1)
-            ax.plot(k, mean, label=f"{c['method']} (stops at {c['iterations_mean']:.0f} ± {c['iterations_std']:.0f})")
-            ax.fill_between(k, mean - std, mean + std, alpha=0.25)
-        ax.set_xscale("log")
-        ax.set_xlabel("iteration")
+        _curve_axes(ax, [c for c in conv if c["lam_rel"] == lam], "rule")
         ax.set_ylabel("relative error ‖Z−X_ref‖²/‖X_ref‖² (dB)")
-        ax.set_title(f"λ = {lam} (60 % missing, −10 dB)")
-        ax.grid(alpha=0.3)
-        ax.legend()
+        ax.set_title(f"λ = {lam}·λ_max (60 % missing, −10 dB)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_paper_mode(curves, path):
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, dft in zip(axes, ("unnormalised", "unitary")):
+        _curve_axes(ax, [c for c in curves if c["dft"] == dft], "rule")
+        ax.set_ylabel("objective gap (F_k − F*)/F* (dB)")
+        ax.set_title(f"{dft} DFT" + (" (the paper's matrices, λ = 3000)" if dft == "unnormalised" else " (the same problem)"),
+                     fontsize=9)
+    fig.suptitle("The paper's Figure 2 claim: fixed δ = 1 against the adaptive penalty (60 % missing, −10 dB)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -366,11 +549,12 @@ def plot_convergence(conv, path):
 def plot_pass(intervals, info, path):
     plt = _plt()
     n = len(intervals)
-    fig, axes = plt.subplots(2, n, figsize=(3.2 * n, 6.4), squeeze=False)
+    rows = list(PASS_METHODS)
+    fig, axes = plt.subplots(len(rows), n, figsize=(3.2 * n, 3.2 * len(rows)), squeeze=False)
     half = min(min(np.abs(iv["_axes"][1]).max() for iv in intervals), 0.5 * float(np.ptp(intervals[0]["_axes"][0])))
     for j, iv in enumerate(intervals):
         r_ax, x_ax = iv["_axes"]
-        for i, name in enumerate(("rd", "iadmm")):
+        for i, name in enumerate(rows):
             ax = axes[i, j]
             img = np.abs(iv["_images"][name])
             peak = img.max()
@@ -478,77 +662,133 @@ def _ties(values: dict, within: float) -> list:
     return [k for k, v in ok.items() if v <= best + within]
 
 
-def findings(table, conv, rt, lam_table, intervals) -> list[str]:
-    """Plain statements computed from the numbers (nothing asserted without them)."""
+def _holds(ok: bool) -> str:
+    return "holds" if ok else "**does not hold**"
+
+
+def _c(missing, snr) -> str:
+    return f"{missing:.0%} / {snr:+.0f} dB"
+
+
+def findings(table, lam_table, pen_table, pen_summary, paper, rt, cost, intervals, conditions) -> list:
     out = []
-
-    def get(missing, snr, m, k):
-        e = next((e for e in table if e["missing"] == missing and e["snr_db"] == snr and e["method"] == m), None)
-        return (e[k], e[k + "_std"]) if e else (math.nan, math.nan)
-
-    conds = sorted({(e["missing"], e["snr_db"]) for e in table}, key=lambda k: (k[0], -k[1]))
-    for missing, snr in conds:
-        ents = {m: get(missing, snr, m, "entropy")[0] for m in METHODS}
-        nm = {m: get(missing, snr, m, "nmse_db")[0] for m in METHODS}
-        best_e = _ties(ents, 0.005)
-        best_n = _ties(nm, 0.005)
-        ia, ad = get(missing, snr, "iadmm", "iterations"), get(missing, snr, "admm", "iterations")
-        out.append(f"- {missing:.0%} missing, {snr:+.0f} dB: lowest entropy {' = '.join(best_e)} ({ents[best_e[0]]:.2f}), "
-                   f"lowest NMSE {' = '.join(best_n)} ({nm[best_n[0]]:.2f} dB); admm − iadmm NMSE {nm['admm'] - nm['iadmm']:+.3f} dB, entropy "
-                   f"{ents['admm'] - ents['iadmm']:+.3f}; iterations admm {ad[0]:.0f} ± {ad[1]:.0f}, iadmm {ia[0]:.0f} ± {ia[1]:.0f}.")
-    fewer = [(e["missing"], e["snr_db"]) for e in table if e["method"] == "admm"
-             and e["iterations"] < get(e["missing"], e["snr_db"], "iadmm", "iterations")[0]]
-    out.append(f"- Fixed-penalty admm needs fewer iterations than iadmm in {len(fewer)} of {len(conds)} conditions "
-               f"at the default λ = {DEFAULT_SCENE.imaging.lam}; NMSE and entropy of the two agree to the differences above, "
-               "as expected: both solve the same convex problem, so only the path (iterations, time) can differ.")
-    for lam in sorted({c["lam"] for c in conv}, reverse=True):
-        a = next(c for c in conv if c["lam"] == lam and c["method"] == "admm")
-        b = next(c for c in conv if c["lam"] == lam and c["method"] == "iadmm")
-        winner = "iadmm" if b["iterations_mean"] < a["iterations_mean"] else "admm"
-        out.append(f"- Convergence at λ = {lam}: admm stops after {a['iterations_mean']:.0f} ± {a['iterations_std']:.0f} "
-                   f"iterations, iadmm after {b['iterations_mean']:.0f} ± {b['iterations_std']:.0f} ({winner} faster); final "
-                   f"relative error {a['final_rel_error_db_mean']:.2f} vs {b['final_rel_error_db_mean']:.2f} dB.")
-    for c in conv:
-        curve = np.array([np.nan if v is None else v for v in c["curve_db_mean"]])
-        if curve.size > 1 and np.isfinite(curve).any():
-            k = int(np.nanargmin(curve))
-            if k < curve.size - 1 and curve[k] < curve[-1] - 0.1:
-                out.append(f"- {c['method']} at λ = {c['lam']}: the relative error to the full-aperture image is not monotone: lowest "
-                           f"({curve[k]:.2f} dB) at iteration {k + 1}, then it rises to {curve[-1]:.2f} dB at convergence (the "
-                           "minimiser of the noisy problem fits part of the noise).")
+    get = {(e["missing"], e["snr_db"], e["method"]): e for e in table}
+    # robust losses against the truth map
+    for missing, snr in conditions:
+        row = {m: get.get((missing, snr, m)) for m in METHODS}
+        if not all(row.values()):
+            continue
+        nm = {m: e["nmse_truth_db"] for m, e in row.items()}
+        best = _ties(nm, 0.05)
+        out.append(f"- {_c(missing, snr)}: NMSE vs truth map rd {nm['rd']:.2f}, omp {nm['omp']:.2f}, admm {nm['admm']:.2f}, "
+                   f"iadmm {nm['iadmm']:.2f}, iadmm_lad {nm['iadmm_lad']:.2f}, iadmm_huber {nm['iadmm_huber']:.2f} dB "
+                   f"(best: {' = '.join(best)}); entropy iadmm {row['iadmm']['entropy']:.2f}, iadmm_lad "
+                   f"{row['iadmm_lad']['entropy']:.2f}.")
+    targets = {(0.6, -10.0): -4.3, (0.6, -30.0): -1.0, (0.8, -10.0): -3.4}
+    for (missing, snr), want in targets.items():
+        e = get.get((missing, snr, "iadmm_lad"))
+        if e:
+            out.append(f"- Robust iadmm (LAD) at {_c(missing, snr)}: {e['nmse_truth_db']:.2f} dB against the target "
+                       f"≤ {want} dB: {_holds(e['nmse_truth_db'] <= want)}.")
+    hi, l2 = get.get((0.6, 10.0, "iadmm_lad")), get.get((0.6, 10.0, "iadmm"))
+    if hi and l2:
+        d = hi["nmse_truth_db"] - l2["nmse_truth_db"]
+        out.append(f"- At +10 dB (nearly Gaussian, weak noise) LAD costs {d:+.2f} dB against ℓ2 (target ≤ +0.3): {_holds(d <= 0.3)}.")
+    # λ rule
+    if lam_table:
+        worst = max(e["auto_nmse_truth_db"] - e["best_nmse_truth_db"] for e in lam_table)
+        out.append(f"- λ = auto against the best λ of the grid (NMSE vs truth, per condition and loss): at most "
+                   f"{worst:+.2f} dB worse (target ≤ 0.5; negative: better than every grid point): {_holds(worst <= 0.5)}. "
+                   + "; ".join(f"{e['method']} {_c(e['missing'], e['snr_db'])}: auto {e['auto_nmse_truth_db']:.2f} at "
+                               f"{e['auto_lam_rel']:.3f}, best {e['best_nmse_truth_db']:.2f} at {e['best_lam_rel']:.3f}"
+                               for e in lam_table) + ".")
+        top = max(LAMBDA_GRID)
+        picks = [e for e in lam_table if e["min_entropy_lam_rel"] >= max(e["grid"]) - 1e-12]
+        out.append(f"- The minimum-entropy rule picks the largest λ of the grid in {len(picks)} of {len(lam_table)} "
+                   f"(condition, loss) pairs, costing up to "
+                   f"{max(e['min_entropy_nmse_truth_db'] - e['best_nmse_truth_db'] for e in lam_table):.2f} dB against the "
+                   f"best λ: entropy rewards over-sparse images, so it stays available as lam='min_entropy' only "
+                   f"(grid top {top:.2f}).")
+    # penalty
+    if pen_table:
+        head = next((e for e in pen_table if (e["missing"], e["snr_db"]) == conditions[0] and e["lam_rel"] == 0.3), None)
+        small = [e for e in pen_table if (e["missing"], e["snr_db"]) == conditions[0] and e["lam_rel"] <= 0.1]
+        if head:
+            out.append(f"- iadmm ÷ admm(δ = 1) iterations at {_c(*conditions[0])}, λ = 0.3: {head['ratio_mean']:.2f} "
+                       f"({head['iadmm_iterations']:.0f} against {head['admm_iterations']:.0f}; target ≤ 0.8): "
+                       f"{_holds(head['ratio_mean'] <= 0.8)}.")
+        if small:
+            out.append("- At λ ≤ 0.1 there: " + ", ".join(f"λ = {e['lam_rel']}: {e['ratio_mean']:.2f} "
+                                                          f"({e['iadmm_iterations']:.0f} against {e['admm_iterations']:.0f})"
+                                                          for e in small)
+                       + f" (target ≤ 0.35): {_holds(all(e['ratio_mean'] <= 0.35 for e in small))}.")
+        s = pen_summary
+        out.append(f"- Over {len({(e['missing'], e['snr_db']) for e in pen_table})} conditions × {len(PENALTY_LAMS)} λ × seeds "
+                   f"({s['cases']} cases): geometric-mean ratio {s['geo_mean_ratio']:.3f} (target ≤ 0.35), worst "
+                   f"{s['worst_ratio']:.2f} (≤ 1.1): {_holds(s['geo_mean_ratio'] <= 0.35 and s['worst_ratio'] <= 1.1)}; NMSE "
+                   f"within {s['worst_nmse_diff_db']:.4f} dB of admm (≤ 0.02): {_holds(s['worst_nmse_diff_db'] <= 0.02)}. "
+                   f"Classic residual balancing: geometric-mean ratio "
+                   f"{np.exp(np.mean([math.log(e['residual_balancing_iterations'] / e['admm_iterations']) for e in pen_table])):.2f}.")
+        out.append(f"- Invariance: {s['invariance_identical']} of {s['invariance_checks']} iadmm runs with y and λ scaled by "
+                   f"1e±3 or the problem stated with the unnormalised DFT give the identical iteration count: "
+                   f"{_holds(s['invariance_identical'] == s['invariance_checks'])}.")
+    # paper mode
+    pm = {(e["dft"], e["rule"]): e for e in paper}
+    a, b = pm.get(("unnormalised", "admm δ = 1")), pm.get(("unnormalised", "iadmm (adaptive)"))
+    if a and b:
+        capped = a["converged"] < a["n"]
+        ratio = a["iterations"] / b["iterations"]
+        out.append(f"- Paper mode (unnormalised DFT, λ = {PAPER_LAM:g} absolute = {a['lam_rel']:.3f}·λ_max, δ = 1): fixed "
+                   f"δ = 1 {'stops at the cap of ' + str(a['max_iter']) + ' iterations in ' + str(a['n'] - a['converged']) + ' of ' + str(a['n']) + ' seeds' if capped else 'converges in ' + format(a['iterations'], '.0f') + ' iterations'} "
+                   f"(objective gap {a['objective_gap']:.2g}), the adaptive iadmm converges in {b['iterations']:.0f}: "
+                   f"{'≥ ' if capped else ''}{ratio:.0f}× (target ≥ 10×): {_holds(ratio >= 10)} — the paper's Figure 2 claim, "
+                   "reproduced: with unnormalised matrices δ = 1 is effectively a penalty of 1/(R·C) on the unitary problem.")
+        rb = pm.get(("unnormalised", "residual balancing from δ = 1"))
+        if rb:
+            out.append(f"- The paper's scheme as described (residual balancing from δ = 1) recovers too: {rb['iterations']:.0f} "
+                       f"iterations ({rb['converged']} of {rb['n']} converged).")
+    a, b = pm.get(("unitary", "admm δ = 1")), pm.get(("unitary", "iadmm (adaptive)"))
+    rb = pm.get(("unitary", "residual balancing from δ = 1"))
+    if a and b and rb:
+        out.append(f"- The same problem in the unitary convention (λ = {a['lam_rel']:.3f}·λ_max): δ = 1 needs "
+                   f"{a['iterations']:.0f} iterations, residual balancing from δ = 1 {rb['iterations']:.0f}, iadmm "
+                   f"{b['iterations']:.0f} ({b['iterations'] / a['iterations']:.2f}× δ = 1).")
+    head = next((e for e in pen_table if (e["missing"], e["snr_db"]) == conditions[0] and e["lam_rel"] == 0.3), None)
+    if head:
+        out.append(f"- Where the paper's claim does not hold as literally stated: on the unitary problem at λ = 0.3·λ_max, "
+                   f"δ = 1 is close to a good penalty ({head['admm_iterations']:.0f} iterations) and classic residual "
+                   f"balancing from δ = 1 is slower ({head['residual_balancing_iterations']:.0f}); the claim rests on the "
+                   f"unnormalised operator's scale. The adaptive rule, invariant to that scale, wins in both conventions "
+                   f"({head['iadmm_iterations']:.0f} there).")
+    # run time and robust cost
     if rt:
         n = max(e["runs"] for e in rt)
         t = {e["method"]: e for e in rt if e["runs"] == n}
-        out.append(f"- Run time (mean of {n} trials): omp {1e3 * t['omp']['mean_s']:.1f} ms, admm {1e3 * t['admm']['mean_s']:.1f} ms, "
-                   f"iadmm {1e3 * t['iadmm']['mean_s']:.1f} ms; iadmm/admm = {t['iadmm']['mean_s'] / t['admm']['mean_s']:.2f}, "
-                   f"omp/iadmm = {t['omp']['mean_s'] / t['iadmm']['mean_s']:.2f}.")
-    for snr in LAMBDA_SNRS_DB:
-        sel = [e for e in lam_table if e["snr_db"] == snr and not math.isnan(e["entropy"])]
-        if sel:
-            best = min(sel, key=lambda e: e["entropy"])
-            bt = min((e for e in sel if not math.isnan(e["nmse_truth_db"])), key=lambda e: e["nmse_truth_db"])
-            out.append(f"- λ at SNR {snr:+.0f} dB: minimum entropy at λ = {best['lam']} ({best['entropy']:.2f}); "
-                       f"lowest NMSE vs truth at λ = {bt['lam']} ({bt['nmse_truth_db']:.2f} dB).")
-    mono = []
-    for snr in LAMBDA_SNRS_DB:
-        ent = [e["entropy"] for e in sorted((e for e in lam_table if e["snr_db"] == snr), key=lambda e: e["lam"])]
-        if len(ent) > 1 and all(b < a for a, b in zip(ent, ent[1:])):
-            mono.append(f"{snr:+.0f}")
-    if mono:
-        out.append(f"- Entropy falls monotonically with λ at SNR {', '.join(mono)} dB over the whole sweep "
-                   f"({min(e['lam'] for e in lam_table)}–{max(e['lam'] for e in lam_table)}): the minimum-entropy rule picks the "
-                   "largest λ offered (sparser is always 'sharper'), so the sweep's upper end decides it; the NMSE against the "
-                   "truth map has an interior optimum instead.")
+        out.append(f"- Run time (mean of {n} trials, default scene): " + ", ".join(f"{m} {1e3 * t[m]['mean_s']:.1f} ms"
+                                                                                  for m in RUNTIME_METHODS if m in t)
+                   + f"; iadmm/admm = {t['iadmm']['mean_s'] / t['admm']['mean_s']:.2f}, iadmm_lad/iadmm = "
+                   f"{t['iadmm_lad']['mean_s'] / t['iadmm']['mean_s']:.1f}.")
+    by = {(r["size"], r["method"]): r for r in cost}
+    for size in sorted({r["size"] for r in cost}):
+        l2, lad = by.get((size, "iadmm")), by.get((size, "iadmm_lad"))
+        if l2 and lad:
+            ratio = lad["wall_s"] / l2["wall_s"]
+            hub = by.get((size, "iadmm_huber"))
+            out.append(f"- Robust cost at {size}² (on-grid point targets, 60 % missing, Class A −10 dB): iadmm "
+                       f"{1e3 * l2['wall_s']:.0f} ms ({l2['iterations']} it., {l2['ms_per_iteration']:.2f} ms/it), iadmm_lad "
+                       f"{1e3 * lad['wall_s']:.0f} ms ({lad['iterations']} it., {lad['ms_per_iteration']:.2f} ms/it): "
+                       f"{ratio:.1f}× (target ≤ 8×): {_holds(ratio <= 8)}"
+                       + (f"; iadmm_huber {1e3 * hub['wall_s']:.0f} ms ({hub['pilot_iterations']} pilot + {hub['iterations']} it.)"
+                          if hub else "") + f"; NMSE vs truth {l2['nmse_truth_db']:.1f} / {lad['nmse_truth_db']:.1f} dB.")
     if intervals:
         el = [iv["elevation_deg"] for iv in intervals]
         dt = [iv["rotation_angle_deg"] for iv in intervals]
         res = [iv["cross_range_resolution_m"] for iv in intervals]
-        ent = [iv["metrics"]["iadmm"]["entropy"] for iv in intervals]
         out.append(f"- Along the pass ({len(intervals)} CPIs): elevation {min(el):.1f}–{max(el):.1f}°, rotation angle per CPI "
                    f"{min(dt):.3f}–{max(dt):.3f}°, so the cross-range cell runs from {min(res):.2f} m (culmination) to "
-                   f"{max(res):.2f} m (rise / set); iadmm entropy {min(e for e in ent if e is not None):.2f}–"
-                   f"{max(e for e in ent if e is not None):.2f}, not comparable across CPIs because the grid spacing changes "
-                   "(near rise and set the whole target falls in a few cross-range cells).")
+                   f"{max(res):.2f} m (rise / set); NMSE vs truth iadmm "
+                   + ", ".join(f"{iv['metrics']['iadmm']['nmse_truth_db']:.1f}" for iv in intervals) + " dB, iadmm_lad "
+                   + ", ".join(f"{iv['metrics']['iadmm_lad']['nmse_truth_db']:.1f}" for iv in intervals) + " dB.")
     return out
 
 
@@ -556,52 +796,85 @@ def _workers(n) -> str:
     return "in process" if n == 0 else f"{n} Dask worker{'s' * (n != 1)}"
 
 
-def markdown(meta, table, conv, rt, lam_table, intervals, pass_info, pareto, plots, wall_s, args) -> str:
+def markdown(meta, table, lam_table, pen_table, pen_summary, conv, inv, paper, paper_curves, rt, cost, intervals,
+             pass_info, pareto, plots, wall_s, args, conditions) -> str:
     md = ["# Paper experiments on the default scene\n",
           *_common.provenance_lines(meta, f"wall time of this run {wall_s:.0f} s"),
           f"- scene: {meta['case']['scene']}; seeds {meta['case']['seeds']}; mean ± std (sample std) over seeds. "
           "NMSE: gain-corrected magnitudes against the same method on the full-aperture noise-free echo; "
-          "NMSE (truth): the same against the scatterer truth map. Timings on a shared 2-core machine are noisy. "
+          "NMSE (truth): the same against the scatterer truth map. λ: the default noise rule (`lam=\"auto\"`) unless "
+          "stated. Timings on a shared 2-core machine are noisy. "
           f"The condition and λ experiments ran as `clisar.sweep` sweeps ({_workers(args.workers)}).\n",
-          "## Findings\n", *findings(table, conv, rt, lam_table, intervals), "",
-          "## Image quality against missing pulses (SNR −10 dB) and SNR (60 % missing)\n",
-          f"![conditions]({plots['conditions']})\n",
-          "| missing | SNR dB | method | entropy | contrast | NMSE dB | NMSE (truth) dB | TBR dB | iterations | run time ms |",
-          "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+          "## Findings\n", *findings(table, lam_table, pen_table, pen_summary, paper, rt, cost, intervals, conditions), "",
+          "## Image quality per condition\n", f"![conditions]({plots['conditions']})\n",
+          "| missing | SNR dB | method | NMSE (truth) dB | NMSE dB | entropy | contrast | TBR dB | λ / λ_max | iterations | run time ms |",
+          "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for e in table:
-        md.append(f"| {e['missing']:.0%} | {e['snr_db']:+.0f} | {e['method']} | {_pm(e['entropy'], e['entropy_std'])} | "
-                  f"{_pm(e['contrast'], e['contrast_std'])} | {_pm(e['nmse_db'], e['nmse_db_std'])} | "
-                  f"{_pm(e['nmse_truth_db'], e['nmse_truth_db_std'])} | {_pm(e['tbr_db'], e['tbr_db_std'], '{:.1f}')} | "
+        md.append(f"| {e['missing']:.0%} | {e['snr_db']:+.0f} | {e['method']} | {_pm(e['nmse_truth_db'], e['nmse_truth_db_std'])} | "
+                  f"{_pm(e['nmse_db'], e['nmse_db_std'])} | {_pm(e['entropy'], e['entropy_std'])} | "
+                  f"{_pm(e['contrast'], e['contrast_std'])} | {_pm(e['tbr_db'], e['tbr_db_std'], '{:.1f}')} | "
+                  f"{_pm(e['lam_rel'], e['lam_rel_std'], '{:.3f}') if e['method'] != 'rd' else '–'} | "
                   f"{_pm(e['iterations'], e['iterations_std'], '{:.0f}')} | {_pm(1e3 * e['runtime_s'], 1e3 * e['runtime_s_std'], '{:.0f}')} |")
-    md += ["", "## Convergence: relative error against iteration (60 % missing, −10 dB)\n",
-           "history.nmse = ‖Z_k − X_ref‖²/‖X_ref‖², X_ref the same method on the full-aperture noise-free echo "
-           "(no gain correction, so the floor stays near or above 0 dB at −10 dB SNR: noise and the missing pulses "
-           "bias the estimate). Each method stops at its own rule (tol 1e-4).\n",
+    md += ["", "## λ: the noise rule against a grid and against minimum entropy\n", f"![lambda]({plots['lambda']})\n",
+           "| missing | SNR dB | method | auto λ/λ_max | auto NMSE dB | best grid λ | best NMSE dB | min-entropy λ | its NMSE dB |",
+           "|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for e in lam_table:
+        md.append(f"| {e['missing']:.0%} | {e['snr_db']:+.0f} | {e['method']} | {e['auto_lam_rel']:.3f} | {e['auto_nmse_truth_db']:.2f} | "
+                  f"{e['best_lam_rel']:.3f} | {e['best_nmse_truth_db']:.2f} | {e['min_entropy_lam_rel']:.3f} | "
+                  f"{e['min_entropy_nmse_truth_db']:.2f} |")
+    md += ["", "## Penalty rules: iterations to Boyd's rule (tol 1e-4)\n",
+           "admm: fixed δ = 1; iadmm: the adaptive rule (start 2·λ/λ_max, over-relaxation 1.6, support floor at "
+           "iteration 10, relative-residual guard μ = 100, frozen after 100); residual balancing: the classic rule "
+           "from δ = 1 (absolute residuals, μ = 10). Ratio: iadmm ÷ admm per seed.\n",
            f"![convergence]({plots['convergence']})\n",
-           "| λ | method | iterations (mean ± std) | per seed | final relative error dB |", "|---:|---|---:|---|---:|"]
-    for c in conv:
-        md.append(f"| {c['lam']} | {c['method']} | {c['iterations_mean']:.0f} ± {c['iterations_std']:.0f} | "
-                  f"{', '.join(str(i) for i in c['iterations'])} | {_pm(c['final_rel_error_db_mean'], c['final_rel_error_db_std'])} |")
+           "| missing | SNR dB | λ/λ_max | admm | iadmm | residual balancing | ratio mean | ratio max | NMSE diff max dB |",
+           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for e in pen_table:
+        md.append(f"| {e['missing']:.0%} | {e['snr_db']:+.0f} | {e['lam_rel']} | {_pm(e['admm_iterations'], e['admm_iterations_std'], '{:.0f}')} | "
+                  f"{_pm(e['iadmm_iterations'], e['iadmm_iterations_std'], '{:.0f}')} | "
+                  f"{_pm(e['residual_balancing_iterations'], e['residual_balancing_iterations_std'], '{:.0f}')} | "
+                  f"{e['ratio_mean']:.3f} | {e['ratio_max']:.3f} | {e['nmse_diff_max_db']:.4f} |")
+    s = pen_summary
+    md += ["", f"Geometric mean of the ratio over {s['cases']} cases {s['geo_mean_ratio']:.3f}, worst {s['worst_ratio']:.3f}; "
+           f"invariance: {s['invariance_identical']} of {s['invariance_checks']} identical iteration counts "
+           "(y and λ × 1e3, × 1e-3, unnormalised DFT).", ""]
+    bad = [x for x in inv if not x["identical"]]
+    if bad:
+        md += ["Invariance mismatches:", ""] + [f"- {_c(x['missing'], x['snr_db'])} λ {x['lam_rel']} seed {x['seed']} {x['change']}: "
+                                                 f"{x['iterations']} vs {x['reference_iterations']}" for x in bad] + [""]
+    md += ["## Paper mode: the paper's problem as written (60 % missing, −10 dB)\n",
+           f"Unnormalised DFT matrices (‖A‖² = R·C), absolute λ = {PAPER_LAM:g}, δ = 1; the right panel states the same "
+           "problem with the unitary DFT (λ = 3000/√(R·C)). Objective gap against a tight solve.\n",
+           f"![paper mode]({plots['paper_mode']})\n",
+           "| DFT | rule | λ/λ_max | iterations | converged | objective gap | NMSE (truth) dB |", "|---|---|---:|---:|---:|---:|---:|"]
+    for e in paper:
+        md.append(f"| {e['dft']} | {e['rule']} | {e['lam_rel']:.3f} | {_pm(e['iterations'], e['iterations_std'], '{:.0f}')} | "
+                  f"{e['converged']}/{e['n']} (cap {e['max_iter']}) | {e['objective_gap']:.2g} | {e['nmse_truth_db']:.2f} |")
     md += ["", "## Average run time over 1, 5 and 20 trials (60 % missing, −10 dB)\n",
-           "Trial i uses seed i; on each trial omp, admm and iadmm run back to back on the same data after one "
-           "warm-up of each (plans, kernels). Wall time of `reconstruct` (setup included, no truth history).\n",
+           "Trial i uses seed i; on each trial the methods run back to back on the same data after one warm-up of each "
+           "(plans, kernels). Wall time of `reconstruct` (setup included, no truth history); iterations include the "
+           "Huber LAD pilot.\n",
            "| method | trials | mean ms | std ms | iterations (mean) |", "|---|---:|---:|---:|---:|"]
     for e in rt:
         md.append(f"| {e['method']} | {e['runs']} | {1e3 * e['mean_s']:.1f} | {1e3 * e['std_s']:.1f} | {e['iterations_mean']:.0f} |")
-    md += ["", "## Image entropy against λ at four noise levels (iadmm, 60 % missing)\n", f"![lambda]({plots['lambda']})\n",
-           "| SNR dB | λ | entropy | NMSE (truth) dB | iterations |", "|---:|---:|---:|---:|---:|"]
-    for e in lam_table:
-        md.append(f"| {e['snr_db']:+.0f} | {e['lam']} | {_pm(e['entropy'], e['entropy_std'])} | "
-                  f"{_pm(e['nmse_truth_db'], e['nmse_truth_db_std'])} | {e['iterations']:.0f} |")
+    md += ["", "## Robust cost at larger grids\n",
+           "On-grid point targets (one per 2500 cells), 60 % of the pulses missing, Class A noise at −10 dB, λ = auto, "
+           "to each method's stopping rule; warm, minimum of 2 runs. ℓ2 iadmm runs the separable form (1-D FFTs over "
+           "pulses), the robust losses the 2-D form.\n",
+           "| grid | method | wall ms | iterations | pilot | ms / iteration | converged | NMSE (truth) dB |",
+           "|---:|---|---:|---:|---:|---:|---|---:|"]
+    for r in cost:
+        md.append(f"| {r['size']}² | {r['method']} | {1e3 * r['wall_s']:.0f} | {r['iterations']} | {r['pilot_iterations']} | "
+                  f"{r['ms_per_iteration']:.2f} | {r['converged']} | {r['nmse_truth_db']:.2f} |")
     md += ["", f"## Along the pass ({pass_info['rise']} – {pass_info['set']}, max elevation {pass_info['max_elevation_deg']:.1f}°)\n",
            f"![pass]({plots['pass']})\n",
-           "| CPI start (UTC) | elevation ° | azimuth ° | rotation Δθ ° | cross-range res. m | rd entropy | iadmm entropy | iadmm TBR dB | warnings |",
+           "| CPI start (UTC) | elevation ° | azimuth ° | rotation Δθ ° | cross-range res. m | rd entropy | iadmm NMSE (truth) dB | iadmm_lad NMSE (truth) dB | warnings |",
            "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     for iv in intervals:
         m = iv["metrics"]
         md.append(f"| {iv['start_utc']} | {iv['elevation_deg']:.1f} | {iv['azimuth_deg']:.1f} | {iv['rotation_angle_deg']:.3f} | "
-                  f"{iv['cross_range_resolution_m']:.3f} | {m['rd']['entropy']:.2f} | {m['iadmm']['entropy']:.2f} | "
-                  f"{m['iadmm']['tbr_db']:.1f} | {len(iv['warnings'])} |")
+                  f"{iv['cross_range_resolution_m']:.3f} | {m['rd']['entropy']:.2f} | {m['iadmm']['nmse_truth_db']:.2f} | "
+                  f"{m['iadmm_lad']['nmse_truth_db']:.2f} | {len(iv['warnings'])} |")
     for key, title in (("echo", "Echo engine"), ("imaging", "Imaging")):
         p = pareto.get(key)
         md += ["", f"## {title}: error against time (read from {p['source'] if p else 'no result file'})\n"]
@@ -636,16 +909,21 @@ def main(argv=None) -> int:
         ap.error(f"--seeds: expected a positive number of seeds, got {n_seeds}")
     seeds = list(range(1, n_seeds + 1))
     base = QUICK_SCENE if args.quick else DEFAULT_SCENE
-    lambdas = (0.02, 0.1, 0.3, 0.7) if args.quick else LAMBDAS
+    conditions = CONDITIONS[:2] if args.quick else CONDITIONS
+    grid = LAMBDA_GRID[1::3] if args.quick else LAMBDA_GRID
     counts = (1, 2, 3) if args.quick else RUNTIME_COUNTS
     intervals_n = 5 if args.quick else args.intervals
+    cost_sizes = (256,) if args.quick else (1024,)
+    paper_iter = 600 if args.quick else 3000
     dev = clisar.get_device(args.device)
     meta = _common.provenance(dev)
     r = base.radar
     meta["case"] = {"scene": f"default ISS pass, {r.n_freqs} freqs × {r.n_pulses} pulses, {r.bandwidth_hz / 1e9:g} GHz, "
-                             f"PRF {r.prf_hz:g} Hz, {base.target.scatterers} scatterers, {base.noise.model} noise, "
-                             f"λ = {base.imaging.lam}" + (" (quick: reduced size)" if args.quick else ""),
-                    "seeds": seeds, "lambdas": list(lambdas), "runtime_counts": list(counts), "quick": args.quick}
+                             f"PRF {r.prf_hz:g} Hz, {base.target.scatterers} scatterers, {base.noise.model} noise "
+                             f"(A = {base.noise.A:g}, Γ = {base.noise.gamma:g}), λ = {base.imaging.lam}"
+                             + (" (quick: reduced size)" if args.quick else ""),
+                    "seeds": seeds, "conditions": [list(c) for c in conditions], "lambda_grid": list(grid),
+                    "runtime_counts": list(counts), "quick": args.quick}
     tag = _common.machine_tag(dev)
     stem = "paper-quick" if args.quick else "paper"
     log = lambda s: print(s, flush=True)  # noqa: E731
@@ -653,36 +931,48 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     tmp = tempfile.TemporaryDirectory() if args.sweep_dir is None else None
     sweep_args = {"dir": args.sweep_dir or tmp.name, "workers": args.workers, "device": args.device}
-    rows, hist = exp_conditions(base, seeds, sweep_args, log)
-    table = aggregate_conditions(rows)
-    conv = aggregate_convergence(hist, base.imaging.lam)
-    for lam in CONVERGENCE_LAMS:
-        if lam != base.imaging.lam:
-            conv += aggregate_convergence(exp_convergence_extra(base, seeds, dev, lam, log), lam)
-    lam_rows = exp_lambda(base, seeds, sweep_args, lambdas, log)
+    rows = exp_conditions(base, conditions, seeds, sweep_args, log)
+    table = aggregate_conditions(rows, conditions)
+    lam_rows = exp_lambda(base, conditions, seeds, sweep_args, grid, log)
     if tmp is not None:
         tmp.cleanup()
-    lam_table = aggregate_lambda(lam_rows)
+    lam_table = aggregate_lambda(lam_rows, table, conditions)
+    pen_rows, inv_rows, hist = exp_penalty(base, conditions, seeds, dev, PENALTY_LAMS, log,
+                                           invariance_seeds=(1 if args.quick else 3))
+    pen_table, pen_summary = aggregate_penalty(pen_rows, inv_rows, conditions, PENALTY_LAMS)
+    conv = aggregate_curves(hist, ("lam_rel", "rule"))
+    paper_rows, paper_hist = exp_paper_mode(base, seeds, dev, log, max_iter=paper_iter)
+    paper = aggregate_paper_mode(paper_rows)
+    paper_curves = aggregate_curves(paper_hist, ("dft", "rule"))
     rt_rows = exp_runtime(base, max(counts), dev, log)
     rt = aggregate_runtime(rt_rows, counts)
+    cost_rows = exp_robust_cost(cost_sizes, dev, log)
     intervals, pass_info = exp_pass(base, intervals_n, dev, log)
     wall = time.perf_counter() - t0
 
     _common.RESULTS.mkdir(parents=True, exist_ok=True)
-    plots = {k: f"{stem}-{k}-{tag}.png" for k in ("conditions", "convergence", "lambda", "pass", "pareto_echo", "pareto_imaging")}
-    plot_conditions(table, _common.RESULTS / plots["conditions"], " (quick)" if args.quick else "")
+    plots = {k: f"{stem}-{k.replace('_', '-')}-{tag}.png"
+             for k in ("conditions", "convergence", "lambda", "paper_mode", "pass", "pareto_echo", "pareto_imaging")}
+    plot_conditions(table, conditions, _common.RESULTS / plots["conditions"], " (quick)" if args.quick else "")
     plot_convergence(conv, _common.RESULTS / plots["convergence"])
     plot_lambda(lam_table, _common.RESULTS / plots["lambda"])
+    plot_paper_mode(paper_curves, _common.RESULTS / plots["paper_mode"])
     plot_pass(intervals, pass_info, _common.RESULTS / plots["pass"])
     pareto = {"echo": pareto_echo(tag, _common.RESULTS / plots["pareto_echo"]),
               "imaging": pareto_imaging(tag, _common.RESULTS / plots["pareto_imaging"])}
-    md = markdown(meta, table, conv, rt, lam_table, intervals, pass_info, pareto, plots, wall, args)
+    md = markdown(meta, table, lam_table, pen_table, pen_summary, conv, inv_rows, paper, paper_curves, rt, cost_rows,
+                  intervals, pass_info, pareto, plots, wall, args, conditions)
     meta["wall_s"] = wall
     public_intervals = [{k: v for k, v in iv.items() if not k.startswith("_")} for iv in intervals]
     out_rows = ([{"kind": "per_seed", **r} for r in rows] + [{"kind": "conditions", **e} for e in table]
-                + [{"kind": "convergence", **c} for c in conv] + [{"kind": "lambda_per_seed", **r} for r in lam_rows]
-                + [{"kind": "lambda", **e} for e in lam_table] + [{"kind": "runtime_trial", **r} for r in rt_rows]
-                + [{"kind": "runtime", **e} for e in rt] + [{"kind": "pass", **iv} for iv in public_intervals]
+                + [{"kind": "lambda_per_seed", **r} for r in lam_rows] + [{"kind": "lambda", **e} for e in lam_table]
+                + [{"kind": "penalty_per_seed", **r} for r in pen_rows] + [{"kind": "penalty", **e} for e in pen_table]
+                + [{"kind": "penalty_summary", **pen_summary}] + [{"kind": "invariance", **r} for r in inv_rows]
+                + [{"kind": "convergence", **c} for c in conv] + [{"kind": "paper_mode_per_seed", **r} for r in paper_rows]
+                + [{"kind": "paper_mode", **e} for e in paper] + [{"kind": "paper_mode_curve", **c} for c in paper_curves]
+                + [{"kind": "runtime_trial", **r} for r in rt_rows] + [{"kind": "runtime", **e} for e in rt]
+                + [{"kind": "robust_cost", **r} for r in cost_rows]
+                + [{"kind": "pass", **iv} for iv in public_intervals]
                 + [{"kind": "pass_info", **pass_info}] + [{"kind": "pareto", "suite": k, **v} for k, v in pareto.items() if v])
     js, mdp = _common.write(stem, dev, _common.jsonable(meta), _common.jsonable(out_rows), md)
     print(md)

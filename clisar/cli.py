@@ -89,11 +89,12 @@ def _run_scene(scene, args) -> int:
     say(f"\n{g.los_m.shape[0]} pulses × {result.simulation.freqs_hz.size} frequencies, "
         f"{result.simulation.scatterers.offsets_m.shape[0]} scatterers; resolution {g.range_resolution_m:.3f} m (range) × "
         f"{g.cross_range_resolution_m:.3f} m (cross-range)")
-    say(f"{'method':<8}{'entropy':>9}{'contrast':>10}{'NMSE dB':>9}{'TBR dB':>8}{'iters':>7}{'time s':>9}")
+    w = max(8, *(len(n) + 1 for n in result.methods))
+    say(f"{'method':<{w}}{'entropy':>9}{'contrast':>10}{'NMSE dB':>9}{'truth dB':>9}{'TBR dB':>8}{'iters':>7}{'time s':>9}")
     for name, m in result.methods.items():
         x = m.metrics
-        say(f"{name:<8}{x['entropy']:>9.3f}{x['contrast']:>10.3f}{x['nmse_db']:>9.2f}{x['tbr_db']:>8.1f}"
-            f"{x['iterations']:>7d}{x['runtime_s']:>9.3f}")
+        say(f"{name:<{w}}{x['entropy']:>9.3f}{x['contrast']:>10.3f}{x['nmse_db']:>9.2f}{x['nmse_truth_db']:>9.2f}"
+            f"{x['tbr_db']:>8.1f}{x['iterations']:>7d}{x['runtime_s']:>9.3f}")
     for w in result.simulation.warnings:
         say(f"warning: {w}")
     say(f"\nwrote {len(files)} files to {out}/ (report.md, report.json, figures, data.npz, data.mat, scene.toml)")

@@ -71,9 +71,11 @@ class MethodResult:
     """One method's reconstruction and its scores.
 
     ``reference``: the same method on the full-aperture noise-free echo (NMSE reference).
+    ``name``: the ``imaging.methods`` entry (a method, or ``<method>_<loss>``).
     ``metrics``: entropy, contrast (of |image|²), nmse_db (gain-corrected magnitudes against
     ``reference``), nmse_truth_db (the same against the truth map), tbr_db (mean target over
-    mean background, target region from the truth map), runtime_s, iterations, converged.
+    mean background, target region from the truth map), runtime_s, iterations, converged, lam
+    (the λ used, or OMP's noise threshold) and lam_rel (it over λ_max).
     """
 
     name: str
@@ -243,6 +245,7 @@ def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
         "runtime_s": res.elapsed_s,
         "iterations": int(res.iterations),
         "converged": bool(res.converged),
+        "lam": float(res.lam),
         "lam_rel": float(res.lam_rel),
     }
     return out
@@ -251,7 +254,7 @@ def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
 def image(sim: Simulation, methods=None, *, device=None, progress=None) -> dict:
     """Reconstruct ``sim.noisy`` with each method and score it.
 
-    ``methods``: names (default: the scene's ``imaging.methods``). Returns {name: MethodResult}.
+    ``methods``: ``imaging.methods`` entries (default: the scene's). Returns {name: MethodResult}.
     """
     scene = sim.scene
     names = list(methods) if methods is not None else list(scene.imaging.methods)

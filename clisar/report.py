@@ -51,7 +51,7 @@ def report_dict(run, device_description: str = "") -> dict:
     """The content of report.json."""
     sim = run.simulation
     g = sim.geometry
-    methods = {name: {k: _num(v) for k, v in m.metrics.items()} for name, m in run.methods.items()}
+    methods = {name: {k: _num(v) for k, v in m.metrics.items()} | _rules_of(m.result) for name, m in run.methods.items()}
     return {
         "scene": sim.scene.name,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -79,6 +79,20 @@ def report_dict(run, device_description: str = "") -> dict:
     }
 
 
+def _rules_of(res) -> dict:
+    """How an image was made: method, loss, λ rule, penalty rule, DFT convention."""
+    return {"method": res.method, "loss": res.loss if res.method in ("admm", "iadmm", "fista") else "",
+            "lam_rule": res.lam_rule if res.method != "rd" else "", "penalty": res.penalty, "dft": res.dft}
+
+
+def method_title(name: str, m: dict) -> str:
+    """A label that tells a robust-loss variant apart: "iadmm_lad (LAD loss)"."""
+    loss = m.get("loss", "")
+    if not loss or loss == "l2":
+        return name
+    return f"{name} ({'LAD' if loss == 'lad' else 'Huber'} loss)"
+
+
 def report_markdown(report: dict) -> str:
     g = report["geometry"]
     lines = [f"# clisar run: {report['scene']}", "",
@@ -95,14 +109,16 @@ def report_markdown(report: dict) -> str:
              "(nmse_db) and against the truth map (nmse_truth_db). TBR: mean target over mean background "
              "amplitude, target cells from the truth map. Entropy (lower is better focused) and contrast "
              "(higher) of |image|².", "",
-             "| method | entropy | contrast | NMSE dB | NMSE vs truth dB | TBR dB | iterations | converged | run time s |",
-             "|---|---:|---:|---:|---:|---:|---:|---|---:|"]
+             "λ: the sparsity weight (\"auto\": from the noise; for omp the noise threshold at which it stops).", "",
+             "| method | loss | λ (rule) | entropy | contrast | NMSE dB | NMSE vs truth dB | TBR dB | iterations | converged | run time s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
 
     def f(v, fmt):
         return v if isinstance(v, str) else format(v, fmt)
 
     for name, m in report["methods"].items():
-        lines.append(f"| {name} | {f(m['entropy'], '.3f')} | {f(m['contrast'], '.3f')} | {f(m['nmse_db'], '.2f')} | "
+        lam = f"{f(m['lam'], '.4g')} ({m['lam_rule']})" if m.get("lam_rule") else "–"
+        lines.append(f"| {name} | {m.get('loss') or '–'} | {lam} | {f(m['entropy'], '.3f')} | {f(m['contrast'], '.3f')} | {f(m['nmse_db'], '.2f')} | "
                      f"{f(m['nmse_truth_db'], '.2f')} | {f(m['tbr_db'], '.1f')} | {m['iterations']} | {m['converged']} | "
                      f"{f(m['runtime_s'], '.3f')} |")
     if report["warnings"]:
@@ -193,11 +209,12 @@ def _figures(run) -> dict:
     out = {}
     for name, m in run.methods.items():
         fig, ax = plt.subplots(figsize=(5, 4.6))
-        im = _image_axes(ax, sim, m.result.image, f"{name}: entropy {m.metrics['entropy']:.2f}, "
+        title = method_title(name, _rules_of(m.result))
+        im = _image_axes(ax, sim, m.result.image, f"{title}: entropy {m.metrics['entropy']:.2f}, "
                          f"NMSE {m.metrics['nmse_db']:.1f} dB, {m.metrics['runtime_s'] * 1e3:.0f} ms")
         fig.colorbar(im, ax=ax, label="dB")
         out[f"image_{name}.png"] = _png(fig)
-    panels = [("truth map", sim.truth)] + [(n, m.result.image) for n, m in run.methods.items()]
+    panels = [("truth map", sim.truth)] + [(method_title(n, _rules_of(m.result)), m.result.image) for n, m in run.methods.items()]
     fig, axes = plt.subplots(1, len(panels), figsize=(3.3 * len(panels), 3.6), squeeze=False)
     for ax, (title, img) in zip(axes[0], panels):
         _image_axes(ax, sim, img, title)

@@ -22,9 +22,19 @@ from .errors import ClisarValueError
 
 __all__ = ["Scene", "SiteSpec", "RadarSpec", "TargetSpec", "IntervalSpec", "ApertureSpec", "NoiseSpec",
            "ImagingSpec", "MethodSpec", "SceneError", "DEFAULT_SCENE", "load_scene", "scene_from_dict",
-           "scene_to_dict", "scene_to_toml", "IMAGING_METHODS"]
+           "scene_to_dict", "scene_to_toml", "IMAGING_METHODS", "METHOD_LABELS", "method_label"]
 
 IMAGING_METHODS = ("rd", "omp", "admm", "iadmm", "fista")
+#: ``imaging.methods`` entries: a method, or ``<method>_<loss>`` for a robust-loss variant that
+#: takes the method's settings with that loss (so "iadmm" and "iadmm_lad" can run side by side)
+METHOD_LABELS = IMAGING_METHODS + ("admm_lad", "admm_huber", "iadmm_lad", "iadmm_huber", "fista_huber")
+LAM_RULES = ("auto", "min_entropy")
+
+
+def method_label(label: str) -> tuple[str, str]:
+    """(method, loss override or "") of an ``imaging.methods`` entry."""
+    method, _, loss = label.partition("_")
+    return method, loss
 
 
 class SceneError(ClisarValueError):
@@ -121,24 +131,42 @@ class NoiseSpec:
 class MethodSpec:
     """Per-method overrides of the imaging defaults; 0 / "" keep the default."""
 
-    lam: float = _f(0.0, "sparsity weight relative to max|A^H y|; 0: the imaging default", lo=0)
+    lam: float | str = _f(0.0, "sparsity weight: a number (read through imaging.lam_scale), \"auto\" or "
+                          "\"min_entropy\"; 0 or \"\": the imaging default (omp: its noise threshold)", lo=0,
+                          choices=("",) + LAM_RULES)
+    loss: str = _f("", "admm, iadmm, fista: data term (l2; lad and huber resist impulsive noise; fista: l2 or huber); "
+                   "empty: l2", choices=("", "l2", "lad", "huber"))
     max_iter: int = _f(0, "iterations (ADMM, FISTA) or atoms (OMP); 0: the method's default", lo=0)
     tol: float = _f(0.0, "stopping tolerance; 0: the method's default", lo=0)
     window: str = _f("", "rd: window; empty: the imaging window", choices=("", "none", "hann", "hamming", "taylor"))
-    rho: float = _f(0.0, "admm/iadmm: penalty δ (the start for iadmm); 0: the default 1", lo=0)
-    mu: float = _f(0.0, "iadmm: residual-balancing ratio μ; 0: the default 10", lo=0)
+    rho: float = _f(0.0, "admm/iadmm: penalty δ (the start for iadmm); 0: the rule's default (admm: 1)", lo=0)
+    penalty: str = _f("", "iadmm: penalty rule; empty: adaptive (scale-invariant start, over-relaxation, "
+                      "relative-residual guard)", choices=("", "adaptive", "residual_balancing"))
+    alpha: float = _f(0.0, "admm/iadmm: over-relaxation α in (0, 2); 0: the rule's default (1.6 adaptive, else 1)",
+                      lo=0, hi=2)
+    mu: float = _f(0.0, "iadmm: residual ratio μ of the guard; 0: the rule's default", lo=0)
     tau: float = _f(0.0, "iadmm: penalty factor τ; 0: the default 2", lo=0)
-    balance: str = _f("", "iadmm: residual balancing on absolute or relative residuals; empty: absolute",
+    balance: str = _f("", "iadmm: the guard on absolute or relative residuals; empty: the rule's default",
                       choices=("", "absolute", "relative"))
+    huber_delta: float = _f(0.0, "loss = huber: δ in the data's units; 0: 1.5 × the robust residual scale of a LAD "
+                            "pilot", lo=0)
 
 
 @dataclasses.dataclass
 class ImagingSpec:
     """Reconstruction methods and their parameters."""
 
-    methods: list = _f(["rd", "omp", "admm", "iadmm"], "methods to run, in order", choices=IMAGING_METHODS)
-    lam: float = _f(0.3, "sparsity weight λ relative to max|A^H y| (ADMM, iADMM, FISTA); 0.3 is the top of "
-                    "the default λ sweep, which the minimum-entropy rule picks on the default scene", lo=0)
+    methods: list = _f(["rd", "omp", "admm", "iadmm", "iadmm_lad"],
+                       "methods to run, in order; an entry method_loss runs the method with that data term "
+                       "and the method's settings (iadmm_lad: iadmm with the LAD loss, beside the l2 iadmm)", choices=METHOD_LABELS)
+    lam: float | str = _f("auto", "sparsity weight λ: \"auto\" (from the noise: 0.8·√(ln N) noise scales of the "
+                          "back-projected residual; omp stops at its noise threshold), \"min_entropy\" (the "
+                          "sharpest image of a λ sweep; biased to over-sparse images) or a number read through "
+                          "lam_scale", lo=0, choices=LAM_RULES)
+    lam_scale: str = _f("max", "a numeric λ relative to λ_max (1: the zero image), to the noise scale, or absolute "
+                        "(in the data's units under dft)", choices=("max", "noise", "absolute"))
+    dft: str = _f("unitary", "DFT convention of the stated problem: unitary, or the paper's unnormalised matrices "
+                  "(λ and δ = rho in their units)", choices=("unitary", "unnormalised"))
     max_iter: int = _f(0, "iterations / atoms; 0: each method's default", lo=0)
     tol: float = _f(0.0, "stopping tolerance; 0: each method's default", lo=0)
     window: str = _f("none", "range-Doppler window", choices=("none", "hann", "hamming", "taylor"))
@@ -149,12 +177,21 @@ class ImagingSpec:
     iadmm: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for iadmm"))
     fista: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for fista"))
 
-    def settings(self, method: str) -> dict:
-        """Keyword arguments for ``clisar.reconstruct`` for one method (defaults resolved)."""
+    def settings(self, label: str) -> dict:
+        """Keyword arguments for ``clisar.reconstruct`` for one ``methods`` entry (defaults
+        resolved; a ``<method>_<loss>`` variant takes the method's table with that loss)."""
+        method, loss = method_label(label)
         over = getattr(self, method)
         out = {"method": method, "fft": self.fft}
+        if method != "rd":
+            lam = over.lam if over.lam not in (0, 0.0, "") else self.lam
+            out["lam"] = lam
+            out["lam_scale"] = self.lam_scale
+            out["dft"] = self.dft
         if method in ("admm", "iadmm", "fista"):
-            out["lam"] = over.lam or self.lam
+            out["loss"] = loss or over.loss or "l2"
+            if out["loss"] == "huber" and over.huber_delta:
+                out["huber_delta"] = float(over.huber_delta)
         max_iter = over.max_iter or self.max_iter
         if max_iter and method != "rd":
             out["max_iter"] = int(max_iter)
@@ -165,12 +202,16 @@ class ImagingSpec:
             out["window"] = over.window or self.window
         if method in ("admm", "iadmm") and over.rho:
             out["rho"] = float(over.rho)
+        if method in ("admm", "iadmm") and over.alpha:
+            out["alpha"] = float(over.alpha)
         if method == "iadmm":
             for key in ("mu", "tau"):
                 if getattr(over, key):
                     out[key] = float(getattr(over, key))
             if over.balance:
                 out["balance"] = over.balance
+            if over.penalty:
+                out["penalty"] = over.penalty
         return out
 
 
@@ -231,8 +272,16 @@ def _convert(path: str, f: dataclasses.Field, value):
     elif want == "list":
         if not isinstance(value, list):
             raise SceneError(f"{path}: expected a list, got {value!r}")
+    elif want == "float | str":  # a number, or one of the named rules in choices
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            raise SceneError(f"{path}: expected a number or one of {', '.join(repr(c) for c in meta['choices'] if c)}, "
+                             f"got {value!r}")
+        if not isinstance(value, str):
+            value = float(value)
+            if not math.isfinite(value):
+                raise SceneError(f"{path}: expected a finite number, got {value!r}")
     choices = meta.get("choices")
-    if choices is not None:
+    if choices is not None and not (want == "float | str" and not isinstance(value, str)):
         items = value if isinstance(value, list) else [value]
         for item in items:
             if item not in choices:

@@ -1,4 +1,5 @@
-/* Fused elementwise kernels of the sparse imaging solvers (ADMM, adaptive ADMM, FISTA, OMP).
+/* Fused elementwise kernels of the sparse imaging solvers (ADMM, adaptive ADMM, robust-loss
+ * ADMM, FISTA, OMP).
  *
  * Defines expected (set by clisar/imaging/problem.py):
  *   REAL_DOUBLE  1: complex128 buffers (interleaved double pairs); 0: complex64 (float pairs).
@@ -114,6 +115,17 @@ inline void store_group_sums(const real *s, __local real *scratch, __global real
         }                                                                                    \
     }
 
+/* The body of every reducing kernel: private sums, the quad loop, the scalar tail, then the
+ * work-group's NSUM partial sums (the kernel takes n, nq, qa, ql, qs and partial). */
+#define REDUCING_PASS(BODY4, BODY1)                                                          \
+    __local real scratch[NSUM * WG];                                                         \
+    real s[NSUM];                                                                            \
+    for (int k = 0; k < NSUM; ++k)                                                           \
+        s[k] = 0;                                                                            \
+    FOR_QUADS(BODY4)                                                                         \
+    FOR_TAIL(BODY1)                                                                          \
+    store_group_sums(s, scratch, partial);
+
 /* ------------------------------------------------------------------------------------------
  * Fourier-domain update, W <- D ? a*Y + b*W : e*W   (D = 1 on observed samples, else 0)
  *   ADMM x-update numerator/denominator: a = 1/(1+rho), b = rho/(1+rho), e = 1;
@@ -146,26 +158,23 @@ void fourier_update(__global real *W, __global const real *Y, __global const uch
                     const int n, const int nq, const int qa, const int ql, const int qs,
                     __global real *partial)
 {
-    __local real scratch[NSUM * WG];
-    real s[NSUM];
-    for (int k = 0; k < NSUM; ++k)
-        s[k] = 0;
-    FOR_QUADS(FOURIER4)
-    FOR_TAIL(FOURIER1)
-    store_group_sums(s, scratch, partial);
+    REDUCING_PASS(FOURIER4, FOURIER1)
 }
 
 /* ------------------------------------------------------------------------------------------
- * ADMM z- and u-updates, fused with forming the next x-update's input:
- *   V = X + U,  Z' = soft(V, t),  U' = V - Z',  W = Z' - U'      (W holds X on input)
+ * ADMM z- and u-updates with over-relaxation alpha (1: plain ADMM), fused with forming the next
+ * x-update's input:
+ *   H = alpha X + (1 - alpha) Z,  V = H + U,  Z' = soft(V, t),  U' = V - Z',  W = Z' - U'
+ * (W holds X on input; the primal residual is X - Z', unrelaxed).
  * sums: 0 |X - Z'|^2 (primal), 1 |Z' - Z|^2 (dual / rho), 2 |X|^2, 3 |Z'|^2, 4 |U'|^2,
- *       5 sum |X| (l1 for the objective), 6 |Z' - T|^2 if has_truth, 7 sum |Z'|.
+ *       5 sum |X| (l1 for the objective), 6 |Z' - T|^2 if has_truth, 7 the number of Z' != 0.
  * ---------------------------------------------------------------------------------------- */
 #define SHRINK4(q)                                                                           \
     real8 x = vload8(q, W);                                                                  \
     real8 z0 = vload8(q, Z);                                                                 \
     real8 u0 = vload8(q, U);                                                                 \
-    real4 vr = x.even + u0.even, vi = x.odd + u0.odd;                                        \
+    real4 vr = alpha * x.even + ((real)1 - alpha) * z0.even + u0.even;                       \
+    real4 vi = alpha * x.odd + ((real)1 - alpha) * z0.odd + u0.odd;                          \
     real4 f = soft_factor4(sqrt(vr * vr + vi * vi), t);                                      \
     real4 zr = f * vr, zi = f * vi;                                                          \
     real4 ur = vr - zr, ui = vi - zi;                                                        \
@@ -179,7 +188,7 @@ void fourier_update(__global real *W, __global const real *Y, __global const uch
     b[3] += z2;                                                                              \
     b[4] += ur * ur + ui * ui;                                                               \
     b[5] += sqrt(x2);                                                                        \
-    b[7] += sqrt(z2);                                                                        \
+    b[7] += select((real4)(0), (real4)(1), isgreater(f, (real4)(0)));                        \
     if (has_truth) {                                                                         \
         real8 tt = vload8(q, T);                                                             \
         real4 er = zr - tt.even, ei = zi - tt.odd;                                           \
@@ -191,7 +200,8 @@ void fourier_update(__global real *W, __global const real *Y, __global const uch
 #define SHRINK1(i)                                                                           \
     {                                                                                        \
         real xr = W[2 * i], xi = W[2 * i + 1];                                               \
-        real vr = xr + U[2 * i], vi = xi + U[2 * i + 1];                                     \
+        real vr = alpha * xr + ((real)1 - alpha) * Z[2 * i] + U[2 * i];                      \
+        real vi = alpha * xi + ((real)1 - alpha) * Z[2 * i + 1] + U[2 * i + 1];              \
         real f = soft_factor1(sqrt(vr * vr + vi * vi), t);                                   \
         real zr = f * vr, zi = f * vi;                                                       \
         real ur = vr - zr, ui = vi - zi;                                                     \
@@ -204,7 +214,7 @@ void fourier_update(__global real *W, __global const real *Y, __global const uch
         s[3] += z2;                                                                          \
         s[4] += ur * ur + ui * ui;                                                           \
         s[5] += sqrt(x2);                                                                    \
-        s[7] += sqrt(z2);                                                                    \
+        s[7] += f > 0 ? (real)1 : (real)0;                                                   \
         if (has_truth) {                                                                     \
             real er = zr - T[2 * i], ei = zi - T[2 * i + 1];                                 \
             s[6] += er * er + ei * ei;                                                       \
@@ -219,17 +229,11 @@ void fourier_update(__global real *W, __global const real *Y, __global const uch
 
 __kernel __attribute__((reqd_work_group_size(WG, 1, 1)))
 void admm_shrink(__global real *W, __global real *Z, __global real *U, __global const real *T,
-                 const real t, const int has_truth,
+                 const real t, const real alpha, const int has_truth,
                  const int n, const int nq, const int qa, const int ql, const int qs,
                  __global real *partial)
 {
-    __local real scratch[NSUM * WG];
-    real s[NSUM];
-    for (int k = 0; k < NSUM; ++k)
-        s[k] = 0;
-    FOR_QUADS(SHRINK4)
-    FOR_TAIL(SHRINK1)
-    store_group_sums(s, scratch, partial);
+    REDUCING_PASS(SHRINK4, SHRINK1)
 }
 
 /* ------------------------------------------------------------------------------------------
@@ -245,6 +249,153 @@ __kernel void admm_rescale(__global real *W, __global real *U, const real kappa,
         W[i] += ((real)1 - kappa) * u;
         U[i] = kappa * u;
     }
+}
+
+/* U <- kappa * U (the data-block dual of the robust ADMM when rho changes). */
+__kernel void scale_buffer(__global real *U, const real kappa, const int n2)
+{
+    const int i = get_global_id(0);
+    if (i < n2)
+        U[i] *= kappa;
+}
+
+/* ------------------------------------------------------------------------------------------
+ * Robust-loss ADMM, the x-update and the data block on the spectrum (D = 1 on observed samples).
+ * Splits R = P.F(X) - Y (data residual) and Z = X, scaled duals U1 (spectrum) and U2 (image):
+ *   FX  = (D (R + Y - U1) + W) / (D + 1)          W holds F(Z - U2) on input, FX on output
+ *   H   = alpha FX + (1 - alpha) (R + Y)           over-relaxation (observed samples)
+ *   V   = H - Y + U1,  R' = prox(V),  U1' = V - R'
+ * prox(v) = f(|v|) v with f = p3 where |v| <= p2, else 1 - p1/|v| (and 0 if that is negative):
+ *   LAD (|r|):         p1 = p2 = 1/rho, p3 = 0              (the soft threshold at 1/rho)
+ *   Huber (delta):     p1 = delta/rho, p2 = delta (1 + rho)/rho, p3 = rho/(1 + rho)
+ * Unobserved samples keep R = U1 = 0 and FX = W.
+ * sums: 0 |FX - Y - R'|^2 (primal, data block), 1 |R' - R|^2 (dual / rho, data block),
+ *       2 |FX|^2 observed, 3 |R'|^2, 4 |U1'|^2, 5 sum_obs loss(FX - Y) with loss(r) = |r| (hd < 0)
+ *       or the Huber function of threshold hd, 6 |Y|^2 observed, 7 unused.
+ * ---------------------------------------------------------------------------------------- */
+inline real4 prox_factor4(real4 mag, real p1, real p2, real p3)
+{
+    real4 lin = select((real4)(0), (real4)(1) - (real4)(p1) / mag, isgreater(mag, (real4)(p1)));
+    return select(lin, (real4)(p3), islessequal(mag, (real4)(p2)));
+}
+inline real prox_factor1(real mag, real p1, real p2, real p3)
+{
+    if (mag <= p2)
+        return p3;
+    return mag > p1 ? (real)1 - p1 / mag : (real)0;
+}
+inline real4 loss4(real4 mag, real hd)
+{
+    if (hd < 0)
+        return mag;
+    return select((real4)(hd) * (mag - (real4)(0.5) * (real4)(hd)), (real4)(0.5) * mag * mag,
+                  islessequal(mag, (real4)(hd)));
+}
+inline real loss1(real mag, real hd)
+{
+    if (hd < 0)
+        return mag;
+    return mag <= hd ? (real)0.5 * mag * mag : hd * (mag - (real)0.5 * hd);
+}
+
+#define ROBUST4(q)                                                                           \
+    real8 w = vload8(q, W);                                                                  \
+    real8 y = vload8(q, Y);                                                                  \
+    real8 r0 = vload8(q, R);                                                                 \
+    real8 u0 = vload8(q, U1);                                                                \
+    real4 d = CONVERT_REAL4(vload4(q, D));                                                   \
+    real4 inv = (real4)(1) / ((real4)(1) + d);                                               \
+    real4 fr = (d * (r0.even + y.even - u0.even) + w.even) * inv;                            \
+    real4 fi = (d * (r0.odd + y.odd - u0.odd) + w.odd) * inv;                                \
+    real4 vr = d * (alpha * fr + ((real)1 - alpha) * (r0.even + y.even) - y.even + u0.even); \
+    real4 vi = d * (alpha * fi + ((real)1 - alpha) * (r0.odd + y.odd) - y.odd + u0.odd);     \
+    real4 g = prox_factor4(sqrt(vr * vr + vi * vi), p1, p2, p3);                             \
+    real4 rr = g * vr, ri = g * vi;                                                          \
+    real4 ur = vr - rr, ui = vi - ri;                                                        \
+    real4 er = d * (fr - y.even), ei = d * (fi - y.odd);                                     \
+    real4 pr = er - rr, pi = ei - ri;                                                        \
+    real4 cr = rr - r0.even, ci = ri - r0.odd;                                               \
+    b[0] += pr * pr + pi * pi;                                                               \
+    b[1] += cr * cr + ci * ci;                                                               \
+    b[2] += d * (fr * fr + fi * fi);                                                         \
+    b[3] += rr * rr + ri * ri;                                                               \
+    b[4] += ur * ur + ui * ui;                                                               \
+    b[5] += d * loss4(sqrt(er * er + ei * ei), hd);                                          \
+    b[6] += d * (y.even * y.even + y.odd * y.odd);                                           \
+    vstore8(interleave(fr, fi), q, W);                                                       \
+    vstore8(interleave(rr, ri), q, R);                                                       \
+    vstore8(interleave(ur, ui), q, U1);
+#define ROBUST1(i)                                                                           \
+    {                                                                                        \
+        real d = (real)D[i];                                                                 \
+        real yr = Y[2 * i], yi = Y[2 * i + 1];                                               \
+        real r0r = R[2 * i], r0i = R[2 * i + 1];                                             \
+        real u0r = U1[2 * i], u0i = U1[2 * i + 1];                                           \
+        real inv = (real)1 / ((real)1 + d);                                                  \
+        real fr = (d * (r0r + yr - u0r) + W[2 * i]) * inv;                                   \
+        real fi = (d * (r0i + yi - u0i) + W[2 * i + 1]) * inv;                               \
+        real vr = d * (alpha * fr + ((real)1 - alpha) * (r0r + yr) - yr + u0r);              \
+        real vi = d * (alpha * fi + ((real)1 - alpha) * (r0i + yi) - yi + u0i);              \
+        real g = prox_factor1(sqrt(vr * vr + vi * vi), p1, p2, p3);                          \
+        real rr = g * vr, ri = g * vi;                                                       \
+        real er = d * (fr - yr), ei = d * (fi - yi);                                         \
+        s[0] += (er - rr) * (er - rr) + (ei - ri) * (ei - ri);                               \
+        s[1] += (rr - r0r) * (rr - r0r) + (ri - r0i) * (ri - r0i);                           \
+        s[2] += d * (fr * fr + fi * fi);                                                     \
+        s[3] += rr * rr + ri * ri;                                                           \
+        s[4] += (vr - rr) * (vr - rr) + (vi - ri) * (vi - ri);                               \
+        s[5] += d * loss1(sqrt(er * er + ei * ei), hd);                                      \
+        s[6] += d * (yr * yr + yi * yi);                                                     \
+        W[2 * i] = fr;                                                                       \
+        W[2 * i + 1] = fi;                                                                   \
+        R[2 * i] = rr;                                                                       \
+        R[2 * i + 1] = ri;                                                                   \
+        U1[2 * i] = vr - rr;                                                                 \
+        U1[2 * i + 1] = vi - ri;                                                             \
+    }
+
+__kernel __attribute__((reqd_work_group_size(WG, 1, 1)))
+void robust_update(__global real *W, __global const real *Y, __global const uchar *D,
+                   __global real *R, __global real *U1,
+                   const real alpha, const real p1, const real p2, const real p3, const real hd,
+                   const int n, const int nq, const int qa, const int ql, const int qs,
+                   __global real *partial)
+{
+    REDUCING_PASS(ROBUST4, ROBUST1)
+}
+
+/* ------------------------------------------------------------------------------------------
+ * Gradient step of FISTA with the Huber data term (step 1, since |A| = 1 and the Huber
+ * function's second derivative is at most 1), on the spectrum W = F(V):
+ *   W <- W - D psi(W - Y),  psi(r) = r min(1, hd/|r|)   (the clipped residual)
+ * sum 0: sum_obs huber_hd(W_in - Y) (the data term at V).
+ * ---------------------------------------------------------------------------------------- */
+#define HUBER4(q)                                                                            \
+    real8 w = vload8(q, W);                                                                  \
+    real8 y = vload8(q, Y);                                                                  \
+    real4 d = CONVERT_REAL4(vload4(q, D));                                                   \
+    real4 er = w.even - y.even, ei = w.odd - y.odd;                                          \
+    real4 mag = sqrt(er * er + ei * ei);                                                     \
+    real4 c = d * select((real4)(1), (real4)(hd) / mag, isgreater(mag, (real4)(hd)));        \
+    b[0] += d * loss4(mag, hd);                                                              \
+    vstore8(interleave(w.even - c * er, w.odd - c * ei), q, W);
+#define HUBER1(i)                                                                            \
+    {                                                                                        \
+        real d = (real)D[i];                                                                 \
+        real er = W[2 * i] - Y[2 * i], ei = W[2 * i + 1] - Y[2 * i + 1];                     \
+        real mag = sqrt(er * er + ei * ei);                                                  \
+        real c = d * (mag > hd ? hd / mag : (real)1);                                        \
+        s[0] += d * loss1(mag, hd);                                                          \
+        W[2 * i] -= c * er;                                                                  \
+        W[2 * i + 1] -= c * ei;                                                              \
+    }
+
+__kernel __attribute__((reqd_work_group_size(WG, 1, 1)))
+void huber_gradient(__global real *W, __global const real *Y, __global const uchar *D, const real hd,
+                    const int n, const int nq, const int qa, const int ql, const int qs,
+                    __global real *partial)
+{
+    REDUCING_PASS(HUBER4, HUBER1)
 }
 
 /* ------------------------------------------------------------------------------------------
@@ -301,13 +452,7 @@ void fista_shrink(__global real *W, __global real *X, __global const real *T,
                   const int n, const int nq, const int qa, const int ql, const int qs,
                   __global real *partial)
 {
-    __local real scratch[NSUM * WG];
-    real s[NSUM];
-    for (int k = 0; k < NSUM; ++k)
-        s[k] = 0;
-    FOR_QUADS(FISTA4)
-    FOR_TAIL(FISTA1)
-    store_group_sums(s, scratch, partial);
+    REDUCING_PASS(FISTA4, FISTA1)
 }
 
 /* ------------------------------------------------------------------------------------------

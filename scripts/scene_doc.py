@@ -15,7 +15,8 @@ def rows(obj):
         doc = f.metadata.get("doc", "").replace("|", "\\|")
         choices = f.metadata.get("choices")
         if choices:
-            doc += " — one of " + ", ".join(f"`{c}`" if c else '`""`' for c in choices)
+            either = "a number or one of " if f.type == "float | str" else "one of "
+            doc += " — " + either + ", ".join(f"`{c}`" if c else '`""`' for c in choices)
         shown = "the ISS TLE (3 lines)" if isinstance(value, str) and "\n" in value else repr(value)
         out.append(f"| `{f.name}` | `{shown}` | {doc} |")
     return out

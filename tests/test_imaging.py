@@ -13,32 +13,11 @@ from clisar.errors import ClisarTypeError, ClisarValueError, PrecisionError
 from clisar.imaging import admm as admm_mod
 from clisar.imaging import fista as fista_mod
 from clisar.imaging.problem import DeviceOps
+from synthetic import dtypes_for, rel, scene
 
 # relative L2 difference allowed between device iterates and the complex128 reference after a
 # fixed number of iterations (ADMM and FISTA are non-expansive: rounding does not grow)
 ITER_TOL = {np.complex64: 3e-5, np.complex128: 1e-10}
-
-
-def scene(r, c, k, *, seed=0, frac=0.5, noise=0.0, dtype=np.complex128):
-    """(data (r, c), per-pulse mask (c,), truth (r, c) fftshifted) for k on-grid targets."""
-    rng = np.random.default_rng(seed)
-    truth = np.zeros((r, c), np.complex128)
-    cells = rng.choice(r * c, k, replace=False)
-    truth.ravel()[cells] = (1 + rng.random(k)) * np.exp(2j * np.pi * rng.random(k))
-    data = np.fft.fft2(np.fft.ifftshift(truth), norm="ortho")
-    if noise:
-        data = data + noise * (rng.standard_normal(data.shape) + 1j * rng.standard_normal(data.shape)) / math.sqrt(2)
-    mask = np.zeros(c, bool)
-    mask[rng.choice(c, max(1, int(round(frac * c))), replace=False)] = True
-    return data.astype(dtype), mask, truth
-
-
-def rel(a, b):
-    return np.linalg.norm(np.asarray(a) - np.asarray(b)) / max(np.linalg.norm(np.asarray(b)), 1e-300)
-
-
-def dtypes_for(device):
-    return [np.complex64] + ([np.complex128] if device.fp64 else [])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -49,7 +28,8 @@ def dtypes_for(device):
 @pytest.mark.parametrize("method", ["admm", "iadmm", "fista"])
 def test_device_iterates_match_numpy(device, method, fft, form):
     """Same iterates for a fixed number of iterations (tol = 0), histories included; iADMM
-    starts far from the balanced penalty so that ρ changes (and U is rescaled) several times.
+    starts far from the balanced penalty so that ρ changes (and U is rescaled) several times,
+    with the classic residual balancing and with the default adaptive rule (over-relaxed).
     Forms: per-pulse mask in the separable (1-D FFT) form and forced 2-D, and a per-sample mask
     (always 2-D). The NumPy references always use the plain 2-D formulas."""
     for dt in dtypes_for(device):
@@ -57,6 +37,8 @@ def test_device_iterates_match_numpy(device, method, fft, form):
         if form == "sample-mask":
             mask = np.random.default_rng(5).random(data.shape) < 0.4
         kw = dict(method=method, lam=0.05, max_iter=15, tol=0.0, truth=truth, rho=30.0 if method == "iadmm" else 1.0)
+        if method == "iadmm":
+            kw["penalty"] = "residual_balancing"
         ref = im.reconstruct(data, mask, engine="numpy", **kw)
         dev = im.reconstruct(data, mask, engine="opencl", device=device, fft=fft,
                              separable=(False if form == "2d" else None), **kw)
@@ -76,6 +58,14 @@ def test_device_iterates_match_numpy(device, method, fft, form):
                                  separable=(False if form == "2d" else None), **kw)
             np.testing.assert_array_equal(dev.history.penalty, ref.history.penalty)
             assert len(set(dev.history.penalty)) >= 3 and rel(dev.image, ref.image) < tol
+            kw.pop("balance")
+            kw["penalty"] = "adaptive"
+            kw["rho"] = 1e-3  # the guard doubles a too-small penalty at once
+            ref = im.reconstruct(data, mask, engine="numpy", **kw)
+            dev = im.reconstruct(data, mask, engine="opencl", device=device, fft=fft,
+                                 separable=(False if form == "2d" else None), **kw)
+            np.testing.assert_array_equal(dev.history.penalty, ref.history.penalty)
+            assert len(set(dev.history.penalty)) >= 2 and rel(dev.image, ref.image) < tol
         assert np.all(np.diff(h.wall_s) >= 0)
 
 
@@ -118,7 +108,7 @@ def test_each_kernel_matches_numpy(device, layout):
     np.testing.assert_allclose(ops.get(U), u, **tol)
     np.testing.assert_allclose(ops.get(W), z - u, **tol)
     want = [np.sum(np.abs(w0 - z) ** 2), np.sum(np.abs(z - z0) ** 2), np.sum(np.abs(w0) ** 2), np.sum(np.abs(z) ** 2),
-            np.sum(np.abs(u) ** 2), np.abs(c64(w0)).sum(), np.sum(np.abs(z - t0) ** 2), np.abs(z).sum()]
+            np.sum(np.abs(u) ** 2), np.abs(c64(w0)).sum(), np.sum(np.abs(z - t0) ** 2), np.count_nonzero(z)]
     np.testing.assert_allclose(ss, want, rtol=1e-5)
     ops.admm_shrink(ops.to_device(w0), ops.to_device(z0), ops.to_device(u0), None, 0.8, slot=1)
     assert ops.sums(1)[0][6] == 0.0  # no truth: no NMSE sum
@@ -161,7 +151,7 @@ def test_kernel_layouts_and_odd_sizes(device, layout):
     ops = DeviceOps(device, prob.image_shape, prob.dtype, "host", layout=layout)
     s = prob.scale
     lam = 0.05 * s
-    opts = admm_mod.AdmmOptions(rho=20.0, adaptive=True)
+    opts = admm_mod.AdmmOptions(rho=20.0, adaptive=True, alpha=1.6)
     z_ref, k_ref, _ = admm_mod.solve_numpy(prob.y, prob.d, lam, opts, max_iter=12, tol=0.0)
     z_dev, k_dev, _ = admm_mod.solve_device(ops, prob.y / s, prob.d, lam / s, opts, max_iter=12, tol=0.0, floor_n=0.0)
     assert k_ref == k_dev == 12
@@ -212,10 +202,13 @@ def test_omp_sample_mask_and_upsampled_grid(device):
 
 
 def test_omp_sparsity_level_stop(device):
+    """lam = 0 switches the noise rule off: the atom count is then the stopping rule."""
     data, mask, truth = scene(32, 48, 6, seed=5, frac=0.5, noise=0.01, dtype=np.complex64)
-    ref = im.reconstruct(data, mask, method="omp", engine="numpy", max_iter=4, tol=0.0)
-    dev = im.reconstruct(data, mask, method="omp", device=device, max_iter=4, tol=0.0)
+    ref = im.reconstruct(data, mask, method="omp", engine="numpy", lam=0, max_iter=4, tol=0.0)
+    dev = im.reconstruct(data, mask, method="omp", device=device, lam=0, max_iter=4, tol=0.0)
     assert dev.iterations == ref.iterations == 4 and dev.converged
+    capped = im.reconstruct(data, mask, method="omp", device=device, max_iter=4, tol=0.0)
+    assert capped.iterations == 4 and not capped.converged  # the cap came before the noise level
     assert [tuple(s) for s in dev.support] == [tuple(s) for s in ref.support]
     assert rel(dev.image, ref.image) < 1e-5
     # the four strongest targets, strongest first
@@ -287,18 +280,24 @@ def test_sparse_recovery_with_missing_pulses(device):
 
 def test_iadmm_needs_fewer_iterations_when_rho_is_poor(device):
     """ADMM is invariant to the data's scale, so what makes δ = 1 a poor penalty is λ: with a
-    small λ (here 0.005·max|A^H y|) fixed-penalty ADMM crawls; residual balancing adapts."""
+    small λ (here 0.005·max|A^H y|) fixed-penalty ADMM crawls; both adaptive rules adapt, and the
+    default one (scale-invariant start, over-relaxation) most."""
     data, mask, truth = scene(32, 64, 10, seed=1, frac=0.3, noise=0.002, dtype=np.complex64)
     fixed = im.reconstruct(data, mask, method="admm", lam=0.005, rho=1.0, tol=1e-4, max_iter=2000, device=device)
-    adapt = im.reconstruct(data, mask, method="iadmm", lam=0.005, rho=1.0, tol=1e-4, max_iter=2000, device=device)
-    assert fixed.converged and adapt.converged
-    assert adapt.iterations < 0.6 * fixed.iterations
-    assert abs(adapt.objective - fixed.objective) < 1e-3 * fixed.objective
+    adapt = im.reconstruct(data, mask, method="iadmm", lam=0.005, tol=1e-4, max_iter=2000, device=device)
+    classic = im.reconstruct(data, mask, method="iadmm", lam=0.005, penalty="residual_balancing", tol=1e-4,
+                             max_iter=2000, device=device)
+    assert fixed.converged and adapt.converged and classic.converged
+    assert adapt.penalty == "adaptive" and classic.penalty == "residual_balancing" and fixed.penalty == "fixed"
+    assert adapt.iterations < 0.2 * fixed.iterations and classic.iterations < 0.6 * fixed.iterations
+    for r in (adapt, classic):
+        assert abs(r.objective - fixed.objective) < 1e-3 * fixed.objective
     # frozen after freeze_after iterations: the penalty no longer changes
-    frozen = im.reconstruct(data, mask, method="iadmm", lam=0.005, rho=1e3, tol=0.0, max_iter=40, freeze_after=10,
-                            device=device)
-    assert len(set(frozen.history.penalty[11:])) == 1
-    assert len(set(frozen.history.penalty[:11])) > 1
+    for rule in ("residual_balancing", "adaptive"):
+        frozen = im.reconstruct(data, mask, method="iadmm", lam=0.005, rho=1e-4, tol=0.0, max_iter=40, freeze_after=10,
+                                penalty=rule, device=device)
+        assert len(set(frozen.history.penalty[11:])) == 1, rule
+        assert len(set(frozen.history.penalty[:11])) > 1, rule
 
 
 # ---------------------------------------------------------------------------------------------
@@ -344,10 +343,11 @@ def test_axes_in_metres():
     assert im.reconstruct(data, mask, method="rd", engine="numpy").axis_unit == "bins"
 
 
-def test_lam_auto_picks_minimum_entropy(device):
+def test_lam_min_entropy_picks_minimum_entropy(device):
     data, mask, truth = scene(32, 48, 6, seed=10, frac=0.4, noise=0.05, dtype=np.complex64)
     sweep = [0.02, 0.05, 0.1, 0.2]
-    r = im.reconstruct(data, mask, method="iadmm", lam="auto", lam_sweep=sweep, device=device)
+    r = im.reconstruct(data, mask, method="iadmm", lam="min_entropy", lam_sweep=sweep, device=device)
+    assert r.lam_rule == "min_entropy"
     assert [t["lam_rel"] for t in r.sweep] == sweep
     ents = [t["entropy"] for t in r.sweep]
     assert r.lam_rel == pytest.approx(sweep[int(np.nanargmin(ents))])
@@ -451,10 +451,10 @@ def test_errors_name_the_argument(device, nofp64_device):
         rc(data, np.full(12, 0.5), engine="numpy")
     with pytest.raises(ClisarValueError, match="lam: expected a finite number >= 0 .* got -0.1"):
         rc(data, mask, lam=-0.1, engine="numpy")
-    with pytest.raises(ClisarValueError, match="lam: expected a number >= 0 or 'auto', got 'best'"):
+    with pytest.raises(ClisarValueError, match="lam: expected a number >= 0, 'auto' or 'min_entropy', got 'best'"):
         rc(data, mask, lam="best", engine="numpy")
     with pytest.raises(ClisarValueError, match="lam_sweep: expected a non-empty 1-D sequence"):
-        rc(data, mask, lam="auto", lam_sweep=[-1.0], engine="numpy")
+        rc(data, mask, lam="min_entropy", lam_sweep=[-1.0], engine="numpy")
     with pytest.raises(ClisarValueError, match="method: expected one of 'rd', 'omp', 'admm', 'iadmm', 'fista', got 'cs'"):
         rc(data, mask, method="cs", engine="numpy")
     with pytest.raises(ClisarValueError, match="window: expected one of 'none', 'hann', 'hamming', 'taylor', got 'kaiser'"):

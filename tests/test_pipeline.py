@@ -37,12 +37,14 @@ def test_simulation_stages(small_run):
 
 
 def test_every_method_scored(small_run):
-    assert list(small_run.methods) == ["rd", "omp", "admm", "iadmm"]
+    assert list(small_run.methods) == ["rd", "omp", "admm", "iadmm", "iadmm_lad"]
     for name, m in small_run.methods.items():
         x = m.metrics
-        for key in ("entropy", "contrast", "nmse_db", "tbr_db", "runtime_s", "iterations"):
+        for key in ("entropy", "contrast", "nmse_db", "tbr_db", "runtime_s", "iterations", "lam"):
             assert key in x and np.isfinite(x[key]), (name, key)
         assert m.result.image.shape == (64, 64)
+    assert small_run.methods["iadmm_lad"].result.loss == "lad" and small_run.methods["iadmm"].result.loss == "l2"
+    assert small_run.methods["iadmm"].result.lam_rule == "auto" and small_run.methods["omp"].result.lam_rule == "auto"
 
 
 def test_outputs_present_and_loadable(small_run, tmp_path, device):
@@ -52,8 +54,10 @@ def test_outputs_present_and_loadable(small_run, tmp_path, device):
                  "image_iadmm.png", "range_profiles.png", "convergence.png", "sky_track.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     report = json.loads((out / "report.json").read_text())
-    for name in ("rd", "omp", "admm", "iadmm"):
+    for name in ("rd", "omp", "admm", "iadmm", "iadmm_lad"):
         assert {"entropy", "contrast", "nmse_db", "tbr_db", "runtime_s", "iterations"} <= set(report["methods"][name])
+    assert report["methods"]["iadmm_lad"]["loss"] == "lad" and report["methods"]["iadmm"]["lam_rule"] == "auto"
+    assert "iadmm_lad" in (out / "report.md").read_text() and (out / "image_iadmm_lad.png").is_file()
     with np.load(out / "data.npz", allow_pickle=False) as data:
         assert data["echo_noisy"].shape == (64, 64) and data["image_iadmm"].shape == (64, 64)
         np.testing.assert_array_equal(data["mask"], small_run.simulation.mask)
@@ -73,7 +77,8 @@ def test_cli_run_and_errors(tmp_path, capsys, device):
     scene_path = tmp_path / "scene.toml"
     assert cli.main(["scene", "init", str(scene_path)]) == 0
     text = scene_path.read_text().replace("n_freqs = 128", "n_freqs = 32").replace("n_pulses = 128", "n_pulses = 32")
-    text = text.replace('methods = ["rd", "omp", "admm", "iadmm"]', 'methods = ["rd", "iadmm"]')
+    assert 'methods = ["rd", "omp", "admm", "iadmm", "iadmm_lad"]' in text
+    text = text.replace('methods = ["rd", "omp", "admm", "iadmm", "iadmm_lad"]', 'methods = ["rd", "iadmm"]')
     scene_path.write_text(text)
     out = tmp_path / "run"
     assert cli.main(["run", str(scene_path), "--out", str(out), "--device", device.info.index, "--quiet"]) == 0
@@ -107,21 +112,22 @@ def test_turntable_point_targets_land_on_predicted_cells(device, tmp_path):
         assert img[r, c] > 0.5 * img.max()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "does not hold as measured: both solve the same convex problem, so NMSE ties (iadmm <= rd holds), but at the "
-    "default λ = 0.3 fixed-penalty admm (ρ = 1) converges in 25-34 iterations and iadmm needs 45-50 "
-    "(absolute residual balancing, μ = 10) or 34-38 (relative, μ = 2) over seeds 1-3; iadmm wins only at "
-    "smaller λ (λ = 0.1: 44 against 94-147 iterations with relative balancing). Kept strict so a change shows."))
 def test_iadmm_beats_admm_on_the_default_scene(device):
-    result = run(DEFAULT_SCENE.replace(**{"imaging.methods": ["rd", "admm", "iadmm"]}), device=device)
+    """The paper's claim on the default scene (60 % missing, Class A at -10 dB), with the default
+    λ rule: the adaptive penalty reaches admm's minimiser (same NMSE) in fewer iterations, and
+    the LAD loss, which the impulses cannot pull, beats both against the truth map and rd."""
+    result = run(DEFAULT_SCENE.replace(**{"imaging.methods": ["rd", "admm", "iadmm", "iadmm_lad"]}), device=device)
     m = {k: v.metrics for k, v in result.methods.items()}
-    assert m["iadmm"]["nmse_db"] <= m["admm"]["nmse_db"] + 0.1
+    assert m["admm"]["converged"] and m["iadmm"]["converged"] and m["iadmm_lad"]["converged"]
+    assert abs(m["iadmm"]["nmse_db"] - m["admm"]["nmse_db"]) <= 0.02
     assert m["iadmm"]["nmse_db"] <= m["rd"]["nmse_db"]
-    assert m["iadmm"]["iterations"] < m["admm"]["iterations"]
+    assert m["iadmm"]["iterations"] <= 0.8 * m["admm"]["iterations"]
+    assert m["iadmm_lad"]["nmse_truth_db"] <= m["iadmm"]["nmse_truth_db"] - 2.0
+    assert m["iadmm_lad"]["nmse_truth_db"] <= -4.0
 
 
 @pytest.mark.large
 def test_full_size_demo(tmp_path, device):
     assert cli.main(["demo", "--out", str(tmp_path / "demo"), "--device", device.info.index, "--quiet"]) == 0
     report = json.loads((tmp_path / "demo" / "report.json").read_text())
-    assert set(report["methods"]) == {"rd", "omp", "admm", "iadmm"}
+    assert set(report["methods"]) == {"rd", "omp", "admm", "iadmm", "iadmm_lad"}

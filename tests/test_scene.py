@@ -40,7 +40,7 @@ def test_default_scene_is_the_documented_one():
     assert s.target.scatterers == "edges" and s.target.amplitude == "uniform"
     assert s.aperture.pattern == "random" and s.aperture.missing_fraction == 0.6
     assert s.noise.model == "class_a" and s.noise.snr_db == -10.0
-    assert s.imaging.methods == ["rd", "omp", "admm", "iadmm"]
+    assert s.imaging.methods == ["rd", "omp", "admm", "iadmm", "iadmm_lad"] and s.imaging.lam == "auto"
     assert 8e9 <= s.radar.carrier_hz <= 12e9  # X band
 
 

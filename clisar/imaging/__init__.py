@@ -4,8 +4,11 @@ Methods (one module each; the forward model, grid and orientation are shared, se
 :mod:`clisar.imaging.problem`):
 
 * ``"rd"`` range-Doppler (:mod:`.rd`), * ``"omp"`` 2-D OMP (:mod:`.omp`),
-* ``"admm"`` fixed-penalty and ``"iadmm"`` adaptive-penalty ADMM (:mod:`.admm`),
-* ``"fista"`` (:mod:`.fista`).
+* ``"admm"`` fixed-penalty and ``"iadmm"`` adaptive-penalty ADMM (:mod:`.admm`, robust losses
+  in :mod:`.robust`), * ``"fista"`` (:mod:`.fista`).
+
+Data terms (``loss``): ``"l2"`` (the lasso), ``"lad"`` (least absolute deviations) and ``"huber"``
+for impulsive noise. λ rules and default penalties: :mod:`.rules`.
 
 Engines: ``"opencl"`` (FFTs through the provider of :mod:`clisar.fft`, elementwise work in the
 fused kernels of ``kernels/imaging.cl``, only residual scalars read back per iteration) and
@@ -25,18 +28,29 @@ from . import admm as _admm
 from . import fista as _fista
 from . import omp as _omp
 from . import rd as _rd
-from .problem import History, ImagingResult, Problem, objective, prepare, _Recorder
+from . import robust as _robust
+from . import rules as _rules
+from .problem import DFTS, History, ImagingResult, Problem, _Recorder, objective, prepare
 
-__all__ = ["reconstruct", "ImagingResult", "History", "METHODS", "ENGINES", "WINDOWS", "LAM_SCALES", "DEFAULT_LAM_SWEEP"]
+__all__ = ["reconstruct", "ImagingResult", "History", "METHODS", "ENGINES", "WINDOWS", "LOSSES", "PENALTIES",
+           "LAM_RULES", "LAM_SCALES", "DFTS", "DEFAULT_LAM_SWEEP"]
 
 METHODS = ("rd", "omp", "admm", "iadmm", "fista")
 ENGINES = ("opencl", "numpy")
 WINDOWS = _rd.WINDOWS
-LAM_SCALES = ("max", "noise")
-#: λ / max|A^H y| values tried by ``lam="auto"``.
+LOSSES = _robust.LOSSES
+PENALTIES = _admm.PENALTIES
+LAM_RULES = ("auto", "min_entropy")
+LAM_SCALES = ("max", "noise", "absolute")
+#: λ / λ_max values tried by ``lam="min_entropy"``.
 DEFAULT_LAM_SWEEP = tuple(float(v) for v in np.geomspace(0.01, 0.3, 7))
-_DEFAULT_MAX_ITER = {"admm": 300, "iadmm": 300, "fista": 500, "omp": 200}
+_DEFAULT_MAX_ITER = {"admm": 300, "iadmm": 300, "fista": 500, "omp": 500}
 _DEFAULT_TOL = {"admm": 1e-4, "iadmm": 1e-4, "fista": 1e-5, "omp": 1e-3}
+#: the LAD pilot that sets Huber's δ needs only its residuals' median, not a tight minimiser
+_PILOT_TOL = 1e-3
+#: Huber's δ in units of the robust residual scale σ̂ (95 % efficiency for Gaussian residuals)
+HUBER_DELTA_FACTOR = 1.5
+_LASSO = ("admm", "iadmm", "fista")
 
 
 def _positive_int(name, value):
@@ -51,10 +65,20 @@ def _check_choice(name, value, options):
     return value
 
 
-def reconstruct(data, mask, *, method="iadmm", lam=0.1, max_iter=None, tol=None, truth=None, device=None,
-                fft="auto", callback=None, engine="opencl", upsample=1, window="none", lam_scale="max",
-                lam_sweep=None, rho=1.0, mu=10.0, tau=2.0, adapt_every=1, freeze_after=100, balance="absolute",
-                precision=None,
+def _finite(name, value, *, positive=False, allow_none=False):
+    if value is None and allow_none:
+        return None
+    ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
+    if not ok or value < 0 or (positive and value == 0):
+        raise ClisarValueError(f"{name}: expected a finite number {'> 0' if positive else '>= 0'}"
+                               f"{' or None' if allow_none else ''}, got {value!r}")
+    return float(value)
+
+
+def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=None, tol=None, truth=None,
+                device=None, fft="auto", callback=None, engine="opencl", upsample=1, window="none",
+                lam_scale="max", lam_sweep=None, penalty=None, rho=None, alpha=None, mu=None, tau=None,
+                adapt_every=1, freeze_after=100, balance=None, huber_delta=None, dft="unitary", precision=None,
                 range_axis_m=None, cross_range_axis_m=None, separable=None) -> ImagingResult:
     """Image a sparse aperture.
 
@@ -66,19 +90,31 @@ def reconstruct(data, mask, *, method="iadmm", lam=0.1, max_iter=None, tol=None,
     mask : (M, N) or (N,) bool
         True where a sample (or a whole pulse) was observed; unobserved data are ignored.
     method : "rd" | "omp" | "admm" | "iadmm" | "fista"
-    lam : float ≥ 0 or "auto"
-        Sparsity weight relative to the data: λ = lam·max|A^H y| (``lam_scale="max"``; lam ≥ 1
-        gives the zero image, the exact minimiser) or λ = lam·σ̂ with the robust background
-        scale σ̂ = median|A^H y|/√ln 2 (``lam_scale="noise"``). ``"auto"``: solve for each
-        value of ``lam_sweep`` (default :data:`DEFAULT_LAM_SWEEP`, relative to max|A^H y|) and
-        keep the image of minimum entropy (the usual rule; it favours sparser images, so the
-        sweep's upper end bounds it); the result's ``sweep`` lists every try. lam = 0 gives the
-        least-squares image nearest zero (zero-filled spectrum). Unused by rd and omp.
+    loss : "l2" | "lad" | "huber"
+        Data term of admm, iadmm (all three) and fista (l2, huber): ½‖r‖² (the lasso), ‖r‖₁
+        (least absolute deviations) or the Huber function h_δ (quadratic up to δ, linear
+        beyond), r = P·F(X) − y. The robust losses resist the impulses of Class A noise
+        (:mod:`clisar.imaging.robust`); they always run the 2-D form.
+    lam : float ≥ 0, "auto" or "min_entropy"
+        Sparsity weight. ``"auto"`` (default): the noise rule of :mod:`clisar.imaging.rules`,
+        λ = 0.8·√(ln N)·σ_ψ with σ_ψ the noise scale of the back-projected residual map of the
+        loss (a robust estimate for l2 and huber, pivotal √(n_obs/N) for lad); for OMP the
+        stopping threshold √(ln N)·σ_ψ on the residual's largest correlation. ``"min_entropy"``:
+        solve for each value of ``lam_sweep`` (default :data:`DEFAULT_LAM_SWEEP`, relative to
+        λ_max) and keep the image of minimum entropy — the classic rule, biased to over-sparse
+        images (it picks the largest λ offered on the default scene); ``sweep`` lists every try.
+        A number is read through ``lam_scale``. Unused by rd.
+    lam_scale : "max" | "noise" | "absolute"
+        A numeric lam is relative to λ_max, the smallest λ whose minimiser is the zero image
+        (l2: max|A^H y|; lam ≥ 1 gives the zero image exactly), relative to σ_ψ ("noise"), or λ
+        itself in the data's units under the ``dft`` convention ("absolute", e.g. the paper's
+        λ = 3000). For OMP, λ is the threshold on max|A^H r| (λ_max = max|A^H y|).
     max_iter : int
-        Iterations (ADMM/FISTA; default 300/500) or atoms, the sparsity level (OMP; default 200).
+        Iterations (ADMM/FISTA; default 300/500) or the cap on atoms (OMP; default 500).
     tol : float ≥ 0
-        ADMM: relative primal/dual tolerance (Boyd's rule, default 1e-4); FISTA: relative step
-        (1e-5); OMP: stop when ‖residual‖ ≤ tol·‖y‖ (1e-3).
+        ADMM: relative primal/dual tolerance (Boyd's rule, default 1e-4; robust losses on the
+        stacked constraint); FISTA: relative step (1e-5); OMP: stop when ‖residual‖ ≤ tol·‖y‖
+        (1e-3), besides the noise threshold.
     truth : (R, C) complex or None
         Truth image on the output grid (fftshifted, rows = range); enables the NMSE history.
     device, fft
@@ -91,54 +127,92 @@ def reconstruct(data, mask, *, method="iadmm", lam=0.1, max_iter=None, tol=None,
         Image grid R × C = upsample·M × upsample·N (2: the super-resolution grid).
     window : "none" | "hann" | "hamming" | "taylor"
         RD window (unused by the sparse methods).
-    rho, mu, tau, adapt_every, freeze_after, balance
-        ADMM penalty (δ, fixed for "admm", the start for "iadmm") and the adaptive rule of
-        :mod:`clisar.imaging.admm` (μ, τ, period, iterations after which ρ is frozen, and
-        "absolute" or "relative" residual balancing).
+    penalty : None | "adaptive" | "residual_balancing"
+        iadmm's penalty rule (:mod:`clisar.imaging.admm`): None or "adaptive" is the
+        scale-invariant start with over-relaxation and a relative-residual guard, frozen after
+        ``freeze_after`` iterations; "residual_balancing" the classic rule from ρ = 1 (robust
+        losses: from their scale-invariant start, since their ρ carries a data unit; on relative
+        residuals for lad). admm keeps its penalty fixed ("fixed").
+    rho, alpha, mu, tau, adapt_every, freeze_after, balance
+        Overrides of the rule's settings: the (starting) penalty δ, the over-relaxation α in
+        (0, 2), the residual ratio μ and factor τ, the adaptation period, the iterations after
+        which ρ is frozen, and "absolute" or "relative" residuals. ``rho`` is stated in the
+        ``dft`` convention for the l2 loss (admm default 1, the paper's δ = 1); robust losses
+        take it in the unitary form's units.
+    huber_delta : float > 0 or None
+        Huber's δ in the data's units; None: 1.5·σ̂ with σ̂ = median|y − A·X_LAD|/√ln 2 from a
+        LAD pilot solve (its iterations are in ``pilot_iterations``).
+    dft : "unitary" | "unnormalised"
+        The DFT the problem is stated with: unitary (‖A‖ = 1, the default) or the unnormalised
+        matrices of the paper's formulation (‖A‖² = R·C), for which λ, ρ, the objective and the
+        image are read in that convention (:mod:`clisar.imaging.problem`).
     precision : None | "single" | "double"
         Overrides the precision implied by the data's dtype.
     range_axis_m, cross_range_axis_m : 1-D float or None
         Axes in metres of the native (length M, N) or the image grid; default: bins.
     separable : None | bool
         Device engine: use the exactly equivalent range-compressed form with 1-D FFTs over the
-        pulses (see :mod:`clisar.imaging.problem`) when the mask is per pulse and upsample = 1
-        (None: whenever it applies; False: always the 2-D form).
+        pulses (see :mod:`clisar.imaging.problem`) when the mask is per pulse, upsample = 1 and
+        the loss is l2 (None: whenever it applies; False: always the 2-D form).
 
     Returns
     -------
     :class:`ImagingResult` with the (R, C) image (rows = range, columns = cross-range,
-    fftshifted), its axes, iterations, converged flag, timings and per-iteration history.
-    All-zero data give the zero image (iterations 0, converged).
+    fftshifted), its axes, iterations, converged flag, timings, the λ and rules used and the
+    per-iteration history. All-zero data give the zero image (iterations 0, converged).
     """
     t_start = time.perf_counter()
     method = _check_choice("method", method, METHODS)
     engine = _check_choice("engine", engine, ENGINES)
     lam_scale = _check_choice("lam_scale", lam_scale, LAM_SCALES)
     window = _check_choice("window", window, WINDOWS)
+    loss = _check_choice("loss", loss, LOSSES)
+    dft = _check_choice("dft", dft, DFTS)
     from ..fft import FFT_PROVIDERS
 
     fft = _check_choice("fft", fft, FFT_PROVIDERS)
     if callback is not None and not callable(callback):
         raise ClisarValueError(f"callback: expected a callable(record) or None, got {type(callback).__name__}")
-    auto = isinstance(lam, str)
-    if auto:
-        if lam != "auto":
-            raise ClisarValueError(f"lam: expected a number >= 0 or 'auto', got {lam!r}")
-        sweep = DEFAULT_LAM_SWEEP if lam_sweep is None else lam_sweep
-        sweep = np.asarray(sweep, dtype=np.float64)
+    if isinstance(lam, str):
+        if lam not in LAM_RULES:
+            raise ClisarValueError(f"lam: expected a number >= 0, 'auto' or 'min_entropy', got {lam!r}")
+    elif isinstance(lam, bool) or not isinstance(lam, (int, float, np.integer, np.floating)) or not math.isfinite(lam) or lam < 0:
+        raise ClisarValueError(f"lam: expected a finite number >= 0 (read through lam_scale), 'auto' or 'min_entropy', got {lam!r}")
+    sweep = None
+    if lam == "min_entropy":
+        sweep = np.asarray(DEFAULT_LAM_SWEEP if lam_sweep is None else lam_sweep, dtype=np.float64)
         if sweep.ndim != 1 or sweep.size == 0 or not np.all(np.isfinite(sweep)) or np.any(sweep < 0):
             raise ClisarValueError(f"lam_sweep: expected a non-empty 1-D sequence of values >= 0, got {lam_sweep!r}")
-    else:
-        if isinstance(lam, bool) or not isinstance(lam, (int, float, np.integer, np.floating)) or not math.isfinite(lam) or lam < 0:
-            raise ClisarValueError(f"lam: expected a finite number >= 0 (relative to max|A^H y|) or 'auto', got {lam!r}")
+    if lam == "min_entropy" and method == "omp":
+        raise ClisarValueError("lam: 'min_entropy' sweeps λ for admm, iadmm and fista; omp takes 'auto' (its noise "
+                               "threshold) or a number")
+    if loss != "l2" and method not in _LASSO:
+        raise ClisarValueError(f"loss: {loss!r} is a data term of admm, iadmm and fista; method {method!r} takes only 'l2'")
+    if loss == "lad" and method == "fista":
+        raise ClisarValueError("loss: 'lad' is not smooth, so FISTA does not apply; use method='admm' or 'iadmm' "
+                               "(or loss='huber' with fista)")
+    huber_delta = _finite("huber_delta", huber_delta, positive=True, allow_none=True)
+    if huber_delta is not None and loss != "huber":
+        raise ClisarValueError(f"huber_delta: applies to loss='huber', got loss={loss!r}")
+    if penalty is not None:
+        allowed = ("fixed",) if method == "admm" else ("adaptive", "residual_balancing") if method == "iadmm" else ()
+        if penalty not in allowed:
+            raise ClisarValueError(f"penalty: expected {' or '.join(repr(a) for a in allowed) or 'None'} for method "
+                                   f"{method!r} (admm keeps δ fixed; iadmm adapts it), got {penalty!r}")
+    if loss != "l2" and separable:
+        raise ClisarValueError(f"separable: True needs the l2 loss (the {loss!r} loss is not invariant under the range "
+                               "transform); pass None or False")
     max_iter = _DEFAULT_MAX_ITER.get(method, 1) if max_iter is None else _positive_int("max_iter", max_iter)
     tol = _DEFAULT_TOL.get(method, 0.0) if tol is None else tol
     if isinstance(tol, bool) or not isinstance(tol, (int, float, np.integer, np.floating)) or not math.isfinite(tol) or tol < 0:
         raise ClisarValueError(f"tol: expected a finite number >= 0, got {tol!r}")
-    opts = _admm.AdmmOptions(rho=rho, adaptive=(method == "iadmm"), mu=mu, tau=tau, adapt_every=adapt_every,
-                             freeze_after=freeze_after, balance=balance)
+    rule = _rule_name(method, penalty)
+    _check_penalty_overrides(rho, alpha, mu, tau, adapt_every, freeze_after, balance)
+    if loss == "lad" and balance == "absolute" and method == "iadmm":
+        raise ClisarValueError("balance: 'absolute' compares the primal residual (data units) with the dual one "
+                               "(no units, since ρ carries 1/data) for the lad loss; use 'relative' or None")
     prob = prepare(data, mask, upsample=upsample, truth=truth, precision=precision, range_axis_m=range_axis_m,
-                   cross_range_axis_m=cross_range_axis_m, separable=separable)
+                   cross_range_axis_m=cross_range_axis_m, separable=(False if loss != "l2" else separable), dft=dft)
     if method == "rd" and prob.scale > 0:
         w = _rd._weights(prob.d, prob.data_shape, window)
         if not w.sum() > 0:
@@ -154,62 +228,165 @@ def reconstruct(data, mask, *, method="iadmm", lam=0.1, max_iter=None, tol=None,
         ops = DeviceOps(device, prob.image_shape, prob.dtype, fft, ndim=ndim)
     setup_s = time.perf_counter() - t_start
 
-    if auto and method in ("admm", "iadmm", "fista"):
-        tries = []
-        best = None
-        solved = {}
+    g = prob.gain
+    lam_unit = g if loss == "lad" else g * g  # stated λ = λ of the unitary form × lam_unit
+    units = {"objective": lam_unit, "penalty": (g * g if loss == "l2" else 1.0)}
+    job = _Job(prob, method, engine, ops, loss, max_iter, tol, window)
+
+    # Huber's δ (and the residual scale its λ rule needs): given, or from a LAD pilot
+    delta_u, sigma_r, pilot_its = None, math.nan, 0
+    if loss == "huber":
+        if huber_delta is not None:
+            delta_u = huber_delta / g
+            sigma_r = delta_u / HUBER_DELTA_FACTOR
+        elif prob.scale > 0:
+            lam_lad = _rules.auto_lam(_rules.noise_scale(prob.y, prob.d, "lad"), prob.d.size)
+            pilot = job.solve(lam_lad, None, _penalty_options("iadmm", "lad", None, prob, 0.0, None, {}), tol=_PILOT_TOL,
+                              method="iadmm", loss="lad", max_iter=_DEFAULT_MAX_ITER["iadmm"])
+            pilot_its = pilot["iterations"]
+            res = (np.fft.fft2(pilot["image"], norm="ortho") - prob.y)[prob.d]
+            sigma_r = max(_rules.residual_scale(res), 1e-30 * prob.scale)
+            delta_u = HUBER_DELTA_FACTOR * sigma_r
+        else:
+            delta_u = sigma_r = 1.0  # all-zero data: the zero image, whatever δ
+    lmax = prob.scale if method in ("rd", "omp") or loss == "l2" else _rules.lam_max(prob.y, prob.d, loss, delta_u)
+    job.lmax = lmax
+    needs_noise = lam == "auto" or (not isinstance(lam, str) and lam_scale == "noise")
+    sigma = _rules.noise_scale(prob.y, prob.d, loss, sigma_r) if needs_noise and method != "rd" else math.nan
+
+    overrides = dict(rho=rho, alpha=alpha, mu=mu, tau=tau, adapt_every=adapt_every, freeze_after=freeze_after, balance=balance)
+    tries = None
+    if method == "rd":
+        lam_u, lam_rule = 0.0, "given"
+    elif lam == "min_entropy" and method in _LASSO:
+        tries, best, solved = [], None, {}
         for lr in sweep:
             t0 = time.perf_counter()
-            res = _solve(prob, method, engine, ops, float(lr) * prob.scale, max_iter, tol, opts, window, None)
+            la = float(lr) * lmax
+            res = job.solve(la, delta_u, _penalty_options(method, loss, penalty, prob, la / lmax if lmax > 0 else 0.0,
+                                                         delta_u, overrides))
             solved[float(lr)] = res
             ent = metrics.entropy(res["image"]) if np.any(res["image"] != 0) else math.nan
-            tries.append({"lam_rel": float(lr), "lam": float(lr) * prob.scale, "entropy": ent,
-                          "iterations": res["iterations"], "converged": res["converged"],
-                          "elapsed_s": time.perf_counter() - t0})
+            tries.append({"lam_rel": float(lr), "lam": la * lam_unit, "entropy": ent, "iterations": res["iterations"],
+                          "converged": res["converged"], "elapsed_s": time.perf_counter() - t0})
             if not math.isnan(ent) and (best is None or ent < best[0]):
                 best = (ent, float(lr))
         chosen = best[1] if best is not None else float(sweep[0])
-        lam_abs = chosen * prob.scale
-        # re-run the chosen λ only when a callback must watch it
-        out = solved[chosen] if callback is None else _solve(prob, method, engine, ops, lam_abs, max_iter, tol, opts,
-                                                              window, callback)
-        out["sweep"] = tries
+        lam_u, lam_rule = chosen * lmax, "min_entropy"
+    elif lam in LAM_RULES:  # "auto" (and "min_entropy" for OMP, which has no λ sweep)
+        lam_u = max(_rules.auto_lam(sigma, prob.d.size, _rules.OMP_FACTOR if method == "omp" else _rules.AUTO_FACTOR),
+                    _rules.AUTO_FLOOR * lmax)
+        lam_rule = "auto"
     else:
-        if auto:
-            lam_abs = 0.0
-        elif lam_scale == "noise":
-            lam_abs = float(lam) * float(np.median(np.abs(prob.adjoint()))) / math.sqrt(math.log(2.0))
-        else:
-            lam_abs = float(lam) * prob.scale
-        if method in ("rd", "omp"):
-            lam_abs = 0.0  # no ℓ1 term: the result reports λ = 0 and OMP's objective is ½‖r‖²
-        out = _solve(prob, method, engine, ops, lam_abs, max_iter, tol, opts, window, callback)
-        out["sweep"] = None
+        lam_u = float(lam) * {"max": lmax, "noise": sigma, "absolute": 1.0 / lam_unit}[lam_scale]
+        lam_rule = "given"
+    if prob.scale == 0:
+        lam_u = 0.0
+    opts = _penalty_options(method, loss, penalty, prob, (lam_u / lmax if lmax > 0 else 0.0), delta_u, overrides) \
+        if method in ("admm", "iadmm") else None
+    if tries is not None and callback is None:
+        out = solved[chosen]  # re-run the chosen λ only when a callback must watch it
+    else:
+        out = job.solve(lam_u, delta_u, opts, recorder=_Recorder(callback, units))
+    out["sweep"] = tries
 
     img_u = out["image"]
+    if method == "rd" and g != 1.0:
+        img_u = img_u / g  # the RD image's gain is for unit-modulus samples of the unitary model
     image = np.fft.fftshift(img_u).astype(prob.dtype)
     final_nmse = math.nan
     if prob.truth is not None:
         final_nmse = metrics.nmse(img_u, prob.truth)
+    obj = math.nan
+    if method != "rd":
+        obj = objective(prob, out["image"], lam_u if method != "omp" else 0.0, loss, delta_u) * lam_unit
     return ImagingResult(
         image=image, range_axis=prob.range_axis, cross_range_axis=prob.cross_range_axis, axis_unit=prob.axis_unit,
-        method=method, engine=engine, fft=("none" if ops is None else ops.plan.provider), lam=float(lam_abs),
-        lam_rel=(float(lam_abs / prob.scale) if prob.scale > 0 else 0.0), iterations=int(out["iterations"]),
+        method=method, engine=engine, fft=("none" if ops is None else ops.plan.provider), lam=float(lam_u * lam_unit),
+        lam_rel=(float(lam_u / lmax) if lmax > 0 else 0.0), iterations=int(out["iterations"]),
         converged=bool(out["converged"]), elapsed_s=time.perf_counter() - t_start, setup_s=setup_s,
-        objective=objective(prob, img_u, lam_abs) if method != "rd" else math.nan, nmse=final_nmse,
-        history=out["history"], support=out.get("support"), sweep=out["sweep"],
-        device=("numpy" if ops is None else ops.dev.info.describe()),
+        objective=obj, nmse=final_nmse, history=out["history"], support=out.get("support"), sweep=out["sweep"],
+        device=("numpy" if ops is None else ops.dev.info.describe()), loss=loss, lam_rule=lam_rule,
+        noise_scale=float(sigma * lam_unit) if math.isfinite(sigma) else math.nan,
+        huber_delta=(float(delta_u * g) if delta_u is not None else math.nan), pilot_iterations=int(pilot_its),
+        penalty=(rule if method in ("admm", "iadmm") else ""), dft=dft,
     )
 
 
-def _solve(prob: Problem, method, engine, ops, lam_abs, max_iter, tol, opts, window, callback) -> dict:
-    """Run one method at absolute λ; the image is returned unshifted in caller units."""
-    rec = _Recorder(callback)
+def _rule_name(method, penalty) -> str:
+    if method == "admm":
+        return "fixed"
+    return penalty or "adaptive"
+
+
+def _check_penalty_overrides(rho, alpha, mu, tau, adapt_every, freeze_after, balance) -> None:
+    """Check the user's penalty overrides up front (the full options are built per solve)."""
+    _admm.AdmmOptions(rho=1.0 if rho is None else rho, alpha=1.0 if alpha is None else alpha,
+                      mu=10.0 if mu is None else mu, tau=2.0 if tau is None else tau, adapt_every=adapt_every,
+                      freeze_after=freeze_after, balance="absolute" if balance is None else balance)
+
+
+def _penalty_options(method, loss, penalty, prob: Problem, lam_rel, delta_u, overrides) -> _admm.AdmmOptions | None:
+    """The :class:`AdmmOptions` of one solve in the unitary form's units (module docs of
+    :mod:`.admm`, :mod:`.robust` and :mod:`.rules`); ``overrides`` are the caller's values."""
+    if method not in ("admm", "iadmm"):
+        return None
+    rule = _rule_name(method, penalty)
+    g2 = prob.gain ** 2
+    rho = overrides.get("rho")
+    if rho is not None:
+        rho_u = float(rho) / g2 if loss == "l2" else float(rho)
+    elif loss == "l2":
+        rho_u = (1.0 / g2) if rule != "adaptive" else _rules.initial_rho("l2", prob.y, prob.d, lam_rel=lam_rel)
+    else:
+        rho_u = _rules.initial_rho(loss, prob.y, prob.d, delta=delta_u)
+    if rule == "fixed":
+        base = dict(adaptive=False, alpha=1.0, mu=10.0, tau=2.0, balance="absolute")
+    elif loss == "lad":  # the classic rule on relative residuals: absolute ones have different units here
+        base = dict(adaptive=True, alpha=(1.6 if rule == "adaptive" else 1.0), mu=10.0, tau=2.0, balance="relative")
+    elif rule == "adaptive":
+        base = dict(adaptive=True, alpha=1.6, mu=(100.0 if loss == "l2" else 10.0), tau=2.0, balance="relative",
+                    support_floor_at=(10 if loss == "l2" else 0))
+    else:
+        base = dict(adaptive=True, alpha=1.0, mu=10.0, tau=2.0, balance="absolute")
+    for key in ("alpha", "mu", "tau", "balance"):
+        if overrides.get(key) is not None:
+            base[key] = overrides[key]
+    # the clip range follows the penalty's unit (1/g² for the unnormalised l2 form, 1/data for LAD)
+    return _admm.AdmmOptions(rho=rho_u, adapt_every=overrides.get("adapt_every", 1),
+                             freeze_after=overrides.get("freeze_after", 100), rho_min=min(1e-9, rho_u * 1e-9),
+                             rho_max=max(1e9, rho_u * 1e9), **base)
+
+
+class _Job:
+    """One problem on one engine: runs a method at a given λ (unitary form, caller units)."""
+
+    def __init__(self, prob: Problem, method, engine, ops, loss, max_iter, tol, window):
+        self.prob, self.method, self.engine, self.ops, self.loss = prob, method, engine, ops, loss
+        self.max_iter, self.tol, self.window = max_iter, tol, window
+        self.lmax = None  # λ_max of the job's loss, once δ is known
+
+    def solve(self, lam_abs, delta_u, opts, *, recorder=None, tol=None, method=None, loss=None, max_iter=None) -> dict:
+        loss = loss or self.loss
+        lmax = self.lmax if loss == self.loss and self.lmax is not None else None
+        return _solve(self.prob, method or self.method, self.engine, self.ops, loss, lam_abs, delta_u,
+                      max_iter or self.max_iter, self.tol if tol is None else tol, opts, self.window,
+                      recorder or _Recorder(), lmax)
+
+
+def _solve(prob: Problem, method, engine, ops, loss, lam_abs, delta_u, max_iter, tol, opts, window, rec, lmax=None) -> dict:
+    """Run one method at absolute λ (unitary form); the image is returned unshifted in caller units.
+    ``lmax``: λ_max of the loss when already known."""
     shape = prob.image_shape
-    if prob.scale == 0.0 or (method in ("admm", "iadmm", "fista") and lam_abs >= prob.scale):
-        # all-zero data, or λ ≥ max|A^H y|: X = 0 satisfies the optimality condition exactly
+    if prob.scale == 0.0:
         return {"image": np.zeros(shape, np.complex128), "iterations": 0, "converged": True, "history": rec.history(),
                 "support": np.zeros((0, 2), np.int64) if method == "omp" else None}
+    if method in _LASSO:
+        if lmax is None:
+            lmax = prob.scale if loss == "l2" else _rules.lam_max(prob.y, prob.d, loss, delta_u)
+        if lam_abs >= lmax:
+            # λ ≥ λ_max: X = 0 satisfies the optimality condition exactly
+            return {"image": np.zeros(shape, np.complex128), "iterations": 0, "converged": True, "history": rec.history()}
     if method == "rd":
         img = (_rd.solve_numpy(prob.y, prob.d, prob.data_shape, window) if engine == "numpy"
                else _rd.solve_device(ops, prob.y, prob.d, prob.data_shape, window))
@@ -218,6 +395,18 @@ def _solve(prob: Problem, method, engine, ops, lam_abs, max_iter, tol, opts, win
     truth_n = None if prob.truth is None else prob.truth / s
     y_dev = prob.y_rc if (ops is not None and ops.plan.ndim == 1) else prob.y  # data of the device form
     floor = 1e-3 * tol * prob.aty_norm
+    if method in ("admm", "iadmm") and loss != "l2":
+        if engine == "numpy":
+            z, k, conv = _robust.solve_numpy(prob.y, prob.d, lam_abs, opts, delta=delta_u, max_iter=max_iter, tol=tol,
+                                             truth=prob.truth, recorder=rec)
+        else:
+            lad = loss == "lad"
+            zn, k, conv = _robust.solve_device(
+                ops, prob.y / s, prob.d, lam_abs if lad else lam_abs / s, opts.scaled(s) if lad else opts,
+                delta_n=None if lad else delta_u / s, max_iter=max_iter, tol=tol, floor_n=floor / s, truth_n=truth_n,
+                recorder=rec, scale=s, loss_unit=(s if lad else s * s), penalty_unit=(1.0 / s if lad else 1.0))
+            z = zn.astype(np.complex128) * s
+        return {"image": z, "iterations": k, "converged": conv, "history": rec.history()}
     if method in ("admm", "iadmm"):
         if engine == "numpy":
             z, k, conv = _admm.solve_numpy(prob.y, prob.d, lam_abs, opts, max_iter=max_iter, tol=tol,
@@ -230,17 +419,19 @@ def _solve(prob: Problem, method, engine, ops, lam_abs, max_iter, tol, opts, win
     if method == "fista":
         if engine == "numpy":
             x, k, conv = _fista.solve_numpy(prob.y, prob.d, lam_abs, max_iter=max_iter, tol=tol, truth=prob.truth,
-                                            recorder=rec)
+                                            recorder=rec, delta=delta_u)
         else:
             xn, k, conv = _fista.solve_device(ops, y_dev / s, prob.d, lam_abs / s, max_iter=max_iter, tol=tol,
-                                              floor_n=floor / s, truth_n=truth_n, recorder=rec, scale=s)
+                                              floor_n=floor / s, truth_n=truth_n, recorder=rec, scale=s,
+                                              delta_n=None if delta_u is None else delta_u / s)
             x = xn.astype(np.complex128) * s
         return {"image": x, "iterations": k, "converged": conv, "history": rec.history()}
-    # omp
+    # omp: λ is the noise threshold on max|A^H r|
     if engine == "numpy":
-        x, k, conv, sup = _omp.solve_numpy(prob.y, prob.d, max_atoms=max_iter, tol=tol, recorder=rec)
+        x, k, conv, sup = _omp.solve_numpy(prob.y, prob.d, max_atoms=max_iter, tol=tol, recorder=rec, threshold=lam_abs)
     else:
-        xn, k, conv, sup = _omp.solve_device(ops, y_dev / s, prob.d, max_atoms=max_iter, tol=tol, recorder=rec, scale=s)
+        xn, k, conv, sup = _omp.solve_device(ops, y_dev / s, prob.d, max_atoms=max_iter, tol=tol, recorder=rec, scale=s,
+                                             threshold_n=lam_abs / s)
         x = xn * s
     # support as (row, col) on the returned fftshifted grid
     rr, cc = shape
@@ -260,7 +451,10 @@ def add_cli(subparsers) -> None:
                               description=add_cli.__doc__)
     p.add_argument("input", help=".npz with arrays data, and optionally mask and truth")
     p.add_argument("--method", default="iadmm", choices=METHODS)
-    p.add_argument("--lam", default="0.1", help="λ relative to max|A^H y|, or 'auto'")
+    p.add_argument("--loss", default="l2", choices=LOSSES, help="data term of admm/iadmm/fista (lad, huber: robust to impulses)")
+    p.add_argument("--lam", default="auto", help="λ: 'auto' (the noise rule), 'min_entropy', or a number read through --lam-scale")
+    p.add_argument("--lam-scale", default="max", choices=LAM_SCALES, help="a numeric λ relative to λ_max, to the noise scale, or absolute")
+    p.add_argument("--dft", default="unitary", choices=DFTS, help="DFT convention of the stated problem (λ and ρ in its units)")
     p.add_argument("--max-iter", type=int, default=None)
     p.add_argument("--tol", type=float, default=None)
     p.add_argument("--upsample", type=int, default=1)
@@ -292,14 +486,14 @@ def _cli_reconstruct(args) -> int:
     from ..errors import ClisarError
 
     try:
-        lam = args.lam if args.lam == "auto" else float(args.lam)
+        lam = args.lam if args.lam in LAM_RULES else float(args.lam)
     except ValueError:
-        print(f"--lam: expected a number >= 0 or 'auto', got {args.lam!r}")
+        print(f"--lam: expected a number >= 0, 'auto' or 'min_entropy', got {args.lam!r}")
         return 2
     try:
-        res = reconstruct(data, mask, method=args.method, lam=lam, max_iter=args.max_iter, tol=args.tol, truth=truth,
-                          device=args.device, fft=args.fft, engine=args.engine, upsample=args.upsample,
-                          window=args.window)
+        res = reconstruct(data, mask, method=args.method, loss=args.loss, lam=lam, lam_scale=args.lam_scale, dft=args.dft,
+                          max_iter=args.max_iter, tol=args.tol, truth=truth, device=args.device, fft=args.fft,
+                          engine=args.engine, upsample=args.upsample, window=args.window)
     except ClisarError as exc:
         print(f"{src}: {exc}")
         return 2
@@ -311,7 +505,8 @@ def _cli_reconstruct(args) -> int:
                  **{f"history_{k}": getattr(res.history, k) for k in _Recorder.FIELDS})
     os.replace(tmp, out)
     nm = "" if math.isnan(res.nmse) else f", NMSE {res.nmse:.3e} ({10 * math.log10(max(res.nmse, 1e-300)):.1f} dB)"
-    lam_txt = f", λ = {res.lam_rel:.3g}·max|A^H y|" if res.method in ("admm", "iadmm", "fista") else ""
+    lam_txt = (f", λ = {res.lam:.4g} ({res.lam_rule}; {res.lam_rel:.3g}·λ_max), loss {res.loss}"
+               if res.method in ("admm", "iadmm", "fista") else "")
     print(f"{res.method} on {res.device} (fft {res.fft}): {res.iterations} iterations, "
           f"{'converged' if res.converged else 'not converged'}, {res.elapsed_s:.3f} s{nm}{lam_txt}")
     if np.any(res.image):

@@ -10,9 +10,12 @@ of image bin p; all have the same norm ``√(|Ω|/(RC))``. One iteration:
    by an incremental Cholesky factor (one new row per atom: O(s²) per iteration);
 3. residual ``r = P·(y − F(X_S))``: one forward FFT of the s-sparse image.
 
-Stops after ``max_atoms`` atoms (the sparsity level), when ``‖r‖ ≤ tol·‖y‖``, when the best
-atom is already in the support or its correlation vanishes (nothing left to explain), or when
-the new atom is numerically dependent on the support (Cholesky pivot ≤ 1e-10·‖a‖²).
+Stops (converged) when no atom correlates with the residual above ``threshold`` — the noise
+rule: ``max|A^H r| ≤ threshold``, the greedy counterpart of the lasso's optimality condition,
+with the threshold at the noise level (:mod:`clisar.imaging.rules`) — or when ``‖r‖ ≤
+tol·‖y‖``; and also after ``max_atoms`` atoms (a cap), when the best atom is already in the
+support or its correlation vanishes (nothing left to explain), or when the new atom is
+numerically dependent on the support (Cholesky pivot ≤ 1e-10·‖a‖²).
 
 :func:`solve_numpy` is the independent reference: explicit atoms and ``numpy.linalg.lstsq``
 on the observed samples (O(|Ω|·s²) per iteration, for tests and modest sizes).
@@ -29,7 +32,7 @@ __all__ = ["solve_numpy", "solve_device"]
 _PIVOT_RTOL = 1e-10
 
 
-def solve_numpy(y, d, *, max_atoms, tol, recorder=None):
+def solve_numpy(y, d, *, max_atoms, tol, recorder=None, threshold=0.0):
     """Reference OMP. Returns (X, iterations, converged, support (flat unshifted indices))."""
     rr, cc = y.shape
     rows, cols = np.nonzero(d)
@@ -46,6 +49,10 @@ def solve_numpy(y, d, *, max_atoms, tol, recorder=None):
         full[rows, cols] = res
         corr = np.fft.ifft2(full, norm="ortho")
         j = int(np.argmax(np.abs(corr)))
+        if np.abs(corr.ravel()[j]) <= threshold:
+            k -= 1
+            converged = True  # nothing above the noise is left
+            break
         if j in support or np.abs(corr.ravel()[j]) <= 1e-14 * max(ynorm, 1e-300):
             k -= 1
             break
@@ -69,13 +76,13 @@ def solve_numpy(y, d, *, max_atoms, tol, recorder=None):
         if stop:
             break
     else:
-        converged = True  # the requested sparsity level was reached
+        converged = threshold <= 0  # the sparsity level is the rule only without the noise threshold
     x = np.zeros(rr * cc, np.complex128)
     x[support] = coef
     return x.reshape(rr, cc), k, converged, np.asarray(support, dtype=np.int64)
 
 
-def solve_device(ops, y_n, d, *, max_atoms, tol, recorder=None, scale=1.0):
+def solve_device(ops, y_n, d, *, max_atoms, tol, recorder=None, scale=1.0, threshold_n=0.0):
     """OMP with correlations and residuals on the device; the s × s refit on the host in
     complex128. Returns (X_n, iterations, converged, support)."""
     from scipy.linalg import solve_triangular
@@ -106,6 +113,10 @@ def solve_device(ops, y_n, d, *, max_atoms, tol, recorder=None, scale=1.0):
     for k in range(1, max_atoms + 1):
         j, best = ops.argmax_clear(W)  # W is zero afterwards; the queue is drained
         s = len(support)
+        if best <= threshold_n * threshold_n:
+            k -= 1
+            converged = True  # nothing above the noise is left
+            break
         if j in chosen or best <= (1e-14 * max(ynorm, 1e-300)) ** 2:
             k -= 1
             break
@@ -141,7 +152,7 @@ def solve_device(ops, y_n, d, *, max_atoms, tol, recorder=None, scale=1.0):
         if stop:
             break
     else:
-        converged = True
+        converged = threshold_n <= 0  # the sparsity level is the rule only without the noise threshold
     x = np.zeros(rr * cc, np.complex128)
     x[support] = coef
     return x.reshape(rr, cc), k, converged, np.asarray(support, dtype=np.int64)

@@ -19,6 +19,13 @@ transform cancels out of every solver iteration. The device solvers then work on
 range-compressed data ``ỹ = F_r^H y`` (one 1-D inverse FFT over frequency, once) with 1-D FFTs
 over the pulses only, which halves the FFT work and is exactly the same iteration.
 
+DFT convention. ``dft="unnormalised"`` states the problem with the unnormalised DFT of the
+paper's formulation, ``F_u = g·F`` with ``g = √(R·C)`` (so ‖A‖² = R·C): ``y = P·F_u(X)``. It is
+the same family of problems in the same image variable X, ``½‖P·F_u(X) − y‖² + λ‖X‖₁ =
+g²·(½‖P·F(X) − y/g‖² + (λ/g²)‖X‖₁)``, so the solvers always run the unitary form on ``y/g``
+(``Problem.y``) and the caller's λ and ρ are mapped (λ/g², ρ/g² for the ℓ2 loss); images,
+objectives and penalties are reported back in the stated convention.
+
 Internally the solvers work on the unshifted grid (bin 0 at index 0) and on data divided by
 ``scale = max|A^H y|``, so every quantity is O(1) whatever the data's units (the scaled ADMM,
 FISTA and OMP iterations are invariant under this scaling); images and histories are reported
@@ -35,7 +42,7 @@ import numpy as np
 
 from ..errors import ClisarTypeError, ClisarValueError, PrecisionError
 
-__all__ = ["Problem", "History", "ImagingResult", "prepare", "DeviceOps"]
+__all__ = ["Problem", "History", "ImagingResult", "prepare", "DeviceOps", "DFTS"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -50,6 +57,8 @@ class Problem:
     ``truth``: (R, C) unshifted truth image in the working dtype, or None.
     ``separable``: the mask is per pulse on the native range grid; ``y_rc = F_r^H y`` (the
     range-compressed data, along axis 0) is then the data of the 1-D-over-pulses form.
+    ``gain``: g of the DFT convention (1 unitary, √(R·C) unnormalised); ``y`` holds the data
+    divided by it, so every solver sees the unitary problem.
     """
 
     y: np.ndarray
@@ -64,6 +73,7 @@ class Problem:
     cross_range_axis: np.ndarray
     axis_unit: str
     separable: bool = False
+    gain: float = 1.0
 
     @property
     def y_rc(self) -> np.ndarray:
@@ -111,9 +121,14 @@ def _axis(name: str, value, native: int, size: int) -> np.ndarray:
     return centre + (np.arange(size) - size // 2) * (step * native / size)
 
 
+DFTS = ("unitary", "unnormalised")
+
+
 def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=None,
-            cross_range_axis_m=None, separable=None) -> Problem:
+            cross_range_axis_m=None, separable=None, dft="unitary") -> Problem:
     """Validate the inputs of :func:`clisar.reconstruct` and build the :class:`Problem`."""
+    if not isinstance(dft, str) or dft not in DFTS:
+        raise ClisarValueError(f"dft: expected one of {', '.join(repr(o) for o in DFTS)}, got {dft!r}")
     if precision is not None and precision not in ("single", "double"):
         raise ClisarValueError(f"precision: expected 'single', 'double' or None (from the data's dtype), got {precision!r}")
     dtype = None if precision is None else (np.complex64 if precision == "single" else np.complex128)
@@ -136,9 +151,10 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
         raise ClisarValueError(f"upsample: expected a positive integer (1: native grid, 2: super-resolution grid), got {upsample!r}")
     up = int(upsample)
     r, c = up * m, up * n
+    gain = math.sqrt(r * c) if dft == "unnormalised" else 1.0
     yy = np.zeros((r, c), y.dtype)
     dd = np.zeros((r, c), bool)
-    yy[:m, :n] = np.where(mk, y, 0)
+    yy[:m, :n] = np.where(mk, y / gain if gain != 1.0 else y, 0)
     dd[:m, :n] = mk
     aty = np.fft.ifft2(yy.astype(np.complex128), norm="ortho")
     scale = float(np.abs(aty).max())
@@ -170,7 +186,7 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
                                f"and upsample=1; got upsample={up} and a mask that varies along range; pass None or False")
     return Problem(y=yy, d=dd, data_shape=(m, n), image_shape=(r, c), dtype=np.dtype(y.dtype), scale=scale,
                    aty_norm=float(np.linalg.norm(aty)), truth=t, range_axis=ra, cross_range_axis=ca, axis_unit=unit,
-                   separable=bool(separable))
+                   separable=bool(separable), gain=gain)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -200,20 +216,23 @@ class History:
 
 
 class _Recorder:
-    """Collects history rows and drives the user's callback."""
+    """Collects history rows and drives the user's callback. ``units`` multiplies fields as
+    they arrive (the solvers report the unitary form; a stated DFT convention rescales the
+    objective and the penalty)."""
 
     FIELDS = ("objective", "primal_residual", "dual_residual", "penalty", "wall_s", "nmse")
 
-    def __init__(self, callback=None):
+    def __init__(self, callback=None, units=None):
         self.rows = {f: [] for f in self.FIELDS}
         self.callback = callback
+        self.units = units or {}
         self.t0 = time.perf_counter()
 
     def add(self, iteration: int, **values) -> bool:
         """Record one iteration; True when the callback asks to stop."""
         values["wall_s"] = time.perf_counter() - self.t0
         for f in self.FIELDS:
-            self.rows[f].append(float(values.get(f, math.nan)))
+            self.rows[f].append(float(values.get(f, math.nan)) * self.units.get(f, 1.0))
         if self.callback is not None:
             record = {"iteration": iteration, **{f: self.rows[f][-1] for f in self.FIELDS}}
             return bool(self.callback(record))
@@ -237,8 +256,16 @@ class ImagingResult:
     on validation, plans, kernel builds and buffers. ``support``: OMP's atoms in the order
     chosen, as (row, column) of ``image`` (K, 2); None for the other methods. ``fft``: the
     provider used ("none" for the NumPy engine); ``device``: the device's description or "numpy".
-    ``sweep``: for ``lam="auto"``, one dict per λ tried (lam_rel, lam, entropy, iterations,
-    converged, elapsed_s), else None.
+    ``sweep``: for ``lam="min_entropy"``, one dict per λ tried (lam_rel, lam, entropy,
+    iterations, converged, elapsed_s), else None.
+
+    How the result was made: ``loss`` ("l2", "lad", "huber"); ``lam_rule`` ("auto": the noise
+    rule of :mod:`clisar.imaging.rules`, "min_entropy", or "given"); ``noise_scale``: σ_ψ, the
+    noise scale the λ rule used (NaN when none was needed); ``huber_delta``: δ (NaN unless
+    Huber); ``pilot_iterations``: iterations of the LAD pilot that set δ (0 without one);
+    ``penalty``: the ADMM penalty rule ("fixed", "adaptive", "residual_balancing"; "" for
+    other methods); ``dft``: the convention λ, ρ, objective and image are stated in. For OMP,
+    ``lam`` is the noise threshold on max|A^H r| and ``lam_rel`` it relative to max|A^H y|.
     """
 
     image: np.ndarray
@@ -260,13 +287,28 @@ class ImagingResult:
     support: np.ndarray | None = None
     sweep: list | None = None
     device: str = ""
+    loss: str = "l2"
+    lam_rule: str = "given"
+    noise_scale: float = math.nan
+    huber_delta: float = math.nan
+    pilot_iterations: int = 0
+    penalty: str = ""
+    dft: str = "unitary"
 
 
-def objective(prob: Problem, image_unshifted: np.ndarray, lam: float) -> float:
-    """½‖P·F(X) − y‖² + λ‖X‖₁ in complex128 on the host."""
+def objective(prob: Problem, image_unshifted: np.ndarray, lam: float, loss: str = "l2", delta: float | None = None) -> float:
+    """loss(P·F(X) − y) + λ‖X‖₁ of the unitary form, in complex128 on the host; the loss is
+    ½‖r‖² (l2), ‖r‖₁ (lad) or Σ h_δ(r) (huber)."""
     x = image_unshifted.astype(np.complex128)
     r = np.where(prob.d, np.fft.fft2(x, norm="ortho") - prob.y, 0)
-    return float(0.5 * np.vdot(r, r).real + lam * np.abs(x).sum())
+    mag = np.abs(r)
+    if loss == "l2":
+        data = 0.5 * float(np.vdot(r, r).real)
+    elif loss == "lad":
+        data = float(mag.sum())
+    else:
+        data = float(np.where(mag <= delta, 0.5 * mag * mag, delta * (mag - 0.5 * delta)).sum())
+    return data + lam * float(np.abs(x).sum())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -332,12 +374,16 @@ class DeviceOps:
         self.n = n
         defines = {"REAL_DOUBLE": int(self.double), "WG": wg}
         k = {name: dev.kernel("imaging.cl", name, defines)
-             for name in ("fourier_update", "admm_shrink", "admm_rescale", "fista_shrink", "omp_argmax_clear", "omp_scatter")}
+             for name in ("fourier_update", "admm_shrink", "admm_rescale", "fista_shrink", "omp_argmax_clear", "omp_scatter",
+                          "robust_update", "huber_gradient", "scale_buffer")}
         r = self.real.type
         i32 = np.int32
         k["fourier_update"].set_scalar_arg_dtypes([None, None, None, r, r, r, i32, i32, i32, i32, i32, None])
-        k["admm_shrink"].set_scalar_arg_dtypes([None, None, None, None, r, i32, i32, i32, i32, i32, i32, None])
+        k["admm_shrink"].set_scalar_arg_dtypes([None, None, None, None, r, r, i32, i32, i32, i32, i32, i32, None])
         k["admm_rescale"].set_scalar_arg_dtypes([None, None, r, i32])
+        k["scale_buffer"].set_scalar_arg_dtypes([None, r, i32])
+        k["robust_update"].set_scalar_arg_dtypes([None, None, None, None, None, r, r, r, r, r, i32, i32, i32, i32, i32, None])
+        k["huber_gradient"].set_scalar_arg_dtypes([None, None, None, r, i32, i32, i32, i32, i32, None])
         k["fista_shrink"].set_scalar_arg_dtypes([None, None, None, r, r, i32, i32, i32, i32, i32, i32, None])
         k["omp_argmax_clear"].set_scalar_arg_dtypes([None, i32, i32, i32, i32, i32, None, None])
         k["omp_scatter"].set_scalar_arg_dtypes([None, None, None, i32])
@@ -365,14 +411,26 @@ class DeviceOps:
     def fourier_update(self, W, Y, D, a, b, e, slot=0):
         self._run("fourier_update", W.data, Y.data, D.data, a, b, e, *self._args, self._partial[slot].data)
 
-    def admm_shrink(self, W, Z, U, T, t, slot=1):
+    def admm_shrink(self, W, Z, U, T, t, alpha=1.0, slot=1):
         has = T is not None
-        self._run("admm_shrink", W.data, Z.data, U.data, (T if has else W).data, t, np.int32(has), *self._args,
+        self._run("admm_shrink", W.data, Z.data, U.data, (T if has else W).data, t, alpha, np.int32(has), *self._args,
                   self._partial[slot].data)
 
     def admm_rescale(self, W, U, kappa):
         n2 = 2 * self.n
         self.k["admm_rescale"](self.queue, (n2,), None, W.data, U.data, kappa, np.int32(n2))
+
+    def scale(self, U, kappa):
+        n2 = 2 * self.n
+        self.k["scale_buffer"](self.queue, (n2,), None, U.data, kappa, np.int32(n2))
+
+    def robust_update(self, W, Y, D, R, U1, alpha, p1, p2, p3, hd, slot=0):
+        """The robust ADMM's x-update and data block (see ``kernels/imaging.cl``); ``hd`` < 0: LAD."""
+        self._run("robust_update", W.data, Y.data, D.data, R.data, U1.data, alpha, p1, p2, p3, hd, *self._args,
+                  self._partial[slot].data)
+
+    def huber_gradient(self, W, Y, D, hd, slot=0):
+        self._run("huber_gradient", W.data, Y.data, D.data, hd, *self._args, self._partial[slot].data)
 
     def fista_shrink(self, W, X, T, t, beta, slot=1):
         has = T is not None
