@@ -328,8 +328,26 @@ def _stop_after(proc, cases_dir: Path, n: int, sig) -> int:
         time.sleep(0.01)
     done = len(list(cases_dir.glob("*.json")))
     os.killpg(proc.pid, sig)
-    proc.communicate(timeout=120)
+    try:
+        proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:  # never leave a process group behind: escalate, bounded
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
     return done
+
+
+def _stop(procs, timeout=15.0):
+    """Terminate every process, then kill what has not exited within ``timeout`` seconds, and
+    reap them all: a busy machine may keep a Dask worker in its shutdown for long."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=30)
 
 
 def test_cli_interrupted_then_killed_then_resumed_recomputes_nothing(tmp_path):
@@ -529,10 +547,7 @@ def test_cli_runs_unchanged_on_a_running_dask_cluster(tmp_path):
         rows = _read_csv(tmp_path / "out" / "results.csv")
         assert [row["status"] for row in rows] == ["ok", "ok"] and {row["worker"] for row in rows} == {"0"}
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.wait(timeout=30)
+        _stop(procs[::-1])  # the worker first, so it does not wait for a scheduler that is gone
 
 
 # ---------------------------------------------------------------------------------------------
