@@ -65,26 +65,43 @@ class _Progress:
 
 
 def _run_scene(scene, args) -> int:
+    """Check everything that can be checked (device, target file, memory, output folder) before
+    any work, run, then write the outputs as one transaction."""
     from .device import get_device
-    from .pipeline import run
+    from .outputs import OutputFolder
+    from .pipeline import plan, run
     from .report import write_outputs
 
     if args.seed is not None:
         scene = scene.replace(**{"scene.seed": args.seed})
     if args.device is not None:
         scene = scene.replace(**{"scene.device": args.device})
-    dev = get_device(scene.device or None)
-    out = args.out
-    from pathlib import Path
-
-    if Path(out).is_dir() and any(Path(out).iterdir()) and not args.force:
-        raise _bad_input(f"--out: folder {out!r} is not empty; choose another or pass --force")
+    dev = _device(get_device, scene.device or None, "--device" if args.device is not None else "scene.device")
     say = (lambda *a: None) if args.quiet else print
-    say(f"clisar {__version__}: scene {scene.name!r} on {dev.info.describe()}")
-    result = run(scene, device=dev, progress=_Progress(args.quiet))
-    progress = _Progress(args.quiet)
-    progress("writing outputs")
-    files = write_outputs(result, out, force=args.force, device_description=dev.info.describe())
+    prepared = plan(scene, device=dev, memory_fraction=args.memory_fraction, check=not args.dry_run)
+    folder = OutputFolder(args.out, force=args.force).check(expected_bytes=prepared.resources.output_bytes)
+    if args.dry_run:
+        folder.abort()
+        print(f"clisar {__version__}: would run on {dev.info.describe()}")
+        print("\n".join(prepared.lines()))
+        try:
+            from .resources import check
+
+            check(prepared.resources, device=dev, fraction=args.memory_fraction)
+            print(f"fits this machine; the outputs would go to {folder.path}/ (checked: writable, "
+                  f"{'replacing the previous outputs' if folder.path.is_dir() and any(folder.path.iterdir()) else 'new'})")
+        except Exception as exc:
+            print(f"would be refused: {exc}")
+            return 2
+        return 0
+    try:
+        say(f"clisar {__version__}: scene {scene.name!r} on {dev.info.describe()}")
+        result = run(scene, device=dev, progress=_Progress(args.quiet), prepared=prepared)
+        _Progress(args.quiet)("writing outputs")
+        files = write_outputs(result, args.out, device_description=dev.info.describe(), folder=folder)
+    except BaseException:
+        folder.abort()
+        raise
     g = result.simulation.geometry
     say(f"\n{g.los_m.shape[0]} pulses × {result.simulation.freqs_hz.size} frequencies, "
         f"{result.simulation.scatterers.offsets_m.shape[0]} scatterers; resolution {g.range_resolution_m:.3f} m (range) × "
@@ -95,10 +112,25 @@ def _run_scene(scene, args) -> int:
         x = m.metrics
         say(f"{name:<{w}}{x['entropy']:>9.3f}{x['contrast']:>10.3f}{x['nmse_db']:>9.2f}{x['nmse_truth_db']:>9.2f}"
             f"{x['tbr_db']:>8.1f}{x['iterations']:>7d}{x['runtime_s']:>9.3f}")
-    for w in result.simulation.warnings:
-        say(f"warning: {w}")
-    say(f"\nwrote {len(files)} files to {out}/ (report.md, report.json, figures, data.npz, data.mat, scene.toml)")
+    for warning in result.simulation.warnings:
+        say(f"warning: {warning}")
+    say(f"\nwrote {len(files)} files to {args.out}/ (report.md, report.json, figures, data.npz, data.mat, scene.toml)")
     return 0
+
+
+def _device(get_device, selection, key: str):
+    """The device, with a failed selection blamed on where it came from: the option or scene key
+    given, else the CLISAR_DEVICE environment variable."""
+    import os
+
+    from .device import ENV_VAR
+    from .errors import DeviceError
+
+    try:
+        return get_device(selection)
+    except DeviceError as exc:
+        where = key if selection else (f"{ENV_VAR}={os.environ[ENV_VAR]!r} (environment)" if os.environ.get(ENV_VAR) else "")
+        raise _bad_input(f"{where}: {exc}" if where else str(exc)) from None
 
 
 def _bad_input(message: str):
@@ -131,6 +163,8 @@ def _cmd_scene_init(args) -> int:
         return 0
     if Path(args.path).exists() and not args.force:
         raise _bad_input(f"path: {args.path!r} exists; choose another name or pass --force")
+    if not Path(args.path).expanduser().absolute().parent.is_dir():
+        raise _bad_input(f"path: the folder of {args.path!r} does not exist; create it first or choose another path")
     write_atomic(args.path, text.encode())
     print(f"wrote the default scene to {args.path}")
     return 0
@@ -179,8 +213,13 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--device", default=None, help="device selection (see `clisar devices`; default: the scene's, "
                        "then CLISAR_DEVICE, then GPU, then CPU)")
         p.add_argument("--seed", type=int, default=None, help="override the scene's seed")
-        p.add_argument("--out", default="clisar-out", help="output folder (default: clisar-out)")
-        p.add_argument("--force", action="store_true", help="write into a non-empty output folder")
+        p.add_argument("--out", default="clisar-out", help="output folder (default: clisar-out); written as a "
+                       "whole at the end, so it holds either the previous outputs or all the new ones")
+        p.add_argument("--force", action="store_true", help="replace the outputs of an earlier run in --out")
+        p.add_argument("--dry-run", action="store_true", help="check the scene, device, memory and output folder, "
+                       "print the plan and the memory estimate, and stop (writes nothing)")
+        p.add_argument("--memory-fraction", type=float, default=None, help="refuse a scene whose estimated memory "
+                       "exceeds this fraction of the available memory (default 0.8, or CLISAR_MEMORY_FRACTION)")
         p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
         p.add_argument("--verbose", "-v", action="store_true", help="tracebacks on internal errors")
 

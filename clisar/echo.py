@@ -190,6 +190,11 @@ def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normal
     if np.any(orth > 1e-9):
         bad = int(np.argmax(orth))
         raise ClisarValueError(f"rotations: expected orthonormal matrices, but rotations[{bad}] has |R^T R - I| = {orth[bad]:.3g} (> 1e-9)")
+    det = np.linalg.det(rots)
+    if np.any(det < 0):
+        bad = int(np.flatnonzero(det < 0)[0])
+        raise ClisarValueError(f"rotations: expected proper rotations (det +1), but rotations[{bad}] has det = {det[bad]:.6f}: "
+                               "a reflection would mirror the body")
     out_dtype = np.complex64 if precision == "single" else np.complex128
     if method == "numpy":
         from .reference import echo_from_poses_reference

@@ -12,12 +12,12 @@ import warnings
 
 import numpy as np
 
-from . import aperture, geometry, metrics, noise, orbit, target
+from . import aperture, geometry, metrics, noise, orbit, resources, target
 from .echo import C_M_S, echo_from_poses
 from .imaging import ImagingResult, reconstruct
-from .scene import Scene
+from .scene import Scene, rekeyed
 
-__all__ = ["Simulation", "MethodResult", "RunResult", "simulate", "image", "run", "radar_frequencies",
+__all__ = ["Plan", "Simulation", "MethodResult", "RunResult", "plan", "simulate", "image", "run", "radar_frequencies",
            "image_cross_range_axis_m"]
 
 
@@ -101,7 +101,8 @@ def _target(scene: Scene):
     t = scene.target
     if t.model == "builtin":
         return target.Target.builtin()
-    return target.Target.from_file(t.model, scale=t.scale, origin=t.origin)
+    with rekeyed({"path": "target.model", "mesh": "target.model", "scale": "target.scale", "origin": "target.origin"}):
+        return target.Target.from_file(t.model, scale=t.scale, origin=t.origin)
 
 
 def _satellite(scene: Scene) -> orbit.Satellite:
@@ -130,11 +131,24 @@ def _mask(scene: Scene, shape) -> np.ndarray:
     return aperture.beam_switching_mask(shape, a.dwell_on, a.dwell_off, jitter=a.jitter, seed=seed)
 
 
+def _mean_visible_amplitude(geom: geometry.CPIGeometry, inputs: target.EchoInputs, chunk_elements: int = 1 << 22) -> np.ndarray:
+    """(K,) mean over pulses of |amplitude| once back faces are culled, a block of pulses at a
+    time (the (N, K) array of a long CPI would not fit)."""
+    n, k = geom.los_m.shape[0], inputs.offsets_m.shape[0]
+    step = max(1, chunk_elements // max(k, 1))
+    total = np.zeros(k)
+    for p0 in range(0, n, step):
+        p1 = min(n, p0 + step)
+        block = inputs if inputs.amplitudes.ndim == 1 else dataclasses.replace(inputs, amplitudes=inputs.amplitudes[p0:p1])
+        total += np.abs(block.effective_amplitudes(geom.los_m[p0:p1], geom.rotations[p0:p1])).sum(axis=0)
+    return total / n
+
+
 def _truth_map(geom: geometry.CPIGeometry, inputs: target.EchoInputs) -> np.ndarray:
     """Visible amplitude of each scatterer (mean over pulses) summed into its nearest cell."""
     r_axis, x_axis = geom.range_axis_m, image_cross_range_axis_m(geom)
     m, n = r_axis.size, x_axis.size
-    amp = np.abs(inputs.effective_amplitudes(geom.los_m, geom.rotations)).mean(axis=0)
+    amp = _mean_visible_amplitude(geom, inputs)
     dr = r_axis[1] - r_axis[0] if m > 1 else 1.0
     dx = x_axis[1] - x_axis[0] if n > 1 else 1.0
     rows = np.rint((geom.scatterer_range_m - r_axis[0]) / dr).astype(int)
@@ -160,10 +174,85 @@ def _pass_track(sat, site, t_ref) -> tuple | None:
     return obs.azimuth_deg, obs.elevation_deg
 
 
-def simulate(scene: Scene, *, device=None, progress=None) -> Simulation:
+@dataclasses.dataclass
+class Plan:
+    """What a scene will run, made before any heavy work: its target (the mesh loaded and
+    checked) and scatterers, and the :class:`~clisar.resources.Resources` it needs."""
+
+    scene: Scene
+    target: target.Target
+    scatterers: target.Scatterers
+    resources: resources.Resources
+    target_s: float = 0.0
+    warnings: list = dataclasses.field(default_factory=list)
+
+    def lines(self) -> list:
+        """A human-readable plan (``clisar run --dry-run``)."""
+        sc, r = self.scene, self.scene.radar
+        return [f"scene {sc.name!r}: {r.n_freqs} frequencies × {r.n_pulses} pulses ({r.precision}), "
+                f"{self.scatterers.offsets_m.shape[0]} scatterers ({sc.target.scatterers}, visibility "
+                f"{sc.target.visibility}), methods {', '.join(sc.imaging.methods)}",
+                "memory and disk:"] + self.resources.lines()
+
+
+def _scatterers(scene: Scene, body) -> target.Scatterers:
+    t = scene.target
+    range_res = C_M_S / (2 * scene.radar.bandwidth_hz)
+    with rekeyed({"mode": "target.scatterers", "spacing_m": "target.spacing_m", "amplitude": "target.amplitude",
+                  "specular_exponent": "target.specular_exponent"}):
+        return _extract(scene, body, range_res)
+
+
+def _extract(scene: Scene, body, range_res: float) -> target.Scatterers:
+    t = scene.target
+    return target.extract_scatterers(
+        body, t.scatterers, amplitude=t.amplitude, specular_exponent=t.specular_exponent, seed=scene.seed,
+        **({"spacing_m": t.spacing_m} if t.spacing_m else {"range_resolution_m": range_res}))
+
+
+def plan(scene: Scene, *, device=None, memory_fraction=None, check: bool = True) -> Plan:
+    """Load and check the target, extract its scatterers and estimate what the run needs;
+    with ``check``, raise :class:`~clisar.resources.ResourceError` when it does not fit
+    (``memory_fraction`` of the available memory, default 0.8 or ``CLISAR_MEMORY_FRACTION``;
+    ``device``: also its largest allocation). Fast: nothing is propagated or computed."""
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as wlist:
+        warnings.simplefilter("always")
+        body = _target(scene)
+        scat = _scatterers(scene, body)
+    caught = [str(w.message) for w in wlist] + _size_warnings(scene, body)
+    res = resources.estimate(scene, scat.offsets_m.shape[0])
+    if check:
+        from .device import get_device
+
+        dev = get_device(device if device is not None else (scene.device or None))
+        resources.check(res, device=dev, fraction=memory_fraction)
+    return Plan(scene=scene, target=body, scatterers=scat, resources=res, target_s=time.perf_counter() - t0,
+                warnings=caught)
+
+
+def _size_warnings(scene: Scene, body) -> list:
+    """The target's size against the range cell and the range window: a mesh in the wrong units
+    is the usual cause of either."""
+    r = scene.radar
+    cell = C_M_S / (2 * r.bandwidth_hz)
+    window = r.n_freqs * cell
+    size = float(max(body.summary().extent_m))
+    if size > window:
+        return [f"target: it spans {size:.3g} m, more than the {window:.3g} m range window (radar.n_freqs × c/2B): "
+                "scatterers outside the window wrap around into the image; if the mesh is in millimetres set "
+                "target.scale = 0.001 (inches: 0.0254), else raise radar.n_freqs or lower radar.bandwidth_hz"]
+    if size < 2 * cell:
+        return [f"target: it spans {size:.3g} m, under two {cell:.3g} m range cells (c/2B): it images as a point; if "
+                "the mesh is in kilometres set target.scale = 1000, else raise radar.bandwidth_hz"]
+    return []
+
+
+def simulate(scene: Scene, *, device=None, progress=None, prepared: Plan | None = None) -> Simulation:
     """Geometry, scatterers, clean echo, mask, noisy echo and truth map for ``scene``.
 
-    ``device`` overrides ``scene.device``; ``progress(stage: str)`` is called before each stage.
+    ``device`` overrides ``scene.device``; ``progress(stage: str)`` is called before each stage;
+    ``prepared`` (from :func:`plan`) supplies the target and scatterers already made.
     """
     step = progress or (lambda stage: None)
     dev = device if device is not None else (scene.device or None)
@@ -171,15 +260,14 @@ def simulate(scene: Scene, *, device=None, progress=None) -> Simulation:
     t0 = time.perf_counter()
     freqs = radar_frequencies(scene)
     r = scene.radar
-    range_res = C_M_S / (2 * r.bandwidth_hz)
 
     step("target")
-    body = _target(scene)
+    if prepared is None:
+        prepared = plan(scene, device=device, check=False)
+    body, scat = prepared.target, prepared.scatterers
+    caught += prepared.warnings
     t = scene.target
-    scat = target.extract_scatterers(
-        body, t.scatterers, amplitude=t.amplitude, specular_exponent=t.specular_exponent, seed=scene.seed,
-        **({"spacing_m": t.spacing_m} if t.spacing_m else {"range_resolution_m": range_res}))
-    timings["target"] = time.perf_counter() - t0
+    timings["target"] = time.perf_counter() - t0 + prepared.target_s
 
     step("geometry")
     t1 = time.perf_counter()
@@ -234,13 +322,21 @@ def simulate(scene: Scene, *, device=None, progress=None) -> Simulation:
                       timings_s=timings, warnings=caught, pass_track=track)
 
 
+def _nmse_db(img, reference) -> float:
+    """Gain-corrected magnitude NMSE in dB; NaN against an all-zero reference (a λ at or above
+    λ_max zeroes the full-aperture image; a target outside the window leaves the truth map empty)."""
+    if not np.any(reference):
+        return float("nan")
+    return metrics.nmse(img, reference, db=True, magnitude=True, gain_correct=True)
+
+
 def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
     img = res.image
     out = {
         "entropy": metrics.entropy(img),
         "contrast": metrics.contrast(img),
-        "nmse_db": metrics.nmse(img, ref.image, db=True, magnitude=True, gain_correct=True),
-        "nmse_truth_db": metrics.nmse(img, truth, db=True, magnitude=True, gain_correct=True),
+        "nmse_db": _nmse_db(img, ref.image),
+        "nmse_truth_db": _nmse_db(img, truth),
         "tbr_db": metrics.tbr(img, truth=truth) if truth.any() and not truth.all() else float("nan"),
         "runtime_s": res.elapsed_s,
         "iterations": int(res.iterations),
@@ -268,15 +364,19 @@ def image(sim: Simulation, methods=None, *, device=None, progress=None) -> dict:
         step(f"imaging {name}")
         ref = reconstruct(sim.clean, full, device=dev, **settings, **axes)
         # the reference as "truth": the history then holds the relative error per iteration
-        res = reconstruct(sim.noisy, sim.mask, device=dev, truth=ref.image, **settings, **axes)
+        res = reconstruct(sim.noisy, sim.mask, device=dev, truth=(ref.image if np.any(ref.image) else None), **settings,
+                          **axes)
         out[name] = MethodResult(name=name, result=res, reference=ref, metrics=_scores(res, ref, sim.truth))
     return out
 
 
-def run(scene: Scene, *, device=None, progress=None) -> RunResult:
-    """:func:`simulate` then :func:`image`."""
+def run(scene: Scene, *, device=None, progress=None, prepared: Plan | None = None) -> RunResult:
+    """:func:`simulate` then :func:`image`; without ``prepared``, :func:`plan` first checks that
+    the scene fits this machine."""
     t0 = time.perf_counter()
-    sim = simulate(scene, device=device, progress=progress)
+    if prepared is None:
+        prepared = plan(scene, device=device)
+    sim = simulate(scene, device=device, progress=progress, prepared=prepared)
     t1 = time.perf_counter()
     methods = image(sim, device=device, progress=progress)
     t2 = time.perf_counter()

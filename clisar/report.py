@@ -1,7 +1,8 @@
 """Run outputs: data files (.npz, .mat), figures (PNG), report.json / report.md, resolved scene.
 
-The only layer (with the CLI) that plots. Files are written atomically, and an existing
-non-empty output folder is refused unless ``force``.
+The only layer (with the CLI) that plots. The folder is written as one transaction
+(:mod:`clisar.outputs`): an existing non-empty folder is refused unless ``force``, and a failure
+or an interrupt leaves the previous outputs.
 """
 
 from __future__ import annotations
@@ -11,14 +12,10 @@ import importlib.metadata
 import io
 import json
 import math
-import os
 import platform
-from pathlib import Path
 
 import numpy as np
 
-from ._io import write_atomic
-from .errors import ClisarValueError
 from .scene import scene_to_toml
 
 __all__ = ["write_outputs", "report_dict", "report_markdown", "DYNAMIC_RANGE_DB"]
@@ -225,7 +222,7 @@ def _figures(run) -> dict:
     fig, ax = plt.subplots(figsize=(6, 3.5))
     r = sim.range_axis_m
     for name, m in run.methods.items():
-        prof = np.abs(m.result.image).max(axis=1)
+        prof = np.abs(m.result.image).max(axis=1).astype(np.float64)
         ax.plot(r, 20 * np.log10(np.maximum(prof / max(prof.max(), 1e-300), 1e-6)), label=name, lw=1)
     ax.set_ylim(-DYNAMIC_RANGE_DB, 3)
     ax.set_xlabel("range (m)")
@@ -274,17 +271,8 @@ def _figures(run) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
-def write_outputs(run, out_dir, *, force: bool = False, device_description: str = "", figures: bool = True) -> dict:
-    """Write every output of ``run`` into ``out_dir``; returns {file name: path}.
-
-    Refuses an existing non-empty folder unless ``force`` (then files of the same names are
-    replaced, others left alone)."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ClisarValueError(f"out: {str(out)!r} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise ClisarValueError(f"out: folder {str(out)!r} is not empty; choose another or pass --force")
-    out.mkdir(parents=True, exist_ok=True)
+def output_files(run, *, device_description: str = "", figures: bool = True) -> dict:
+    """Every output of ``run`` as {file name: bytes}."""
     report = report_dict(run, device_description)
     arrays = _arrays(run)
     files = {
@@ -296,7 +284,27 @@ def write_outputs(run, out_dir, *, force: bool = False, device_description: str 
     }
     if figures:
         files.update(_figures(run))
-    written = {}
-    for name, data in files.items():
-        written[name] = write_atomic(out / name, data)
+    return files
+
+
+def write_outputs(run, out_dir, *, force: bool = False, device_description: str = "", figures: bool = True,
+                  folder=None) -> dict:
+    """Write every output of ``run`` into ``out_dir`` as one transaction; returns {file name: path}.
+
+    The folder is checked and locked first (a file in the way, a folder that cannot be written, a
+    non-empty folder without ``force``, another writer: :class:`~clisar.outputs.OutputError`),
+    filled in a hidden sibling and renamed into place, so it holds the previous outputs or all
+    the new ones. ``force`` replaces a previous run's outputs (never files clisar did not write).
+    ``folder``: an :class:`~clisar.outputs.OutputFolder` already checked (the CLI checks it before
+    the run starts)."""
+    from .outputs import OutputFolder
+
+    folder = folder if folder is not None else OutputFolder(out_dir, force=force).check()
+    try:
+        files = output_files(run, device_description=device_description, figures=figures)
+        written = folder.write(files)
+        folder.commit()
+    except BaseException:
+        folder.abort()
+        raise
     return written

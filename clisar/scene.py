@@ -11,6 +11,7 @@ each field's comment says what the empty value means.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import math
@@ -22,7 +23,7 @@ from .errors import ClisarValueError
 
 __all__ = ["Scene", "SiteSpec", "RadarSpec", "TargetSpec", "IntervalSpec", "ApertureSpec", "NoiseSpec",
            "ImagingSpec", "MethodSpec", "SceneError", "DEFAULT_SCENE", "load_scene", "scene_from_dict",
-           "scene_to_dict", "scene_to_toml", "IMAGING_METHODS", "METHOD_LABELS", "method_label"]
+           "scene_to_dict", "scene_to_toml", "IMAGING_METHODS", "METHOD_LABELS", "method_label", "rekeyed"]
 
 IMAGING_METHODS = ("rd", "omp", "admm", "iadmm", "fista")
 #: ``imaging.methods`` entries: a method, or ``<method>_<loss>`` for a robust-loss variant that
@@ -55,7 +56,7 @@ class SiteSpec:
     latitude_deg: float = _f(DEFAULT_SITE[0], "geodetic latitude, degrees north", lo=-90, hi=90)
     longitude_deg: float = _f(DEFAULT_SITE[1], "longitude, degrees east", lo=-180, hi=360)
     height_m: float = _f(DEFAULT_SITE[2], "height above the ellipsoid, metres", lo=-500, hi=1e4)
-    min_elevation_deg: float = _f(10.0, "elevation mask, degrees", lo=-5, hi=90)
+    min_elevation_deg: float = _f(10.0, "elevation mask, degrees, in [0, 90)", lo=0, hi=89.999)
 
 
 @dataclasses.dataclass
@@ -64,7 +65,7 @@ class RadarSpec:
 
     carrier_hz: float = _f(10.0e9, "band centre, Hz", lo=1e6, hi=1e12, lo_open=True)
     bandwidth_hz: float = _f(0.5e9, "bandwidth B, Hz (range resolution c/2B)", lo=0, hi=1e12, lo_open=True)
-    n_freqs: int = _f(128, "frequencies per burst M (range window M·c/2B)", lo=1, hi=65536)
+    n_freqs: int = _f(128, "frequencies per burst M >= 2 (range window M·c/2B)", lo=2, hi=65536)
     prf_hz: float = _f(40.0, "burst repetition frequency, Hz", lo=0, hi=1e7, lo_open=True)
     n_pulses: int = _f(128, "bursts (pulses) in the CPI N; CPI = N/PRF", lo=1, hi=1_000_000)
     precision: str = _f("single", "echo precision", choices=("single", "double"))
@@ -121,7 +122,8 @@ class NoiseSpec:
 
     model: str = _f("class_a", "noise model", choices=("none", "awgn", "class_a"))
     snr_db: float = _f(-10.0, "SNR: mean signal power over observed samples / noise power, dB")
-    A: float = _f(0.1, "model = class_a: impulsive index A (> 0)", lo=0, lo_open=True)
+    A: float = _f(0.1, "model = class_a: impulsive index A in (0, 1e6] (large A is Gaussian: use awgn)", lo=0,
+                  lo_open=True, hi=1e6)
     gamma: float = _f(0.01, "model = class_a: Gaussian-to-impulsive power ratio Γ (> 0)", lo=0, lo_open=True)
     convention: str = _f("total", "noise power in the SNR: total (Gaussian + impulsive) or Gaussian background",
                          choices=("total", "gaussian"))
@@ -234,6 +236,8 @@ class Scene:
         """A copy with dotted-key changes, e.g. ``replace(**{"noise.snr_db": 10})``; validated."""
         data = scene_to_dict(self)
         for key, value in changes.items():
+            if key in _TOP_KEYS:
+                key = f"scene.{key}"  # name, seed and device live in the [scene] table
             node = data
             parts = key.split(".")
             for p in parts[:-1]:
@@ -242,6 +246,8 @@ class Scene:
         return scene_from_dict(data)
 
 
+_TOP_KEYS = ("name", "seed", "device")
+
 #: What ``clisar demo`` runs (the default of every field).
 DEFAULT_SCENE = Scene()
 
@@ -249,6 +255,25 @@ DEFAULT_SCENE = Scene()
 # ---------------------------------------------------------------------------------------------
 # dict <-> dataclass with validation
 # ---------------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def rekeyed(names: dict):
+    """Re-raise a :class:`ClisarError` whose message starts with an argument name of
+    ``names`` (``"A: ..."``) as a :class:`SceneError` naming the scene key (``"noise.A: ..."``):
+    for errors only a later stage can see, so that the user reads the key they wrote."""
+    from .errors import ClisarError
+
+    try:
+        yield
+    except SceneError:
+        raise
+    except ClisarError as exc:
+        text = str(exc)
+        head, sep, rest = text.partition(":")
+        if sep and head in names:
+            raise SceneError(f"{names[head]}:{rest}") from None
+        raise
+
+
 def _closest(key: str, options) -> str:
     near = difflib.get_close_matches(key, list(options), n=1, cutoff=0.5)
     return f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(options)}"
@@ -321,11 +346,14 @@ def scene_from_dict(data: dict) -> Scene:
     """Validated :class:`Scene` from nested dictionaries (missing keys take their defaults).
 
     The top-level keys of the ``[scene]`` table (name, seed, device) may be given either at the
-    top level or inside ``scene``."""
+    top level or inside ``scene``, not both."""
     data = dict(data)
     top = data.pop("scene", {})
     if not isinstance(top, dict):
         raise SceneError(f"scene: expected a table of keys, got {top!r}")
+    for key in set(top) & set(data):
+        raise SceneError(f"scene.{key}: given twice, as [scene] {key} = {top[key]!r} and at the top level as "
+                         f"{key} = {data[key]!r}; keep one")
     merged = {**top, **data}
     scene = _build(Scene, merged, "")
     _cross_checks(scene)
@@ -333,11 +361,21 @@ def scene_from_dict(data: dict) -> Scene:
 
 
 def _cross_checks(scene: Scene) -> None:
-    t = scene.target
+    """Checks that involve several keys or another module's rules, so that a scene that passes
+    validation never fails later on a value it holds."""
+    t, r = scene.target, scene.radar
     if t.orbit == "tle" and not (t.tle.strip() or t.tle_file):
         raise SceneError("target.tle: expected TLE text or a target.tle_file, got neither")
     if t.tle_file and not Path(t.tle_file).expanduser().is_file():
         raise SceneError(f"target.tle_file: {t.tle_file!r} is not a readable file")
+    if not r.bandwidth_hz < 2 * r.carrier_hz:
+        raise SceneError(f"radar.bandwidth_hz: {r.bandwidth_hz:g} Hz puts the lowest frequency radar.carrier_hz − B/2 "
+                         f"at {r.carrier_hz - r.bandwidth_hz / 2:g} Hz; expected a bandwidth below twice radar.carrier_hz "
+                         f"({2 * r.carrier_hz:g} Hz)")
+    if t.attitude == "spin" and not any(v != 0 for v in t.spin_axis):
+        raise SceneError(f"target.spin_axis: expected a non-zero body axis to spin about, got {t.spin_axis!r}")
+    if t.orbit == "tle":
+        _check_tle(scene)
     if t.model != "builtin" and not Path(t.model).expanduser().is_file():
         raise SceneError(f"target.model: {t.model!r} is neither \"builtin\" nor an existing mesh file")
     if t.attitude == "spin" and t.spin_rate_deg_s == 0:
@@ -347,6 +385,35 @@ def _cross_checks(scene: Scene) -> None:
         raise SceneError(f"aperture.missing_fraction: expected a fraction in [0, 1), got {a.missing_fraction!r}")
     if not scene.interval.start_utc and not scene.interval.search_from_utc and t.orbit == "tle":
         raise SceneError("interval.start_utc: expected a start time or interval.search_from_utc, got neither")
+
+
+def _check_tle(scene: Scene) -> None:
+    """Parse the TLE (checksums, fields) and check the interval against its epoch, naming the keys."""
+    from .errors import ClisarError
+    from .orbit import Satellite
+
+    t, iv = scene.target, scene.interval
+    try:
+        sat = (Satellite.from_tle_file(t.tle_file, select=t.tle_name or None) if t.tle_file else Satellite.from_tle(t.tle))
+    except ClisarError as exc:
+        key = "target.tle_file" if t.tle_file else "target.tle"
+        if t.tle_file and str(exc).startswith("select:"):
+            key = "target.tle_name"
+        raise SceneError(f"{key}: {exc}") from None
+    when, key = (iv.start_utc, "interval.start_utc") if iv.start_utc else (iv.search_from_utc, "interval.search_from_utc")
+    if not when:
+        return
+    import numpy as np
+
+    try:
+        stamp = np.datetime64(when.strip().rstrip("Zz"), "ns")
+    except ValueError:
+        raise SceneError(f"{key}: expected an ISO 8601 UTC time such as 2025-01-28T11:40:00Z, got {when!r}") from None
+    days = abs(float((stamp - np.datetime64(sat.epoch_utc, "ns")) / np.timedelta64(1, "D")))
+    if days > sat.max_epoch_days:
+        raise SceneError(f"{key}: {when!r} is {days:.1f} days from the epoch {sat.epoch_utc} of the {sat.name} TLE "
+                         f"(at most {sat.max_epoch_days:g}: SGP4 errors grow by 1-3 km per day); use a TLE from closer to "
+                         f"that time (target.tle / target.tle_file) or a time near its epoch")
 
 
 def scene_to_dict(scene: Scene) -> dict:
@@ -360,9 +427,13 @@ def read_toml(path, what: str = "scene file") -> dict:
     """The tables of a TOML file; a SceneError names the file when it cannot be read or parsed."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode("utf-8")
     except OSError as exc:
         raise SceneError(f"{what} {str(path)!r}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[:exc.start].count(b"\n") + 1
+        raise SceneError(f"{what} {str(path)!r}: not UTF-8 text (byte {exc.object[exc.start]:#04x} on line {line}); "
+                         "TOML files are UTF-8: save it with that encoding") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -189,13 +189,26 @@ class Target:
         try:
             with open(path_s, "rb") as fh:
                 fh.read(1)
-            scene = trimesh.load_scene(path_s, file_type=ext)
+            # unprocessed, so that nothing the file holds is dropped before it is checked
+            scene = trimesh.load_scene(path_s, file_type=ext, process=False)
         except OSError as exc:
             raise MeshFileError(f"path: cannot read {path_s!r} (or a file it refers to): {exc}") from exc
+        except ModuleNotFoundError as exc:
+            raise MeshFileError(f"path: reading {ext.upper()} files needs the Python package {exc.name!r}, which is "
+                                f"not installed: pip install {exc.name}") from exc
         except Exception as exc:  # parsers raise anything from ValueError to KeyError
-            raise MeshFileError(f"path: {path_s!r} could not be read as {ext.upper()}: {type(exc).__name__}: {exc}") from exc
+            raise MeshFileError(f"path: {path_s!r} is a corrupt or unsupported {ext.upper()} mesh (reading it as "
+                                f"{ext.upper()} failed: {type(exc).__name__}: {exc})") from exc
         name = os.path.basename(path_s)
-        return cls._build(_scene_parts(scene, name), scale=scale, origin=origin, name=name, source=repr(path_s))
+        parts = _scene_parts(scene, name)
+        if not any(len(getattr(g, "vertices", ())) for _, g in parts):
+            raise MeshFileError(f"path: {path_s!r} holds no triangles and no points: a corrupt or unsupported "
+                                f"{ext.upper()} mesh (read as {ext.upper()})")
+        for pname, g in parts:
+            _check_raw_part(g, f"{path_s!r}" + (f" (part {pname!r})" if len(parts) > 1 else ""))
+            if isinstance(g, trimesh.Trimesh):
+                g.merge_vertices()  # what loading with processing does, now that nothing is dropped
+        return cls._build(parts, scale=scale, origin=origin, name=name, source=repr(path_s))
 
     @classmethod
     def from_mesh(cls, mesh, *, scale: float = 1.0, origin="mass", name: str = "mesh") -> "Target":
@@ -328,6 +341,31 @@ def load_target(source=None, *, scale: float = 1.0, origin="mass", file_type: st
     if isinstance(source, (str, os.PathLike)):
         return Target.from_file(source, scale=scale, origin=origin, file_type=file_type)
     return Target.from_mesh(source, scale=scale, origin=origin)
+
+
+def _check_raw_part(g, where: str) -> None:
+    """A mesh part as the file holds it: finite vertices, faces that index them, no zero-area
+    faces (trimesh's processing would drop those silently, and with them the faces around a
+    non-finite vertex)."""
+    v = np.asarray(g.vertices, np.float64)
+    bad = np.flatnonzero(~np.isfinite(v).all(axis=1))
+    if bad.size:
+        raise MeshFileError(f"path: {where} has {bad.size} vertices with non-finite coordinates (first: vertex "
+                            f"{int(bad[0]) + 1} = {v[bad[0]].tolist()}); fix the mesh in its editor")
+    if not isinstance(g, trimesh.Trimesh) or not len(g.faces):
+        return
+    f = np.asarray(g.faces)
+    if f.min() < 0 or f.max() >= len(v):
+        raise MeshFileError(f"path: {where} has faces that refer to vertices it does not hold (indices {int(f.min())}–"
+                            f"{int(f.max())} for {len(v)} vertices)")
+    tri = v[f]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    scale = float(np.ptp(v, axis=0).max()) or 1.0
+    flat = np.flatnonzero(area2 <= 1e-12 * scale * scale)
+    if flat.size:
+        raise MeshFileError(f"path: {where} has {flat.size} degenerate (zero-area) faces of {len(f)} (first: face "
+                            f"{int(flat[0]) + 1}); they have no normal and no area: remove them in the mesh editor "
+                            "(or with trimesh: mesh.update_faces(mesh.nondegenerate_faces()); mesh.export(...))")
 
 
 def _scene_parts(scene: trimesh.Scene, default_name: str):

@@ -468,8 +468,9 @@ def test_errors_name_the_argument(device, nofp64_device):
     with pytest.raises(ClisarTypeError, match="data: expected a complex .* got dtype bool"):
         rc(data != 0, mask, engine="numpy")
     bad = data.copy()
-    bad[1, 2] = np.nan
-    with pytest.raises(ClisarValueError, match=r"data: expected finite values, got .* at index \(1, 2\)"):
+    col = int(np.flatnonzero(mask)[0])
+    bad[1, col] = np.nan
+    with pytest.raises(ClisarValueError, match=rf"data: expected finite values on the observed samples, got .* at index \(1, {col}\)"):
         rc(bad, mask, engine="numpy")
     with pytest.raises(ClisarValueError, match=r"truth: expected the image grid's shape \(16, 24\)"):
         rc(data, mask, truth=truth, upsample=2, engine="numpy")

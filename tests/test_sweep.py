@@ -665,3 +665,40 @@ def test_workers_get_mesh_bytes_and_need_no_shared_files(client, tmp_path):
     record, _ = run_case(task)
     assert record["status"] == "ok", record.get("error")
     assert _no_timing(record["metrics"]) == _no_timing(rec["metrics"])
+
+
+def test_a_truncated_data_file_is_recomputed(tmp_path):
+    """A reused case's arrays are checked against the size and hash its record stored."""
+    spec = sweep_from_dict({**BASE, "sweep": {"axes": {"noise.snr_db": [10.0]}, "save": ["images"]}})
+    first = sweep(spec, tmp_path / "out", workers=0)
+    rec = first.records[first.cases[0].case_id]
+    data = tmp_path / "out" / rec["data_file"]
+    assert rec["data_bytes"] == data.stat().st_size and len(rec["data_sha256"]) == 64
+    assert sweep(spec, tmp_path / "out", workers=0).ran == 0
+    data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
+    again = sweep(spec, tmp_path / "out", workers=0)
+    assert again.ran == 1
+    with np.load(data) as f:
+        assert "image_admm" in f.files
+    new = again.records[first.cases[0].case_id]["metrics"]
+    assert {m: v["nmse_db"] for m, v in new.items()} == {m: v["nmse_db"] for m, v in rec["metrics"].items()}
+
+
+def test_a_local_cluster_listens_on_this_machine_only():
+    """Scheduler, workers and the dashboard / metrics server of a default sweep cluster bind to
+    127.0.0.1 (Dask's HTTP server would otherwise listen on every interface)."""
+    from distributed import Client
+
+    from clisar.sweeps import runner
+
+    with runner._executor(["x"], None, 1, None, None) as (_, where):
+        assert where["scheduler"].startswith("tcp://127.0.0.1:")
+        client = Client(where["scheduler"], timeout="20s")
+        try:
+            info = client.scheduler_info()
+            assert all(w.startswith("tcp://127.0.0.1:") for w in info["workers"])
+            http = client.run_on_scheduler(lambda dask_scheduler: [
+                sock.getsockname()[0] for server in [dask_scheduler.http_server] for sock in server._sockets.values()])
+            assert http and all(host == "127.0.0.1" for host in http), http
+        finally:
+            client.close()

@@ -291,11 +291,11 @@ def test_file_errors(tmp_path):
         Target.from_file(tmp_path / "model.step")
     bad = tmp_path / "bad.glb"
     bad.write_bytes(b"not a binary gltf at all")
-    with pytest.raises(MeshFileError, match="could not be read as GLB"):
+    with pytest.raises(MeshFileError, match="is a corrupt or unsupported GLB mesh"):
         Target.from_file(bad)
     empty = tmp_path / "empty.obj"
     empty.write_text("# no geometry\n")
-    with pytest.raises(ClisarValueError, match="is empty: it holds no triangles and no points"):
+    with pytest.raises(ClisarError, match="holds no triangles and no points: a corrupt or unsupported OBJ mesh"):
         Target.from_file(empty)
     garbage = tmp_path / "garbage.stl"
     garbage.write_bytes(b"\x00\x01 garbage " * 4)

@@ -467,8 +467,7 @@ def add_cli(subparsers) -> None:
 
 
 def _cli_reconstruct(args) -> int:
-    import os
-    import tempfile
+    import sys
     from pathlib import Path
 
     src = Path(args.input)
@@ -498,12 +497,17 @@ def _cli_reconstruct(args) -> int:
         print(f"{src}: {exc}")
         return 2
     out = Path(args.output) if args.output else src.with_suffix(f".{args.method}.npz")
-    fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".npz.tmp")
-    os.close(fd)
-    with open(tmp, "wb") as fh:
-        np.savez(fh, image=res.image, range_axis=res.range_axis, cross_range_axis=res.cross_range_axis,
-                 **{f"history_{k}": getattr(res.history, k) for k in _Recorder.FIELDS})
-    os.replace(tmp, out)
+    if not out.expanduser().absolute().parent.is_dir():
+        print(f"clisar: error: --output: the folder of {str(out)!r} does not exist; create it first", file=sys.stderr)
+        return 2
+    import io
+
+    from .._io import write_atomic
+
+    buf = io.BytesIO()
+    np.savez(buf, image=res.image, range_axis=res.range_axis, cross_range_axis=res.cross_range_axis,
+             **{f"history_{k}": getattr(res.history, k) for k in _Recorder.FIELDS})
+    write_atomic(out, buf.getvalue())
     nm = "" if math.isnan(res.nmse) else f", NMSE {res.nmse:.3e} ({10 * math.log10(max(res.nmse, 1e-300)):.1f} dB)"
     lam_txt = (f", λ = {res.lam:.4g} ({res.lam_rule}; {res.lam_rel:.3g}·λ_max), loss {res.loss}"
                if res.method in ("admm", "iadmm", "fista") else "")

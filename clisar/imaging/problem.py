@@ -89,14 +89,14 @@ class Problem:
         return np.fft.ifft2(np.where(self.d, y, 0).astype(np.complex128), norm="ortho")
 
 
-def _as_complex(name: str, value, dtype=None) -> np.ndarray:
+def _as_complex(name: str, value, dtype=None, check_finite=True) -> np.ndarray:
     a = np.asarray(value)
     if a.dtype == np.bool_ or not (np.issubdtype(a.dtype, np.number)):
         raise ClisarTypeError(f"{name}: expected a complex (or real) numeric array, got dtype {a.dtype}")
     if dtype is None:
         dtype = np.complex64 if a.dtype in (np.complex64, np.float32, np.float16) else np.complex128
     a = a.astype(dtype, copy=False)
-    if not np.all(np.isfinite(a)):
+    if check_finite and not np.all(np.isfinite(a)):
         bad = np.unravel_index(int(np.flatnonzero(~np.isfinite(a).ravel())[0]), a.shape)
         raise ClisarValueError(f"{name}: expected finite values, got {a[bad]!r} at index {tuple(int(i) for i in bad)}")
     return a
@@ -132,7 +132,7 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
     if precision is not None and precision not in ("single", "double"):
         raise ClisarValueError(f"precision: expected 'single', 'double' or None (from the data's dtype), got {precision!r}")
     dtype = None if precision is None else (np.complex64 if precision == "single" else np.complex128)
-    y = _as_complex("data", data, dtype)
+    y = _as_complex("data", data, dtype, check_finite=False)
     if y.ndim != 2 or y.size == 0:
         raise ClisarValueError(f"data: expected a non-empty 2-D array (M frequencies x N pulses), got shape {y.shape}")
     m, n = y.shape
@@ -147,6 +147,11 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
         raise ClisarValueError(f"mask: expected shape ({m}, {n}) like data, or ({n},) per pulse, got shape {mk.shape}")
     if not mk.any():
         raise ClisarValueError("mask: no observed samples (every entry is False); expected at least one True")
+    bad = mk & ~np.isfinite(y)  # unobserved samples are ignored, whatever they hold
+    if bad.any():
+        at = np.unravel_index(int(np.flatnonzero(bad.ravel())[0]), y.shape)
+        raise ClisarValueError(f"data: expected finite values on the observed samples, got {y[at]!r} at index "
+                               f"{tuple(int(i) for i in at)}")
     if isinstance(upsample, bool) or not isinstance(upsample, (int, np.integer)) or upsample < 1:
         raise ClisarValueError(f"upsample: expected a positive integer (1: native grid, 2: super-resolution grid), got {upsample!r}")
     up = int(upsample)

@@ -20,6 +20,8 @@ def add_cli(subparsers) -> None:
                        help="address of a running Dask scheduler, e.g. tcp://head:8786")
     where.add_argument("--workers", type=int, default=None, metavar="N",
                        help="local cluster size (default: one per GPU, else 2); 0 runs in this process without Dask")
+    p.add_argument("--dashboard", default=None, metavar="HOST:PORT", help="where a local cluster serves Dask's "
+                   "dashboard and metrics (default 127.0.0.1 on a free port: this machine only)")
     p.add_argument("--device", default=None, help="device selection for every case, over the scenes' own device "
                    "(default: the scene's device, else each worker's GPU, else CLISAR_DEVICE, first GPU, first CPU)")
     p.add_argument("--seeds", type=int, default=None, help="override sweep.seeds with a count")
@@ -107,7 +109,8 @@ def _cmd_sweep(args) -> int:
     workers = args.workers
     try:
         result = sweep(spec, out, client=args.scheduler, workers=workers, device=args.device,
-                       retry_failed=not args.no_retry, progress=console, force=args.force, summary=True)
+                       retry_failed=not args.no_retry, progress=console, force=args.force, summary=True,
+                       dashboard=args.dashboard)
     except KeyboardInterrupt:
         print(f"clisar: interrupted; finished cases are kept in {out}/: run the same command again to resume",
               file=sys.stderr)

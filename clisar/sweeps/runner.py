@@ -108,7 +108,9 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
     GPUs, else ``CLISAR_DEVICE``, GPU, CPU). ``retry_failed``: re-run cases recorded as failed.
     ``progress(event: dict)``: called once at the start (``kind`` "start") and after each case
     (``kind`` "case": done, total, case, record). ``dashboard``: the LocalCluster's dashboard
-    address (default ":0", a free port; the dashboard needs bokeh, the ``dashboard`` extra).
+    and metrics address (default "127.0.0.1:0": this machine only, a free port; "0.0.0.0:8787"
+    serves other machines; the dashboard pages need bokeh, the ``dashboard`` extra). A local
+    cluster's scheduler and workers listen on 127.0.0.1 only.
     ``force``: add this sweep's cases to a folder that holds a sweep with another name or base
     scene (its spec is archived under ``history/``; its records stay). ``summary``: also write
     summary.md, summary.csv and plots/ (see :func:`clisar.sweeps.write_summary`) before the
@@ -229,9 +231,10 @@ def _executor(todo, client, workers, device, dashboard):
     try:
         if client is None:
             n, pins = local_cluster_plan(device, workers)
-            # a free port: two sweeps (or a notebook's cluster) on one machine never collide on 8787
-            own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0" if dashboard is None else dashboard)
+            # everything on the loopback interface (Dask's default HTTP server would listen on every
+            # interface), on free ports so two sweeps (or a notebook's cluster) never collide
+            own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       dashboard_address="127.0.0.1:0" if dashboard is None else dashboard)
             client = own_client = Client(own_cluster)
             client.register_plugin(WorkerSetup(pins if device is None else None, ignore_interrupt=True))
         elif isinstance(client, str):

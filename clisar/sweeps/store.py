@@ -20,15 +20,17 @@ from __future__ import annotations
 
 import csv
 import datetime
-import fcntl
+import hashlib
 import io
 import json
 import math
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from .._io import write_atomic
+from .._lock import FileLock, LockHeld
 from ..report import _num
 from ..scene import SceneError
 from .spec import SAVE_OPTIONS, Case, SweepSpec, scene_value, sweep_to_toml
@@ -77,13 +79,11 @@ class SweepStore:
         crash left, keep an earlier different spec under history/, write the resolved spec."""
         root = self.root
         (root / "cases").mkdir(parents=True, exist_ok=True)
-        self._lock = open(root / ".lock", "w")
         try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self._lock.close()
-            self._lock = None
-            raise SceneError(f"out: folder {str(root)!r} is in use by another running sweep; wait for it or "
+            self._lock = FileLock(root / ".lock").acquire()
+        except LockHeld as held:
+            who = f" ({held.holder})" if held.holder else ""
+            raise SceneError(f"out: folder {str(root)!r} is in use by another running sweep{who}; wait for it or "
                              "choose another folder") from None
         try:
             self._prepare(spec, cases)
@@ -115,8 +115,7 @@ class SweepStore:
         """Release the folder's lock."""
         lock = getattr(self, "_lock", None)
         if lock is not None:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-            lock.close()
+            lock.release()
             self._lock = None
 
     # -- records --------------------------------------------------------------------------
@@ -156,7 +155,22 @@ class SweepStore:
 
     def _complete(self, case: Case, rec: dict | None, save) -> bool:
         return (rec is not None and rec.get("status") == "ok" and set(save) <= set(rec.get("saved", ["metrics"]))
-                and (not set(save) - {"metrics"} or self.data_path(case.case_id).is_file()))
+                and (not set(save) - {"metrics"} or self._data_intact(case.case_id, rec)))
+
+    def _data_intact(self, cid: str, rec: dict) -> bool:
+        """The case's arrays are there and whole: the size and SHA-256 its record stored (or, for
+        records without them, every array of the .npz readable, which checks the zip CRCs)."""
+        path = self.data_path(cid)
+        try:
+            if "data_sha256" in rec:
+                return (path.stat().st_size == rec.get("data_bytes")
+                        and hashlib.sha256(path.read_bytes()).hexdigest() == rec["data_sha256"])
+            with np.load(path, allow_pickle=False) as f:
+                for name in f.files:
+                    f[name]
+            return True
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+            return False
 
     def write(self, case: Case, record: dict, arrays: dict, save) -> dict:
         """Store one case: the arrays (if any, and only for a successful case), then the record.
@@ -175,8 +189,11 @@ class SweepStore:
             buf = io.BytesIO()
             meta = _dumps({"case_id": case.case_id, "params": case.params, "seed": case.seed}).decode()
             np.savez_compressed(buf, case_json=np.array(meta), **arrays)
-            write_atomic(self.data_path(case.case_id), buf.getvalue())
+            data = buf.getvalue()
+            write_atomic(self.data_path(case.case_id), data)
             record["data_file"] = str(Path("data") / f"{case.case_id}.npz")
+            record["data_bytes"] = len(data)
+            record["data_sha256"] = hashlib.sha256(data).hexdigest()
         write_atomic(self.record_path(case.case_id), _dumps(record))
         return record
 

@@ -1,0 +1,300 @@
+"""Bad input and faults, as a user meets them through the command line: every case ends with exit
+code 2, one message naming the file, argument or dotted scene key, no traceback, and nothing
+written (or the previous outputs intact). Each case is checked before any simulation runs, so
+these tests are fast."""
+
+import errno
+import json
+import os
+import time
+
+import numpy as np
+import pytest
+
+from clisar import cli
+from clisar.outputs import MANIFEST, OutputFolder
+
+# a small scene: every case below fails before any work, and the ones that run stay quick
+SMALL = ("[radar]\nn_freqs = 32\nn_pulses = 32\nbandwidth_hz = 0.25e9\nprf_hz = 20.0\n"
+         "[target]\norbit = \"turntable\"\n[imaging]\nmethods = [\"rd\"]\n")
+
+
+def _scene(tmp_path, text, name="scene.toml"):
+    path = tmp_path / name
+    path.write_bytes(text.encode() if isinstance(text, str) else text)
+    return path
+
+
+def _run(capsys, *args):
+    code = cli.main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _refused(capsys, *args, key, quiet=True):
+    code, out, err = _run(capsys, *args, *(("--quiet",) if quiet else ()))
+    assert code == 2, (code, out, err)
+    assert key in err, err
+    assert "Traceback" not in err and "internal error" not in err, err
+    assert err.count("clisar: error:") == 1
+    return err
+
+
+def _nothing_written(tmp_path, keep=("scene.toml",)):
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(keep)
+
+
+# ---------------------------------------------------------------------------------------------
+# scene keys
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("text, key", [
+    ('[target]\ntle = """ISS (ZARYA)\n1 25544U 98067A   25026.23380719  .00020196  00000+0  35577-3 0  9991\n'
+     '2 25544  51.6390 234.4412 0002406 117.3532 242.7713 15.49811457493130\n"""\n', "target.tle"),
+    ("[site]\nmin_elevation_deg = -3.0\n", "site.min_elevation_deg"),
+    ("[radar]\nn_freqs = 1\n", "radar.n_freqs"),
+    ("[noise]\nA = 1e9\n", "noise.A"),
+    ('[target]\nattitude = "spin"\nspin_rate_deg_s = 1.0\nspin_axis = [0.0, 0.0, 0.0]\n', "target.spin_axis"),
+    ("[radar]\ncarrier_hz = 1e8\nbandwidth_hz = 5e8\n", "radar.bandwidth_hz"),
+    ('[interval]\nstart_utc = "2027-01-28T11:40:00Z"\n', "interval.start_utc"),
+    ('name = "a"\n[scene]\nname = "b"\n', "scene.name"),
+])
+def test_each_message_names_the_scene_key(tmp_path, capsys, text, key):
+    scene = _scene(tmp_path, text)
+    _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key=key)
+    _nothing_written(tmp_path)
+
+
+def test_a_scene_file_that_is_not_utf8(tmp_path, capsys):
+    scene = _scene(tmp_path, b"[radar]\nn_freqs = 64 # \xe9t\xe9\n")
+    _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key=str(scene))
+    _nothing_written(tmp_path)
+
+
+def test_device_errors_say_where_the_selection_came_from(tmp_path, capsys, monkeypatch):
+    scene = _scene(tmp_path, SMALL)
+    monkeypatch.setenv("CLISAR_DEVICE", "no-such-device")
+    _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key="CLISAR_DEVICE")
+    monkeypatch.delenv("CLISAR_DEVICE")
+    _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), "--device", "no-such-device", key="--device")
+    _scene(tmp_path, SMALL + '[scene]\ndevice = "no-such-device"\n')
+    _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key="scene.device")
+    _nothing_written(tmp_path)
+
+
+# ---------------------------------------------------------------------------------------------
+# output folders: checked before any work
+# ---------------------------------------------------------------------------------------------
+def test_out_that_is_a_file_or_under_a_file(tmp_path, capsys):
+    scene = _scene(tmp_path, SMALL)
+    (tmp_path / "afile").write_text("x")
+    for out in (tmp_path / "afile", tmp_path / "afile" / "sub"):
+        t0 = time.perf_counter()
+        _refused(capsys, "run", str(scene), "--out", str(out), key="out:")
+        assert time.perf_counter() - t0 < 10  # refused up front, not after the run
+    assert (tmp_path / "afile").read_text() == "x"
+
+
+@pytest.mark.skipif(os.name != "posix", reason="POSIX file systems")
+def test_out_that_cannot_be_written(tmp_path, capsys):
+    scene = _scene(tmp_path, SMALL)
+    err = _refused(capsys, "run", str(scene), "--out", "/proc/clisar-out", key="out:")
+    assert "cannot write" in err
+    if os.geteuid() != 0:  # root may write into a read-only folder
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        try:
+            _refused(capsys, "run", str(scene), "--out", str(ro / "out"), key="out:")
+        finally:
+            ro.chmod(0o755)
+
+
+def test_a_second_writer_is_refused_naming_the_holder(tmp_path, capsys):
+    scene = _scene(tmp_path, SMALL)
+    out = tmp_path / "out"
+    holder = OutputFolder(out).check()
+    try:
+        err = _refused(capsys, "run", str(scene), "--out", str(out), key=str(out))
+        assert "being written by process" in err and str(os.getpid()) in err
+    finally:
+        holder.abort()
+    assert not out.exists() and not list(tmp_path.glob(".out.clisar-*"))
+
+
+def test_force_replaces_the_previous_run_and_never_mixes(tmp_path, capsys):
+    scene = _scene(tmp_path, SMALL.replace('methods = ["rd"]', 'methods = ["rd", "admm"]'))
+    out = tmp_path / "out"
+    assert _run(capsys, "run", str(scene), "--out", str(out), "--quiet")[0] == 0
+    assert (out / "image_admm.png").is_file()
+    _refused(capsys, "run", str(scene), "--out", str(out), key="not empty")
+    _scene(tmp_path, SMALL)  # rd only now
+    assert _run(capsys, "run", str(scene), "--out", str(out), "--quiet", "--force")[0] == 0
+    assert not (out / "image_admm.png").exists()  # nothing stale beside the new report
+    report = json.loads((out / "report.json").read_text())
+    assert list(report["methods"]) == ["rd"]
+    listed = {f["name"] for f in json.loads((out / MANIFEST).read_text())["files"]}
+    assert listed | {MANIFEST} == {p.name for p in out.iterdir()}
+    assert not list(tmp_path.glob(".out.clisar-*"))
+    # files clisar did not write are never replaced
+    (out / "notes.txt").write_text("mine")
+    err = _refused(capsys, "run", str(scene), "--out", str(out), "--force", key="notes.txt")
+    assert "did not write" in err and (out / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize("fault", ["interrupt", "disk full"])
+def test_a_failure_while_writing_leaves_the_previous_outputs(tmp_path, capsys, monkeypatch, fault):
+    from clisar import outputs
+
+    scene = _scene(tmp_path, SMALL)
+    out = tmp_path / "out"
+    assert _run(capsys, "run", str(scene), "--out", str(out), "--quiet")[0] == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    real = outputs._write_synced
+    calls = []
+
+    def failing(path, data):
+        calls.append(path.name)
+        if len(calls) == 3:
+            if fault == "interrupt":
+                raise KeyboardInterrupt
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(path, data)
+
+    monkeypatch.setattr(outputs, "_write_synced", failing)
+    code, _, err = _run(capsys, "run", str(scene), "--out", str(out), "--quiet", "--force")
+    if fault == "interrupt":
+        assert code == 130
+    else:
+        assert code == 2 and "no space left" in err and str(out) in err and "MiB" in err and "Traceback" not in err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the previous run, whole
+    assert not list(tmp_path.glob(".out.clisar-*"))  # no temporary folder, no lock left
+
+
+def test_a_crash_between_the_renames_is_finished_by_the_next_run(tmp_path):
+    out = tmp_path / "out"
+    folder = OutputFolder(out).check()
+    folder.write({"report.json": b"{}"})
+    os.replace(folder._tmp, tmp_path / ".out.clisar-tmp-crashed")  # as if killed before the rename
+    folder._tmp = None
+    folder.abort()
+    assert not out.exists()
+    OutputFolder(out, force=True).check().abort()  # the next writer completes the commit first
+    assert (out / "report.json").read_bytes() == b"{}" and not list(tmp_path.glob(".out.clisar-*"))
+
+
+def test_scene_init_into_a_missing_folder(tmp_path, capsys):
+    _refused(capsys, "scene", "init", str(tmp_path / "nope" / "scene.toml"), key="nope", quiet=False)
+    assert not (tmp_path / "nope").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# memory: refused in a second
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("text", ["[radar]\nn_pulses = 1000000\n",
+                                  '[radar]\nn_pulses = 1000000\nn_freqs = 65536\n[target]\norbit = "turntable"\n'])
+def test_a_scene_too_large_for_this_machine(tmp_path, capsys, text):
+    scene = _scene(tmp_path, text)
+    t0 = time.perf_counter()
+    err = _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key="radar.n_pulses")
+    assert time.perf_counter() - t0 < 2.0
+    assert "GiB" in err and "CLISAR_MEMORY_FRACTION" in err
+    _nothing_written(tmp_path)
+
+
+def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
+    scene = _scene(tmp_path, SMALL)
+    code, out, err = _run(capsys, "run", str(scene), "--out", str(tmp_path / "out"), "--dry-run")
+    assert code == 0, err
+    assert "32 frequencies × 32 pulses" in out and "total (estimate)" in out and "fits this machine" in out
+    _nothing_written(tmp_path)
+
+
+# ---------------------------------------------------------------------------------------------
+# meshes
+# ---------------------------------------------------------------------------------------------
+def _mesh_scene(tmp_path, mesh_name, extra=""):
+    return _scene(tmp_path, SMALL.replace('orbit = "turntable"\n', f'orbit = "turntable"\nmodel = "{mesh_name}"\n{extra}'))
+
+
+@pytest.mark.parametrize("name, content, words", [
+    ("nan.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv nan 0 1\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 2 3 4\nf 1 3 5\n", "non-finite"),
+    ("flat.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 4\n", "degenerate"),
+    ("short.stl", "solid x\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n", "corrupt or unsupported"),
+    ("noise.ply", "", "corrupt or unsupported"),
+])
+def test_bad_meshes_name_the_file(tmp_path, capsys, name, content, words):
+    path = tmp_path / name
+    if name == "noise.ply":
+        path.write_bytes(np.random.default_rng(0).bytes(4000))
+    else:
+        path.write_text(content)
+    scene = _mesh_scene(tmp_path, name)
+    err = _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key="target.model")
+    assert name in err and words in err and "ModuleNotFoundError" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_text_mesh_with_a_latin1_comment_is_read(tmp_path, capsys):
+    (tmp_path / "tet.obj").write_bytes("# pi\xe8ce \xe9tudi\xe9e\nv 0 0 0\nv 2 0 0\nv 0 2 0\nv 0 0 2\n"
+                                       "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n".encode("latin-1"))
+    scene = _mesh_scene(tmp_path, "tet.obj", 'scatterers = "vertices"\nvisibility = "none"\n')
+    code, out, err = _run(capsys, "run", str(scene), "--out", str(tmp_path / "out"), "--dry-run")
+    assert code == 0, err
+
+
+# ---------------------------------------------------------------------------------------------
+# values the documentation allows
+# ---------------------------------------------------------------------------------------------
+def test_a_huge_lambda_gives_the_zero_image_not_an_error(tmp_path, capsys):
+    scene = _scene(tmp_path, SMALL.replace('methods = ["rd"]', 'methods = ["rd", "iadmm"]\nlam = 1e6'))
+    code, out, err = _run(capsys, "run", str(scene), "--out", str(tmp_path / "out"), "--quiet")
+    assert code == 0, err
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["methods"]["iadmm"]["iterations"] == 0
+
+
+def test_a_target_far_larger_than_the_window_warns_and_scores_nan(tmp_path, capsys):
+    """A 300 mm CubeSat drawn in millimetres and loaded without target.scale: 300 m across."""
+    import trimesh
+
+    trimesh.creation.box(extents=(100.0, 100.0, 300.0)).export(tmp_path / "cubesat.stl")
+    scene = _mesh_scene(tmp_path, "cubesat.stl")
+    code, out, err = _run(capsys, "run", str(scene), "--out", str(tmp_path / "out"))
+    assert code == 0, err
+    assert "target.scale" in out + err
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert any("target.scale" in w for w in report["warnings"])
+
+
+def test_nan_in_an_unobserved_pulse_is_ignored():
+    import clisar
+
+    rng = np.random.default_rng(0)
+    data = (rng.standard_normal((16, 24)) + 1j * rng.standard_normal((16, 24))).astype(np.complex64)
+    mask = np.ones(24, bool)
+    mask[5] = False
+    data[:, 5] = np.nan
+    r = clisar.reconstruct(data, mask, method="iadmm", engine="numpy")
+    assert np.all(np.isfinite(r.image))
+    data[3, 7] = np.nan  # observed: refused
+    with pytest.raises(clisar.ClisarValueError, match=r"data: expected finite values .* at index \(3, 7\)"):
+        clisar.reconstruct(data, mask, method="iadmm", engine="numpy")
+
+
+def test_mirrored_rotations_are_refused():
+    import clisar
+
+    rot = np.tile(np.eye(3), (4, 1, 1))
+    rot[2, 0, 0] = -1.0  # det -1: a mirrored body
+    with pytest.raises(clisar.ClisarValueError, match=r"rotations: .*det"):
+        clisar.echo_from_poses(np.zeros((1, 3)), np.ones(1), np.array([1e10, 1.01e10]),
+                               np.tile([0.0, 1e6, 0.0], (4, 1)), rot, method="numpy")
+
+
+def test_reconstruct_output_into_a_missing_folder(tmp_path, capsys):
+    rng = np.random.default_rng(1)
+    src = tmp_path / "aperture.npz"
+    np.savez(src, data=(rng.standard_normal((8, 12)) + 0j).astype(np.complex64))
+    code, out, err = _run(capsys, "reconstruct", str(src), "--output", str(tmp_path / "nope" / "x.npz"))
+    assert code == 2 and "nope" in err and "does not exist" in err
+    assert not (tmp_path / "nope").exists()
