@@ -1,5 +1,6 @@
-"""The source paper's experiments on clisar's default scene, each averaged over several seeds,
-and the measurements that test its claims.
+"""The source paper's experiments on the paper scene (the default pass and conditions, the
+built-in satellite's wings edge-on: see :data:`PAPER_SCENE`), each averaged over several seeds,
+the measurements that test its claims, and the headline condition on the current default scene.
 
     python bench/paper.py [--quick] [--seeds S] [--device SEL] [--results-dir DIR]
 
@@ -30,8 +31,10 @@ Experiments:
 5. ``runtime``: average run time of omp, admm, iadmm and the robust variants over the first 1, 5
    and 20 trials (different seeds), the methods interleaved on each trial after one warm-up.
 6. ``robust_cost``: robust iadmm's run time over ℓ2 iadmm's on the same device at 128² (the
-   default scene) and 1024² (on-grid point targets, 60 % missing, Class A at −10 dB).
+   paper scene) and 1024² (on-grid point targets, 60 % missing, Class A at −10 dB).
 7. ``pass``: the target imaged at several CPIs from rise to set (aspect and rotation change).
+8. ``default_scene``: the headline condition on the default scene (the demo's pose, wings in the
+   image plane), every method.
 
 Also Pareto plots of error against run time, read from the echo and imaging benchmarks'
 result files (``bench/results/echo-*.json``, ``imaging-*.json``) rather than re-run.
@@ -79,9 +82,15 @@ RUNTIME_METHODS = ("omp", "admm", "iadmm", "iadmm_lad", "iadmm_huber")
 RUNTIME_COUNTS = (1, 5, 20)
 PASS_METHODS = ("rd", "iadmm", "iadmm_lad")
 
-#: the default scene at a quarter of the samples (same pass; resolution cells twice as large)
-QUICK_SCENE = DEFAULT_SCENE.replace(**{"radar.n_freqs": 64, "radar.n_pulses": 64, "radar.bandwidth_hz": 0.25e9,
-                                       "radar.prf_hz": 20.0})
+#: The scene of the paper experiments: the default pass and conditions with a 500 MHz band at
+#: 40 Hz (0.30 m cells, Δθ = 0.05 rad) and the built-in satellite flying its wings along the orbit
+#: normal ([0, 0, 0]), edge-on to this pass: the image is the bus and the dish, a compact scene
+#: like the paper's. (The default scene turns the wings into the image plane, for the demo.)
+PAPER_SCENE = DEFAULT_SCENE.replace(**{"radar.bandwidth_hz": 0.5e9, "radar.prf_hz": 40.0,
+                                       "target.orientation_deg": [0.0, 0.0, 0.0]})
+#: the paper scene at a quarter of the samples (same pass; resolution cells twice as large)
+QUICK_SCENE = PAPER_SCENE.replace(**{"radar.n_freqs": 64, "radar.n_pulses": 64, "radar.bandwidth_hz": 0.25e9,
+                                     "radar.prf_hz": 20.0})
 
 
 def _clean(v):
@@ -141,6 +150,24 @@ def exp_conditions(base, conditions, seeds, sweep_args, log):
                          "snr_db": case.params["noise.snr_db"], "seed": case.seed, "method": name,
                          **{k: _clean(m[k]) for k in METRICS}, "converged": bool(m["converged"])})
     log(f"  conditions: {len(res.cases)} cases ({res.ran} run, {res.skipped} reused) in {time.perf_counter() - t0:.1f} s")
+    return rows
+
+
+def exp_default_scene(seeds, sweep_args, log, *, quick=False):
+    """The headline condition on the current default scene (the demo: the wings in the image
+    plane), every method: how the findings carry over to a larger, less sparse target."""
+    base = DEFAULT_SCENE.replace(**{"imaging.methods": list(METHODS)})
+    if quick:
+        base = base.replace(**{"radar.n_freqs": 64, "radar.n_pulses": 64, "radar.bandwidth_hz": 0.2e9, "radar.prf_hz": 25.0})
+    t0 = time.perf_counter()
+    _, res = _sweep("default-scene", base, seeds, sweep_args)
+    rows = []
+    for case in res.cases:
+        for name, m in res.records[case.case_id]["metrics"].items():
+            rows.append({"experiment": "default_scene", "missing": base.aperture.missing_fraction,
+                         "snr_db": base.noise.snr_db, "seed": case.seed, "method": name,
+                         **{k: _clean(m[k]) for k in METRICS}, "converged": bool(m["converged"])})
+    log(f"  default scene: {len(res.cases)} cases in {time.perf_counter() - t0:.1f} s")
     return rows
 
 
@@ -764,7 +791,7 @@ def findings(table, lam_table, pen_table, pen_summary, paper, rt, cost, interval
     if rt:
         n = max(e["runs"] for e in rt)
         t = {e["method"]: e for e in rt if e["runs"] == n}
-        out.append(f"- Run time (mean of {n} trials, default scene): " + ", ".join(f"{m} {1e3 * t[m]['mean_s']:.1f} ms"
+        out.append(f"- Run time (mean of {n} trials, paper scene): " + ", ".join(f"{m} {1e3 * t[m]['mean_s']:.1f} ms"
                                                                                   for m in RUNTIME_METHODS if m in t)
                    + f"; iadmm/admm = {t['iadmm']['mean_s'] / t['admm']['mean_s']:.2f}, iadmm_lad/iadmm = "
                    f"{t['iadmm_lad']['mean_s'] / t['iadmm']['mean_s']:.1f}.")
@@ -797,8 +824,8 @@ def _workers(n) -> str:
 
 
 def markdown(meta, table, lam_table, pen_table, pen_summary, conv, inv, paper, paper_curves, rt, cost, intervals,
-             pass_info, pareto, plots, wall_s, args, conditions) -> str:
-    md = ["# Paper experiments on the default scene\n",
+             pass_info, pareto, plots, wall_s, args, conditions, default_table=()) -> str:
+    md = ["# Paper experiments\n",
           *_common.provenance_lines(meta, f"wall time of this run {wall_s:.0f} s"),
           f"- scene: {meta['case']['scene']}; seeds {meta['case']['seeds']}; mean ± std (sample std) over seeds. "
           "NMSE: gain-corrected magnitudes against the same method on the full-aperture noise-free echo; "
@@ -815,6 +842,17 @@ def markdown(meta, table, lam_table, pen_table, pen_summary, conv, inv, paper, p
                   f"{_pm(e['contrast'], e['contrast_std'])} | {_pm(e['tbr_db'], e['tbr_db_std'], '{:.1f}')} | "
                   f"{_pm(e['lam_rel'], e['lam_rel_std'], '{:.3f}') if e['method'] != 'rd' else '–'} | "
                   f"{_pm(e['iterations'], e['iterations_std'], '{:.0f}')} | {_pm(1e3 * e['runtime_s'], 1e3 * e['runtime_s_std'], '{:.0f}')} |")
+    if default_table:
+        d = DEFAULT_SCENE.radar
+        md += ["", "## The same condition on the default scene (the demo)\n",
+               f"The default scene turns the built-in satellite's wings into the image plane (13.6 m of target in a "
+               f"{d.n_freqs * 299792458.0 / (2 * d.bandwidth_hz):.0f} m window, {d.bandwidth_hz / 1e9:g} GHz, {d.prf_hz:g} Hz): "
+               "more, weaker scatterers than the paper scene. 60 % missing, −10 dB, λ = auto.\n",
+               "| method | NMSE (truth) dB | NMSE dB | entropy | TBR dB | iterations | run time ms |", "|---|---:|---:|---:|---:|---:|---:|"]
+        for e in default_table:
+            md.append(f"| {e['method']} | {_pm(e['nmse_truth_db'], e['nmse_truth_db_std'])} | {_pm(e['nmse_db'], e['nmse_db_std'])} | "
+                      f"{_pm(e['entropy'], e['entropy_std'])} | {_pm(e['tbr_db'], e['tbr_db_std'], '{:.1f}')} | "
+                      f"{_pm(e['iterations'], e['iterations_std'], '{:.0f}')} | {_pm(1e3 * e['runtime_s'], 1e3 * e['runtime_s_std'], '{:.0f}')} |")
     md += ["", "## λ: the noise rule against a grid and against minimum entropy\n", f"![lambda]({plots['lambda']})\n",
            "| missing | SNR dB | method | auto λ/λ_max | auto NMSE dB | best grid λ | best NMSE dB | min-entropy λ | its NMSE dB |",
            "|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
@@ -908,7 +946,7 @@ def main(argv=None) -> int:
     if n_seeds < 1:
         ap.error(f"--seeds: expected a positive number of seeds, got {n_seeds}")
     seeds = list(range(1, n_seeds + 1))
-    base = QUICK_SCENE if args.quick else DEFAULT_SCENE
+    base = QUICK_SCENE if args.quick else PAPER_SCENE
     conditions = CONDITIONS[:2] if args.quick else CONDITIONS
     grid = LAMBDA_GRID[1::3] if args.quick else LAMBDA_GRID
     counts = (1, 2, 3) if args.quick else RUNTIME_COUNTS
@@ -918,7 +956,8 @@ def main(argv=None) -> int:
     dev = clisar.get_device(args.device)
     meta = _common.provenance(dev)
     r = base.radar
-    meta["case"] = {"scene": f"default ISS pass, {r.n_freqs} freqs × {r.n_pulses} pulses, {r.bandwidth_hz / 1e9:g} GHz, "
+    meta["case"] = {"scene": f"the paper scene (default ISS pass, wings edge-on), {r.n_freqs} freqs × {r.n_pulses} pulses, "
+                             f"{r.bandwidth_hz / 1e9:g} GHz, "
                              f"PRF {r.prf_hz:g} Hz, {base.target.scatterers} scatterers, {base.noise.model} noise "
                              f"(A = {base.noise.A:g}, Γ = {base.noise.gamma:g}), λ = {base.imaging.lam}"
                              + (" (quick: reduced size)" if args.quick else ""),
@@ -934,6 +973,8 @@ def main(argv=None) -> int:
     rows = exp_conditions(base, conditions, seeds, sweep_args, log)
     table = aggregate_conditions(rows, conditions)
     lam_rows = exp_lambda(base, conditions, seeds, sweep_args, grid, log)
+    default_rows = exp_default_scene(seeds, sweep_args, log, quick=args.quick)
+    default_table = aggregate_conditions(default_rows, [CONDITIONS[0]])
     if tmp is not None:
         tmp.cleanup()
     lam_table = aggregate_lambda(lam_rows, table, conditions)
@@ -961,10 +1002,12 @@ def main(argv=None) -> int:
     pareto = {"echo": pareto_echo(tag, _common.RESULTS / plots["pareto_echo"]),
               "imaging": pareto_imaging(tag, _common.RESULTS / plots["pareto_imaging"])}
     md = markdown(meta, table, lam_table, pen_table, pen_summary, conv, inv_rows, paper, paper_curves, rt, cost_rows,
-                  intervals, pass_info, pareto, plots, wall, args, conditions)
+                  intervals, pass_info, pareto, plots, wall, args, conditions, default_table)
     meta["wall_s"] = wall
     public_intervals = [{k: v for k, v in iv.items() if not k.startswith("_")} for iv in intervals]
     out_rows = ([{"kind": "per_seed", **r} for r in rows] + [{"kind": "conditions", **e} for e in table]
+                + [{"kind": "default_scene_per_seed", **r} for r in default_rows]
+                + [{"kind": "default_scene", **e} for e in default_table]
                 + [{"kind": "lambda_per_seed", **r} for r in lam_rows] + [{"kind": "lambda", **e} for e in lam_table]
                 + [{"kind": "penalty_per_seed", **r} for r in pen_rows] + [{"kind": "penalty", **e} for e in pen_table]
                 + [{"kind": "penalty_summary", **pen_summary}] + [{"kind": "invariance", **r} for r in inv_rows]

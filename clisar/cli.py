@@ -224,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--verbose", "-v", action="store_true", help="tracebacks on internal errors")
 
     p = sub.add_parser("demo", help="run the built-in default scene (ISS pass, built-in satellite, 60%% of pulses "
-                       "missing, Class A noise at -10 dB; rd, omp, admm, iadmm) and write the report")
+                       "missing, Class A noise at -10 dB; rd, omp, admm, iadmm, iadmm_lad) and write the report")
     common(p)
     p.set_defaults(func=_cmd_demo)
 

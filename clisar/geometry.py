@@ -275,11 +275,15 @@ class CPIGeometry:
       the first and last pulse.
     Image plane at the reference time: range_unit, cross_range_unit (3,) in the frame and
       range_unit_body, cross_range_unit_body (3,) in body coordinates.
-    Resolution: range_resolution_m = c/(2B) with B = M·Δf; cross_range_resolution_m = λc/(2Δθ).
-    Axes for an image formed by an inverse DFT over frequency and a forward DFT over pulses, both
-      fftshifted: range_axis_m (M,) = (m − M//2)·c/(2B); doppler_axis_hz (N,) = fftshift(fftfreq(N,
-      1/PRF)); cross_range_axis_m (N,) = −λc·doppler_axis_hz/(2|Ω_eff|) (f_D = −2|Ω_eff|x/λ), so it
-      runs from + to −.
+    Resolution: range_resolution_m = c/(2B) with B = M·Δf; cross_range_resolution_m = λc/(2Δθ)
+      (the nominal resolutions); range_pixel_m, cross_range_pixel_m: the spacing of the axes below
+      (cross-range: λc·PRF/(2N·Ω̄) = (N−1)/N of the nominal resolution, Ω̄ = Δθ over the CPI).
+    Axes of every image clisar forms (``clisar.reconstruct``: an inverse DFT over frequency and an
+      inverse DFT over pulses, both fftshifted), one per row and column, ascending:
+      range_axis_m (M,) = (m − M//2)·c/(2B), positive away from the radar; cross_range_axis_m (N,)
+      = λc·d_k/(2Ω̄) with d = fftshift(fftfreq(N, 1/PRF)), positive along l × Ω̂_eff (the receding
+      side); doppler_axis_hz (N,) = −d, the Doppler of each column's scatterers
+      (f_D = −2Ω̄x/λ with the echo convention exp(−j4πfR/c)), so it runs from + to −.
     Scatterers (when offsets were given): scatterer_range_m, scatterer_cross_range_m (K,) at the
       reference time (truth map), migration (:class:`Migration`).
     Intra-burst motion (when subpulse_interval_s was given): subpulse_los_m (N, M, 3),
@@ -329,6 +333,17 @@ class CPIGeometry:
     @property
     def n_pulses(self) -> int:
         return int(self.los_m.shape[0])
+
+    @property
+    def range_pixel_m(self) -> float:
+        """Spacing of ``range_axis_m`` (equal to the range resolution c/(2B))."""
+        return float(self.range_axis_m[1] - self.range_axis_m[0]) if self.range_axis_m.size > 1 else self.range_resolution_m
+
+    @property
+    def cross_range_pixel_m(self) -> float:
+        """Spacing of ``cross_range_axis_m``: (N−1)/N of the nominal cross-range resolution."""
+        a = self.cross_range_axis_m
+        return float(a[1] - a[0]) if a.size > 1 else self.cross_range_resolution_m
 
     @property
     def duration_s(self) -> float:
@@ -515,7 +530,7 @@ def _assemble(*, frame, attitude_desc, t_s, los, rot, v_rel, t_ref_u, ref_los, r
         range_unit=l_ref, cross_range_unit=c_ref, range_unit_body=ref_rot.T @ l_ref, cross_range_unit_body=ref_rot.T @ c_ref,
         range_resolution_m=range_res, cross_range_resolution_m=cr_res,
         range_axis_m=(np.arange(m) - m // 2) * range_res,
-        doppler_axis_hz=dop, cross_range_axis_m=-wavelength * dop / (2.0 * w_mean) if w_mean > 0 else np.full(n, np.nan),
+        doppler_axis_hz=-dop, cross_range_axis_m=wavelength * dop / (2.0 * w_mean) if w_mean > 0 else np.full(n, np.nan),
         subpulse_interval_s=None if subpulse is None else subpulse[0],
         subpulse_los_m=None if subpulse is None else subpulse[1],
         subpulse_rotations=None if subpulse is None else subpulse[2],

@@ -28,8 +28,9 @@ class Simulation:
     ``clean``: (M, N) full-aperture, noise-free echo; ``mask``: (M, N) bool (True = observed);
     ``noisy``: the observed echo with noise (zeros where unobserved); ``truth``: (M, N) truth map
     on the image grid (rows = range, columns = cross-range, fftshifted like every image), the
-    summed visible amplitude of the scatterers falling in each cell; ``noise_power``: the noise
-    power per sample; ``timings_s``: seconds per stage.
+    summed visible amplitude of the scatterers falling in each cell (``truth_dropped``: how many
+    visible scatterers fall outside the window and are not in it); ``noise_power``: the noise
+    power per sample; ``timings_s``: seconds per stage; ``warnings``: what the run warned about.
     """
 
     scene: Scene
@@ -45,6 +46,7 @@ class Simulation:
     timings_s: dict
     warnings: list
     pass_track: tuple | None = None  # (azimuth_deg, elevation_deg) over the whole pass, TLE scenes
+    truth_dropped: int = 0  # visible scatterers outside the image window, left out of the truth map
 
     @property
     def range_axis_m(self) -> np.ndarray:
@@ -52,18 +54,13 @@ class Simulation:
 
     @property
     def cross_range_axis_m(self) -> np.ndarray:
-        return image_cross_range_axis_m(self.geometry)
+        return self.geometry.cross_range_axis_m
 
 
 def image_cross_range_axis_m(geom: geometry.CPIGeometry) -> np.ndarray:
-    """Cross-range axis (N,) of the columns of :func:`clisar.reconstruct`'s images.
-
-    The imaging model is ``S = F_a X F_r^T`` with unitary DFTs, so images come from the
-    *inverse* DFT over pulses; the geometry's axis is for a forward DFT over pulses (the textbook
-    range-Doppler image). Inverse-DFT bin k holds Doppler ``-doppler_axis_hz[k]``, so the axis is
-    mirrored: x = -cross_range_axis_m[k].
-    """
-    return -geom.cross_range_axis_m
+    """Cross-range axis (N,) of the columns of :func:`clisar.reconstruct`'s images: the
+    geometry's own ``cross_range_axis_m`` (kept for code written when the two differed)."""
+    return geom.cross_range_axis_m
 
 
 @dataclasses.dataclass
@@ -97,12 +94,35 @@ def radar_frequencies(scene: Scene) -> np.ndarray:
     return r.carrier_hz - 0.5 * r.bandwidth_hz + r.bandwidth_hz * np.arange(r.n_freqs) / r.n_freqs
 
 
+#: The built-in satellite's own pose (``target.orientation_deg = []``): yawed so that its wings lie
+#: along the velocity, in the image plane of an overhead pass of a nadir-pointing target.
+BUILTIN_YAW_DEG = 90.0
+
+
+def body_orientation(roll_deg: float, pitch_deg: float, yaw_deg: float) -> np.ndarray:
+    """(3, 3) rotation Rz(yaw)·Ry(pitch)·Rx(roll): the body's pose in its attitude frame."""
+    def rot(axis, deg):
+        c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
+        i, j = [(1, 2), (2, 0), (0, 1)][axis]
+        m = np.eye(3)
+        m[i, i] = m[j, j] = c
+        m[i, j], m[j, i] = -s, s
+        return m
+
+    return rot(2, yaw_deg) @ rot(1, pitch_deg) @ rot(0, roll_deg)
+
+
 def _target(scene: Scene):
     t = scene.target
     if t.model == "builtin":
-        return target.Target.builtin()
-    with rekeyed({"path": "target.model", "mesh": "target.model", "scale": "target.scale", "origin": "target.origin"}):
-        return target.Target.from_file(t.model, scale=t.scale, origin=t.origin)
+        body = target.Target.builtin()
+    else:
+        with rekeyed({"path": "target.model", "mesh": "target.model", "scale": "target.scale", "origin": "target.origin"}):
+            body = target.Target.from_file(t.model, scale=t.scale, origin=t.origin)
+    pose = list(t.orientation_deg) or ([0.0, 0.0, BUILTIN_YAW_DEG] if t.model == "builtin" else [0.0, 0.0, 0.0])
+    if any(pose):
+        body = body.rotated(body_orientation(*pose))
+    return body
 
 
 def _satellite(scene: Scene) -> orbit.Satellite:
@@ -156,7 +176,29 @@ def _truth_map(geom: geometry.CPIGeometry, inputs: target.EchoInputs) -> np.ndar
     inside = (rows >= 0) & (rows < m) & (cols >= 0) & (cols < n) & (amp > 0)
     truth = np.zeros((m, n))
     np.add.at(truth, (rows[inside], cols[inside]), amp[inside])
-    return truth
+    return truth, int(np.count_nonzero((amp > 0) & ~inside))
+
+
+def _window_warnings(geom: geometry.CPIGeometry, scene: Scene) -> list:
+    """Scatterers outside the unambiguous windows wrap around into the image (the DFT is
+    periodic): count them per axis and say which keys widen the window."""
+    out = []
+    k = geom.scatterer_range_m.size
+    for name, pos, axis, fix in (
+            ("range", geom.scatterer_range_m, geom.range_axis_m,
+             "raise radar.n_freqs (the window is radar.n_freqs × c/2B) or lower radar.bandwidth_hz"),
+            ("cross-range", geom.scatterer_cross_range_m, geom.cross_range_axis_m,
+             "raise radar.prf_hz (the window is λ·PRF/(2Ω); raise radar.n_pulses with it to keep the CPI)")):
+        if axis.size < 2 or not np.all(np.isfinite(axis)):
+            continue
+        step = axis[1] - axis[0]
+        lo, hi = axis[0] - step / 2, axis[-1] + step / 2
+        outside = int(np.count_nonzero((pos < lo) | (pos >= hi)))
+        if outside:
+            out.append(f"{outside} of {k} scatterers lie outside the unambiguous {name} window [{lo:.3g}, {hi:.3g}) m "
+                       f"and wrap around into the image (and are left out of the truth map): {fix}, or use a "
+                       "smaller target (target.scale)")
+    return out
 
 
 def _pass_track(sat, site, t_ref) -> tuple | None:
@@ -238,7 +280,7 @@ def _size_warnings(scene: Scene, body) -> list:
     cell = C_M_S / (2 * r.bandwidth_hz)
     window = r.n_freqs * cell
     size = float(max(body.summary().extent_m))
-    if size > window:
+    if size > 4 * window:  # far outside: a units mistake rather than a tight window
         return [f"target: it spans {size:.3g} m, more than the {window:.3g} m range window (radar.n_freqs × c/2B): "
                 "scatterers outside the window wrap around into the image; if the mesh is in millimetres set "
                 "target.scale = 0.001 (inches: 0.0254), else raise radar.n_freqs or lower radar.bandwidth_hz"]
@@ -315,11 +357,12 @@ def simulate(scene: Scene, *, device=None, progress=None, prepared: Plan | None 
         noisy, power = out.echo, float(out.noise_power)
     timings["noise"] = time.perf_counter() - t1
 
-    truth = _truth_map(geom, inputs)
+    truth, dropped = _truth_map(geom, inputs)
+    caught += _window_warnings(geom, scene)
     timings["simulate"] = time.perf_counter() - t0
     return Simulation(scene=scene, freqs_hz=freqs, geometry=geom, scatterers=scat, echo_inputs=inputs,
                       clean=clean, mask=mask, noisy=noisy, noise_power=power, truth=truth,
-                      timings_s=timings, warnings=caught, pass_track=track)
+                      timings_s=timings, warnings=caught, pass_track=track, truth_dropped=dropped)
 
 
 def _nmse_db(img, reference) -> float:
@@ -357,7 +400,7 @@ def image(sim: Simulation, methods=None, *, device=None, progress=None) -> dict:
     dev = device if device is not None else (scene.device or None)
     step = progress or (lambda stage: None)
     full = np.ones(sim.mask.shape, bool)
-    axes = dict(range_axis_m=sim.range_axis_m, cross_range_axis_m=sim.cross_range_axis_m)
+    axes = dict(geometry=sim.geometry)
     out = {}
     for name in names:
         settings = scene.imaging.settings(name)

@@ -44,6 +44,21 @@ def _num(x):
     return x if math.isfinite(x) else str(x)
 
 
+#: How to read every array of the data files; stored in them as ``conventions``.
+CONVENTIONS = (
+    "Echo arrays are (M, N): rows frequencies freqs_hz[m] (ascending), columns pulses at slow_time_s[n]. "
+    "echo_clean[m, n] = sum_k a[n, k] * exp(-1j*4*pi*freqs_hz[m]*dR[n, k]/c), c = 299792458 m/s, with "
+    "a = visible_amplitudes (back faces culled per pulse) and dR[n, k] = |los_m[n] + rotations[n] @ "
+    "scatterer_offsets_m[k]| - |los_m[n]| (metres; los_m from the radar to the body origin, rotations body -> frame). "
+    "mask[m, n] is true where the sample was observed; echo_noisy holds the observed samples plus noise, 0 elsewhere. "
+    "Images, references and truth are (M, N) too: rows range bins (range_axis_m, ascending, positive away from the "
+    "radar), columns cross-range bins (cross_range_axis_m, ascending, positive along range_unit x omega_eff_ref, the "
+    "receding side; doppler_axis_hz the Doppler of each column), fftshifted (bin 0 at index M//2, N//2). An image is "
+    "X with P*fft2(X, norm='ortho') = y: the unitary 2-D DFT of the image gives the samples; rd's image is "
+    "(M*N/sum(mask)) * ifft2(mask * echo_noisy, norm='ortho'), so an on-grid point target of unit-modulus samples "
+    "shows sqrt(M*N). truth[i, j] sums the mean visible amplitude of the scatterers projected into cell (i, j).")
+
+
 def report_dict(run, device_description: str = "") -> dict:
     """The content of report.json."""
     sim = run.simulation
@@ -61,17 +76,23 @@ def report_dict(run, device_description: str = "") -> dict:
             "n_freqs": int(sim.freqs_hz.size),
             "range_resolution_m": _num(g.range_resolution_m),
             "cross_range_resolution_m": _num(g.cross_range_resolution_m),
+            "range_pixel_m": _num(g.range_pixel_m),
+            "cross_range_pixel_m": _num(g.cross_range_pixel_m),
+            "range_window_m": _num(g.range_pixel_m * g.range_axis_m.size),
+            "cross_range_window_m": _num(g.cross_range_pixel_m * g.cross_range_axis_m.size),
             "rotation_angle_rad": _num(g.rotation_angle_rad),
             "reference_range_m": _num(g.ref_range_m[g.ref_range_m.size // 2]),
             "elevation_deg": None if g.elevation_deg is None else _num(g.elevation_deg[g.elevation_deg.size // 2]),
             "migration_range_cells": None if g.migration is None else _num(g.migration.range_cells),
             "migration_cross_range_cells": None if g.migration is None else _num(g.migration.cross_range_cells),
         },
-        "target": {"scatterers": int(sim.scatterers.offsets_m.shape[0]), "visibility": sim.echo_inputs.visibility},
+        "target": {"scatterers": int(sim.scatterers.offsets_m.shape[0]), "visibility": sim.echo_inputs.visibility,
+                   "outside_window": int(sim.truth_dropped)},
         "aperture": {"observed_pulses": int(sim.mask.any(axis=0).sum()), "missing_fraction": _num(1 - sim.mask.any(axis=0).mean())},
         "noise": {"model": sim.scene.noise.model, "snr_db": _num(sim.scene.noise.snr_db), "noise_power": _num(sim.noise_power)},
         "timings_s": {k: _num(v) for k, v in (sim.timings_s | run.timings_s).items()},
         "warnings": list(sim.warnings),
+        "conventions": CONVENTIONS,
         "methods": methods,
     }
 
@@ -90,23 +111,38 @@ def method_title(name: str, m: dict) -> str:
     return f"{name} ({'LAD' if loss == 'lad' else 'Huber'} loss)"
 
 
-def report_markdown(report: dict) -> str:
+def _g(v, digits=3) -> str:
+    """A number to ``digits`` significant digits (strings, e.g. "nan", as they are)."""
+    if isinstance(v, str) or v is None:
+        return str(v)
+    return f"{v:.{digits}g}"
+
+
+def report_markdown(report: dict, figures=()) -> str:
+    """report.md: the run in words and one table, with the ``figures`` (file names) embedded."""
     g = report["geometry"]
+    el = "" if g["elevation_deg"] is None else f", elevation {_g(g['elevation_deg'])}°"
     lines = [f"# clisar run: {report['scene']}", "",
              f"- device: {report['device']}",
              f"- created: {report['created_utc']}; " + ", ".join(f"{k} {v}" for k, v in report["versions"].items() if v),
-             f"- geometry: {g['frame']}, reference time {g['reference_time_utc']}, range {g['reference_range_m']:.4g} m, "
-             f"elevation {g['elevation_deg']}°, Δθ = {g['rotation_angle_rad']:.4g} rad",
-             f"- resolution: range {g['range_resolution_m']:.3f} m, cross-range {g['cross_range_resolution_m']:.3f} m; "
-             f"migration {g['migration_range_cells']} range / {g['migration_cross_range_cells']} cross-range cells",
-             f"- target: {report['target']['scatterers']} scatterers, visibility {report['target']['visibility']}",
+             f"- geometry: {g['frame']}, reference time {g['reference_time_utc']}, range {_g(g['reference_range_m'] / 1e3, 5)} km"
+             f"{el}, rotation Δθ = {_g(g['rotation_angle_rad'])} rad",
+             f"- resolution (nominal, c/2B and λ/2Δθ): range {_g(g['range_resolution_m'])} m, cross-range "
+             f"{_g(g['cross_range_resolution_m'])} m; pixel spacing {_g(g['range_pixel_m'])} m × {_g(g['cross_range_pixel_m'])} m "
+             f"over a {_g(g['range_window_m'])} m × {_g(g['cross_range_window_m'])} m window; migration "
+             f"{_g(g['migration_range_cells'], 2)} range / {_g(g['migration_cross_range_cells'], 2)} cross-range cells",
+             f"- target: {report['target']['scatterers']} scatterers, visibility {report['target']['visibility']}"
+             + (f", {report['target']['outside_window']} outside the image window" if report["target"].get("outside_window") else ""),
              f"- aperture: {report['aperture']['observed_pulses']} of {g['n_pulses']} pulses observed; noise "
-             f"{report['noise']['model']} at SNR {report['noise']['snr_db']} dB",
+             f"{report['noise']['model']} at SNR {_g(report['noise']['snr_db'])} dB",
+             "- orientation: rows are range (positive away from the radar; up in the figures), columns cross-range "
+             "(positive on the receding side; right in the figures); the figures are cropped to the target, the data "
+             "files hold the whole window",
              "", "NMSE: gain-corrected magnitudes against the same method on the full-aperture noise-free echo "
              "(nmse_db) and against the truth map (nmse_truth_db). TBR: mean target over mean background "
              "amplitude, target cells from the truth map. Entropy (lower is better focused) and contrast "
-             "(higher) of |image|².", "",
-             "λ: the sparsity weight (\"auto\": from the noise; for omp the noise threshold at which it stops).", "",
+             "(higher) of |image|². λ: the sparsity weight (\"auto\": from the noise; for omp the noise "
+             "threshold at which it stops).", "",
              "| method | loss | λ (rule) | entropy | contrast | NMSE dB | NMSE vs truth dB | TBR dB | iterations | converged | run time s |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
 
@@ -114,12 +150,14 @@ def report_markdown(report: dict) -> str:
         return v if isinstance(v, str) else format(v, fmt)
 
     for name, m in report["methods"].items():
-        lam = f"{f(m['lam'], '.4g')} ({m['lam_rule']})" if m.get("lam_rule") else "–"
-        lines.append(f"| {name} | {m.get('loss') or '–'} | {lam} | {f(m['entropy'], '.3f')} | {f(m['contrast'], '.3f')} | {f(m['nmse_db'], '.2f')} | "
-                     f"{f(m['nmse_truth_db'], '.2f')} | {f(m['tbr_db'], '.1f')} | {m['iterations']} | {m['converged']} | "
-                     f"{f(m['runtime_s'], '.3f')} |")
+        lam = f"{_g(m['lam'])} ({m['lam_rule']})" if m.get("lam_rule") else "–"
+        lines.append(f"| {name} | {m.get('loss') or '–'} | {lam} | {f(m['entropy'], '.2f')} | {f(m['contrast'], '.1f')} | "
+                     f"{f(m['nmse_db'], '.2f')} | {f(m['nmse_truth_db'], '.2f')} | {f(m['tbr_db'], '.1f')} | {m['iterations']} | "
+                     f"{m['converged']} | {f(m['runtime_s'], '.3f')} |")
     if report["warnings"]:
         lines += ["", "Warnings:", ""] + [f"- {w}" for w in report["warnings"]]
+    for name in figures:
+        lines += ["", f"![{name[:-4].replace('_', ' ')}]({name})"]
     lines += ["", "Timings (s): " + ", ".join(f"{k} {v:.3f}" for k, v in report["timings_s"].items() if isinstance(v, float))]
     return "\n".join(lines) + "\n"
 
@@ -127,23 +165,37 @@ def report_markdown(report: dict) -> str:
 # ---------------------------------------------------------------------------------------------
 # data files
 # ---------------------------------------------------------------------------------------------
+#: above this many (pulse, scatterer) pairs the per-pulse visible amplitudes are not stored
+VISIBLE_AMPLITUDES_MAX = 1 << 25
+
+
 def _arrays(run) -> dict:
+    """Every array of data.npz / data.mat (see docs/outputs.md)."""
     sim = run.simulation
+    g = sim.geometry
+    inputs = sim.echo_inputs
     out = {
         "freqs_hz": sim.freqs_hz, "echo_clean": sim.clean, "mask": sim.mask, "echo_noisy": sim.noisy,
-        "truth": sim.truth, "range_axis_m": sim.range_axis_m, "cross_range_axis_m": sim.cross_range_axis_m,
-        "slow_time_s": sim.geometry.slow_time_s, "los_m": sim.geometry.los_m, "rotations": sim.geometry.rotations,
-        "scatterer_offsets_m": sim.scatterers.offsets_m,
+        "truth": sim.truth, "range_axis_m": g.range_axis_m, "cross_range_axis_m": g.cross_range_axis_m,
+        "doppler_axis_hz": g.doppler_axis_hz, "slow_time_s": g.slow_time_s, "los_m": g.los_m, "rotations": g.rotations,
+        "range_unit": g.range_unit, "cross_range_unit": g.cross_range_unit, "range_unit_body": g.range_unit_body,
+        "cross_range_unit_body": g.cross_range_unit_body, "omega_eff_rad_s": g.omega_eff_rad_s,
+        "omega_eff_ref_rad_s": g.omega_eff_ref_rad_s, "scatterer_offsets_m": inputs.offsets_m,
+        "scatterer_range_m": g.scatterer_range_m, "scatterer_cross_range_m": g.scatterer_cross_range_m,
     }
+    if sim.scatterers.normals is not None:
+        out["scatterer_normals"] = sim.scatterers.normals
+    if g.los_m.shape[0] * inputs.offsets_m.shape[0] <= VISIBLE_AMPLITUDES_MAX:
+        out["visible_amplitudes"] = np.asarray(inputs.effective_amplitudes(g.los_m, g.rotations))
     for name, m in run.methods.items():
         out[f"image_{name}"] = m.result.image
         out[f"reference_{name}"] = m.reference.image
     return out
 
 
-def _npz_bytes(arrays: dict) -> bytes:
+def _npz_bytes(arrays: dict, meta: dict) -> bytes:
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **arrays, conventions=np.array(CONVENTIONS), metadata=np.array(json.dumps(meta)))
     return buf.getvalue()
 
 
@@ -151,8 +203,10 @@ def _mat_bytes(arrays: dict, meta: dict) -> bytes:
     import scipy.io
 
     buf = io.BytesIO()
-    scipy.io.savemat(buf, {**arrays, "mask": arrays["mask"].astype(np.uint8), "metadata": json.dumps(meta)},
-                     do_compression=True, oned_as="column")
+    # a logical mask (MATLAB and Octave index with it: echo_noisy(mask)); 1-D arrays as rows of
+    # their natural length; the report as JSON text (jsondecode(metadata))
+    scipy.io.savemat(buf, {**arrays, "mask": arrays["mask"].astype(bool), "conventions": CONVENTIONS,
+                           "metadata": json.dumps(meta)}, do_compression=True, oned_as="column")
     return buf.getvalue()
 
 
@@ -175,63 +229,76 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def _db(image) -> np.ndarray:
-    a = np.abs(image)
-    peak = a.max()
-    if not peak > 0:
-        return np.full(a.shape, -DYNAMIC_RANGE_DB)
-    return 20 * np.log10(np.maximum(a / peak, 10 ** (-DYNAMIC_RANGE_DB / 20)))
+def _crop(sim, margin_cells: float = 4.0) -> tuple:
+    """((x0, x1), (r0, r1)): the window the figures show, the target's projected extent plus a
+    margin (at least four cells or 15 % of the extent), inside the image window."""
+    g = sim.geometry
+    r_ax, x_ax = g.range_axis_m, g.cross_range_axis_m
+    dr, dx = g.range_pixel_m, g.cross_range_pixel_m
+    lims = []
+    for pos, ax, step in ((g.scatterer_cross_range_m, x_ax, dx), (g.scatterer_range_m, r_ax, dr)):
+        lo_w, hi_w = ax[0] - step / 2, ax[-1] + step / 2
+        pos = pos[(pos >= lo_w) & (pos < hi_w)] if pos is not None else np.zeros(0)
+        if pos.size == 0:
+            lims.append((lo_w, hi_w))
+            continue
+        pad = max(margin_cells * step, 0.15 * float(np.ptp(pos)))
+        lims.append((max(lo_w, float(pos.min()) - pad), min(hi_w, float(pos.max()) + pad)))
+    return tuple(lims)
 
 
-def _extent(sim):
-    r, x = sim.range_axis_m, sim.cross_range_axis_m
-    dr = (r[1] - r[0]) if r.size > 1 else 1.0
-    dx = (x[1] - x[0]) if x.size > 1 else 1.0
-    # columns are cross-range (x axis of the figure), rows range (y axis)
-    return [x[0] - dx / 2, x[-1] + dx / 2, r[-1] + dr / 2, r[0] - dr / 2]
+def _panel(ax, sim, image, title, limits, colorbar=True):
+    """One image the way ImagingResult.plot draws it, on the simulation's axes."""
+    from .imaging import ImagingResult
 
-
-def _image_axes(ax, sim, image, title):
-    im = ax.imshow(_db(image), cmap="gray", vmin=-DYNAMIC_RANGE_DB, vmax=0, extent=_extent(sim), aspect="equal",
-                   interpolation="nearest")
-    ax.set_xlabel("cross-range (m)")
-    ax.set_ylabel("range (m)")
-    ax.set_title(title, fontsize=9)
-    return im
+    g = sim.geometry
+    res = ImagingResult(image=np.asarray(image), range_axis=g.range_axis_m, cross_range_axis=g.cross_range_axis_m,
+                        axis_unit="m", method=title, engine="", fft="", lam=0.0, lam_rel=0.0, iterations=0,
+                        converged=True, elapsed_s=0.0, setup_s=0.0, objective=math.nan, nmse=math.nan, history=None)
+    return res.plot(ax, DYNAMIC_RANGE_DB, title=title, colorbar=colorbar, limits=limits)
 
 
 def _figures(run) -> dict:
     plt = _plt()
     sim = run.simulation
+    limits = _crop(sim)
     out = {}
+    (x0, x1), (r0, r1) = limits
+    aspect = (r1 - r0) / max(x1 - x0, 1e-9)  # height / width of the shown window
     for name, m in run.methods.items():
-        fig, ax = plt.subplots(figsize=(5, 4.6))
+        fig, ax = plt.subplots(figsize=(5.6, 1.4 + 4.6 * min(max(aspect, 0.3), 1.5)))
         title = method_title(name, _rules_of(m.result))
-        im = _image_axes(ax, sim, m.result.image, f"{title}: entropy {m.metrics['entropy']:.2f}, "
-                         f"NMSE {m.metrics['nmse_db']:.1f} dB, {m.metrics['runtime_s'] * 1e3:.0f} ms")
-        fig.colorbar(im, ax=ax, label="dB")
+        _panel(ax, sim, m.result.image, f"{title}: entropy {m.metrics['entropy']:.2f}, NMSE vs truth "
+               f"{m.metrics['nmse_truth_db']:.1f} dB, {m.metrics['runtime_s'] * 1e3:.0f} ms", limits)
         out[f"image_{name}.png"] = _png(fig)
     panels = [("truth map", sim.truth)] + [(method_title(n, _rules_of(m.result)), m.result.image) for n, m in run.methods.items()]
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.3 * len(panels), 3.6), squeeze=False)
-    for ax, (title, img) in zip(axes[0], panels):
-        _image_axes(ax, sim, img, title)
+    cols = min(3, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, (1.2 + 4.0 * min(max(aspect, 0.3), 1.5)) * rows), squeeze=False)
+    for ax, (title, img) in zip(axes.ravel(), panels):
+        _panel(ax, sim, img, title, limits)
+    for ax in axes.ravel()[len(panels):]:
+        ax.set_visible(False)
     fig.suptitle(f"{sim.scene.name}: {int(sim.mask.any(axis=0).sum())}/{sim.mask.shape[1]} pulses, "
-                 f"{sim.scene.noise.model} SNR {sim.scene.noise.snr_db:g} dB ({DYNAMIC_RANGE_DB:g} dB range)", fontsize=10)
+                 f"{sim.scene.noise.model} SNR {sim.scene.noise.snr_db:g} dB ({DYNAMIC_RANGE_DB:g} dB range, cropped to "
+                 "the target)", fontsize=10)
+    fig.tight_layout()
     out["comparison.png"] = _png(fig)
 
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, ax = plt.subplots(figsize=(6, 3.5), layout="constrained")
     r = sim.range_axis_m
     for name, m in run.methods.items():
         prof = np.abs(m.result.image).max(axis=1).astype(np.float64)
         ax.plot(r, 20 * np.log10(np.maximum(prof / max(prof.max(), 1e-300), 1e-6)), label=name, lw=1)
     ax.set_ylim(-DYNAMIC_RANGE_DB, 3)
-    ax.set_xlabel("range (m)")
+    ax.set_xlim(*limits[1])
+    ax.set_xlabel("range (m; + away from the radar)")
     ax.set_ylabel("peak over cross-range (dB)")
     ax.legend(fontsize=8)
     ax.set_title("range profiles", fontsize=9)
     out["range_profiles.png"] = _png(fig)
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.5))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.5), layout="constrained")
     for name, m in run.methods.items():
         h = m.result.history
         if h is None or len(h) == 0:
@@ -277,13 +344,13 @@ def output_files(run, *, device_description: str = "", figures: bool = True) -> 
     arrays = _arrays(run)
     files = {
         "scene.toml": scene_to_toml(run.simulation.scene).encode(),
-        "data.npz": _npz_bytes(arrays),
+        "data.npz": _npz_bytes(arrays, report),
         "data.mat": _mat_bytes(arrays, report),
         "report.json": (json.dumps(report, indent=2) + "\n").encode(),
-        "report.md": report_markdown(report).encode(),
     }
-    if figures:
-        files.update(_figures(run))
+    figs = _figures(run) if figures else {}
+    files["report.md"] = report_markdown(report, [n for n in ("comparison.png", "sky_track.png", "convergence.png") if n in figs]).encode()
+    files.update(figs)
     return files
 
 

@@ -64,9 +64,9 @@ class RadarSpec:
     """Stepped-frequency radar: f_m = carrier - B/2 + m·B/M, m = 0..M-1."""
 
     carrier_hz: float = _f(10.0e9, "band centre, Hz", lo=1e6, hi=1e12, lo_open=True)
-    bandwidth_hz: float = _f(0.5e9, "bandwidth B, Hz (range resolution c/2B)", lo=0, hi=1e12, lo_open=True)
+    bandwidth_hz: float = _f(0.4e9, "bandwidth B, Hz (range resolution c/2B)", lo=0, hi=1e12, lo_open=True)
     n_freqs: int = _f(128, "frequencies per burst M >= 2 (range window M·c/2B)", lo=2, hi=65536)
-    prf_hz: float = _f(40.0, "burst repetition frequency, Hz", lo=0, hi=1e7, lo_open=True)
+    prf_hz: float = _f(50.0, "burst repetition frequency, Hz", lo=0, hi=1e7, lo_open=True)
     n_pulses: int = _f(128, "bursts (pulses) in the CPI N; CPI = N/PRF", lo=1, hi=1_000_000)
     precision: str = _f("single", "echo precision", choices=("single", "double"))
 
@@ -82,6 +82,11 @@ class TargetSpec:
     attitude: str = _f("lvlh", "attitude: nadir pointing, inertially fixed, or spinning", choices=("lvlh", "inertial", "spin"))
     spin_rate_deg_s: float = _f(0.0, "attitude = spin: rate, degrees per second")
     spin_axis: list = _f([0.0, 0.0, 1.0], "attitude = spin: body axis")
+    orientation_deg: list = _f([], "the body's pose in its attitude frame: [roll, pitch, yaw] in degrees about body x, "
+                               "y, z (applied yaw, then pitch, then roll); [] (empty): the model's own pose, a mesh file "
+                               "as drawn and the built-in satellite at yaw 90°, its wings along the velocity and so "
+                               "across the image plane of an overhead pass ([0, 0, 0] flies them along the orbit "
+                               "normal, edge-on to such a pass)")
     turntable_rate_deg_s: float = _f(1.0, "orbit = turntable: rotation rate, degrees per second")
     turntable_range_m: float = _f(1.0e6, "orbit = turntable: range to the rotation centre, metres", lo=0, lo_open=True)
     model: str = _f("builtin", "mesh file (STL, OBJ, PLY, OFF, GLB/GLTF) or \"builtin\" (the built-in satellite)")
@@ -322,6 +327,10 @@ def _convert(path: str, f: dataclasses.Field, value):
         raise SceneError(f"{path}: expected a value <= {hi}, got {value!r}")
     if path.endswith("spin_axis") and (len(value) != 3 or not all(isinstance(v, (int, float)) for v in value)):
         raise SceneError(f"{path}: expected three numbers (a body axis), got {value!r}")
+    if path.endswith("orientation_deg") and value and (len(value) != 3 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+        raise SceneError(f"{path}: expected three finite angles [roll, pitch, yaw] in degrees (or [] for the model's "
+                         f"own pose), got {value!r}")
     return value
 
 

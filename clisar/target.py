@@ -160,6 +160,24 @@ class Target:
     _cache: dict = dataclasses.field(default_factory=dict, init=False, repr=False, compare=False)
 
     # -- constructors ------------------------------------------------------------------------
+    def rotated(self, rotation) -> "Target":
+        """This target turned about its body origin: every point p becomes ``rotation @ p``
+        (a proper rotation, (3, 3)). Turning the body is how a pose relative to the attitude
+        frame is given (``target.orientation_deg`` in a scene)."""
+        r = np.asarray(rotation, dtype=np.float64)
+        if r.shape != (3, 3) or not np.all(np.isfinite(r)) or np.abs(r.T @ r - np.eye(3)).max() > 1e-9 or np.linalg.det(r) < 0:
+            raise ClisarValueError(f"rotation: expected a proper 3 × 3 rotation matrix, got {np.round(r, 6).tolist()}")
+        mesh, pts = None, None
+        if self.mesh is not None:
+            mesh = self.mesh.copy()
+            t = np.eye(4)
+            t[:3, :3] = r
+            mesh.apply_transform(t)
+        else:
+            pts = self.points_m @ r.T
+            pts.flags.writeable = False
+        return dataclasses.replace(self, mesh=mesh, points_m=pts)
+
     @classmethod
     def from_file(cls, path, *, scale: float = 1.0, origin="mass", file_type: str | None = None) -> "Target":
         """Load a mesh file (one of :data:`MESH_FORMATS`); every mesh in it becomes a part.

@@ -98,7 +98,11 @@ def test_turntable_rotation_resolution_and_axes():
     assert g.cross_range_resolution_m == pytest.approx(lam / (2 * w * (n - 1) / prf))
     assert g.range_axis_m.shape == (64,) and g.range_axis_m[32] == 0.0
     assert g.range_axis_m[33] == pytest.approx(C_M_S / 2e9)
-    assert g.cross_range_axis_m[n // 2] == 0.0 and g.cross_range_axis_m[0] > 0  # runs + to −
+    assert g.cross_range_axis_m[n // 2] == 0.0 and np.all(np.diff(g.cross_range_axis_m) > 0)  # ascending
+    assert np.all(np.diff(g.doppler_axis_hz) < 0)  # f_D = −2Ωx/λ: the receding side has negative Doppler
+    np.testing.assert_allclose(g.doppler_axis_hz, -2 * w * g.cross_range_axis_m / lam, rtol=1e-12, atol=1e-12)
+    assert g.cross_range_pixel_m == pytest.approx(g.cross_range_resolution_m * (n - 1) / n, rel=1e-12)
+    assert g.range_pixel_m == pytest.approx(g.range_resolution_m, rel=1e-12)
     # Opposite rotation flips the cross-range axis, not the range axis.
     h = turntable_poses(FREQS, prf_hz=prf, n_pulses=n, rotation_rate_rad_s=-w)
     np.testing.assert_allclose(h.cross_range_unit, [-1, 0, 0], atol=1e-15)
@@ -106,16 +110,18 @@ def test_turntable_rotation_resolution_and_axes():
 
 @pytest.mark.parametrize("n", [64, 65])
 def test_point_target_lands_on_the_predicted_cell_turntable(n):
-    """Range-Doppler image of a closed-form echo (exp(-j4πfR/c)) peaks where the axes say."""
+    """The image clisar forms (inverse DFTs over frequency and pulses) of a closed-form echo
+    (exp(-j4πfR/c)) peaks where the geometry's axes say, on both sides of both axes."""
     w, prf = 0.05, 100.0
     g = turntable_poses(FREQS, prf_hz=prf, n_pulses=n, rotation_rate_rad_s=w)
-    x, y = -6.0 * g.cross_range_resolution_m * (n - 1) / n, 5.0 * g.range_resolution_m
-    ranges = turntable_ranges_m(np.array([[x, y, 0.0]]), g.slow_time_s, range_m=1e6, rotation_rate_rad_s=w)[:, 0]
-    echo = np.exp(-4j * np.pi * FREQS[:, None] * (ranges[None, :] - 1e6) / C_M_S)
-    image = np.fft.fftshift(np.fft.fft(np.fft.ifft(echo, axis=0), axis=1))
-    i, j = np.unravel_index(np.argmax(np.abs(image)), image.shape)
-    assert g.range_axis_m[i] == pytest.approx(y, abs=0.5 * g.range_resolution_m)
-    assert g.cross_range_axis_m[j] == pytest.approx(x, abs=0.5 * abs(g.cross_range_axis_m[1] - g.cross_range_axis_m[0]))
+    for sx, sy in ((-6, 5), (6, -5), (4, 3), (-3, -7)):
+        x, y = sx * g.cross_range_pixel_m, sy * g.range_resolution_m
+        ranges = turntable_ranges_m(np.array([[x, y, 0.0]]), g.slow_time_s, range_m=1e6, rotation_rate_rad_s=w)[:, 0]
+        echo = np.exp(-4j * np.pi * FREQS[:, None] * (ranges[None, :] - 1e6) / C_M_S)
+        image = np.fft.fftshift(np.fft.ifft2(echo))
+        i, j = np.unravel_index(np.argmax(np.abs(image)), image.shape)
+        assert g.range_axis_m[i] == pytest.approx(y, abs=0.5 * g.range_resolution_m)
+        assert g.cross_range_axis_m[j] == pytest.approx(x, abs=0.5 * g.cross_range_pixel_m)
 
 
 def test_turntable_migration_matches_theory():
@@ -270,7 +276,7 @@ def test_point_target_lands_on_the_predicted_cell_orbital(iss, site):
     g2 = cpi_poses(iss, site, FREQS, prf_hz=100.0, n_pulses=n, center_utc=CULMINATION, offsets_m=offset[None, :])
     assert g2.scatterer_range_m[0] == pytest.approx(a) and g2.scatterer_cross_range_m[0] == pytest.approx(b)
     echo = clisar.echo_from_poses(offset[None, :], np.ones(1), FREQS, g.los_m, g.rotations, method="numpy", precision="double")
-    image = np.fft.fftshift(np.fft.fft(np.fft.ifft(echo, axis=0), axis=1))
+    image = np.fft.fftshift(np.fft.ifft2(echo))
     i, j = np.unravel_index(np.argmax(np.abs(image)), image.shape)
     assert g.range_axis_m[i] == pytest.approx(a, abs=0.5 * g.range_resolution_m)
     assert g.cross_range_axis_m[j] == pytest.approx(b, abs=0.5 * abs(g.cross_range_axis_m[1] - g.cross_range_axis_m[0]))

@@ -92,38 +92,116 @@ def test_cli_run_and_errors(tmp_path, capsys, device):
     assert cli.main(["scene", "init", str(tmp_path / "run" / "report.json")]) == 2  # exists, no --force
 
 
-def test_turntable_point_targets_land_on_predicted_cells(device, tmp_path):
-    """Three points on a turntable: each range-Doppler peak is on the cell the geometry predicts."""
-    points = np.array([[0.0, 0.0, 0.0], [3.0, 1.5, 0.0], [-2.1, -2.7, 0.0]])
-    path = tmp_path / "points.ply"
-    trimesh.PointCloud(points).export(path)
-    scene = DEFAULT_SCENE.replace(**{
+POINTS = np.array([[0.0, 0.0, 0.0], [3.0, 1.5, 0.0], [-2.1, -2.7, 0.0], [4.2, -3.3, 0.0], [-3.6, 2.4, 0.0],
+                   [1.2, -0.9, 0.0]])
+
+
+def _turntable_scene(path):
+    trimesh.PointCloud(POINTS).export(path)
+    return DEFAULT_SCENE.replace(**{
         "target.orbit": "turntable", "target.model": str(path), "target.origin": "file", "target.scatterers": "vertices",
         "target.visibility": "none", "target.turntable_rate_deg_s": 2.0, "radar.n_freqs": 64, "radar.n_pulses": 64,
         "radar.prf_hz": 40.0, "aperture.pattern": "none", "noise.model": "none", "imaging.methods": ["rd"]})
+
+
+def _peaks_match(image, range_axis, cross_axis, want_range, want_cross, cell_r, cell_x):
+    """Each expected (range, cross-range) has a local maximum within half a cell of it."""
+    img = np.abs(image)
+    for r0, x0 in zip(want_range, want_cross):
+        i = int(np.argmin(np.abs(range_axis - r0)))
+        j = int(np.argmin(np.abs(cross_axis - x0)))
+        window = img[max(i - 2, 0):i + 3, max(j - 2, 0):j + 3]
+        ii, jj = np.unravel_index(np.argmax(window), window.shape)
+        pi, pj = max(i - 2, 0) + ii, max(j - 2, 0) + jj
+        assert abs(range_axis[pi] - r0) <= 0.5 * cell_r + 1e-9, (r0, range_axis[pi])
+        assert abs(cross_axis[pj] - x0) <= 0.5 * cell_x + 1e-9, (x0, cross_axis[pj])
+        assert img[pi, pj] > 0.3 * img.max()
+
+
+def test_turntable_point_targets_land_on_predicted_cells(device, tmp_path):
+    """Six points on a turntable, both signs on both image axes: every peak, read off the
+    image's own axes (ImagingResult, the geometry, the pipeline, data.mat — one convention), is
+    within half a cell of the point's projection."""
+    scene = _turntable_scene(tmp_path / "points.ply")
     sim = simulate(scene, device=device)
-    img = np.abs(image(sim, ["rd"], device=device)["rd"].result.image)
-    truth_cells = np.argwhere(sim.truth > 0)
-    assert len(truth_cells) == 3
-    for r, c in truth_cells:
-        window = img[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3]
-        # the local maximum is the predicted cell, and it is a real peak of the image
-        assert img[r, c] == window.max()
-        assert img[r, c] > 0.5 * img.max()
+    g = sim.geometry
+    r_want, x_want = g.scatterer_range_m, g.scatterer_cross_range_m
+    assert (r_want > 1).any() and (r_want < -1).any() and (x_want > 1).any() and (x_want < -1).any()
+    res = image(sim, ["rd"], device=device)["rd"].result
+    assert res.axis_unit == "m"
+    np.testing.assert_array_equal(res.range_axis_m, g.range_axis_m)
+    np.testing.assert_array_equal(res.cross_range_axis_m, g.cross_range_axis_m)
+    np.testing.assert_array_equal(res.doppler_axis_hz, g.doppler_axis_hz)
+    np.testing.assert_array_equal(sim.cross_range_axis_m, g.cross_range_axis_m)
+    _peaks_match(res.image, res.range_axis_m, res.cross_range_axis_m, r_want, x_want, g.range_pixel_m, g.cross_range_pixel_m)
+    x0, x1, r0, r1 = res.extent_m
+    assert x0 < g.cross_range_axis_m[0] < g.cross_range_axis_m[-1] < x1 and r0 < g.range_axis_m[0]
+    # the truth map's cells are the same cells
+    cells = np.argwhere(sim.truth > 0)
+    assert len(cells) == len(POINTS)
+    # through the command line and data.mat
+    path = tmp_path / "scene.toml"
+    from clisar.scene import scene_to_toml
+
+    path.write_text(scene_to_toml(scene))
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "run"), "--quiet", "--device", device.info.index]) == 0
+    mat = scipy.io.loadmat(tmp_path / "run" / "data.mat")
+    _peaks_match(mat["image_rd"], mat["range_axis_m"].ravel(), mat["cross_range_axis_m"].ravel(),
+                 mat["scatterer_range_m"].ravel(), mat["scatterer_cross_range_m"].ravel(), g.range_pixel_m,
+                 g.cross_range_pixel_m)
+    # a mirrored axis (what a forward DFT over pulses would need) is refused, not silently accepted
+    with pytest.raises(Exception, match="cross_range_axis_m: expected an axis ascending"):
+        from clisar import reconstruct
+
+        reconstruct(sim.noisy, sim.mask, method="rd", range_axis_m=g.range_axis_m,
+                    cross_range_axis_m=-g.cross_range_axis_m, device=device)
 
 
-def test_iadmm_beats_admm_on_the_default_scene(device):
-    """The paper's claim on the default scene (60 % missing, Class A at -10 dB), with the default
+def test_the_default_scene_shows_the_whole_satellite():
+    """The demo's pose puts the wings in the image plane: the truth map spans more than 10 m, and
+    nothing falls outside the window (no warning)."""
+    sim = simulate(DEFAULT_SCENE)
+    rows, cols = np.nonzero(sim.truth)
+    g = sim.geometry
+    spans = (np.ptp(g.range_axis_m[rows]), np.ptp(g.cross_range_axis_m[cols]))
+    assert max(spans) >= 10.0, spans
+    assert sim.truth_dropped == 0 and not any("window" in w for w in sim.warnings)
+    assert not sim.warnings, sim.warnings
+
+
+def test_scatterers_outside_the_window_warn(device):
+    """A 48-cell range window (7.2 m) and a few pulses per second: the 13.6 m satellite wraps in
+    both range and cross-range; the warning counts the scatterers and names the keys."""
+    scene = SMALL.replace(**{"radar.n_freqs": 48, "radar.bandwidth_hz": 1.0e9, "radar.prf_hz": 8.0,
+                             "radar.n_pulses": 32, "target.orientation_deg": [90.0, 0.0, 90.0],
+                             "imaging.methods": ["rd"]})
+    sim = simulate(scene, device=device)
+    text = " ".join(sim.warnings)
+    assert "outside the unambiguous range window" in text and "radar.n_freqs" in text
+    assert sim.truth_dropped > 0 and f"{sim.truth_dropped}" in text or "scatterers lie outside" in text
+
+
+#: the scene of the paper experiments (bench/paper.py): the default pass and conditions, 500 MHz at
+#: 40 Hz, the built-in satellite's wings along the orbit normal (edge-on)
+PAPER = DEFAULT_SCENE.replace(**{"radar.bandwidth_hz": 0.5e9, "radar.prf_hz": 40.0, "target.orientation_deg": [0.0, 0.0, 0.0]})
+
+
+@pytest.mark.parametrize("which", ["default", "paper"])
+def test_iadmm_beats_admm_on_the_default_scene(device, which):
+    """The paper's claim under its conditions (60 % missing, Class A at -10 dB), with the default
     λ rule: the adaptive penalty reaches admm's minimiser (same NMSE) in fewer iterations, and
-    the LAD loss, which the impulses cannot pull, beats both against the truth map and rd."""
-    result = run(DEFAULT_SCENE.replace(**{"imaging.methods": ["rd", "admm", "iadmm", "iadmm_lad"]}), device=device)
+    the LAD loss, which the impulses cannot pull, beats both against the truth map and rd — on the
+    default scene (wings in the image plane) and on the paper scene (the bus and dish only)."""
+    scene = DEFAULT_SCENE if which == "default" else PAPER
+    result = run(scene.replace(**{"imaging.methods": ["rd", "admm", "iadmm", "iadmm_lad"]}), device=device)
     m = {k: v.metrics for k, v in result.methods.items()}
     assert m["admm"]["converged"] and m["iadmm"]["converged"] and m["iadmm_lad"]["converged"]
     assert abs(m["iadmm"]["nmse_db"] - m["admm"]["nmse_db"]) <= 0.02
     assert m["iadmm"]["nmse_db"] <= m["rd"]["nmse_db"]
     assert m["iadmm"]["iterations"] <= 0.8 * m["admm"]["iterations"]
-    assert m["iadmm_lad"]["nmse_truth_db"] <= m["iadmm"]["nmse_truth_db"] - 2.0
-    assert m["iadmm_lad"]["nmse_truth_db"] <= -4.0
+    gain, floor = (1.5, -3.3) if which == "default" else (2.0, -4.0)
+    assert m["iadmm_lad"]["nmse_truth_db"] <= m["iadmm"]["nmse_truth_db"] - gain
+    assert m["iadmm_lad"]["nmse_truth_db"] <= floor
 
 
 @pytest.mark.large

@@ -79,7 +79,7 @@ def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=N
                 device=None, fft="auto", callback=None, engine="opencl", upsample=1, window="none",
                 lam_scale="max", lam_sweep=None, penalty=None, rho=None, alpha=None, mu=None, tau=None,
                 adapt_every=1, freeze_after=100, balance=None, huber_delta=None, dft="unitary", precision=None,
-                range_axis_m=None, cross_range_axis_m=None, separable=None) -> ImagingResult:
+                range_axis_m=None, cross_range_axis_m=None, geometry=None, separable=None) -> ImagingResult:
     """Image a sparse aperture.
 
     Parameters
@@ -149,7 +149,11 @@ def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=N
     precision : None | "single" | "double"
         Overrides the precision implied by the data's dtype.
     range_axis_m, cross_range_axis_m : 1-D float or None
-        Axes in metres of the native (length M, N) or the image grid; default: bins.
+        Axes in metres of the native (length M, N) or the image grid, ascending (the images' row
+        and column order; a mirrored axis is refused); default: bins.
+    geometry : CPIGeometry or None
+        Takes the axes from the geometry the data were simulated with (``range_axis_m``,
+        ``cross_range_axis_m``, ``doppler_axis_hz``); instead of the two axes above.
     separable : None | bool
         Device engine: use the exactly equivalent range-compressed form with 1-D FFTs over the
         pulses (see :mod:`clisar.imaging.problem`) when the mask is per pulse, upsample = 1 and
@@ -211,8 +215,20 @@ def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=N
     if loss == "lad" and balance == "absolute" and method == "iadmm":
         raise ClisarValueError("balance: 'absolute' compares the primal residual (data units) with the dual one "
                                "(no units, since ρ carries 1/data) for the lad loss; use 'relative' or None")
+    doppler = None
+    if geometry is not None:
+        if range_axis_m is not None or cross_range_axis_m is not None:
+            raise ClisarValueError("geometry: gives the axes itself; pass geometry= or range_axis_m and cross_range_axis_m, "
+                                   "not both")
+        try:
+            range_axis_m, cross_range_axis_m = geometry.range_axis_m, geometry.cross_range_axis_m
+            doppler = geometry.doppler_axis_hz
+        except AttributeError:
+            raise ClisarValueError(f"geometry: expected a CPIGeometry (with range_axis_m, cross_range_axis_m, "
+                                   f"doppler_axis_hz), got {type(geometry).__name__}") from None
     prob = prepare(data, mask, upsample=upsample, truth=truth, precision=precision, range_axis_m=range_axis_m,
-                   cross_range_axis_m=cross_range_axis_m, separable=(False if loss != "l2" else separable), dft=dft)
+                   cross_range_axis_m=cross_range_axis_m, separable=(False if loss != "l2" else separable), dft=dft,
+                   doppler_axis_hz=doppler)
     if method == "rd" and prob.scale > 0:
         w = _rd._weights(prob.d, prob.data_shape, window)
         if not w.sum() > 0:
@@ -309,7 +325,7 @@ def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=N
         device=("numpy" if ops is None else ops.dev.info.describe()), loss=loss, lam_rule=lam_rule,
         noise_scale=float(sigma * lam_unit) if math.isfinite(sigma) else math.nan,
         huber_delta=(float(delta_u * g) if delta_u is not None else math.nan), pilot_iterations=int(pilot_its),
-        penalty=(rule if method in ("admm", "iadmm") else ""), dft=dft,
+        penalty=(rule if method in ("admm", "iadmm") else ""), dft=dft, doppler_axis_hz=prob.doppler_axis,
     )
 
 

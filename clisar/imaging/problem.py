@@ -74,6 +74,7 @@ class Problem:
     axis_unit: str
     separable: bool = False
     gain: float = 1.0
+    doppler_axis: np.ndarray | None = None
 
     @property
     def y_rc(self) -> np.ndarray:
@@ -102,21 +103,29 @@ def _as_complex(name: str, value, dtype=None, check_finite=True) -> np.ndarray:
     return a
 
 
-def _axis(name: str, value, native: int, size: int) -> np.ndarray:
-    """Axis in metres on the image grid from one given for the native (length ``native``) or
-    the image (length ``size``) grid, uniformly spaced and fftshift-ordered."""
+def _axis(name: str, value, native: int, size: int, *, ascending: bool = True, unit: str = "m") -> np.ndarray:
+    """Axis on the image grid from one given for the native (length ``native``) or the image
+    (length ``size``) grid, uniformly spaced and fftshift-ordered, in the images' column (row)
+    order: ascending for range and cross-range, descending for Doppler (``ascending=False``)."""
     a = np.asarray(value, dtype=np.float64)
     if a.ndim != 1 or a.size not in (native, size):
         raise ClisarValueError(f"{name}: expected a 1-D axis of length {native} (native grid) or {size} (image grid), got shape {a.shape}")
     if not np.all(np.isfinite(a)):
-        raise ClisarValueError(f"{name}: expected finite values in metres")
-    if a.size == size:
-        return a
+        raise ClisarValueError(f"{name}: expected finite values in {unit}")
     if a.size == 1:
+        if a.size == size:
+            return a
         raise ClisarValueError(f"{name}: a 1-sample axis cannot be refined to {size} image bins; pass the image-grid axis (length {size})")
     step = (a[-1] - a[0]) / (a.size - 1)
     if not np.allclose(np.diff(a), step, rtol=1e-6, atol=1e-12 * max(1.0, abs(step))):
-        raise ClisarValueError(f"{name}: expected a uniformly spaced axis, got steps from {np.diff(a).min():.6g} to {np.diff(a).max():.6g} m")
+        raise ClisarValueError(f"{name}: expected a uniformly spaced axis, got steps from {np.diff(a).min():.6g} to {np.diff(a).max():.6g} {unit}")
+    if (step > 0) != ascending:
+        raise ClisarValueError(
+            f"{name}: expected an axis {'ascending' if ascending else 'descending'} along the image's "
+            f"{'rows' if name.startswith('range') else 'columns'}, got one that runs the other way (the mirror of the "
+            "image: images come from inverse DFTs; use CPIGeometry's axes, or pass geometry=)")
+    if a.size == size:
+        return a
     centre = a[native // 2]  # bin 0 of an fftshift-ordered axis
     return centre + (np.arange(size) - size // 2) * (step * native / size)
 
@@ -125,7 +134,7 @@ DFTS = ("unitary", "unnormalised")
 
 
 def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=None,
-            cross_range_axis_m=None, separable=None, dft="unitary") -> Problem:
+            cross_range_axis_m=None, separable=None, dft="unitary", doppler_axis_hz=None) -> Problem:
     """Validate the inputs of :func:`clisar.reconstruct` and build the :class:`Problem`."""
     if not isinstance(dft, str) or dft not in DFTS:
         raise ClisarValueError(f"dft: expected one of {', '.join(repr(o) for o in DFTS)}, got {dft!r}")
@@ -181,6 +190,7 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
         ra = _axis("range_axis_m", range_axis_m, m, r)
         ca = _axis("cross_range_axis_m", cross_range_axis_m, n, c)
         unit = "m"
+    da = None if doppler_axis_hz is None else _axis("doppler_axis_hz", doppler_axis_hz, n, c, ascending=False, unit="Hz")
     can_separate = up == 1 and bool(np.all(mk == mk[:1]))
     if separable is None:
         separable = can_separate
@@ -191,7 +201,7 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
                                f"and upsample=1; got upsample={up} and a mask that varies along range; pass None or False")
     return Problem(y=yy, d=dd, data_shape=(m, n), image_shape=(r, c), dtype=np.dtype(y.dtype), scale=scale,
                    aty_norm=float(np.linalg.norm(aty)), truth=t, range_axis=ra, cross_range_axis=ca, axis_unit=unit,
-                   separable=bool(separable), gain=gain)
+                   separable=bool(separable), gain=gain, doppler_axis=da)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -299,6 +309,64 @@ class ImagingResult:
     pilot_iterations: int = 0
     penalty: str = ""
     dft: str = "unitary"
+    doppler_axis_hz: np.ndarray | None = None
+
+    @property
+    def range_axis_m(self) -> np.ndarray | None:
+        """Row axis in metres (positive away from the radar), or None when only bins are known."""
+        return self.range_axis if self.axis_unit == "m" else None
+
+    @property
+    def cross_range_axis_m(self) -> np.ndarray | None:
+        """Column axis in metres (positive along l × Ω̂_eff, the receding side), or None."""
+        return self.cross_range_axis if self.axis_unit == "m" else None
+
+    @property
+    def extent(self) -> tuple:
+        """(left, right, bottom, top) of the image for ``imshow(..., origin="lower")`` in
+        ``axis_unit``: columns (cross-range) left to right, rows (range) bottom to top."""
+        return _extent(self.cross_range_axis) + _extent(self.range_axis)
+
+    @property
+    def extent_m(self) -> tuple:
+        """:attr:`extent` in metres; raises when the axes are bins (pass ``geometry=``)."""
+        if self.axis_unit != "m":
+            raise ClisarValueError("extent_m: this image has axes in bins; reconstruct with geometry= (or range_axis_m and "
+                                   "cross_range_axis_m) for metres")
+        return self.extent
+
+    def plot(self, ax=None, dynamic_range_db: float = 40.0, *, title: str | None = None, colorbar: bool = True,
+             limits=None):
+        """Draw |image| in dB below its peak over ``dynamic_range_db`` (needs matplotlib), range
+        up (away from the radar), cross-range to the right; ``limits``: ((x0, x1), (r0, r1)) to
+        crop the view. Returns the matplotlib image."""
+        import matplotlib.pyplot as plt
+
+        ax = ax if ax is not None else plt.gca()
+        mag = np.abs(self.image).astype(np.float64)
+        peak = mag.max()
+        floor = 10 ** (-dynamic_range_db / 20)
+        db = 20 * np.log10(np.maximum(mag / peak, floor)) if peak > 0 else np.full(mag.shape, -dynamic_range_db)
+        im = ax.imshow(db, cmap="gray", vmin=-dynamic_range_db, vmax=0, extent=self.extent, origin="lower",
+                       aspect="equal", interpolation="nearest")
+        u = "m" if self.axis_unit == "m" else "bins"
+        ax.set_xlabel(f"cross-range ({u}; + receding side)")
+        ax.set_ylabel(f"range ({u}; + away from the radar)")
+        if limits is not None:
+            ax.set_xlim(*limits[0])
+            ax.set_ylim(*limits[1])
+        ax.set_title(title if title is not None else self.method, fontsize=9)
+        if colorbar:  # as tall as the image, whatever its aspect
+            from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+            cax = make_axes_locatable(ax).append_axes("right", size="4%", pad=0.08)
+            ax.figure.colorbar(im, cax=cax, label="dB")
+        return im
+
+
+def _extent(axis: np.ndarray) -> tuple:
+    step = float(axis[1] - axis[0]) if axis.size > 1 else 1.0
+    return (float(axis[0]) - step / 2, float(axis[-1]) + step / 2)
 
 
 def objective(prob: Problem, image_unshifted: np.ndarray, lam: float, loss: str = "l2", delta: float | None = None) -> float:
