@@ -3,7 +3,7 @@
 Suites (each a list of :class:`Case`; every case runs in its own Python process, so one case's
 program caches, threads and memory never colour another's timings):
 
-* ``echo``, ``noise``, ``imaging``, ``geometry``, ``target``: the per-stage benchmarks
+* ``echo``, ``noise``, ``imaging``, ``geometry``, ``target``, ``optics``: the per-stage benchmarks
   (``bench/<suite>.py``, run through their ``main(argv)`` with the case's flags). Each times
   after a warm-up, reports program / plan creation apart, the minimum and median of its
   repeats, and the error of every timed output; peers (NumPy references, finufft, pyproximal,
@@ -46,7 +46,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 import _common  # noqa: E402
 
-SUITES = ("echo", "noise", "imaging", "geometry", "target", "e2e", "sweep", "paper")
+SUITES = ("echo", "noise", "imaging", "geometry", "target", "optics", "e2e", "sweep", "paper")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,6 +77,7 @@ CASES = {
                      quick=("--quick", "--sizes", "128", "--error-sizes", "64", "--omp-sizes", "64"))],
     "geometry": [Case("geometry", "geometry", "geometry", full=(), quick=("--repeats", "1", "--pulses", "512"))],
     "target": [Case("target", "target", "target", full=(), quick=("--quick", "--repeats", "1"), device=False)],
+    "optics": [Case("optics", "optics", "optics", full=(), quick=("--quick", "--repeats", "1"))],
     "e2e": [Case("e2e", "pipeline", "e2e", full=("--repeats", "5"), quick=("--quick", "--repeats", "2"))],
     "sweep": [Case("sweep", "sweep", "sweep", full=(), quick=("--quick",))],
     "paper": [Case("paper", "paper", "paper", full=(), quick=("--quick",))],

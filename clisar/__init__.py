@@ -49,6 +49,8 @@ from .geometry import (
     turntable_ranges_m,
 )
 from .noise import ClassASample, NoisyEcho, add_noise, awgn, class_a_noise, class_a_sample, noise_power_for_snr
+from .link import LinkBudget, antenna_gain_db, noise_equivalent_rcs_m2, radar_snr_db
+from .optics import facet_amplitudes, physical_optics_rcs
 from .imaging import History, ImagingResult, reconstruct
 from .metrics import contrast, entropy, nmse, target_mask, tbr
 from .models import export_model, satellite_mesh, satellite_parts, satellite_scene
@@ -113,6 +115,12 @@ def __getattr__(name):
 
 
 __all__ = [
+    "LinkBudget",
+    "antenna_gain_db",
+    "noise_equivalent_rcs_m2",
+    "radar_snr_db",
+    "facet_amplitudes",
+    "physical_optics_rcs",
     "sweep",
     "SweepSpec",
     "SweepResult",

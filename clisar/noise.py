@@ -192,8 +192,8 @@ def noise_power_for_snr(signal_power, snr_db, *, model="awgn", gamma=None, conve
     return p
 
 
-def add_noise(echo, snr_db, *, mask=None, model="awgn", A=None, gamma=None, convention="total", domain="sample",
-              seed=None, precision="single", method="device", device=None) -> NoisyEcho:
+def add_noise(echo, snr_db=None, *, mask=None, model="awgn", A=None, gamma=None, convention="total", domain="sample",
+              seed=None, precision="single", method="device", device=None, noise_power=None) -> NoisyEcho:
     """Add AWGN or Class A noise to an (M, N) echo at a requested SNR, on the observed samples only.
 
     Parameters
@@ -203,6 +203,10 @@ def add_noise(echo, snr_db, *, mask=None, model="awgn", A=None, gamma=None, conv
     snr_db : float
         Requested SNR in dB: mean ``|echo|²`` over the observed samples over the noise power of
         ``convention`` (see the module docstring).
+    noise_power : float or (N,) array, instead of ``snr_db``
+        The noise power per sample directly (per pulse for an array), in the echo's squared
+        units, of ``convention`` (with ``"gaussian"`` and Class A, the power of the Gaussian
+        background; the impulses add theirs). From a link budget, see :mod:`clisar.link`.
     mask : (M, N) or (N,) bool, or None (all observed)
         Masked (False) entries of the result are exactly 0, whatever the echo holds there.
     model : "awgn" | "class_a" (then ``A`` and ``gamma`` are required)
@@ -226,7 +230,8 @@ def add_noise(echo, snr_db, *, mask=None, model="awgn", A=None, gamma=None, conv
     if e.ndim != 2 or e.size == 0:
         raise ClisarValueError(f"echo: expected a non-empty (M, N) array (frequencies × pulses), got shape {e.shape}")
     _checks._check_finite("echo", e)
-    snr = _finite("snr_db", snr_db)
+    if (snr_db is None) == (noise_power is None):
+        raise ClisarValueError("snr_db, noise_power: give exactly one (an SNR in dB, or the noise power per sample)")
     model = _choice("model", model, MODELS)
     convention = _choice("convention", convention, CONVENTIONS)
     domain = _choice("domain", domain, DOMAINS)
@@ -235,19 +240,33 @@ def add_noise(echo, snr_db, *, mask=None, model="awgn", A=None, gamma=None, conv
     if model == "class_a" and (A is None or gamma is None):
         raise ClisarValueError(f"A, gamma: model='class_a' needs both (impulsive index A > 0, power ratio Γ > 0), got A={A!r}, gamma={gamma!r}")
     observed = None if mask is None else as_mask(mask, e.shape)
-    obs = e if observed is None else e[observed]
-    signal_power = float(np.mean(np.abs(obs.astype(np.complex128)) ** 2))
-    if signal_power == 0.0:
-        raise ClisarValueError(
-            "echo: the observed samples have zero power, so an SNR is undefined; draw noise of a given power "
-            "with awgn() or class_a_noise() instead"
-        )
-    power = noise_power_for_snr(signal_power, snr, model=model, gamma=gamma, convention=convention)
+    per_pulse = None
+    if noise_power is not None:
+        p = np.asarray(noise_power, dtype=np.float64)
+        if p.shape not in ((), (e.shape[1],)) or not np.all(np.isfinite(p)) or np.any(p <= 0):
+            raise ClisarValueError(f"noise_power: expected a finite power > 0, or one per pulse (shape ({e.shape[1]},)), "
+                                   f"got shape {p.shape}")
+        if model == "class_a" and convention == "gaussian":
+            p = p * (1 + _positive_finite("gamma", gamma)) / gamma  # the impulses on top of the background
+        power, per_pulse = (float(p), None) if p.ndim == 0 else (1.0, p)
+    else:
+        snr = _finite("snr_db", snr_db)
+        obs = e if observed is None else e[observed]
+        signal_power = float(np.mean(np.abs(obs.astype(np.complex128)) ** 2))
+        if signal_power == 0.0:
+            raise ClisarValueError(
+                "echo: the observed samples have zero power, so an SNR is undefined; draw noise of a given power "
+                "with awgn() or class_a_noise() instead"
+            )
+        power = noise_power_for_snr(signal_power, snr, model=model, gamma=gamma, convention=convention)
     kw = dict(seed=seed, device=device, precision=precision, method=method)
     if model == "awgn":
         noise = awgn(e.shape, power, **kw)
     else:
         noise = class_a_noise(e.shape, A, gamma, power, **kw)
+    if per_pulse is not None:
+        noise = noise * np.sqrt(per_pulse)[None, :].astype(noise.real.dtype)
+        power = float(per_pulse.mean())
     if domain == "fast_time":
         import scipy.fft
 

@@ -974,8 +974,10 @@ def _cmd_passes(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", EpochWarning)
         passes = find_passes(sat, site, start, end)
+    snr = _culmination_snr(args, sat, site, passes)
     if args.json:
-        print(json.dumps([p.to_dict() for p in passes], indent=2))
+        print(json.dumps([p.to_dict() | ({"snr_db_culmination": s} if snr else {}) for p, s in zip(passes, snr or passes)],
+                         indent=2))
     else:
         for w in caught[:1]:
             print(f"warning: {w.message}")
@@ -984,10 +986,31 @@ def _cmd_passes(args) -> int:
         if not passes:
             nxt = next_pass(sat, site, end)
             print("  none" + (f"; next pass: {nxt.describe()}" if nxt else "; none within 7 days after the window either"))
-        for p in passes:
+        if snr:
+            print(f"  (SNR: single sample, at culmination, for a {args.rcs:g} m² target with the [radar] link of "
+                  f"{args.link})")
+        for i, p in enumerate(passes):
             print(f"  rise {_iso(p.rise) or '(already up)':<25} culmination {_iso(p.culmination):<25} "
-                  f"set {_iso(p.set) or '(still up)':<25} max elevation {p.max_elevation_deg:6.2f} deg")
+                  f"set {_iso(p.set) or '(still up)':<25} max elevation {p.max_elevation_deg:6.2f} deg"
+                  + (f"  SNR {snr[i]:6.2f} dB" if snr else ""))
     return 0
+
+
+def _culmination_snr(args, sat, site, passes) -> list:
+    """Single-sample SNR at each culmination from a scene file's link budget (``--link``)."""
+    if not args.link:
+        return []
+    from .link import LinkBudget
+    from .scene import load_scene
+
+    if not (args.rcs > 0 and math.isfinite(args.rcs)):
+        raise ClisarValueError(f"--rcs: expected a target RCS > 0 in m², got {args.rcs!r}")
+    radar = load_scene(args.link).radar
+    if not radar.peak_power_w > 0 or not (radar.antenna_gain_db > 0 or radar.antenna_diameter_m > 0):
+        raise ClisarValueError(f"--link: {args.link!r} gives no link budget: set radar.peak_power_w and "
+                               "radar.antenna_gain_db (or radar.antenna_diameter_m)")
+    budget = LinkBudget.from_radar(radar)
+    return [float(budget.snr_db(site.observe(sat, p.culmination).range_m, args.rcs)) for p in passes]
 
 
 def add_cli(subparsers) -> None:
@@ -1000,4 +1023,7 @@ def add_cli(subparsers) -> None:
     p.add_argument("--hours", metavar="H", type=float, default=24.0, help="length of the window in hours (default 24)")
     p.add_argument("--min-elevation", metavar="DEG", type=float, default=None, help="elevation mask in degrees (default 0)")
     p.add_argument("--json", action="store_true", help="print a JSON list of {rise, culmination, set, max_elevation_deg}")
+    p.add_argument("--link", metavar="SCENE", default=None, help="print the single-sample SNR at each culmination "
+                   "from this scene file's [radar] link budget (peak_power_w, antenna gain, ...)")
+    p.add_argument("--rcs", metavar="M2", type=float, default=1.0, help="target RCS for --link, m² (default 1)")
     p.set_defaults(func=_cmd_passes)

@@ -12,8 +12,9 @@ import warnings
 
 import numpy as np
 
-from . import aperture, geometry, metrics, noise, orbit, resources, target
+from . import aperture, geometry, metrics, noise, optics, orbit, resources, target
 from .echo import C_M_S, echo_from_poses
+from .link import LinkBudget
 from .imaging import ImagingResult, reconstruct
 from .scene import Scene, rekeyed
 
@@ -47,6 +48,17 @@ class Simulation:
     warnings: list
     pass_track: tuple | None = None  # (azimuth_deg, elevation_deg) over the whole pass, TLE scenes
     truth_dropped: int = 0  # visible scatterers outside the image window, left out of the truth map
+    link: LinkBudget | None = None  # noise.snr_mode = radar_equation: the link budget
+    noise_power_per_pulse: np.ndarray | None = None  # (N,) then: the noise-equivalent RCS at each pulse, m²
+
+    @property
+    def snr_per_pulse_db(self) -> np.ndarray:
+        """(N,) single-sample SNR of each pulse: mean |clean echo|² over its frequencies (m²)
+        over its noise power."""
+        sig = np.mean(np.abs(self.clean.astype(np.complex128)) ** 2, axis=0)
+        noise_p = self.noise_power_per_pulse if self.noise_power_per_pulse is not None else np.full(sig.size, self.noise_power)
+        with np.errstate(divide="ignore"):
+            return 10 * np.log10(sig / noise_p)
 
     @property
     def range_axis_m(self) -> np.ndarray:
@@ -238,7 +250,6 @@ class Plan:
 
 
 def _scatterers(scene: Scene, body) -> target.Scatterers:
-    t = scene.target
     range_res = C_M_S / (2 * scene.radar.bandwidth_hz)
     with rekeyed({"mode": "target.scatterers", "spacing_m": "target.spacing_m", "amplitude": "target.amplitude",
                   "specular_exponent": "target.specular_exponent"}):
@@ -247,8 +258,10 @@ def _scatterers(scene: Scene, body) -> target.Scatterers:
 
 def _extract(scene: Scene, body, range_res: float) -> target.Scatterers:
     t = scene.target
+    # physical optics replaces the amplitudes per pulse once the geometry is known
+    amplitude = "uniform" if t.amplitude == "physical_optics" else t.amplitude
     return target.extract_scatterers(
-        body, t.scatterers, amplitude=t.amplitude, specular_exponent=t.specular_exponent, seed=scene.seed,
+        body, t.scatterers, amplitude=amplitude, specular_exponent=t.specular_exponent, seed=scene.seed,
         **({"spacing_m": t.spacing_m} if t.spacing_m else {"range_resolution_m": range_res}))
 
 
@@ -334,7 +347,10 @@ def simulate(scene: Scene, *, device=None, progress=None, prepared: Plan | None 
 
     step("visibility")
     t1 = time.perf_counter()
-    inputs = target.echo_inputs(scat, geom.los_m, geom.rotations, visibility=t.visibility, target=body)
+    if t.amplitude == "physical_optics":
+        inputs = _physical_optics_inputs(scene, scat, body, geom, dev)
+    else:
+        inputs = target.echo_inputs(scat, geom.los_m, geom.rotations, visibility=t.visibility, target=body)
     timings["visibility"] = time.perf_counter() - t1
 
     step("echo")
@@ -348,12 +364,15 @@ def simulate(scene: Scene, *, device=None, progress=None, prepared: Plan | None 
     mask = _mask(scene, clean.shape)
     observed = np.where(mask, clean, 0)
     nz = scene.noise
+    budget = link_budget(scene) if nz.snr_mode == "radar_equation" else None
+    per_pulse = None if budget is None else budget.noise_equivalent_rcs_m2(geom.ref_range_m)
     if nz.model == "none":
         noisy, power = observed, 0.0
     else:
-        out = noise.add_noise(observed, nz.snr_db, mask=mask, model=nz.model,
+        level = {"snr_db": nz.snr_db} if budget is None else {"noise_power": per_pulse}
+        out = noise.add_noise(observed, mask=mask, model=nz.model,
                               **({"A": nz.A, "gamma": nz.gamma} if nz.model == "class_a" else {}),
-                              convention=nz.convention, seed=scene.seed, precision=r.precision, device=dev)
+                              convention=nz.convention, seed=scene.seed, precision=r.precision, device=dev, **level)
         noisy, power = out.echo, float(out.noise_power)
     timings["noise"] = time.perf_counter() - t1
 
@@ -362,7 +381,31 @@ def simulate(scene: Scene, *, device=None, progress=None, prepared: Plan | None 
     timings["simulate"] = time.perf_counter() - t0
     return Simulation(scene=scene, freqs_hz=freqs, geometry=geom, scatterers=scat, echo_inputs=inputs,
                       clean=clean, mask=mask, noisy=noisy, noise_power=power, truth=truth,
-                      timings_s=timings, warnings=caught, pass_track=track, truth_dropped=dropped)
+                      timings_s=timings, warnings=caught, pass_track=track, truth_dropped=dropped,
+                      link=budget, noise_power_per_pulse=per_pulse)
+
+
+def link_budget(scene: Scene) -> LinkBudget:
+    """The scene's link budget (:meth:`clisar.link.LinkBudget.from_radar`)."""
+    return LinkBudget.from_radar(scene.radar)
+
+
+def _physical_optics_inputs(scene: Scene, scat, body, geom, dev) -> target.EchoInputs:
+    """Per-pulse PO amplitudes of the facets at the band centre (:mod:`clisar.optics`), times the
+    occlusion mask when ``visibility = "occlusion"`` (PO culls back faces itself)."""
+    r, t = scene.radar, scene.target
+    los_body = np.einsum("nji,nj->ni", geom.rotations, geom.los_m)  # the line of sight in body axes
+    amps = optics.facet_amplitudes(body, scat.face_index, los_body, C_M_S / r.carrier_hz, device=dev,
+                                   precision=r.precision)
+    visibility = "physical_optics"
+    if t.visibility == "occlusion":
+        ones = dataclasses.replace(scat, amplitudes=np.ones(scat.offsets_m.shape[0]), specular_exponent=None,
+                                   amplitude_model="uniform")
+        shadow = target.echo_inputs(ones, geom.los_m, geom.rotations, visibility="occlusion", target=body)
+        amps = amps * np.asarray(shadow.amplitudes)
+        visibility = "physical_optics+occlusion"
+    return target.EchoInputs(offsets_m=scat.offsets_m, amplitudes=amps, normals=None, specular_exponent=None,
+                             visibility=visibility)
 
 
 def _nmse_db(img, reference) -> float:

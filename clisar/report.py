@@ -93,8 +93,28 @@ def report_dict(run, device_description: str = "") -> dict:
         "timings_s": {k: _num(v) for k, v in (sim.timings_s | run.timings_s).items()},
         "warnings": list(sim.warnings),
         "conventions": CONVENTIONS,
+        "link": _link(sim),
         "methods": methods,
     }
+
+
+def _link(sim) -> dict | None:
+    """The link budget at the CPI midpoint, term by term, and the SNR along the CPI."""
+    if sim.link is None:
+        return None
+    g = sim.geometry
+    mid = g.ref_range_m.size // 2
+    rcs = np.mean(np.abs(sim.clean.astype(np.complex128)) ** 2, axis=0)  # m² per pulse (the echo is in √m²)
+    snr = sim.snr_per_pulse_db
+    n_obs = int(sim.mask.sum())
+    terms = sim.link.terms(float(g.ref_range_m[mid]), float(max(rcs[mid], 1e-300)))
+    return {"terms": [{"term": t, "value": v, "db": _num(d)} for t, v, d in terms],
+            "rcs_m2_mid": _num(rcs[mid]), "range_m": [_num(g.ref_range_m[0]), _num(g.ref_range_m[mid]), _num(g.ref_range_m[-1])],
+            "snr_db_per_pulse": [_num(v) for v in snr], "snr_db_min": _num(float(np.min(snr))),
+            "snr_db_max": _num(float(np.max(snr))), "observed_samples": n_obs,
+            "integration_gain_db": _num(10 * math.log10(max(n_obs, 1))),
+            "image_snr_db_mid": _num(float(snr[mid]) + 10 * math.log10(max(n_obs, 1))),
+            "noise_power_mean": _num(sim.noise_power)}
 
 
 def _rules_of(res) -> dict:
@@ -154,6 +174,18 @@ def report_markdown(report: dict, figures=()) -> str:
         lines.append(f"| {name} | {m.get('loss') or '–'} | {lam} | {f(m['entropy'], '.2f')} | {f(m['contrast'], '.1f')} | "
                      f"{f(m['nmse_db'], '.2f')} | {f(m['nmse_truth_db'], '.2f')} | {f(m['tbr_db'], '.1f')} | {m['iterations']} | "
                      f"{m['converged']} | {f(m['runtime_s'], '.3f')} |")
+    link = report.get("link")
+    if link:
+        lines += ["", "## Link budget (noise.snr_mode = radar_equation)", "",
+                  "Single-sample SNR at the CPI midpoint, the monostatic radar equation term by term (dB):", "",
+                  "| term | value | dB |", "|---|---|---:|"]
+        lines += [f"| {t['term']} | {t['value']} | {f(t['db'], '+.2f')} |" for t in link["terms"]]
+        r0, rm, r1 = link["range_m"]
+        lines += ["", f"- along the CPI: range {_g(r0 / 1e3, 7)} → {_g(r1 / 1e3, 7)} km, single-sample SNR "
+                  f"{f(link['snr_db_min'], '.2f')} to {f(link['snr_db_max'], '.2f')} dB (the target's RCS and 1/R⁴)",
+                  f"- coherent integration over the {link['observed_samples']} observed samples: "
+                  f"+{f(link['integration_gain_db'], '.2f')} dB, so {f(link['image_snr_db_mid'], '.2f')} dB in the image "
+                  "for a point scatterer of the midpoint's RCS"]
     if report["warnings"]:
         lines += ["", "Warnings:", ""] + [f"- {w}" for w in report["warnings"]]
     for name in figures:

@@ -7,7 +7,8 @@ M frequencies, N pulses, K scatterers, c the complex item size: 8 in single, 16 
 
 * geometry: about 200·N (poses, line of sight, per-pulse ranges);
 * echo: the clean, observed and noisy echoes 3·c·M·N, the mask M·N, the truth map 8·M·N;
-* visibility: (1 + 8)·N·K for ``visibility = "occlusion"`` (the per-pulse mask and amplitudes);
+* visibility: (1 + 8)·N·K for ``visibility = "occlusion"`` (the per-pulse mask and amplitudes),
+  32·N·K for ``amplitude = "physical_optics"`` (complex per-pulse amplitudes and their device copy);
 * imaging, per method in turn: the problem (data, mask, the complex128 back-projection)
   (c + 1 + 16)·M·N and the solver's buffers (six to eight of c·M·N); every method's image and
   full-aperture reference stay, 2·c·M·N each;
@@ -73,6 +74,9 @@ def estimate(scene, n_scatterers: int) -> Resources:
         "geometry": (200 * n, "radar.n_pulses"),
         "echo (clean, observed, noisy), mask, truth map": ((3 * c + 1 + 8) * mn, grid + ", radar.precision"),
     }
+    if scene.target.amplitude == "physical_optics":
+        parts["per-pulse physical-optics amplitudes"] = (32 * n * k, "radar.n_pulses × facets (target.model), "
+                                                                      "target.amplitude")
     if scene.target.visibility == "occlusion":
         parts["per-pulse visibility (occlusion)"] = (9 * n * k, "radar.n_pulses × scatterers (target.scatterers, "
                                                                 "target.spacing_m), target.visibility")

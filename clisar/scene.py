@@ -69,6 +69,20 @@ class RadarSpec:
     prf_hz: float = _f(50.0, "burst repetition frequency, Hz", lo=0, hi=1e7, lo_open=True)
     n_pulses: int = _f(128, "bursts (pulses) in the CPI N; CPI = N/PRF", lo=1, hi=1_000_000)
     precision: str = _f("single", "echo precision", choices=("single", "double"))
+    peak_power_w: float = _f(0.0, "noise.snr_mode = radar_equation: peak transmit power P_t, W (0: not given)", lo=0,
+                             hi=1e10)
+    antenna_gain_db: float = _f(0.0, "radar_equation: antenna gain G, dBi, transmit = receive (0: from "
+                                "antenna_diameter_m)", lo=0, hi=80)
+    antenna_diameter_m: float = _f(0.0, "radar_equation: circular antenna diameter D, m, when antenna_gain_db is 0: "
+                                   "G = η·(πD/λ)²", lo=0, hi=1000)
+    aperture_efficiency: float = _f(0.6, "radar_equation: aperture efficiency η of antenna_diameter_m", lo=0,
+                                    lo_open=True, hi=1)
+    noise_figure_db: float = _f(3.0, "radar_equation: receiver noise figure F, dB", lo=0, hi=30)
+    system_losses_db: float = _f(3.0, "radar_equation: system losses L, dB", lo=0, hi=60)
+    noise_temperature_k: float = _f(290.0, "radar_equation: reference noise temperature T, K", lo=0, lo_open=True,
+                                    hi=1e5)
+    pulse_width_s: float = _f(0.0, "radar_equation: width τ of the pulse at each frequency step, s (noise bandwidth "
+                              "1/τ); 0: the whole dwell per step, 1/(prf_hz·n_freqs)", lo=0)
 
 
 @dataclasses.dataclass
@@ -94,7 +108,9 @@ class TargetSpec:
     origin: str = _f("mass", "body origin", choices=("mass", "bbox", "file"))
     scatterers: str = _f("edges", "scatterer extraction", choices=("edges", "vertices", "surface", "facets"))
     spacing_m: float = _f(0.0, "contour sample spacing, metres; 0: half the range resolution", lo=0)
-    amplitude: str = _f("uniform", "amplitude model", choices=("uniform", "area", "specular"))
+    amplitude: str = _f("uniform", "amplitude model: uniform (every scatterer 1 m²), area, specular, or "
+                        "physical_optics (scatterers = facets: each lit facet's PO return per pulse, in √m²)",
+                        choices=("uniform", "area", "specular", "physical_optics"))
     specular_exponent: float = _f(2.0, "amplitude = specular: cos^n lobe exponent", lo=0, lo_open=True)
     visibility: str = _f("backface", "visibility per pulse", choices=("none", "backface", "occlusion"))
 
@@ -130,8 +146,12 @@ class NoiseSpec:
     A: float = _f(0.1, "model = class_a: impulsive index A in (0, 1e6] (large A is Gaussian: use awgn)", lo=0,
                   lo_open=True, hi=1e6)
     gamma: float = _f(0.01, "model = class_a: Gaussian-to-impulsive power ratio Γ (> 0)", lo=0, lo_open=True)
-    convention: str = _f("total", "noise power in the SNR: total (Gaussian + impulsive) or Gaussian background",
+    convention: str = _f("total", "noise power in the SNR: total (Gaussian + impulsive) or Gaussian background "
+                         "(radar_equation: which of the two the thermal noise power k·T·F/τ is)",
                          choices=("total", "gaussian"))
+    snr_mode: str = _f("given", "given: snr_db sets the SNR; radar_equation: the noise power per sample follows "
+                       "from the link budget in [radar] at each pulse's range (the echo in √m², the noise-equivalent "
+                       "RCS (4π)³R⁴kTF/(τ·P_t·G²·λ²)); snr_db is then unused", choices=("given", "radar_equation"))
 
 
 @dataclasses.dataclass
@@ -381,6 +401,20 @@ def _cross_checks(scene: Scene) -> None:
         raise SceneError(f"radar.bandwidth_hz: {r.bandwidth_hz:g} Hz puts the lowest frequency radar.carrier_hz − B/2 "
                          f"at {r.carrier_hz - r.bandwidth_hz / 2:g} Hz; expected a bandwidth below twice radar.carrier_hz "
                          f"({2 * r.carrier_hz:g} Hz)")
+    if t.amplitude == "physical_optics" and t.scatterers != "facets":
+        raise SceneError(f"target.scatterers: target.amplitude = physical_optics sums the return of each facet; "
+                         f"expected scatterers = \"facets\", got {t.scatterers!r}")
+    if scene.noise.snr_mode == "radar_equation":
+        if not r.peak_power_w > 0:
+            raise SceneError("radar.peak_power_w: noise.snr_mode = radar_equation needs the peak transmit power; got "
+                             f"{r.peak_power_w!r} (0: not given)")
+        if not (r.antenna_gain_db > 0 or r.antenna_diameter_m > 0):
+            raise SceneError("radar.antenna_gain_db: noise.snr_mode = radar_equation needs the antenna gain "
+                             "(or radar.antenna_diameter_m); got neither")
+        dwell = 1.0 / (r.prf_hz * r.n_freqs)
+        if r.pulse_width_s > dwell:
+            raise SceneError(f"radar.pulse_width_s: {r.pulse_width_s:g} s is longer than the dwell per frequency step, "
+                             f"1/(radar.prf_hz × radar.n_freqs) = {dwell:g} s")
     if t.attitude == "spin" and not any(v != 0 for v in t.spin_axis):
         raise SceneError(f"target.spin_axis: expected a non-zero body axis to spin about, got {t.spin_axis!r}")
     if t.orbit == "tle":

@@ -1,0 +1,147 @@
+"""The monostatic radar equation: SNR from transmitter, antenna, receiver and range, and the
+noise a scene's echo gets when its SNR follows from the link budget (``noise.snr_mode =
+"radar_equation"``).
+
+One sample of a stepped-frequency burst is one pulse of width τ at one frequency; its noise
+bandwidth is the matched filter's, B_n = 1/τ. The single-sample SNR of a target of RCS σ at
+range R is
+
+    SNR = P_t · G² · λ² · σ / ((4π)³ · R⁴ · k · T · F · B_n · L)
+
+(P_t peak power, G antenna gain (transmit = receive), λ wavelength, k Boltzmann's constant,
+T the noise temperature, F the receiver noise figure, L the system losses, all linear).
+Imaging integrates the n_obs observed samples coherently, so the image's SNR at a point
+scatterer is n_obs times the single-sample SNR: the integration gain 10·log10(n_obs) dB.
+
+The echo engine's samples are in √m² when the scatterer amplitudes are (physical optics makes
+them so; the other amplitude models give every scatterer 1 m²). The noise power per sample that
+the link budget implies is then the RCS that would give 0 dB: the noise-equivalent RCS
+``σ_n(R) = (4π)³ R⁴ k T F B_n L / (P_t G² λ²)``, which grows as R⁴ along a pass.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .errors import ClisarValueError
+
+__all__ = ["BOLTZMANN_J_K", "radar_snr_db", "antenna_gain_db", "noise_equivalent_rcs_m2", "LinkBudget"]
+
+BOLTZMANN_J_K = 1.380649e-23  # exact (SI 2019)
+
+
+def _positive(name, value) -> float:
+    ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
+    if not ok or value <= 0:
+        raise ClisarValueError(f"{name}: expected a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _finite(name, value) -> float:
+    ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
+    if not ok:
+        raise ClisarValueError(f"{name}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _array(name, value) -> np.ndarray:
+    a = np.asarray(value, dtype=np.float64)
+    if not np.all(np.isfinite(a)) or np.any(a <= 0):
+        raise ClisarValueError(f"{name}: expected finite values > 0")
+    return a
+
+
+def radar_snr_db(range_m, rcs_m2, *, peak_power_w, gain_db, wavelength_m, noise_figure_db, losses_db, bandwidth_hz,
+                 temperature_k=290.0):
+    """Single-pulse SNR in dB of the monostatic radar equation (module docstring), vectorised
+    over ``range_m`` and ``rcs_m2`` (broadcast together; NumPy only).
+
+    ``gain_db``: antenna gain in dBi, the same antenna transmitting and receiving;
+    ``noise_figure_db`` ≥ 0, ``losses_db`` ≥ 0 (system losses); ``bandwidth_hz``: the noise
+    bandwidth (1/τ for a pulse of width τ); ``temperature_k``: the reference noise temperature.
+    """
+    r = _array("range_m", range_m)
+    s = _array("rcs_m2", rcs_m2)
+    p = _positive("peak_power_w", peak_power_w)
+    g = _finite("gain_db", gain_db)
+    lam = _positive("wavelength_m", wavelength_m)
+    nf = _finite("noise_figure_db", noise_figure_db)
+    loss = _finite("losses_db", losses_db)
+    if nf < 0:
+        raise ClisarValueError(f"noise_figure_db: expected a noise figure >= 0 dB, got {noise_figure_db!r}")
+    if loss < 0:
+        raise ClisarValueError(f"losses_db: expected losses >= 0 dB, got {losses_db!r}")
+    b = _positive("bandwidth_hz", bandwidth_hz)
+    t = _positive("temperature_k", temperature_k)
+    const_db = (10 * math.log10(p) + 2 * g + 20 * math.log10(lam) - 30 * math.log10(4 * math.pi)
+                - 10 * math.log10(BOLTZMANN_J_K * t * b) - nf - loss)
+    return const_db + 10 * np.log10(s) - 40 * np.log10(r)
+
+
+def antenna_gain_db(diameter_m: float, wavelength_m: float, efficiency: float = 0.6) -> float:
+    """Gain of a circular aperture of ``diameter_m``: 10·log10(η·(πD/λ)²) dBi."""
+    d = _positive("diameter_m", diameter_m)
+    lam = _positive("wavelength_m", wavelength_m)
+    eta = _positive("efficiency", efficiency)
+    if eta > 1:
+        raise ClisarValueError(f"efficiency: expected an aperture efficiency in (0, 1], got {efficiency!r}")
+    return 10 * math.log10(eta * (math.pi * d / lam) ** 2)
+
+
+def noise_equivalent_rcs_m2(range_m, **link) -> np.ndarray:
+    """The RCS whose single-sample SNR is 0 dB at ``range_m`` (the link of :func:`radar_snr_db`)."""
+    return 10 ** (-radar_snr_db(range_m, 1.0, **link) / 10)
+
+
+@dataclasses.dataclass
+class LinkBudget:
+    """The link of one scene, in dB, term by term (``lines()`` is the table of the report)."""
+
+    peak_power_w: float
+    gain_db: float
+    wavelength_m: float
+    noise_figure_db: float
+    losses_db: float
+    bandwidth_hz: float
+    temperature_k: float = 290.0
+
+    @classmethod
+    def from_radar(cls, radar) -> "LinkBudget":
+        """The link of a scene's ``[radar]`` table at the band centre: the gain from
+        antenna_gain_db, else from antenna_diameter_m and aperture_efficiency; the noise bandwidth
+        1/τ with τ = pulse_width_s, else the dwell per frequency step 1/(prf_hz·n_freqs)."""
+        lam = 299792458.0 / radar.carrier_hz
+        gain = radar.antenna_gain_db if radar.antenna_gain_db > 0 else antenna_gain_db(
+            radar.antenna_diameter_m, lam, radar.aperture_efficiency)
+        tau = radar.pulse_width_s if radar.pulse_width_s > 0 else 1.0 / (radar.prf_hz * radar.n_freqs)
+        return cls(peak_power_w=radar.peak_power_w, gain_db=gain, wavelength_m=lam, noise_figure_db=radar.noise_figure_db,
+                   losses_db=radar.system_losses_db, bandwidth_hz=1.0 / tau, temperature_k=radar.noise_temperature_k)
+
+    def link(self) -> dict:
+        return dict(peak_power_w=self.peak_power_w, gain_db=self.gain_db, wavelength_m=self.wavelength_m,
+                    noise_figure_db=self.noise_figure_db, losses_db=self.losses_db, bandwidth_hz=self.bandwidth_hz,
+                    temperature_k=self.temperature_k)
+
+    def snr_db(self, range_m, rcs_m2):
+        return radar_snr_db(range_m, rcs_m2, **self.link())
+
+    def noise_equivalent_rcs_m2(self, range_m):
+        return noise_equivalent_rcs_m2(range_m, **self.link())
+
+    def terms(self, range_m: float, rcs_m2: float) -> list:
+        """(term, value, dB) rows that add up to the single-sample SNR at one range and RCS."""
+        rows = [("peak power P_t", f"{self.peak_power_w:.4g} W", 10 * math.log10(self.peak_power_w)),
+                ("transmit gain G", f"{self.gain_db:.2f} dBi", self.gain_db),
+                ("receive gain G", f"{self.gain_db:.2f} dBi", self.gain_db),
+                ("wavelength² λ²", f"λ = {self.wavelength_m * 100:.4g} cm", 20 * math.log10(self.wavelength_m)),
+                ("target RCS σ", f"{rcs_m2:.4g} m²", 10 * math.log10(rcs_m2)),
+                ("1/(4π)³", "", -30 * math.log10(4 * math.pi)),
+                ("1/R⁴", f"R = {range_m / 1e3:.6g} km", -40 * math.log10(range_m)),
+                ("1/(k·T)", f"T = {self.temperature_k:g} K", -10 * math.log10(BOLTZMANN_J_K * self.temperature_k)),
+                ("1/B_n", f"B_n = {self.bandwidth_hz:.4g} Hz", -10 * math.log10(self.bandwidth_hz)),
+                ("1/F (noise figure)", f"{self.noise_figure_db:g} dB", -self.noise_figure_db),
+                ("1/L (losses)", f"{self.losses_db:g} dB", -self.losses_db)]
+        return rows + [("single-sample SNR", "", sum(r[2] for r in rows))]
