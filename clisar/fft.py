@@ -1,14 +1,24 @@
 """FFT providers: unitary 2-D transforms of complex device buffers, behind one plan interface.
 
-Two providers:
+Three providers:
 
 * ``"vkfft"``: VkFFT through pyvkfft's OpenCL backend. The transform runs on the device; plan
   creation compiles kernels (0.2–2.5 s on PoCL), so plans are cached per (context, shape, dtype).
 * ``"host"``: the host's pocketfft (``scipy.fft``, all cores) on the device buffer mapped into
   host memory. On a CPU device the map is zero-copy, so this is the fast path there; on a GPU
   the map moves the data both ways (it works, but slowly).
+* ``"mkl"``: Intel MKL's FFT (``mkl_fft``, the optional extra ``clisar[mkl]``) on the mapped
+  buffer, in place, like ``"host"``. On the x86 CPUs measured it is 2–3× faster than pocketfft
+  (``bench/imaging.py`` prints the FFT pair times of every provider installed).
 
-``"auto"`` chooses by device type: ``"host"`` on CPU devices, ``"vkfft"`` otherwise.
+``"auto"`` chooses by device type: on CPU devices ``"mkl"`` when ``mkl_fft`` is installed, else
+``"host"``; ``"vkfft"`` otherwise.
+
+MKL's OpenMP threads spin for 200 ms after each parallel region by default, which on a CPU
+device steals the cores the OpenCL kernels between two transforms run on (measured: a 1024²
+ADMM iteration 7.5 ms instead of 5.1 ms). Unless the environment already sets it, the first
+MKL plan sets ``KMP_BLOCKTIME=0`` before loading MKL, so its threads sleep as soon as a
+transform ends; it has no effect when MKL was loaded earlier (e.g. an MKL build of NumPy).
 
 Convention (both providers, checked by the tests against NumPy): ``forward`` is
 ``numpy.fft.fft2(x, norm="ortho")`` (kernel ``exp(-j·2π·k·n/L)``) and ``inverse`` is
@@ -20,6 +30,7 @@ norm="ortho")``), a batch of contiguous 1-D transforms.
 from __future__ import annotations
 
 import abc
+import importlib.util
 import os
 import threading
 import time
@@ -29,9 +40,9 @@ import numpy as np
 from .device import Device, get_device
 from .errors import ClisarTypeError, ClisarValueError, DeviceError, PrecisionError
 
-__all__ = ["FFT_PROVIDERS", "FFTPlan", "fft_plan", "resolve_provider", "fft2", "clear_plan_cache"]
+__all__ = ["FFT_PROVIDERS", "FFTPlan", "fft_plan", "resolve_provider", "mkl_available", "fft2", "clear_plan_cache"]
 
-FFT_PROVIDERS = ("auto", "vkfft", "host")
+FFT_PROVIDERS = ("auto", "vkfft", "host", "mkl")
 _DTYPES = (np.dtype(np.complex64), np.dtype(np.complex128))
 
 
@@ -42,14 +53,22 @@ def resolve_provider(device: Device, fft: str = "auto") -> str:
     if fft != "auto":
         return fft
     # Measured on the CI machine class: pocketfft on mapped buffers is 1.7-5x faster than VkFFT
-    # on PoCL; on GPUs VkFFT avoids two host transfers per transform.
-    return "host" if device.is_cpu else "vkfft"
+    # on PoCL, and MKL 2-3x faster than pocketfft; on GPUs VkFFT avoids two host transfers per
+    # transform.
+    if not device.is_cpu:
+        return "vkfft"
+    return "mkl" if mkl_available() else "host"
+
+
+def mkl_available() -> bool:
+    """True when the optional ``mkl_fft`` package (``pip install 'clisar[mkl]'``) is installed."""
+    return importlib.util.find_spec("mkl_fft") is not None
 
 
 class FFTPlan(abc.ABC):
     """A cached in-place unitary 2-D FFT for one (context, shape, dtype).
 
-    Attributes: ``provider`` (``"vkfft"`` / ``"host"``), ``shape``, ``dtype``, ``ndim`` (2: both
+    Attributes: ``provider`` (``"vkfft"`` / ``"host"`` / ``"mkl"``), ``shape``, ``dtype``, ``ndim`` (2: both
     axes, 1: along each row), ``plan_s`` (seconds
     spent creating the plan, VkFFT kernel compilation or the host's first transform).
     ``forward(a)`` / ``inverse(a)`` transform a ``pyopencl.array.Array`` of that shape and dtype
@@ -123,21 +142,34 @@ def _host_workers() -> int:
 
 
 class _HostPlan(FFTPlan):
+    """pocketfft (``scipy.fft``, all cores) on the buffer mapped into host memory, in place."""
+
     provider = "host"
 
     def __init__(self, device, shape, dtype, ndim=2):
         super().__init__(device, shape, dtype, ndim)
-        import scipy.fft
-
         self._axes = (-2, -1) if self.ndim == 2 else (-1,)
-        self._fwd, self._inv = scipy.fft.fftn, scipy.fft.ifftn
         self.workers = _host_workers()
         t0 = time.perf_counter()
-        # pocketfft caches twiddle factors per length on first use: pay that here, not in a solver loop
+        self._load()
+        # host libraries cache twiddle factors (pocketfft) or commit descriptors (MKL) per shape
+        # on first use: pay that here, not in a solver loop
         scratch = np.zeros(self.shape, self.dtype)
-        self._fwd(scratch, axes=self._axes, norm="ortho", overwrite_x=True, workers=self.workers)
-        self._inv(scratch, axes=self._axes, norm="ortho", overwrite_x=True, workers=self.workers)
+        self._transform(scratch, True)
+        self._transform(scratch, False)
         self.plan_s = time.perf_counter() - t0
+
+    def _load(self) -> None:
+        import scipy.fft
+
+        self._fwd, self._inv = scipy.fft.fftn, scipy.fft.ifftn
+
+    def _transform(self, view: np.ndarray, forward: bool) -> None:
+        """Transform the host array ``view`` in place."""
+        fn = self._fwd if forward else self._inv
+        out = fn(view, axes=self._axes, norm="ortho", overwrite_x=True, workers=self.workers)
+        if not np.shares_memory(out, view):  # scipy writes in place for contiguous complex input
+            view[...] = out
 
     def _run(self, a, forward: bool):
         import pyopencl as cl
@@ -147,10 +179,7 @@ class _HostPlan(FFTPlan):
         view, _ = cl.enqueue_map_buffer(queue, a.base_data, cl.map_flags.READ | cl.map_flags.WRITE,
                                         a.offset, self.shape, self.dtype, is_blocking=True)
         try:
-            fn = self._fwd if forward else self._inv
-            out = fn(view, axes=self._axes, norm="ortho", overwrite_x=True, workers=self.workers)
-            if not np.shares_memory(out, view):  # scipy writes in place for contiguous complex input
-                view[...] = out
+            self._transform(view, forward)
         finally:
             view.base.release(queue)
         return a
@@ -162,6 +191,32 @@ class _HostPlan(FFTPlan):
         return self._run(a, False)
 
 
+class _MklPlan(_HostPlan):
+    """Intel MKL's FFT (``mkl_fft``) on the mapped buffer, written in place through ``out=``."""
+
+    provider = "mkl"
+
+    def _load(self) -> None:
+        if not mkl_available():
+            raise DeviceError("fft: 'mkl' needs the optional package mkl_fft; pip install 'clisar[mkl]' (x86-64), "
+                              "or use fft='host'")
+        # before MKL's OpenMP runtime starts: sleeping, not spinning, threads (module docstring)
+        os.environ.setdefault("KMP_BLOCKTIME", "0")
+        import mkl_fft
+
+        if self.ndim == 2:
+            self._fwd = lambda v: mkl_fft.fftn(v, axes=(-2, -1), norm="ortho", out=v)
+            self._inv = lambda v: mkl_fft.ifftn(v, axes=(-2, -1), norm="ortho", out=v)
+        else:
+            self._fwd = lambda v: mkl_fft.fft(v, axis=-1, norm="ortho", out=v)
+            self._inv = lambda v: mkl_fft.ifft(v, axis=-1, norm="ortho", out=v)
+
+    def _transform(self, view: np.ndarray, forward: bool) -> None:
+        out = (self._fwd if forward else self._inv)(view)
+        if not np.shares_memory(out, view):  # pragma: no cover - out= is honoured for C-contiguous arrays
+            view[...] = out
+
+
 _PLANS: dict = {}
 _PLANS_LOCK = threading.Lock()
 
@@ -169,7 +224,7 @@ _PLANS_LOCK = threading.Lock()
 def fft_plan(device=None, shape=None, dtype=np.complex64, fft: str = "auto", ndim: int = 2) -> FFTPlan:
     """The cached plan for an in-place unitary FFT of a (rows, cols) array of ``dtype``.
 
-    ``fft``: ``"auto"`` | ``"vkfft"`` | ``"host"`` (see the module docstring). ``ndim``: 2 (the
+    ``fft``: ``"auto"`` | ``"vkfft"`` | ``"host"`` | ``"mkl"`` (see the module docstring). ``ndim``: 2 (the
     2-D transform) or 1 (a 1-D transform of every row). complex128 with ``"vkfft"`` needs
     cl_khr_fp64 on the device.
     """
@@ -189,7 +244,7 @@ def fft_plan(device=None, shape=None, dtype=np.complex64, fft: str = "auto", ndi
     with _PLANS_LOCK:
         plan = _PLANS.get(key)
         if plan is None:
-            cls = _VkFFTPlan if provider == "vkfft" else _HostPlan
+            cls = {"vkfft": _VkFFTPlan, "host": _HostPlan, "mkl": _MklPlan}[provider]
             plan = cls(dev, shape, dt, int(ndim))
             _PLANS[key] = plan
     if plan.device is not dev:  # an emulated twin shares the queue: return a view bound to it

@@ -197,7 +197,8 @@ class ImagingSpec:
     max_iter: int = _f(0, "iterations / atoms; 0: each method's default", lo=0)
     tol: float = _f(0.0, "stopping tolerance; 0: each method's default", lo=0)
     window: str = _f("none", "range-Doppler window", choices=("none", "hann", "hamming", "taylor"))
-    fft: str = _f("auto", "FFT provider", choices=("auto", "vkfft", "host"))
+    fft: str = _f("auto", "FFT provider: auto (mkl when installed, else host, on CPU devices; vkfft on GPUs), vkfft, "
+                  "host (pocketfft) or mkl (the optional extra clisar[mkl])", choices=("auto", "vkfft", "host", "mkl"))
     rd: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for rd"))
     omp: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for omp"))
     admm: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for admm"))
@@ -423,6 +424,12 @@ def _cross_checks(scene: Scene) -> None:
         raise SceneError(f"target.model: {t.model!r} is neither \"builtin\" nor an existing mesh file")
     if t.attitude == "spin" and t.spin_rate_deg_s == 0:
         raise SceneError("target.spin_rate_deg_s: attitude = spin needs a non-zero rate, got 0.0")
+    if scene.imaging.fft == "mkl":
+        import importlib.util
+
+        if importlib.util.find_spec("mkl_fft") is None:
+            raise SceneError("imaging.fft: 'mkl' needs the optional package mkl_fft (pip install 'clisar[mkl]', x86-64); "
+                             "expected one of auto, vkfft, host without it")
     a = scene.aperture
     if a.pattern == "random" and not a.missing_fraction < 1:
         raise SceneError(f"aperture.missing_fraction: expected a fraction in [0, 1), got {a.missing_fraction!r}")

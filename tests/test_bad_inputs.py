@@ -64,6 +64,19 @@ def test_each_message_names_the_scene_key(tmp_path, capsys, text, key):
     _nothing_written(tmp_path)
 
 
+def test_the_mkl_fft_without_its_extra(tmp_path, capsys, monkeypatch):
+    """imaging.fft = "mkl" where mkl_fft is not installed: refused at validation, naming the key
+    and the extra to install."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "mkl_fft" else real(name, *a))
+    scene = _scene(tmp_path, '[imaging]\nfft = "mkl"\n')
+    err = _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key="imaging.fft")
+    assert "clisar[mkl]" in err
+    _nothing_written(tmp_path)
+
+
 def test_a_scene_file_that_is_not_utf8(tmp_path, capsys):
     scene = _scene(tmp_path, b"[radar]\nn_freqs = 64 # \xe9t\xe9\n")
     _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key=str(scene))

@@ -118,7 +118,7 @@ def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=N
     truth : (R, C) complex or None
         Truth image on the output grid (fftshifted, rows = range); enables the NMSE history.
     device, fft
-        OpenCL device (see :func:`clisar.get_device`) and FFT provider ("auto", "vkfft", "host").
+        OpenCL device (see :func:`clisar.get_device`) and FFT provider ("auto", "vkfft", "host", "mkl"; see :mod:`clisar.fft`).
     callback : callable(record: dict) -> bool or None
         Called after every iteration with the history row (keys iteration, objective,
         primal_residual, dual_residual, penalty, wall_s, nmse); returning True stops.
@@ -476,7 +476,7 @@ def add_cli(subparsers) -> None:
     p.add_argument("--upsample", type=int, default=1)
     p.add_argument("--window", default="none", choices=WINDOWS)
     p.add_argument("--engine", default="opencl", choices=ENGINES)
-    p.add_argument("--fft", default="auto", choices=("auto", "vkfft", "host"))
+    p.add_argument("--fft", default="auto", choices=("auto", "vkfft", "host", "mkl"))
     p.add_argument("--device", default=None)
     p.add_argument("--output", default=None, help="output .npz (default: INPUT with suffix .<method>.npz)")
     p.set_defaults(func=_cli_reconstruct)
