@@ -5,14 +5,28 @@
 Case: a target of K scatterers (±7.5 m) at 800 km, X band (9.5–10.5 GHz), N pulses over 2.3° of
 rotation. Each method runs through both entry points (phase_sum with precomputed ranges, and
 echo_from_poses forming ranges on the device), single, double and single without fp64
-(float-float path), against the exact double-double NumPy reference computed in the same run.
-A plain float64 NumPy ``exp`` sum (not exact) is timed as a second peer. Program builds are
-timed separately (first call); the table shows the minimum and median of the repeats.
+(float-float path). Errors are against the exact double-double NumPy reference computed in the
+same run; that reference is an accuracy oracle, not a speed peer.
+
+Peers (``bench/peers.py``, set up as an expert would, warmed up and timed by the same rule as
+clisar: the first call apart, then the minimum and median of the repeats):
+
+* the phasor recurrence in float64 NumPy (one ``exp`` per scatterer and pulse for f_0 and one
+  for the step, then a complex multiply per frequency), vectorised over pulses and scatterers;
+* finufft (type 1 per pulse) through one reused ``Plan`` with ``setpts`` per pulse, in double
+  and, for eps ≥ 1e-6, in single, with ``upsampfac`` 1.25 and 2.0; its inputs (points and
+  strengths, formed exactly on the host) are not timed.
+
+Ratios come in two kinds: like for like (the same algorithm at the same accuracy: clisar's
+recurrence in double against the NumPy recurrence; clisar's NUFFT against finufft at the same
+eps, errors within a factor of 2) and end to end (clisar's default method against the NumPy
+recurrence, the errors of both shown).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import time
 from pathlib import Path
@@ -21,51 +35,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: E402
+import peers  # noqa: E402
 
 import clisar  # noqa: E402
 import clisar.reference  # noqa: E402
 from clisar.cli import _demo_scene  # noqa: E402
 
 
-def naive_numpy(ranges, amps, freqs, ref):
-    """Plain vectorised float64 sum, pulse by pulse: the obvious NumPy code (not exact)."""
-    out = np.empty((freqs.size, ranges.shape[0]), np.complex128)
-    for n in range(ranges.shape[0]):
-        out[:, n] = np.exp(-4j * np.pi * np.outer(freqs, ranges[n] - ref[n]) / clisar.C_M_S) @ amps
-    return out
-
-
-def finufft_echo(points, strengths, m, eps):
-    """finufft peer: one type-1 transform per pulse (modes -M//2 .. ), same sign convention."""
-    import finufft
-
-    out = np.empty((m, points.shape[0]), np.complex128)
-    for n in range(points.shape[0]):
-        out[:, n] = finufft.nufft1d1(points[n], strengths[n], m, eps=eps, isign=-1, modeord=0, nthreads=2)
-    return out
-
-
-def finufft_inputs(offsets, amps, freqs, los, rots, chunk=8):
-    """Points 2π·frac(Δf·x) and strengths a·exp(-j 2π frac(f_c x)) per pulse, formed exactly,
-    a few pulses at a time so K = 1e6 stays within memory."""
-    from clisar._exact import cycles_frac
-
-    n, k = los.shape[0], offsets.shape[0]
-    df = freqs[1] - freqs[0]
-    fc = freqs[freqs.size // 2]
-    points = np.empty((n, k))
-    strengths = np.empty((n, k), np.complex128)
-    for p0 in range(0, n, chunk):
-        p1 = min(n, p0 + chunk)
-        q = np.einsum("nij,kj->nki", rots[p0:p1], offsets)
-        rho = los[p0:p1, None, :]
-        v = rho + q
-        dr = (2 * np.einsum("nki,nki->nk", np.broadcast_to(rho, q.shape), q) + np.einsum("nki,nki->nk", q, q)) / (
-            np.linalg.norm(v, axis=2) + np.linalg.norm(los[p0:p1], axis=1)[:, None])
-        # cycles_frac gives frac(2 f d / c): the delay x = 2 dR / c is folded in
-        points[p0:p1] = 2 * np.pi * cycles_frac(df, dr)
-        strengths[p0:p1] = amps[None, :] * np.exp(-2j * np.pi * cycles_frac(fc, dr))
-    return points, strengths
+def _pair(rows, key, peer):
+    """clisar_s, peer_s, ratio and errors of the row ``key`` = (entry, method, precision) against ``peer``."""
+    r = next(q for q in rows if (q["entry"], q["method"], q["precision"]) == key)
+    return dict(clisar_s=r["min_s"], peer_s=peer["min_s"], ratio=peer["min_s"] / r["min_s"], clisar_error=r["rel_error"],
+                peer_error=peer["rel_error"], equal_accuracy=bool(max(r["rel_error"], peer["rel_error"])
+                                                                <= 10 * min(r["rel_error"], peer["rel_error"])))
 
 
 def _scene_exact(n, m, k, pulses):
@@ -94,15 +76,37 @@ def _sweep_case(dev, label, scene, exact, pulses, eps_list, repeats, with_finuff
             add("nufft", precision, eps, lambda: clisar.echo_from_poses(offsets, amps, freqs, los, rots, method="nufft", eps=eps, precision=precision, device=dev), repeats)
     add("recurrence", "single", None, lambda: clisar.echo_from_poses(offsets, amps, freqs, los, rots, method="recurrence", device=dev), max(1, repeats // 2))
     if with_finufft:
-        try:
-            import finufft  # noqa: F401
-        except ImportError:
+        if importlib.util.find_spec("finufft") is None:
             print("  (finufft not installed: pip install finufft, or the bench extra)")
             return rows
-        pts, strengths = finufft_inputs(offsets, amps, freqs, los, rots)
+        pts, strengths = peers.finufft_plan_inputs(offsets, amps, freqs, los, rots)
+        pts32, str32 = pts.astype(np.float32), strengths.astype(np.complex64)
         for eps in eps_list:
-            add("finufft", "double", eps, lambda: finufft_echo(pts, strengths, m, eps), 1)
+            for up in (1.25, 2.0):
+                if up == 1.25 and eps < 1e-9:
+                    continue  # finufft: upsampfac 1.25 supports eps down to about 1e-9
+                plan = peers.finufft_make_plan(m, eps, upsampfac=up)
+                add(f"finufft σ={up}", "double", eps, lambda: peers.finufft_echo(pts, strengths, m, eps, plan=plan), repeats)
+                if eps >= 1e-6:
+                    plan32 = peers.finufft_make_plan(m, eps, upsampfac=up, dtype="complex64")
+                    add(f"finufft σ={up}", "single", eps, lambda: peers.finufft_echo(pts32, str32, m, eps, plan=plan32), repeats)
+    _nufft_ratios(rows)
     return rows
+
+
+def _nufft_ratios(rows):
+    """Like-for-like rows: for each clisar NUFFT row the fastest finufft setting (either
+    precision, any upsampfac) at the same eps whose error is at most twice clisar's, as an expert
+    would pick for that accuracy; when none reaches it, the most accurate one, marked unequal."""
+    for r in [q for q in rows if q["method"] == "nufft"]:
+        fi = [q for q in rows if q["method"].startswith("finufft") and q["eps"] == r["eps"]]
+        if not fi:
+            continue
+        ok = [q for q in fi if q["rel_error"] <= 2 * r["rel_error"]]
+        best = min(ok, key=lambda q: q["min_s"]) if ok else min(fi, key=lambda q: q["rel_error"])
+        r["peer"] = f"{best['method']} {best['precision']}"
+        r["x_peer"] = best["min_s"] / r["min_s"]
+        r["equal_accuracy"] = bool(ok)
 
 
 def eps_sweep(dev, repeats):
@@ -157,12 +161,12 @@ def main(argv=None) -> int:
     exact_ps = clisar.phase_sum(ranges, amps, freqs, ref_range_m=ref, method="numpy", precision="double")
     t_ref = time.perf_counter() - t0
     exact_poses = clisar.echo_from_poses(offsets, amps, freqs, los, rots, method="numpy", precision="double")
-    rows.append(dict(entry="phase_sum", method="numpy (exact reference)", precision="double-double", build_s=0.0,
-                     min_s=t_ref, median_s=t_ref, terms_per_s=terms / t_ref, rel_error=0.0))
-    _, t_naive, t_naive_med, naive = _common.timed(lambda: naive_numpy(ranges, amps, freqs, ref), 1)
-    rows.append(dict(entry="phase_sum", method="numpy exp (float64, naive)", precision="double", build_s=0.0,
-                     min_s=t_naive, median_s=t_naive_med, terms_per_s=terms / t_naive,
-                     rel_error=float(np.linalg.norm(naive - exact_ps) / np.linalg.norm(exact_ps))))
+    rows.append(dict(entry="phase_sum", method="numpy exact reference (oracle, not a speed peer)", precision="double-double",
+                     build_s=0.0, min_s=t_ref, median_s=t_ref, terms_per_s=terms / t_ref, rel_error=0.0))
+    first, t_rec, t_rec_med, rec = _common.timed(lambda: peers.numpy_recurrence_echo(offsets, amps, freqs, los, rots), max(1, args.repeats // 2))
+    rows.append(dict(entry="echo_from_poses", method="numpy phasor recurrence (peer)", precision="double", build_s=first - t_rec,
+                     min_s=t_rec, median_s=t_rec_med, terms_per_s=terms / t_rec,
+                     rel_error=float(np.linalg.norm(rec - exact_poses) / np.linalg.norm(exact_poses))))
 
     variants = [("single", dev), ("single, no fp64", dev.emulate(fp64=False))]
     if dev.fp64:
@@ -187,11 +191,24 @@ def main(argv=None) -> int:
     if args.large:
         sweep += large_case(dev)
 
-    ref_rate = rows[0]["terms_per_s"]
-    naive_rate = rows[1]["terms_per_s"]
-    for r in rows:
-        r["x_reference"] = r["terms_per_s"] / ref_rate
-        r["x_naive_numpy"] = r["terms_per_s"] / naive_rate
+    peer_rate = rows[1]["terms_per_s"]  # the NumPy recurrence
+    for r in rows[2:]:
+        r["x_numpy_recurrence"] = r["terms_per_s"] / peer_rate
+    first, t_auto, t_auto_med, auto = _common.timed(lambda: clisar.echo_from_poses(offsets, amps, freqs, los, rots, device=dev), args.repeats)
+    summary = [
+        dict(kind="like for like", what="recurrence, double (clisar) vs the NumPy phasor recurrence (float64)",
+             **_pair(rows, ("echo_from_poses", "recurrence", "double"), rows[1])),
+        dict(kind="end to end", what="echo_from_poses defaults (clisar) vs the NumPy phasor recurrence (float64)",
+             clisar_s=t_auto, peer_s=t_rec, ratio=t_rec / t_auto,
+             clisar_error=float(np.linalg.norm(auto - exact_poses) / np.linalg.norm(exact_poses)), peer_error=rows[1]["rel_error"]),
+    ]
+    for r in sweep:
+        if r.get("x_peer") is not None:
+            summary.append(dict(kind="like for like", what=f"{r['case']}: nufft {r['precision']} eps {r['eps']} (clisar) vs {r['peer']}",
+                                clisar_s=r["min_s"], peer_s=r["min_s"] * r["x_peer"], ratio=r["x_peer"], clisar_error=r["rel_error"],
+                                peer_error=next(q["rel_error"] for q in sweep if f"{q['method']} {q['precision']}" == r["peer"]
+                                                and q["eps"] == r["eps"] and q["case"] == r["case"]),
+                                equal_accuracy=r["equal_accuracy"]))
     meta = _common.provenance(dev) | {"case": dict(pulses=n, freqs=m, scatterers=k, repeats=args.repeats,
                                                     scene="K scatterers ±7.5 m at 800 km, 9.5-10.5 GHz, 2.3° rotation")}
     md = ["# Echo engine benchmark\n",
@@ -199,25 +216,39 @@ def main(argv=None) -> int:
           f"- case: M = {m} frequencies × N = {n} pulses × K = {k} scatterers = {terms:.3g} terms; "
           f"error = relative Frobenius error against the exact reference; min/median of {args.repeats} runs; "
           f"build = first call minus min (program compilation)\n",
-          "| entry | method | precision | min ms | median ms | build s | terms/s | × exact ref | × naive numpy | rel. error |",
-          "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+          "## Ratios", "",
+          "| kind | comparison | clisar ms (error) | peer ms (error) | ratio | equal accuracy |", "|---|---|---:|---:|---:|---|"]
+    for r in summary:
+        eq = r.get("equal_accuracy")
+        md.append(f"| {r['kind']} | {r['what']} | {1e3 * r['clisar_s']:.1f} ({r['clisar_error']:.2g}) | {1e3 * r['peer_s']:.1f} "
+                  f"({r['peer_error']:.2g}) | **{r['ratio']:.1f}×** | {'' if eq is None else ('yes' if eq else 'NO')} |")
+    md += ["", "## Every method and entry point", "",
+           "| entry | method | precision | min ms | median ms | build s | terms/s | × NumPy recurrence | rel. error |",
+           "|---|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
+        x = r.get("x_numpy_recurrence")
         md.append(f"| {r['entry']} | {r['method']} | {r['precision']} | {r['min_s'] * 1e3:.1f} | {r['median_s'] * 1e3:.1f} | "
-                  f"{r['build_s']:.2f} | {r['terms_per_s']:.3g} | {r['x_reference']:.0f} | {r['x_naive_numpy']:.0f} | {r['rel_error']:.2g} |")
+                  f"{r['build_s']:.2f} | {r['terms_per_s']:.3g} | {'' if x is None else f'{x:.1f}'} | {r['rel_error']:.2g} |")
     md += ["", "## NUFFT: error against eps and time, with finufft in the same run", "",
            "Per-pulse type-1 NUFFT; finufft gets the same points and strengths (formed exactly on the host, "
-           "not timed) and is called pulse by pulse (2 threads). Errors are relative to the exact reference "
-           "on spot-checked pulses.", "",
-           "| case | method | precision | eps | time s | terms/s | rel. error |", "|---|---|---|---:|---:|---:|---:|"]
+           "not timed) through one reused Plan (setpts per pulse, every core), upsampfac σ = 1.25 and 2.0, "
+           "double and (eps ≥ 1e-6) single. Errors are relative to the exact reference on spot-checked "
+           "pulses. Ratio: the fastest finufft setting of the same eps (either precision) whose error is at most "
+           "twice clisar's, over clisar's NUFFT.", "",
+           "| case | method | precision | eps | min s | terms/s | rel. error | fastest finufft / this | equal accuracy |",
+           "|---|---|---|---:|---:|---:|---:|---:|---|"]
     for r in sweep:
+        x = r.get("x_peer")
+        eq = r.get("equal_accuracy")
         md.append(f"| {r['case']} | {r['method']} | {r['precision']} | {r['eps'] if r['eps'] else '-'} | "
-                  f"{r['min_s']:.3f} | {r['terms_per_s']:.3g} | {r['rel_error']:.2g} |")
+                  f"{r['min_s']:.3f} | {r['terms_per_s']:.3g} | {r['rel_error']:.2g} | {'' if x is None else f'{x:.1f}×'} | "
+                  f"{'' if eq is None else ('yes' if eq else 'NO')} |")
     md += ["", "## Recurrence against NUFFT (single, echo_from_poses, N = 64 pulses): where auto switches", "",
            "| K | M | recurrence ms | nufft ms | faster |", "|---:|---:|---:|---:|---|"]
     for r in cross:
         md.append(f"| {r['K']} | {r['M']} | {r['recurrence_s'] * 1e3:.1f} | {r['nufft_s'] * 1e3:.1f} | {r['faster']} |")
     text = "\n".join(md) + "\n"
-    return _common.publish("echo", dev, meta, rows + sweep + cross, text)
+    return _common.publish("echo", dev, meta, rows + sweep + cross + [dict(section="ratios", **r) for r in summary], text)
 
 
 if __name__ == "__main__":

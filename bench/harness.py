@@ -227,18 +227,9 @@ def headline(suite: str, rows: list) -> list:
     out = []
     try:
         if suite == "echo":
-            main = [r for r in rows if r.get("entry") == "echo_from_poses"]
-            ref = next(r for r in rows if r.get("method") == "numpy (exact reference)")
-            naive = next(r for r in rows if r.get("method", "").startswith("numpy exp"))
-            for r in sorted(main, key=lambda r: r["min_s"])[:3]:
-                out.append(f"echo_from_poses {r['method']} {r['precision']}: {1e3 * r['min_s']:.1f} ms, "
-                           f"{ref['min_s'] / r['min_s']:.0f}× the exact NumPy reference, {naive['min_s'] / r['min_s']:.0f}× "
-                           f"naive NumPy, rel. error {r['rel_error']:.2g}")
-            nu = [r for r in rows if r.get("method") == "nufft" and "case" in r and r.get("eps") == 1e-6 and r.get("precision") == "double"]
-            fi = [r for r in rows if r.get("method") == "finufft" and r.get("eps") == 1e-6]
-            if nu and fi:
-                out.append(f"NUFFT eps 1e-6 (double) against finufft: {fi[0]['min_s'] / nu[0]['min_s']:.1f}× faster, "
-                           f"errors {nu[0]['rel_error']:.2g} vs {fi[0]['rel_error']:.2g}")
+            for r in (r for r in rows if r.get("section") == "ratios"):
+                out.append(f"{r['kind']}: {r['what']}: {r['ratio']:.1f}× ({1e3 * r['clisar_s']:.1f} vs {1e3 * r['peer_s']:.1f} ms; "
+                           f"errors {r['clisar_error']:.2g} vs {r['peer_error']:.2g})")
         elif suite == "noise":
             for r in rows:
                 if r.get("method") == "device" and r.get("x_numpy"):
@@ -246,6 +237,10 @@ def headline(suite: str, rows: list) -> list:
                                f"{r['x_numpy']:.1f}× the NumPy twin, power error {r['power_rel_error']:+.2g} (1σ {r['power_sigma']:.1g})")
             out = out[:4]
         elif suite == "imaging":
+            for r in (r for r in rows if r.get("section") == "ratios" and r["dtype"] == "complex64"
+                      and r["kind"] in ("like for like", "end to end") and r["peer"].startswith("numpy")):
+                out.append(f"ADMM {r['size']}² {r['mask']} mask, {r['kind']}: {r['ratio']:.2f}× {r['peer']} "
+                           f"(NMSE {r['clisar_nmse']:.3g} vs {r['peer_nmse']:.3g})")
             et = [r for r in rows if r.get("section") == "error_time" and r.get("engine") == "opencl"]
             np_ = {(r["size"], r["method"]): r for r in rows if r.get("section") == "error_time" and r.get("engine") == "numpy"}
             for r in et:

@@ -85,7 +85,8 @@ def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, pulse_mask=No
         Working precision; returns complex64 or complex128. "double" needs cl_khr_fp64.
     method : "auto" | "direct" | "recurrence" | "nufft" | "numpy"
     eps : float or None
-        Requested relative error of ``method="nufft"`` (default 1e-6 single, 1e-10 double;
+        Requested relative error of ``method="nufft"`` (the error stays within 3·eps of the
+        exact echo; default 1e-6 single, 1e-10 double;
         floors 1e-6 and 1e-12, below which a PrecisionError is raised). Other methods meet
         :data:`ACCURACY_BOUNDS` and ignore it.
     device : clisar.Device, selection string, pyopencl Device/Context/Queue, or None

@@ -86,13 +86,41 @@ def test_echo_from_poses_regime_matrix(device, nofp64_device, r0, fc, compensate
             assert err <= BOUND[precision], f"{label} {method}: relative error {err:.3g}"
 
 
-def test_numpy_method_is_the_reference():
+def _rational_echo(ranges, amps, freqs):
+    """The echo from exact rational arithmetic: every float is an exact fraction, so the number
+    of cycles 2·f·R/c is formed without rounding and only its fractional part (in [0, 1)) meets
+    float64 — an independent route to the exact value, unlike the double-double reference."""
+    import math
+    from fractions import Fraction
+
+    c = Fraction(299792458)
+    n, k = ranges.shape
+    out = np.zeros((freqs.size, n), np.complex128)
+    for i in range(n):
+        for j in range(k):
+            a = amps[i, j] if amps.ndim == 2 else amps[j]
+            for m, f in enumerate(freqs):
+                cyc = 2 * Fraction(float(f)) * Fraction(float(ranges[i, j])) / c
+                ph = 2 * math.pi * float(cyc - math.floor(cyc))
+                out[m, i] += a * complex(math.cos(ph), -math.sin(ph))
+    return out
+
+
+def test_numpy_method_and_device_match_exact_rational_values(device, nofp64_device):
+    """GEO ranges at 100 GHz (≈ 2.4e10 cycles): the "numpy" method (the double-double reference)
+    and the device methods against values computed in exact rational arithmetic."""
     rng = np.random.default_rng(3)
     ranges = random_ranges(rng, 3.6e7, 3, 5)
     amps = rng.normal(size=5)
     freqs = band(1e11, 4)
+    expected = _rational_echo(ranges, amps, freqs)
     got = clisar.phase_sum(ranges, amps, freqs, method="numpy", precision="double")
-    np.testing.assert_array_equal(got, phase_sum_reference(ranges, amps, freqs))
+    # the cycle count's fraction is exact in both; what remains is float64 cos/sin and the sum
+    assert np.abs(got - expected).max() <= 1e-14 * np.abs(amps).sum()
+    for label, dev, precision in variants(device, nofp64_device):
+        for method in ("direct", "recurrence"):
+            out = clisar.phase_sum(ranges, amps, freqs, method=method, precision=precision, device=dev)
+            assert rel_err(out, expected) <= BOUND[precision], f"{label} {method}"
 
 
 @pytest.mark.parametrize("n,k,m", [(1, 1, 1), (2, 1, 7), (5, 1, 16), (3, 2, 9), (8, 64, 33), (4, 17, 100)])

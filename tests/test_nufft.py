@@ -47,15 +47,17 @@ def test_single_error_follows_eps(device, nofp64_device, poses_case, eps):
 
 @pytest.mark.parametrize("m", [1, 2, 17, 64, 99])
 @pytest.mark.parametrize("k", [1, 10, 10_000])
-def test_sizes_against_direct(device, m, k):
+def test_sizes_against_the_exact_reference(device, m, k):
+    """Odd, even and degenerate sizes at GEO and 100 GHz, single precision at eps 1e-6: within
+    the documented 3·eps of the exact (double-double) echo."""
     rng = np.random.default_rng(m * 7 + k)
     n = 5
     ranges = random_ranges(rng, 3.6e7, n, k, spread_m=100)
     amps = rng.normal(size=k)
     freqs = band(1e11, m)
-    direct = clisar.phase_sum(ranges, amps, freqs, method="direct", precision="double" if device.fp64 else "single", device=device)
+    exact = phase_sum_reference(ranges, amps, freqs)
     got = clisar.phase_sum(ranges, amps, freqs, method="nufft", eps=1e-6, device=device)
-    assert rel_err(got, direct) <= FACTOR * 1e-6 + 1e-6
+    assert rel_err(got, exact) <= FACTOR * 1e-6
 
 
 @pytest.mark.parametrize("compensated", [True, False], ids=["compensated", "uncompensated"])
