@@ -16,8 +16,11 @@ from clisar.imaging.problem import DeviceOps
 from synthetic import dtypes_for, rel, scene
 
 # relative L2 difference allowed between device iterates and the complex128 reference after a
-# fixed number of iterations (ADMM and FISTA are non-expansive: rounding does not grow)
-ITER_TOL = {np.complex64: 3e-5, np.complex128: 1e-10}
+# fixed number of iterations (ADMM and FISTA are non-expansive: rounding does not grow): float32
+# or float64 rounding over 15 iterations, worst observed 5.5e-7 and 1.4e-15 (6 seeds, every
+# method, FFT provider and form); histories (3·tol, relative to each value plus the largest):
+# 1.1e-6 and 3.1e-15
+ITER_TOL = {np.complex64: 3e-6, np.complex128: 1e-14}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -49,7 +52,7 @@ def test_device_iterates_match_numpy(device, method, fft, form):
         h, g = dev.history, ref.history
         np.testing.assert_array_equal(h.penalty, g.penalty)
         for f in ("objective", "primal_residual", "nmse") + (("dual_residual",) if method != "fista" else ()):
-            np.testing.assert_allclose(getattr(h, f), getattr(g, f), rtol=30 * tol, atol=30 * tol * np.abs(getattr(g, f)).max())
+            np.testing.assert_allclose(getattr(h, f), getattr(g, f), rtol=3 * tol, atol=3 * tol * np.abs(getattr(g, f)).max())
         if method == "iadmm":
             assert len(set(h.penalty)) >= 3  # the adaptive rule acted
             kw["balance"] = "relative"
@@ -168,7 +171,7 @@ def test_rd_device_matches_numpy(device, window):
         ref = im.reconstruct(data, mask, method="rd", window=window, upsample=up, engine="numpy")
         dev = im.reconstruct(data, mask, method="rd", window=window, upsample=up, device=device)
         assert dev.image.shape == (33 * up, 48 * up)
-        assert rel(dev.image, ref.image) < 1e-5
+        assert rel(dev.image, ref.image) < 1e-6  # float32 FFT rounding: observed 1.4e-7
 
 
 def test_omp_recovers_sparse_scene_exactly(device):
@@ -176,14 +179,18 @@ def test_omp_recovers_sparse_scene_exactly(device):
     support = set(zip(*np.nonzero(truth)))
     ref = im.reconstruct(data, mask, method="omp", engine="numpy", max_iter=20, tol=1e-9)
     assert set(map(tuple, ref.support)) == support and ref.iterations == 6 and ref.converged
-    assert ref.nmse if False else metrics.nmse(ref.image, truth) < 1e-20
+    assert metrics.nmse(ref.image, truth) < 3e-28  # float64 least squares: observed 4e-29
+    # NMSE is squared: float32 rounding (~1e-7) gives ~1e-14, observed 8.7e-15; float64 1.1e-31.
+    # The residual history: observed 7.7e-8 and 2.1e-15 relative
+    nmse_tol = {np.complex64: 5e-14, np.complex128: 1e-30}
+    res_tol = {np.complex64: 5e-7, np.complex128: 1e-14}
     for dt in dtypes_for(device):
         dev = im.reconstruct(data.astype(dt), mask, method="omp", device=device, max_iter=20, tol=1e-5,
                              truth=truth)
         assert set(map(tuple, dev.support)) == support
         assert dev.iterations == 6 and dev.converged
-        assert dev.nmse < (1e-9 if dt == np.complex64 else 1e-20)
-        np.testing.assert_allclose(dev.history.primal_residual[:5], ref.history.primal_residual[:5], rtol=1e-4)
+        assert dev.nmse < nmse_tol[dt]
+        np.testing.assert_allclose(dev.history.primal_residual[:5], ref.history.primal_residual[:5], rtol=res_tol[dt])
 
 
 def test_omp_sample_mask_and_upsampled_grid(device):
@@ -193,12 +200,12 @@ def test_omp_sample_mask_and_upsampled_grid(device):
     ref = im.reconstruct(data, mask, method="omp", engine="numpy", max_iter=5, tol=0.0)
     dev = im.reconstruct(data, mask, method="omp", device=device, max_iter=5, tol=0.0)
     assert set(map(tuple, dev.support)) == set(map(tuple, ref.support)) == set(zip(*np.nonzero(truth)))
-    assert rel(dev.image, ref.image) < 1e-5
+    assert rel(dev.image, ref.image) < 5e-7  # float32 least squares: observed 5.7e-8
     # 2x grid, full aperture: native bin (p, q) is bin (2p, 2q) of the fine grid, and the data are
     # exactly those atoms, so OMP finds them and the residual vanishes
     up = im.reconstruct(data, np.ones(48, bool), method="omp", device=device, max_iter=5, tol=0.0, upsample=2)
     assert set(map(tuple, up.support)) == {(2 * (i - 16) + 32, 2 * (j - 24) + 48) for i, j in zip(*np.nonzero(truth))}
-    assert up.history.primal_residual[-1] < 1e-5 * np.linalg.norm(data)
+    assert up.history.primal_residual[-1] < 1e-6 * np.linalg.norm(data)  # float32 rounding: observed 1.0e-7
 
 
 def test_omp_sparsity_level_stop(device):
@@ -210,7 +217,7 @@ def test_omp_sparsity_level_stop(device):
     capped = im.reconstruct(data, mask, method="omp", device=device, max_iter=4, tol=0.0)
     assert capped.iterations == 4 and not capped.converged  # the cap came before the noise level
     assert [tuple(s) for s in dev.support] == [tuple(s) for s in ref.support]
-    assert rel(dev.image, ref.image) < 1e-5
+    assert rel(dev.image, ref.image) < 5e-7  # float32 rounding: observed 8.6e-8
     # the four strongest targets, strongest first
     order = np.argsort(-np.abs(truth).ravel())[:4]
     assert [tuple(s) for s in dev.support] == [tuple(np.unravel_index(i, truth.shape)) for i in order]
@@ -234,7 +241,7 @@ def test_full_aperture_minimiser_is_soft_threshold(device):
             r = im.reconstruct(data, mask, method=method, lam=lam_rel, engine=engine, device=device, tol=1e-8,
                                max_iter=500)
             assert r.converged
-            assert rel(r.image, want) < 1e-6, (method, engine)
+            assert rel(r.image, want) < 5e-8, (method, engine)  # tol = 1e-8 stops ADMM at 5e-9
 
 
 def _kkt_violation(image, data, mask, lam):
@@ -256,11 +263,13 @@ def test_admm_iadmm_fista_reach_the_same_minimiser(device):
         out[method] = im.reconstruct(data, mask, method=method, lam=0.05, device=device, tol=1e-7, max_iter=3000)
         assert out[method].converged, method
     lam = out["admm"].lam
+    # what tol = 1e-7 leaves (3 seeds): KKT violation up to 6e-6, images 2.9e-7 apart, objectives
+    # 2.9e-13 (second order in the distance to the minimiser)
     for method, r in out.items():
-        assert _kkt_violation(r.image, data, mask, lam) < 2e-3, method
-    assert rel(out["iadmm"].image, out["fista"].image) < 1e-4
-    assert rel(out["admm"].image, out["fista"].image) < 1e-4
-    assert abs(out["iadmm"].objective - out["fista"].objective) < 1e-6 * out["fista"].objective
+        assert _kkt_violation(r.image, data, mask, lam) < 5e-5, method
+    assert rel(out["iadmm"].image, out["fista"].image) < 2e-6
+    assert rel(out["admm"].image, out["fista"].image) < 2e-6
+    assert abs(out["iadmm"].objective - out["fista"].objective) < 3e-12 * out["fista"].objective
 
 
 def test_sparse_recovery_with_missing_pulses(device):
@@ -275,7 +284,10 @@ def test_sparse_recovery_with_missing_pulses(device):
         assert top == set(np.flatnonzero(truth)), method
         assert metrics.nmse(r.image, truth, gain_correct=True) < 2e-3, method
         assert r.nmse < 2e-2 and r.history.nmse[-1] == pytest.approx(r.nmse, rel=1e-3)
-        assert np.all(np.isfinite(r.history.objective))
+        # the reported objective is ½‖P·F(x) − y‖² + λ‖x‖₁ of the returned image (observed 6e-12)
+        x = np.fft.ifftshift(r.image).astype(np.complex128)
+        res = np.where(mask[None, :], np.fft.fft2(x, norm="ortho") - data, 0)
+        assert r.objective == pytest.approx(0.5 * np.vdot(res, res).real + r.lam * np.abs(x).sum(), rel=1e-10)
 
 
 def test_iadmm_needs_fewer_iterations_when_rho_is_poor(device):
@@ -322,7 +334,7 @@ def test_point_target_lands_on_predicted_cell(device):
     # unitary DFT, samples of modulus 2 are a target of amplitude 2·sqrt(M·N)
     for window in im.WINDOWS:
         r = im.reconstruct(data, mask, method="rd", window=window, device=device)
-        assert abs(r.image[p + m_ // 2, q + n_ // 2]) == pytest.approx(2.0 * math.sqrt(m_ * n_), rel=1e-5)
+        assert abs(r.image[p + m_ // 2, q + n_ // 2]) == pytest.approx(2.0 * math.sqrt(m_ * n_), rel=1e-6)  # 1 ulp observed
     # the super-resolution grid halves the cells: bin (p, q) moves to (2p, 2q) on the 2x grid
     r = im.reconstruct(data, mask, method="iadmm", lam=0.1, upsample=2, device=device)
     i, j = np.unravel_index(np.argmax(np.abs(r.image)), r.image.shape)
@@ -351,7 +363,7 @@ def test_lam_min_entropy_picks_minimum_entropy(device):
     assert [t["lam_rel"] for t in r.sweep] == sweep
     ents = [t["entropy"] for t in r.sweep]
     assert r.lam_rel == pytest.approx(sweep[int(np.nanargmin(ents))])
-    assert metrics.entropy(r.image) == pytest.approx(min(ents), rel=1e-4)
+    assert metrics.entropy(r.image) == pytest.approx(min(ents), rel=1e-7)  # the swept image: observed 1e-8
 
 
 def test_lam_relative_definitions():
@@ -385,21 +397,26 @@ def test_extreme_lambdas_and_penalties(device):
     # λ = 0: least-squares image nearest zero = the zero-filled inverse (RD without window)
     zero_filled = im.reconstruct(data, mask, method="rd", engine="numpy").image
     frac = mask.mean()
+    # what the default tol leaves (3 seeds): admm 1.1e-6, fista 1.7e-7, iadmm 9.25e-5 (its stopping
+    # point under the adaptive rule, the same to 3 digits on every seed)
+    lam0_tol = {"admm": 1e-5, "iadmm": 1e-4, "fista": 1e-6}
     for method in ("admm", "iadmm", "fista"):
         r = im.reconstruct(data, mask, method=method, lam=0.0, device=device)
-        assert r.converged and rel(r.image, zero_filled * frac) < 1e-4, method
+        assert r.converged and rel(r.image, zero_filled * frac) < lam0_tol[method], method
     # λ ≥ λ_max: the zero image, exactly
     for method in ("admm", "iadmm", "fista"):
         r = im.reconstruct(data, mask, method=method, lam=1.0, device=device)
         assert r.converged and r.iterations == 0 and not np.any(r.image)
         r = im.reconstruct(data, mask, method=method, lam=0.999, device=device, max_iter=2000)
         assert np.count_nonzero(r.image) <= 3 and np.all(np.isfinite(r.image))
+        assert _kkt_violation(r.image, data, mask, r.lam) < 5e-5, method  # the minimiser: observed 7.7e-6
     # δ from 1e-6 to 1e6: finite iterates; iADMM still converges from both ends
     for rho in (1e-6, 1e6):
         r = im.reconstruct(data, mask, method="admm", lam=0.05, rho=rho, max_iter=50, tol=0.0, device=device)
         assert np.all(np.isfinite(r.image)) and np.all(np.isfinite(r.history.objective))
         r = im.reconstruct(data, mask, method="iadmm", lam=0.05, rho=rho, max_iter=1000, device=device)
         assert r.converged and np.all(np.isfinite(r.image))
+        assert _kkt_violation(r.image, data, mask, r.lam) < 3e-3, rho  # the minimiser: observed 4.5e-4
 
 
 def test_degenerate_data(device):
@@ -412,29 +429,37 @@ def test_degenerate_data(device):
     for method in im.METHODS:
         r = im.reconstruct(data, one, method=method, device=device, max_iter=20 if method == "omp" else None)
         assert np.all(np.isfinite(r.image)) and np.any(r.image), method
+        # the ℓ1 solvers reach the minimiser (KKT violation observed ≤ 1.4e-4), RD the NumPy image (9e-8)
+        if method in ("admm", "iadmm", "fista"):
+            assert _kkt_violation(r.image, data, one, r.lam) < 1e-3, method
+        elif method == "rd":
+            assert rel(r.image, im.reconstruct(data, one, method="rd", engine="numpy").image) < 1e-6
     # scale: results are equivariant from 1e-30 to 1e30 (float32 squares would over/underflow)
     base = im.reconstruct(data, mask, method="iadmm", device=device).image
     for s in (1e-30, 1e30):
         r = im.reconstruct((data * s).astype(np.complex64), mask, method="iadmm", device=device)
-        assert np.all(np.isfinite(r.image)) and rel(r.image / s, base) < 1e-4
+        assert np.all(np.isfinite(r.image)) and rel(r.image / s, base) < 2e-6  # float32 rounding: observed 2e-7
 
 
 def test_impulsive_outliers_stay_finite(device):
-    """40 dB outliers on 2 % of the samples: every method returns a finite image and the
-    strongest target still lands on its cell."""
+    """40 dB outliers on 2 % of the samples: every method returns a finite image, and the ℓ1
+    solvers that converge still reach the minimiser (the ℓ2 data term follows the outliers: the
+    targets are lost in them, which the robust losses of test_robust.py are for)."""
     data, mask, truth = scene(32, 48, 4, seed=15, frac=0.5, noise=0.01, dtype=np.complex64)
     rng = np.random.default_rng(0)
     hit = rng.random(data.shape) < 0.02
     rms = np.sqrt(np.mean(np.abs(data) ** 2))
     data = (data + hit * 100 * rms * np.exp(2j * np.pi * rng.random(data.shape))).astype(np.complex64)
-    peak = np.unravel_index(np.argmax(np.abs(truth)), truth.shape)
+    kkt_tol = {"iadmm": 1e-2, "fista": 1e-3}  # KKT violation observed 2.0e-3 and 1.3e-4 (3 seeds)
     for method in im.METHODS:
         r = im.reconstruct(data, mask, method=method, lam=0.05, device=device, max_iter=10 if method == "omp" else None)
         assert np.all(np.isfinite(r.image)) and np.all(np.isfinite(r.history.objective)), method
+        if method in kkt_tol:
+            assert r.converged and _kkt_violation(r.image, data, mask, r.lam) < kkt_tol[method], method
     if device.fp64:
         r = im.reconstruct(data.astype(np.complex128), mask, method="iadmm", device=device)
         assert np.all(np.isfinite(r.image)) and r.image.dtype == np.complex128
-    assert peak is not None
+        assert r.converged and _kkt_violation(r.image, data, mask, r.lam) < 5e-4  # observed 6.4e-5
 
 
 # ---------------------------------------------------------------------------------------------
@@ -461,7 +486,7 @@ def test_errors_name_the_argument(device, nofp64_device):
         rc(data, mask, method="rd", window="kaiser", engine="numpy")
     with pytest.raises(ClisarValueError, match="engine: expected one of 'opencl', 'numpy', got 'cuda'"):
         rc(data, mask, engine="cuda")
-    with pytest.raises(ClisarValueError, match="fft: expected one of 'auto', 'vkfft', 'host', got 'fftw'"):
+    with pytest.raises(ClisarValueError, match="fft: expected one of 'auto', 'vkfft', 'host', 'mkl', got 'fftw'"):
         rc(data, mask, fft="fftw")
     with pytest.raises(ClisarValueError, match="data: expected a non-empty 2-D array"):
         rc(data[0], mask, engine="numpy")

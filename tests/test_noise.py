@@ -66,6 +66,15 @@ def re_moments(A, G, P=1.0):
     return {2 * k: math.prod(range(1, 2 * k, 2)) * float(np.sum(w * s**k)) for k in (1, 2, 3, 4)}
 
 
+def kurtosis_se(A, G, n):
+    """Standard error of the sample excess kurtosis m4/m2² − 3 of Re(n) over n independent
+    samples: delta method from the mixture's μ2..μ8."""
+    mu = re_moments(A, G)
+    a, b = mu[2], mu[4]
+    var = (mu[8] - b**2) / a**4 + (2 * b / a**3) ** 2 * (b - a**2) - 2 * (2 * b / a**5) * (mu[6] - a * b)
+    return math.sqrt(var / n)
+
+
 def exceedance(x, A, G, P=1.0):
     """P(|n| > x) = Σ_m w_m exp(−x²/(P W_m))."""
     m, w = weights(A)
@@ -211,11 +220,9 @@ def test_class_a_power_impulses_kurtosis_envelope(method, device, A, G):
     mu = re_moments(A, G)
     r = x.real
     m2, m4 = np.mean(r**2), np.mean(r**4)
-    a, b = mu[2], mu[4]
-    var_k = ((mu[8] - b**2) / a**4 + (2 * b / a**3) ** 2 * (b - a**2) - 2 * (2 * b / a**5) * (mu[6] - a * b)) / n
     kurt = m4 / m2**2 - 3
-    assert b / a**2 - 3 == pytest.approx(3 / (A * (1 + G) ** 2), rel=1e-9)  # the reference itself
-    assert abs(kurt - 3 / (A * (1 + G) ** 2)) < 5 * math.sqrt(var_k)
+    assert mu[4] / mu[2] ** 2 - 3 == pytest.approx(3 / (A * (1 + G) ** 2), rel=1e-9)  # the reference itself
+    assert abs(kurt - 3 / (A * (1 + G) ** 2)) < 5 * kurtosis_se(A, G, n)
     # envelope exceedance against the closed form at tail probabilities 0.5 .. 1e-4
     env = np.sqrt(p2)
     for prob in (0.5, 0.1, 1e-2, 1e-3, 1e-4):
@@ -391,9 +398,21 @@ def test_fast_time_injection_spreads_impulses_over_the_pulse(device):
     ns, nf = (per_sample - e).astype(np.complex128), (fast - e).astype(np.complex128)
     # unitary transform over the rows: each pulse keeps its noise energy ...
     np.testing.assert_allclose(np.sum(np.abs(nf) ** 2, axis=0), np.sum(np.abs(ns) ** 2, axis=0), rtol=2e-4)
-    # ... but an impulse no longer sits in one bin: bins become Gaussian-like, pulses heavy-tailed
-    assert scipy.stats.kurtosis(ns.real.ravel()) > 50
-    assert abs(scipy.stats.kurtosis(nf.real.ravel())) < 30
+    # ... but an impulse no longer sits in one bin. Per sample, Re(n) has excess kurtosis
+    # 3/(A(1+Γ)²) ≈ 299 (standard error 17 over these 2^17 samples). In fast time, bin k of a
+    # pulse is the unitary DFT of its M samples: given the counts it is CN(0, P·(K/(A·M) + Γ)/(1+Γ))
+    # with K = Σ counts ~ Poisson(A·M), i.e. Class A with index A·M: excess kurtosis
+    # 3/(A·M(1+Γ)²) ≈ 1.17. The bins of one pulse share K, so the pulses are the independent
+    # units: delta-method standard error from the per-pulse means of r², r⁴ (0.15 here; the spread
+    # over seeds 1-7 is the same). Observed 260 (2.4 se) and 1.03 (0.9 se).
+    m = shape[0]
+    k_s = scipy.stats.kurtosis(ns.real.ravel())
+    assert abs(k_s - 3 / (0.01 * (1 + 1e-3) ** 2)) < 5 * kurtosis_se(0.01, 1e-3, ns.size)
+    r = nf.real
+    y, z = np.mean(r**2, axis=0), np.mean(r**4, axis=0)
+    m2, m4 = y.mean(), z.mean()
+    se_f = math.sqrt(np.var((z - m4) / m2**2 - 2 * m4 / m2**3 * (y - m2)) / y.size)
+    assert abs(scipy.stats.kurtosis(r.ravel()) - 3 / (0.01 * m * (1 + 1e-3) ** 2)) < 5 * se_f
     hit = np.flatnonzero(class_a_sample(shape, 0.01, 1e-3, p, seed=17, device=device).counts.max(axis=0) > 0)
     col = np.abs(nf[:, hit[0]]) ** 2
     assert np.mean(col > 0.1 * col.mean()) > 0.5  # the impulse energy covers most bins of its pulse
@@ -401,16 +420,23 @@ def test_fast_time_injection_spreads_impulses_over_the_pulse(device):
 
 def test_extremes_stay_finite(device):
     e = _echo(32, 32)
+    ps = np.mean(np.abs(e.astype(np.complex128)) ** 2)
     for snr in (-40.0, 100.0):
         out, p = add_noise(e, snr, model="class_a", A=1e-3, gamma=1e-6, seed=1, device=device)
-        assert np.all(np.isfinite(out)) and math.isfinite(p)
-    x = class_a_noise(1 << 16, 1e-3, 1e-6, 1e3, seed=2, device=device)
-    assert np.all(np.isfinite(x)) and np.abs(x).max() > 0
-    y = class_a_noise(4096, 1e6, 1.0, seed=2, device=device)
-    assert np.all(np.isfinite(y)) and abs(np.mean(np.abs(y) ** 2) - 1) < 0.1
-    z = awgn(1024, 1e30, seed=1, device=device)
-    assert np.all(np.isfinite(z))
-    assert np.all(np.isfinite(awgn(1024, 1e-30, seed=1, device=device)))
+        assert np.all(np.isfinite(out)) and p == pytest.approx(ps / 10 ** (snr / 10), rel=1e-12)
+        np.testing.assert_array_equal(out, e + class_a_noise(e.shape, 1e-3, 1e-6, p, seed=1, device=device))
+    # Γ = 1e-6: the background (counts 0) keeps its power P·Γ/(1+Γ) under impulses 1e9 times
+    # stronger; |n|² of a complex Gaussian has relative standard deviation 1
+    s = class_a_sample(1 << 16, 1e-3, 1e-6, 1e3, seed=2, device=device)
+    bg = s.noise[s.counts == 0].astype(np.complex128)
+    assert np.all(np.isfinite(s.noise)) and np.abs(s.noise).max() > 0
+    assert abs(np.mean(np.abs(bg) ** 2) / (1e3 * 1e-6 / (1 + 1e-6)) - 1) < 5 / math.sqrt(bg.size)  # observed 0.5 se
+    # A = 1e6: Var|n|²/P² = 1 + 2/(A(1+Γ)²), 5 standard errors over 4096 samples = 0.078 (observed 0.004)
+    y = class_a_noise(4096, 1e6, 1.0, seed=2, device=device).astype(np.complex128)
+    assert np.all(np.isfinite(y)) and abs(np.mean(np.abs(y) ** 2) - 1) < 5 * math.sqrt((1 + 2 / (1e6 * 4)) / y.size)
+    for power in (1e30, 1e-30):  # no overflow of |n|² nor underflow: the power is kept (observed 0.3 se)
+        z = awgn(1024, power, seed=1, device=device).astype(np.complex128)
+        assert np.all(np.isfinite(z)) and abs(np.mean(np.abs(z) ** 2) / power - 1) < 5 / math.sqrt(z.size)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -458,9 +484,12 @@ def test_generator_errors(device, nofp64_device):
         awgn(8, 1e76, device=device)
     with pytest.raises(clisar.PrecisionError, match=r"power: 1e\+36 can give samples up to .*variance .* beyond the single range"):
         class_a_noise(8, 1e-3, 1e-3, 1e36, device=device)  # impulse variance P/(2A) overflows float32
-    assert np.all(np.isfinite(class_a_noise(64, 1e-30, 1e-3, 1e36, seed=1, device=device)))  # no impulse possible
+    # no impulse possible: only the background, of power P·Γ/(1+Γ) (5 se over 4096 samples; observed 1.9 se)
+    w = class_a_noise(4096, 1e-30, 1e-3, 1e36, seed=1, device=device).astype(np.complex128)
+    assert np.all(np.isfinite(w)) and abs(np.mean(np.abs(w) ** 2) / (1e36 * 1e-3 / 1.001) - 1) < 5 / math.sqrt(w.size)
     if device.fp64:
-        assert np.all(np.isfinite(awgn(64, 1e76, seed=1, device=device, precision="double")))
+        v = awgn(4096, 1e76, seed=1, device=device, precision="double")
+        assert np.all(np.isfinite(v)) and abs(np.mean(np.abs(v) ** 2) / 1e76 - 1) < 5 / math.sqrt(v.size)
 
 
 def test_add_noise_errors(device):

@@ -2,6 +2,7 @@
 the geometry predicts."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ import scipy.io
 import trimesh
 
 from clisar import cli
+from clisar.noise import class_a_noise
 from clisar.pipeline import image, run, simulate
 from clisar.report import write_outputs
 from clisar.scene import DEFAULT_SCENE
@@ -23,26 +25,46 @@ def small_run(device):
     return run(SMALL, device=device)
 
 
-def test_simulation_stages(small_run):
+def test_simulation_stages(small_run, device):
     sim = small_run.simulation
     m, n = 64, 64
     assert sim.clean.shape == sim.mask.shape == sim.noisy.shape == sim.truth.shape == (m, n)
     observed = sim.mask.any(axis=0)
     assert observed.sum() == round(0.4 * n)  # 60 % of pulses missing, exactly
     assert np.all(sim.noisy[:, ~observed] == 0)  # noise only on observed samples
-    assert np.all(np.isfinite(sim.noisy))
+    # the noise: Class A of the power the SNR sets, drawn from the scene's seed (exactly)
+    nz = SMALL.noise
+    ps = np.mean(np.abs(sim.clean[sim.mask].astype(np.complex128)) ** 2)
+    assert sim.noise_power == pytest.approx(ps / 10 ** (nz.snr_db / 10), rel=1e-12)
+    noise = class_a_noise((m, n), nz.A, nz.gamma, sim.noise_power, seed=SMALL.seed, device=device)
+    np.testing.assert_array_equal(sim.noisy[sim.mask], (sim.clean + noise)[sim.mask])
     assert sim.truth.sum() > 0 and sim.scatterers.offsets_m.shape[0] > 100
     assert sim.geometry.elevation_deg.min() > 60  # the culminating ISS pass
     assert sim.pass_track is not None and sim.pass_track[1].max() >= sim.geometry.elevation_deg.max() - 0.1
 
 
+def _gain_corrected_nmse_db(image, ref):
+    a, b = (np.abs(np.asarray(v).astype(np.complex128)).ravel() for v in (image, ref))
+    g = a @ b / (a @ a)
+    return 10 * math.log10(np.sum((g * a - b) ** 2) / np.sum(b**2))
+
+
 def test_every_method_scored(small_run):
     assert list(small_run.methods) == ["rd", "omp", "admm", "iadmm", "iadmm_lad"]
+    truth = small_run.simulation.truth
     for name, m in small_run.methods.items():
         x = m.metrics
         for key in ("entropy", "contrast", "nmse_db", "tbr_db", "runtime_s", "iterations", "lam"):
             assert key in x and np.isfinite(x[key]), (name, key)
         assert m.result.image.shape == (64, 64)
+        # the scores are the documented quantities, recomputed here in float64
+        i = np.abs(m.result.image.astype(np.complex128)) ** 2
+        p = i[i > 0] / i.sum()
+        assert x["entropy"] == pytest.approx(-np.sum(p * np.log(p)), rel=1e-12), name
+        assert x["contrast"] == pytest.approx(i.std() / i.mean(), rel=1e-12), name
+        assert x["nmse_db"] == pytest.approx(_gain_corrected_nmse_db(m.result.image, m.reference.image), abs=1e-12), name
+        assert x["nmse_truth_db"] == pytest.approx(_gain_corrected_nmse_db(m.result.image, truth), abs=1e-12), name
+        assert x["iterations"] == m.result.iterations and x["lam"] == m.result.lam, name
     assert small_run.methods["iadmm_lad"].result.loss == "lad" and small_run.methods["iadmm"].result.loss == "l2"
     assert small_run.methods["iadmm"].result.lam_rule == "auto" and small_run.methods["omp"].result.lam_rule == "auto"
 
@@ -134,6 +156,10 @@ def test_turntable_point_targets_land_on_predicted_cells(device, tmp_path):
     np.testing.assert_array_equal(res.doppler_axis_hz, g.doppler_axis_hz)
     np.testing.assert_array_equal(sim.cross_range_axis_m, g.cross_range_axis_m)
     _peaks_match(res.image, res.range_axis_m, res.cross_range_axis_m, r_want, x_want, g.range_pixel_m, g.cross_range_pixel_m)
+    # against the truth map (gain-corrected magnitudes): -3.74 dB measured, what the sidelobes of
+    # the off-grid points leave (no noise, nothing missing: only rounding could move it); every
+    # point one cell off gives -0.1 to -0.2 dB, a mirrored axis 0 dB
+    assert _gain_corrected_nmse_db(res.image, sim.truth) <= -3.5
     x0, x1, r0, r1 = res.extent_m
     assert x0 < g.cross_range_axis_m[0] < g.cross_range_axis_m[-1] < x1 and r0 < g.range_axis_m[0]
     # the truth map's cells are the same cells
