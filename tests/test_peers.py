@@ -15,7 +15,6 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import peers  # noqa: E402
 
-import clisar  # noqa: E402
 from clisar import fft as cfft  # noqa: E402
 from clisar import metrics  # noqa: E402
 from clisar.cli import _demo_scene  # noqa: E402
