@@ -39,7 +39,7 @@ import peers  # noqa: E402
 
 import clisar  # noqa: E402
 import clisar.reference  # noqa: E402
-from clisar.cli import _demo_scene  # noqa: E402
+from clisar.echo import example_poses  # noqa: E402
 
 
 def _pair(rows, key, peer):
@@ -51,7 +51,7 @@ def _pair(rows, key, peer):
 
 
 def _scene_exact(n, m, k, pulses):
-    offsets, amps, freqs, los, rots = _demo_scene(n, m, k)
+    offsets, amps, freqs, los, rots = example_poses(n, m, k)
     exact = clisar.reference.echo_from_poses_reference(offsets, amps, freqs, los, rots, pulses=pulses)
     return (offsets, amps, freqs, los, rots), exact
 
@@ -127,7 +127,7 @@ def crossover(dev):
     rows = []
     for k in (512, 2048, 8192, 32768):
         for m in (16, 64, 256, 1024):
-            offsets, amps, freqs, los, rots = _demo_scene(64, m, k)
+            offsets, amps, freqs, los, rots = example_poses(64, m, k)
             t = {}
             for method in ("recurrence", "nufft"):
                 _, tmin, _, _ = _common.timed(lambda: clisar.echo_from_poses(offsets, amps, freqs, los, rots, method=method, device=dev), 3)
@@ -150,7 +150,7 @@ def main(argv=None) -> int:
 
     dev = clisar.get_device(args.device)
     n, m, k = args.pulses, args.freqs, args.scatterers
-    offsets, amps, freqs, los, rots = _demo_scene(n, m, k)
+    offsets, amps, freqs, los, rots = example_poses(n, m, k)
     ranges = np.linalg.norm(los[:, None, :] + np.einsum("nij,kj->nki", rots, offsets), axis=2)
     ref = np.linalg.norm(los, axis=1)
     terms = n * m * k
@@ -163,7 +163,7 @@ def main(argv=None) -> int:
     exact_poses = clisar.echo_from_poses(offsets, amps, freqs, los, rots, method="numpy", precision="double")
     rows.append(dict(entry="phase_sum", method="numpy exact reference (oracle, not a speed peer)", precision="double-double",
                      build_s=0.0, min_s=t_ref, median_s=t_ref, terms_per_s=terms / t_ref, rel_error=0.0))
-    first, t_rec, t_rec_med, rec = _common.timed(lambda: peers.numpy_recurrence_echo(offsets, amps, freqs, los, rots), max(1, args.repeats // 2))
+    first, t_rec, t_rec_med, rec = _common.timed(lambda: peers.numpy_recurrence_echo(offsets, amps, freqs, los, rots), args.repeats)
     rows.append(dict(entry="echo_from_poses", method="numpy phasor recurrence (peer)", precision="double", build_s=first - t_rec,
                      min_s=t_rec, median_s=t_rec_med, terms_per_s=terms / t_rec,
                      rel_error=float(np.linalg.norm(rec - exact_poses) / np.linalg.norm(exact_poses))))

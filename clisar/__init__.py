@@ -99,7 +99,7 @@ from .pipeline import MethodResult, RunResult, Simulation, image, run, simulate
 from .report import write_outputs
 from .scene import DEFAULT_SCENE, Scene, SceneError, load_scene, scene_to_toml
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402  (the build reads it from _version.py)
 
 # The sweep package imports dask.distributed (0.3 s): load it on first use only.
 _SWEEP_NAMES = ("sweep", "SweepSpec", "SweepResult", "load_sweep")
@@ -115,6 +115,7 @@ def __getattr__(name):
 
 
 __all__ = [
+    "__version__",
     "LinkBudget",
     "antenna_gain_db",
     "noise_equivalent_rcs_m2",

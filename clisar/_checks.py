@@ -15,7 +15,7 @@ def _describe(a: np.ndarray) -> str:
 def float64_array(name: str, value, shape: tuple, *, positive=False, nonzero_rows=False) -> np.ndarray:
     """A float64 array of the given shape (None entries match any size >= 1).
 
-    Only float64 is accepted: geometry held in float32 has already lost the phase (NUMERICS §6).
+    Only float64 is accepted: geometry held in float32 has already lost the phase (docs/numerics.md §6).
     """
     a = np.asarray(value)
     if a.dtype != np.float64:

@@ -2,7 +2,7 @@
 
 An uncompensated phase 2·f·R/c at GEO range and 100 GHz is ~3e10 cycles; float64 keeps only
 ~4e-6 cycles of it. These helpers carry the product as an unevaluated sum hi + lo (double-double)
-so that the fraction of a cycle is exact to ~1e-20 cycles (NUMERICS.md §6).
+so that the fraction of a cycle is exact to ~1e-20 cycles (docs/numerics.md §6).
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""Atomic file output: write to a temporary file in the same folder, then rename, so a reader
-never sees a half-written file and a failure leaves nothing behind."""
+"""File output helpers. Atomic writes: write to a temporary file in the same folder, then rename,
+so a reader never sees a half-written file and a failure leaves nothing behind. JSON-safe numbers
+for the reports and sweep records."""
 
 from __future__ import annotations
 
@@ -30,3 +31,17 @@ def write_atomic(path, data: bytes) -> str:
             os.unlink(tmp)
         raise
     return path
+
+
+def json_number(x):
+    """A JSON-safe number: NumPy scalars plain, NaN and infinities as the strings "nan", "inf"."""
+    import math
+
+    import numpy as np
+
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    x = float(x)
+    return x if math.isfinite(x) else str(x)

@@ -197,18 +197,31 @@ def beam_switching_mask(shape, dwell_on, dwell_off, *, jitter=0, phase=0, seed=N
 # ---------------------------------------------------------------------------------------------
 # user masks and queries
 # ---------------------------------------------------------------------------------------------
+def bool_mask(mask, name: str = "mask") -> np.ndarray:
+    """``mask`` as a bool array: bool as it is, a real numeric array holding only 0 and 1
+    converted; anything else (other values, NaN, complex, strings) is refused naming ``name``."""
+    a = np.asarray(mask)
+    if a.dtype == np.bool_:
+        return a
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+        raise ClisarTypeError(f"{name}: expected a bool array (True = observed) or 0/1 numbers, got dtype {a.dtype}")
+    ok = (a == 0) | (a == 1)
+    if not ok.all():
+        bad = a[~ok].flat[0].item()
+        raise ClisarTypeError(f"{name}: expected a bool array (True = observed) or 0/1 numbers, got the value {bad!r} "
+                              f"(dtype {a.dtype})")
+    return a.astype(bool)
+
+
 def as_mask(mask, shape) -> np.ndarray:
     """A user-supplied mask checked and expanded to a C-contiguous (M, N) bool array.
 
-    ``mask`` may be (M, N) or an (N,) pulse mask (broadcast over frequencies); its dtype must
-    be bool, or an integer type holding only 0 and 1. At least one sample must be observed.
+    ``mask`` may be (M, N) or an (N,) pulse mask (broadcast over frequencies); bool, or any
+    real numeric dtype holding only 0 and 1 (MATLAB logicals and doubles read back from files).
+    At least one sample must be observed.
     """
     m, n = _shape(shape)
-    a = np.asarray(mask)
-    if a.dtype != np.bool_:
-        if not np.issubdtype(a.dtype, np.integer) or not np.isin(a, (0, 1)).all():
-            raise ClisarTypeError(f"mask: expected a bool array (True = observed) or 0/1 integers, got dtype {a.dtype}")
-        a = a.astype(bool)
+    a = bool_mask(mask)
     if a.shape == (n,):
         a = np.broadcast_to(a[None, :], (m, n))
     elif a.shape != (m, n):

@@ -1,8 +1,12 @@
-"""Command-line interface: ``clisar demo | run | sweep | scene init | devices | passes | model | echo-check``.
+"""Command-line interface: ``clisar demo | run | sweep | scene init | reconstruct | devices |
+passes | model | echo-check``.
 
 A thin driver over the Python API; the only layer (with :mod:`clisar.report`) that prints.
-Exit codes: 0 success, 2 bad input (one clear message, no traceback), 1 internal error,
-3 a sweep finished with failed cases (recorded in its results), 130 interrupted.
+Results go to stdout, progress and diagnostics to stderr. Shared options (``-q/--quiet``,
+``-v/--verbose``, ``--debug``, ``--device``, ``--seed``) go before or after the command.
+Exit codes: 0 success, 2 bad input (one clear message, no traceback; ``--debug`` shows it),
+1 internal error or a check that failed (``echo-check`` above its bound), 3 a sweep finished
+with failed cases (recorded in its results), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -14,54 +18,64 @@ import time
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 
 GIB = 1024.0**3
+#: the stages :func:`clisar.pipeline.simulate` reports before the imaging methods
+STAGES = ("target", "geometry", "visibility", "echo", "noise")
 
 
 def _cmd_devices(args) -> int:
-    from .device import devices
+    from .device import NO_DEVICE_HINT, devices, get_device
+    from .fft import describe_auto
 
     infos = devices()
     if args.json:
         print(json.dumps([info.__dict__ for info in infos], indent=2))
         return 0
     if not infos:
-        print("no OpenCL device found (install pocl-opencl-icd or a GPU driver's OpenCL ICD)")
+        print(f"clisar: error: no OpenCL device found: {NO_DEVICE_HINT}", file=sys.stderr)
         return 1
     for i in infos:
         print(f"{i.index}  {i.name}  [{i.type}]")
         print(f"     platform  {i.platform}  ({i.platform_version})")
         print(f"     compute units {i.compute_units}, memory {i.global_mem_bytes / GIB:.1f} GiB, "
               f"max allocation {i.max_alloc_bytes / GIB:.1f} GiB, fp64 {'yes' if i.fp64 else 'no'}")
+        print(f"     FFT (fft=\"auto\") {describe_auto(get_device(i.index))}")
     return 0
 
 
-def _demo_scene(n_pulses: int, n_freqs: int, n_scatterers: int, seed: int = 0):
-    """A turntable target at LEO range seen at X band: poses for echo_from_poses."""
-    rng = np.random.default_rng(seed)
-    offsets = rng.uniform(-7.5, 7.5, (n_scatterers, 3)) * np.array([1.0, 1.0, 0.2])
-    amps = rng.uniform(0.5, 1.0, n_scatterers)
-    freqs = 9.5e9 + 1.0e9 * np.arange(n_freqs) / n_freqs  # 1 GHz: 0.15 m range cells
-    angle = np.linspace(-0.02, 0.02, n_pulses)  # 2.3° of rotation about the body z axis
-    rot = np.zeros((n_pulses, 3, 3))
-    rot[:, 0, 0] = rot[:, 1, 1] = np.cos(angle)
-    rot[:, 0, 1], rot[:, 1, 0] = -np.sin(angle), np.sin(angle)
-    rot[:, 2, 2] = 1.0
-    los = np.tile([0.0, 8.0e5, 0.0], (n_pulses, 1))  # 800 km along y: y is range
-    return offsets, amps, freqs, los, rot
-
-
 class _Progress:
-    """Stage lines on stderr with elapsed time (quiet: nothing)."""
+    """Progress on stderr: a tqdm bar over the ``total`` stages on a terminal (when tqdm is
+    installed), plain stage lines with the elapsed time otherwise; nothing when quiet."""
 
-    def __init__(self, quiet: bool):
+    def __init__(self, quiet: bool, total: int | None = None):
         self.quiet = quiet
         self.t0 = time.perf_counter()
+        self.bar = None
+        if not quiet and total and sys.stderr.isatty():
+            try:
+                from tqdm import tqdm
+            except ImportError:
+                tqdm = None
+            if tqdm is not None:
+                self.bar = tqdm(total=total, file=sys.stderr, unit="stage", leave=False,
+                                bar_format="{desc:<28}{bar:24}| {n_fmt}/{total_fmt} stages [{elapsed}]")
 
     def __call__(self, stage: str) -> None:
-        if not self.quiet:
-            print(f"  [{time.perf_counter() - self.t0:6.2f} s] {stage} ...", file=sys.stderr, flush=True)
+        if self.quiet:
+            return
+        if self.bar is not None:
+            if self.bar.desc:  # the previous stage is done
+                self.bar.update(1)
+            self.bar.set_description_str(stage)
+            return
+        print(f"  [{time.perf_counter() - self.t0:6.2f} s] {stage} ...", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def _run_scene(scene, args) -> int:
@@ -78,6 +92,7 @@ def _run_scene(scene, args) -> int:
         scene = scene.replace(**{"scene.device": args.device})
     dev = _device(get_device, scene.device or None, "--device" if args.device is not None else "scene.device")
     say = (lambda *a: None) if args.quiet else print
+    note = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     prepared = plan(scene, device=dev, memory_fraction=args.memory_fraction, check=not args.dry_run)
     folder = OutputFolder(args.out, force=args.force).check(expected_bytes=prepared.resources.output_bytes)
     if args.dry_run:
@@ -94,14 +109,19 @@ def _run_scene(scene, args) -> int:
             print(f"would be refused: {exc}")
             return 2
         return 0
+    progress = _Progress(args.quiet, total=len(STAGES) + len(scene.imaging.methods) + 1)
     try:
-        say(f"clisar {__version__}: scene {scene.name!r} on {dev.info.describe()}")
-        result = run(scene, device=dev, progress=_Progress(args.quiet), prepared=prepared)
-        _Progress(args.quiet)("writing outputs")
+        note(f"clisar {__version__}: scene {scene.name!r} on {dev.info.describe()}")
+        if args.verbose:
+            note("\n".join(prepared.lines()))
+        result = run(scene, device=dev, progress=progress, prepared=prepared)
+        progress("writing outputs")
         files = write_outputs(result, args.out, device_description=dev.info.describe(), folder=folder)
     except BaseException:
         folder.abort()
         raise
+    finally:
+        progress.close()
     g = result.simulation.geometry
     say(f"\n{g.los_m.shape[0]} pulses × {result.simulation.freqs_hz.size} frequencies, "
         f"{result.simulation.scatterers.offsets_m.shape[0]} scatterers; resolution {g.range_resolution_m:.3f} m (range) × "
@@ -113,8 +133,11 @@ def _run_scene(scene, args) -> int:
         say(f"{name:<{w}}{x['entropy']:>9.3f}{x['contrast']:>10.3f}{x['nmse_db']:>9.2f}{x['nmse_truth_db']:>9.2f}"
             f"{x['tbr_db']:>8.1f}{x['iterations']:>7d}{x['runtime_s']:>9.3f}")
     for warning in result.simulation.warnings:
-        say(f"warning: {warning}")
-    say(f"\nwrote {len(files)} files to {args.out}/ (report.md, report.json, figures, data.npz, data.mat, scene.toml)")
+        note(f"warning: {warning}")
+    from . import plotting
+
+    figs = "figures" if plotting.available() else f"no figures: {plotting.INSTALL_HINT}"
+    say(f"\nwrote {len(files)} files to {args.out}/ (report.md, report.json, {figs}, data.npz, data.mat, scene.toml)")
     return 0
 
 
@@ -123,13 +146,14 @@ def _device(get_device, selection, key: str):
     given, else the CLISAR_DEVICE environment variable."""
     import os
 
-    from .device import ENV_VAR
+    from .device import ENV_VAR, PYOPENCL_ENV_VAR
     from .errors import DeviceError
 
     try:
         return get_device(selection)
     except DeviceError as exc:
-        where = key if selection else (f"{ENV_VAR}={os.environ[ENV_VAR]!r} (environment)" if os.environ.get(ENV_VAR) else "")
+        env = next((v for v in (ENV_VAR, PYOPENCL_ENV_VAR) if os.environ.get(v, "").strip()), None)
+        where = key if selection else (f"{env}={os.environ[env]!r} (environment)" if env else "")
         raise _bad_input(f"{where}: {exc}" if where else str(exc)) from None
 
 
@@ -172,14 +196,14 @@ def _cmd_scene_init(args) -> int:
 
 def _cmd_echo_check(args) -> int:
     from .device import get_device
-    from .echo import ACCURACY_BOUNDS, echo_from_poses
+    from .echo import ACCURACY_BOUNDS, NUFFT_DEFAULT_EPS, echo_from_poses, example_poses
 
     print(f"clisar {__version__}: OpenCL devices")
     _cmd_devices(argparse.Namespace(json=False))
-    dev = get_device(args.device)
+    dev = _device(get_device, args.device, "--device")
     print(f"\nusing {dev.info.describe()}")
     n, m, k = args.pulses, args.freqs, args.scatterers
-    offsets, amps, freqs, los, rot = _demo_scene(n, m, k)
+    offsets, amps, freqs, los, rot = example_poses(n, m, k)
     check = np.linspace(0, n - 1, 8).astype(int)
     t0 = time.perf_counter()
     ref = echo_from_poses(offsets, amps, freqs, los[check], rot[check], method="numpy", precision="double")
@@ -187,6 +211,7 @@ def _cmd_echo_check(args) -> int:
     print(f"echo of K = {k} scatterers, M = {m} frequencies x N = {n} pulses at 800 km, 9.5-10.5 GHz")
     print(f"{'method':<12}{'precision':<11}{'time':>10}{'terms/s':>12}{'rel. error':>12}  bound")
     print(f"{'numpy':<12}{'exact':<11}{t_ref:>9.3f}s{n * m * k / t_ref:>12.3g}{'-':>12}  (reference; time extrapolated from 8 pulses)")
+    failed = 0
     for method in ("nufft", "recurrence", "direct"):
         for precision in ("single", "double"):
             if precision == "double" and not dev.fp64:
@@ -196,23 +221,156 @@ def _cmd_echo_check(args) -> int:
             s = echo_from_poses(offsets, amps, freqs, los, rot, method=method, precision=precision, device=dev)
             dt = time.perf_counter() - t0
             err = np.linalg.norm(s[:, check] - ref) / np.linalg.norm(ref)
-            print(f"{method:<12}{precision:<11}{dt:>9.3f}s{n * m * k / dt:>12.3g}{err:>12.2g}  {ACCURACY_BOUNDS[precision]:.0e}")
+            # the NUFFT's bound is 3·eps at its default eps; the others meet ACCURACY_BOUNDS
+            bound = 3 * NUFFT_DEFAULT_EPS[precision] if method == "nufft" else ACCURACY_BOUNDS[precision]
+            ok = err <= bound
+            failed += not ok
+            print(f"{method:<12}{precision:<11}{dt:>9.3f}s{n * m * k / dt:>12.3g}{err:>12.2g}  {bound:.0e}"
+                  f"{'' if ok else '  ABOVE THE BOUND'}")
+    if failed:
+        print(f"clisar: error: {failed} result(s) above their accuracy bound on {dev.info.describe()}", file=sys.stderr)
+        return 1
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="clisar", description="OpenCL ISAR simulation of space targets")
-    parser.add_argument("--version", action="version", version=f"clisar {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("devices", help="list OpenCL devices")
+def _cmd_reconstruct(args) -> int:
+    """Image the sparse aperture of an .npz or .mat file (see :func:`_read_aperture`) and write
+    the image, its axes and the history to ``--output``."""
+    import io
+    import math
+    from pathlib import Path
+
+    from . import metrics
+    from ._io import write_atomic
+    from .imaging import LAM_RULES, reconstruct
+
+    src = Path(args.input)
+    data, mask, truth, axes = _read_aperture(src)
+    try:
+        lam = args.lam if args.lam in LAM_RULES else float(args.lam)
+    except ValueError:
+        raise _bad_input(f"--lam: expected a number >= 0, 'auto' or 'min_entropy', got {args.lam!r}") from None
+    out = Path(args.output) if args.output else src.with_suffix(f".{args.method}.npz")
+    if not out.expanduser().absolute().parent.is_dir():
+        raise _bad_input(f"--output: the folder of {str(out)!r} does not exist; create it first")
+    from .device import get_device
+
+    dev = _device(get_device, args.device, "--device") if args.engine == "opencl" else None
+    res = reconstruct(data, mask, method=args.method, loss=args.loss, lam=lam, lam_scale=args.lam_scale, dft=args.dft,
+                      max_iter=args.max_iter, tol=args.tol, truth=truth, device=dev, fft=args.fft, engine=args.engine,
+                      upsample=args.upsample, window=args.window, **axes)
+    buf = io.BytesIO()
+    np.savez(buf, image=res.image, range_axis=res.range_axis, cross_range_axis=res.cross_range_axis,
+             axis_unit=np.array(res.axis_unit),
+             **{f"history_{k}": getattr(res.history, k) for k in ("objective", "primal_residual", "dual_residual",
+                                                                    "penalty", "wall_s", "nmse")})
+    write_atomic(out, buf.getvalue())
+    nm = "" if math.isnan(res.nmse) else f", NMSE {res.nmse:.3e} ({10 * math.log10(max(res.nmse, 1e-300)):.1f} dB)"
+    lam_txt = (f", λ = {res.lam:.4g} ({res.lam_rule}; {res.lam_rel:.3g}·λ_max), loss {res.loss}"
+               if res.method in ("admm", "iadmm", "fista") else "")
+    print(f"{res.method} on {res.device} (fft {res.fft}): {res.iterations} iterations, "
+          f"{'converged' if res.converged else 'not converged'}, {res.elapsed_s:.3f} s{nm}{lam_txt}")
+    if np.any(res.image):
+        print(f"entropy {metrics.entropy(res.image):.3f}, contrast {metrics.contrast(res.image):.3f}; wrote {out}")
+    else:
+        print(f"zero image; wrote {out}")
+    return 0
+
+
+#: array names read by ``clisar reconstruct``, first found wins: the run outputs' names, then plain ones
+DATA_KEYS = ("echo_noisy", "data")
+
+
+def _read_aperture(src):
+    """(data, mask, truth, axes) from a ``clisar run`` data.npz / data.mat (``echo_noisy``,
+    ``mask``, ``truth``, ``range_axis_m``, ``cross_range_axis_m``) or any .npz / .mat holding
+    ``data`` (M × N complex), optionally ``mask`` ((M, N) or (N,), any 0/1 dtype) and ``truth``."""
+    if not src.is_file():
+        raise _bad_input(f"input: {str(src)!r} is not a file")
+    try:
+        if src.suffix.lower() == ".mat":
+            import scipy.io
+
+            arrays = {k: v for k, v in scipy.io.loadmat(src).items() if not k.startswith("__")}
+        else:
+            with np.load(src, allow_pickle=False) as f:
+                arrays = {k: f[k] for k in f.files}
+    except Exception as exc:  # NumPy and SciPy report unreadable files with assorted exceptions
+        raise _bad_input(f"input: cannot read {str(src)!r} as .npz or .mat ({type(exc).__name__}: {exc})") from None
+    key = next((k for k in DATA_KEYS if k in arrays), None)
+    if key is None:
+        raise _bad_input(f"input: {str(src)!r} holds no array named {' or '.join(map(repr, DATA_KEYS))} "
+                         f"(M frequencies x N pulses); found {sorted(arrays)}")
+    data = np.asarray(arrays[key])
+    mask = np.asarray(arrays["mask"]) if "mask" in arrays else np.ones(data.shape[-1], bool)
+    if mask.ndim == 2 and mask.shape[0] == 1 and data.shape[-1] == mask.shape[1] and data.shape[0] != 1:
+        mask = mask[0]  # MATLAB stores a vector as a 1 × N matrix
+    truth = np.asarray(arrays["truth"]) if "truth" in arrays else None
+    axes = {}
+    if "range_axis_m" in arrays and "cross_range_axis_m" in arrays:
+        axes = dict(range_axis_m=np.ravel(arrays["range_axis_m"]), cross_range_axis_m=np.ravel(arrays["cross_range_axis_m"]))
+    return data, mask, truth, axes
+
+
+def _split_negative_values(argv):
+    """``--site -33.9,18.4,10`` → ``--site=-33.9,18.4,10``: argparse takes a value that starts with
+    '-' for an option unless it is a plain negative number."""
+    out, it = [], iter(argv)
+    for a in it:
+        if a in NEGATIVE_VALUE_OPTIONS:
+            nxt = next(it, None)
+            if nxt is None:
+                out.append(a)
+            elif nxt.startswith("-") and len(nxt) > 1 and (nxt[1].isdigit() or nxt[1] == "."):
+                out.append(f"{a}={nxt}")
+            else:
+                out += [a, nxt]
+        else:
+            out.append(a)
+    return out
+
+
+#: options whose values may start with a minus sign (coordinates)
+NEGATIVE_VALUE_OPTIONS = ("--site",)
+
+
+def _shared_options(parser, *, on_command: bool) -> None:
+    """-q/-v/--debug/--device/--seed on the top-level parser and, with SUPPRESS defaults (so an
+    option given before the command is not reset), on every command."""
+    def default(value):
+        return argparse.SUPPRESS if on_command else value
+
+    g = parser.add_argument_group("shared options (before or after the command)")
+    g.add_argument("-q", "--quiet", action="store_true", default=default(False), help="print nothing but results and errors")
+    g.add_argument("-v", "--verbose", action="store_true", default=default(False),
+                   help="say more: the plan before a run, kernel compilations")
+    g.add_argument("--debug", action="store_true", default=default(False), help="show the traceback of any error")
+    g.add_argument("--device", default=default(None), help="OpenCL device: a 'P:D' index, gpu, cpu or a name "
+                   "substring (see `clisar devices`; default: the scene's, then CLISAR_DEVICE, then PYOPENCL_CTX, "
+                   "then the first GPU, then the first CPU)")
+    g.add_argument("--seed", type=int, default=default(None), help="override the scene's seed")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .imaging import DFTS, ENGINES, LAM_SCALES, LOSSES, METHODS, WINDOWS
+    from .fft import FFT_PROVIDERS
+
+    parser = argparse.ArgumentParser(prog="clisar", description="OpenCL ISAR simulation of space targets and sparse imaging")
+    parser.add_argument("--version", action="version", version=f"clisar {__version__}")
+    _shared_options(parser, on_command=False)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name, **kw):
+        p = sub.add_parser(name, **kw)
+        _shared_options(p, on_command=True)
+        return p
+
+    p = command("devices", help="list OpenCL devices")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_devices)
 
-    def common(p):
-        p.add_argument("--device", default=None, help="device selection (see `clisar devices`; default: the scene's, "
-                       "then CLISAR_DEVICE, then GPU, then CPU)")
-        p.add_argument("--seed", type=int, default=None, help="override the scene's seed")
+    def run_options(p):
         p.add_argument("--out", default="clisar-out", help="output folder (default: clisar-out); written as a "
                        "whole at the end, so it holds either the previous outputs or all the new ones")
         p.add_argument("--force", action="store_true", help="replace the outputs of an earlier run in --out")
@@ -220,65 +378,81 @@ def build_parser() -> argparse.ArgumentParser:
                        "print the plan and the memory estimate, and stop (writes nothing)")
         p.add_argument("--memory-fraction", type=float, default=None, help="refuse a scene whose estimated memory "
                        "exceeds this fraction of the available memory (default 0.8, or CLISAR_MEMORY_FRACTION)")
-        p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
-        p.add_argument("--verbose", "-v", action="store_true", help="tracebacks on internal errors")
 
-    p = sub.add_parser("demo", help="run the built-in default scene (ISS pass, built-in satellite, 60%% of pulses "
-                       "missing, Class A noise at -10 dB; rd, omp, admm, iadmm, iadmm_lad) and write the report")
-    common(p)
+    p = command("demo", help="run the built-in default scene (ISS pass, built-in satellite, 60%% of pulses "
+                "missing, Class A noise at -10 dB; rd, omp, admm, iadmm, iadmm_lad) and write the report")
+    run_options(p)
     p.set_defaults(func=_cmd_demo)
 
-    p = sub.add_parser("run", help="run a scene file and write the report")
+    p = command("run", help="run a scene file and write the report")
     p.add_argument("scene", help="scene TOML file (start from `clisar scene init`)")
-    common(p)
+    run_options(p)
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("scene", help="scene files")
-    ssub = p.add_subparsers(dest="scene_command", required=True)
+    p = command("scene", help="scene files")
+    ssub = p.add_subparsers(dest="scene_command", required=True, metavar="SUBCOMMAND")
     q = ssub.add_parser("init", help="write the default scene as a commented TOML file")
+    _shared_options(q, on_command=True)
     q.add_argument("path", nargs="?", default=None, help="file to write (default: print it)")
     q.add_argument("--force", action="store_true", help="overwrite an existing file")
     q.set_defaults(func=_cmd_scene_init)
 
-    p = sub.add_parser("echo-check", help="run the echo engine with every method and precision: time and error "
-                       "against the exact NumPy reference")
-    p.add_argument("--device", default=None, help="device selection (see `clisar devices`)")
-    p.add_argument("--pulses", type=int, default=256)
-    p.add_argument("--freqs", type=int, default=256)
-    p.add_argument("--scatterers", type=int, default=4096)
+    p = command("reconstruct", help="image a sparse aperture stored in an .npz or .mat file (a run's data.npz / "
+                "data.mat, or arrays data, mask, truth)",
+                description="Image the sparse aperture of a file written by `clisar run` (data.npz or data.mat: "
+                "echo_noisy, mask, truth and the image axes in metres) or of any .npz / .mat holding data "
+                "(M frequencies x N pulses, complex), optionally mask ((M, N) or (N,), 1 = observed) and truth "
+                "(the image grid's truth map); writes the image, its axes and the iteration history as .npz.")
+    p.add_argument("input", help="data.npz / data.mat of a run, or an .npz / .mat with data [mask] [truth]")
+    p.add_argument("--method", default="iadmm", choices=METHODS, help="imaging method (default iadmm)")
+    p.add_argument("--loss", default="l2", choices=LOSSES, help="data term of admm/iadmm/fista (lad, huber: robust to impulses)")
+    p.add_argument("--lam", default="auto", help="λ: 'auto' (the noise rule), 'min_entropy', or a number read through --lam-scale")
+    p.add_argument("--lam-scale", default="max", choices=LAM_SCALES, help="a numeric λ relative to λ_max, to the noise scale, or absolute")
+    p.add_argument("--dft", default="unitary", choices=DFTS, help="DFT convention of the stated problem (λ and ρ in its units)")
+    p.add_argument("--max-iter", type=int, default=None, help="iterations / atoms (default: the method's)")
+    p.add_argument("--tol", type=float, default=None, help="stopping tolerance (default: the method's)")
+    p.add_argument("--upsample", type=int, default=1, help="image grid refinement (2: twice the cells per axis)")
+    p.add_argument("--window", default="none", choices=WINDOWS, help="range-Doppler window (rd only)")
+    p.add_argument("--engine", default="opencl", choices=ENGINES, help="opencl (the device) or numpy (the reference)")
+    p.add_argument("--fft", default="auto", choices=FFT_PROVIDERS, help="FFT provider (auto: mkl or host on CPUs, vkfft on GPUs)")
+    p.add_argument("--output", default=None, help="output .npz (default: INPUT with suffix .<method>.npz)")
+    p.set_defaults(func=_cmd_reconstruct)
+
+    p = command("echo-check", help="run the echo engine with every method and precision: time and error "
+                "against the exact NumPy reference; exit 1 when a result exceeds its bound")
+    p.add_argument("--pulses", type=int, default=256, help="N pulses (default 256)")
+    p.add_argument("--freqs", type=int, default=256, help="M frequencies (default 256)")
+    p.add_argument("--scatterers", type=int, default=4096, help="K scatterers (default 4096)")
     p.set_defaults(func=_cmd_echo_check)
 
-    from .orbit import add_cli as add_orbit_cli
-
-    add_orbit_cli(sub)
     from .models import add_cli as add_model_cli
-
-    add_model_cli(sub)
-    from .imaging import add_cli as add_imaging_cli
-
-    add_imaging_cli(sub)
+    from .orbit import add_cli as add_orbit_cli
     from .sweeps.cli import add_cli as add_sweep_cli
 
-    add_sweep_cli(sub)
+    for add in (add_orbit_cli, add_model_cli, add_sweep_cli):
+        add(sub, command)
     return parser
 
 
 def main(argv=None) -> int:
     from .errors import ClisarError
 
+    argv = _split_negative_values(sys.argv[1:] if argv is None else list(argv))
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except ClisarError as exc:
+        if args.debug:
+            raise
         print(f"clisar: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("clisar: interrupted", file=sys.stderr)
         return 130
-    except Exception as exc:  # an internal error: one line, the traceback with --verbose
-        if getattr(args, "verbose", False):
+    except Exception as exc:  # an internal error: one line, the traceback with --debug
+        if args.debug:
             raise
-        print(f"clisar: internal error: {type(exc).__name__}: {exc} (run with --verbose for the traceback)", file=sys.stderr)
+        print(f"clisar: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)", file=sys.stderr)
         return 1
 
 

@@ -2,10 +2,11 @@
 other than the error types).
 
 Selection order (:func:`get_device`): the ``device=`` argument, then the ``CLISAR_DEVICE``
-environment variable, then the first GPU, then the first CPU. A selection string is either
-``"P:D"`` (indices into :func:`devices`' listing) or a case-insensitive substring of the
-platform name, platform version, device name or vendor, or a device type (``gpu``, ``cpu``,
-``accelerator``). When several devices match (two PoCL builds may be installed side by side),
+environment variable, then pyopencl's ``PYOPENCL_CTX`` (a bare platform index ``"P"`` meaning its
+first device), then the first GPU, then the first CPU. A selection string is either ``"P:D"``
+(indices into :func:`devices`' listing, the same as pyopencl's: platforms in
+``pyopencl.get_platforms()`` order) or a case-insensitive substring of the platform name,
+platform version, device name or vendor, or a device type (``gpu``, ``cpu``, ``accelerator``). When several devices match (two PoCL builds may be installed side by side),
 the choice is deterministic: GPUs before accelerators before CPUs, then the newest platform
 version, then listing order.
 """
@@ -22,9 +23,14 @@ from pathlib import Path
 
 from .errors import DeviceError, DeviceNotFoundError, KernelBuildError, PrecisionError
 
-__all__ = ["DeviceInfo", "Device", "devices", "get_device", "device_for_precision", "kernel_dir"]
+__all__ = ["DeviceInfo", "Device", "devices", "get_device", "find_device", "device_for_precision", "kernel_dir"]
 
 ENV_VAR = "CLISAR_DEVICE"
+PYOPENCL_ENV_VAR = "PYOPENCL_CTX"
+#: what to install when no OpenCL device is found
+NO_DEVICE_HINT = (
+    "install an OpenCL driver: PoCL for CPUs (Debian/Ubuntu package pocl-opencl-icd, or without root "
+    "`pip install pocl-binary-distribution` in this environment) or your GPU vendor's driver with its OpenCL ICD")
 _TYPE_RANK = {"GPU": 0, "ACCELERATOR": 1, "CPU": 2}
 
 
@@ -76,20 +82,19 @@ def _has_fp64(cl_device) -> bool:
         return False
 
 
-def _sorted_platforms():
-    """Platforms in a deterministic order (name, then version): ICD loader order is not stable."""
+def _platforms():
+    """Platforms in pyopencl's order, so that "P:D" means what it means in PYOPENCL_CTX."""
     cl = _cl()
     try:
-        platforms = cl.get_platforms()
+        return cl.get_platforms()
     except cl.Error:  # the ICD loader reports "no platform" as an error
         return []
-    return sorted(platforms, key=lambda p: (p.name, p.version))
 
 
 def _enumerate():
     """[(DeviceInfo, cl.Device)] for every device of every platform."""
     out = []
-    for p_i, platform in enumerate(_sorted_platforms()):
+    for p_i, platform in enumerate(_platforms()):
         try:
             devs = platform.get_devices()
         except _cl().Error:
@@ -125,10 +130,7 @@ def _version_key(text: str) -> tuple:
 def _select(selection: str | None):
     entries = _enumerate()
     if not entries:
-        raise DeviceNotFoundError(
-            "no OpenCL device found: install an OpenCL driver (PoCL for CPUs: Debian package "
-            "pocl-opencl-icd; or your GPU vendor's driver with its OpenCL ICD), or run `make setup`"
-        )
+        raise DeviceNotFoundError(f"no OpenCL device found: {NO_DEVICE_HINT}")
     listing = "; ".join(f"{i.index} {i.name} [{i.type}] ({i.platform_version})" for i, _ in entries)
     if selection is None or selection.strip() == "":
         matches = [e for e in entries if e[0].type == "GPU"] or [e for e in entries if e[0].type == "CPU"] or entries
@@ -164,6 +166,25 @@ def _select(selection: str | None):
     return matches[0]
 
 
+def default_selection() -> str | None:
+    """The selection when none is given: ``CLISAR_DEVICE``, else ``PYOPENCL_CTX`` (``"P"``: that
+    platform's first device), else None (first GPU, then first CPU)."""
+    sel = os.environ.get(ENV_VAR, "").strip()
+    if sel:
+        return sel
+    ctx = os.environ.get(PYOPENCL_ENV_VAR, "").strip()
+    if not ctx:
+        return None
+    return f"{ctx}:0" if re.fullmatch(r"\d+", ctx) else ctx
+
+
+def find_device(selection: str | None = None) -> DeviceInfo:
+    """The :class:`DeviceInfo` that ``selection`` names (None: the default, see the module
+    docstring) without creating a context; raises :class:`DeviceNotFoundError` naming the devices
+    there are."""
+    return _select(selection if selection is not None else default_selection())[0]
+
+
 def kernel_dir() -> Path:
     """Folder holding the OpenCL sources: inside the wheel, or the source tree's ``kernels/``."""
     here = Path(__file__).resolve().parent
@@ -189,6 +210,11 @@ class Device:
         self._programs: dict = {}
         self._kernels: dict = {}
         self._lock = threading.Lock()
+
+    @property
+    def programs_built(self) -> int:
+        """How many OpenCL programs this context has built (each (source, defines) once)."""
+        return len(self._programs)
 
     # -- capabilities ----------------------------------------------------------------------
     @property
@@ -316,8 +342,7 @@ def get_device(device=None) -> Device:
             f"device: expected a clisar.Device, a selection string, a pyopencl Device/Context/"
             f"CommandQueue or None; got {type(device).__name__}"
         )
-    selection = device if device is not None else os.environ.get(ENV_VAR)
-    info, cl_device = _select(selection)
+    info, cl_device = _select(device if device is not None else default_selection())
     with _DEVICES_LOCK:
         key = (info.index, info.name, info.platform_version)
         dev = _DEVICES.get(key)

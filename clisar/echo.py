@@ -6,7 +6,7 @@ Two entry points share one engine:
 * :func:`echo_from_poses` forms ``R[n,k] = |los[n] + rot[n] @ offset[k]|`` on the device, so the
   (N, K) range matrix never exists.
 
-How the phase stays exact (NUMERICS.md §6). The device only ever sees *small* range differences
+How the phase stays exact (docs/numerics.md §6). The device only ever sees *small* range differences
 ``dR = R − r[n]`` against an internal per-pulse reference ``r[n]`` (the mid-range of the pulse's
 ranges, or ``|los[n]|``): they are formed exactly in float64 (Sterbenz) or without cancellation
 (``(2ρ·q + q·q)/(|ρ+q| + |ρ|)``), and each phase ``2·f·dR/c`` (≤ ~2.5e5 cycles) is reduced to a
@@ -35,14 +35,13 @@ import math
 import os
 
 import numpy as np
-import scipy.fft
 
 from . import _checks
 from ._exact import C_M_S, cycles_frac, norm3_dd, two_sum
 from .device import Device, device_for_precision
 from .errors import ClisarValueError, PrecisionError
 
-__all__ = ["phase_sum", "echo_from_poses", "C_M_S", "ACCURACY_BOUNDS"]
+__all__ = ["phase_sum", "echo_from_poses", "example_poses", "C_M_S", "ACCURACY_BOUNDS", "NUFFT_DEFAULT_EPS"]
 
 PRECISIONS = ("single", "double")
 METHODS = ("auto", "direct", "recurrence", "nufft", "numpy")
@@ -63,6 +62,24 @@ _GROUP_PULSES = int(_env_group) if _env_group.isdigit() and 1 <= int(_env_group)
 # ---------------------------------------------------------------------------------------------
 # public entry points
 # ---------------------------------------------------------------------------------------------
+def example_poses(n_pulses: int, n_freqs: int, n_scatterers: int, seed: int = 0):
+    """A turntable test case for :func:`echo_from_poses`: K random scatterers in a 15 × 15 × 3 m
+    box at 800 km along y, X band 9.5–10.5 GHz in ``n_freqs`` steps, ``n_pulses`` over 2.3° of
+    rotation about the body z axis. Returns (offsets_m (K, 3), amplitudes (K,), freqs_hz (M,),
+    los_m (N, 3), rotations (N, 3, 3)); used by ``clisar echo-check`` and the benchmarks."""
+    rng = np.random.default_rng(seed)
+    offsets = rng.uniform(-7.5, 7.5, (n_scatterers, 3)) * np.array([1.0, 1.0, 0.2])
+    amps = rng.uniform(0.5, 1.0, n_scatterers)
+    freqs = 9.5e9 + 1.0e9 * np.arange(n_freqs) / n_freqs  # 1 GHz: 0.15 m range cells
+    angle = np.linspace(-0.02, 0.02, n_pulses)
+    rot = np.zeros((n_pulses, 3, 3))
+    rot[:, 0, 0] = rot[:, 1, 1] = np.cos(angle)
+    rot[:, 0, 1], rot[:, 1, 0] = -np.sin(angle), np.sin(angle)
+    rot[:, 2, 2] = 1.0
+    los = np.tile([0.0, 8.0e5, 0.0], (n_pulses, 1))  # y is range
+    return offsets, amps, freqs, los, rot
+
+
 def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, pulse_mask=None, precision="single",
               method="auto", eps=None, device=None, memory_limit_bytes=None):
     """Echo matrix from one-way ranges.
@@ -528,7 +545,8 @@ class _Launcher:
 # NUFFT path (uniformly spaced frequencies)
 # ---------------------------------------------------------------------------------------------
 _NUFFT_EPS_FLOOR = {"single": 1e-6, "double": 1e-12}
-_NUFFT_DEFAULT_EPS = {"single": 1e-6, "double": 1e-10}
+#: the NUFFT's eps when none is given, per precision (its error stays within 3·eps)
+NUFFT_DEFAULT_EPS = {"single": 1e-6, "double": 1e-10}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -551,7 +569,7 @@ def _nufft_plan(eps, precision: str, m_len: int, lanes: int = 16) -> _NufftPlan:
     """
     floor = _NUFFT_EPS_FLOOR[precision]
     if eps is None:
-        eps = _NUFFT_DEFAULT_EPS[precision]
+        eps = NUFFT_DEFAULT_EPS[precision]
     if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating)) or not (0 < eps < 1):
         raise ClisarValueError(f"eps: expected a relative error in (0, 1), got {eps!r}")
     if eps < floor:

@@ -12,7 +12,8 @@ Three providers:
   (``bench/imaging.py`` prints the FFT pair times of every provider installed).
 
 ``"auto"`` chooses by device type: on CPU devices ``"mkl"`` when ``mkl_fft`` is installed, else
-``"host"``; ``"vkfft"`` otherwise.
+``"host"``; on other devices ``"vkfft"`` when pyvkfft (the optional extra ``clisar[gpu]``) is
+installed, else ``"host"`` (correct, but each transform then crosses the bus twice).
 
 MKL's OpenMP threads spin for 200 ms after each parallel region by default, which on a CPU
 device steals the cores the OpenCL kernels between two transforms run on (measured: a 1024²
@@ -40,7 +41,7 @@ import numpy as np
 from .device import Device, get_device
 from .errors import ClisarTypeError, ClisarValueError, DeviceError, PrecisionError
 
-__all__ = ["FFT_PROVIDERS", "FFTPlan", "fft_plan", "resolve_provider", "mkl_available", "fft2", "clear_plan_cache"]
+__all__ = ["FFT_PROVIDERS", "FFTPlan", "fft_plan", "resolve_provider", "mkl_available", "vkfft_available", "describe_auto", "fft2", "cached_plans", "clear_plan_cache"]
 
 FFT_PROVIDERS = ("auto", "vkfft", "host", "mkl")
 _DTYPES = (np.dtype(np.complex64), np.dtype(np.complex128))
@@ -56,13 +57,27 @@ def resolve_provider(device: Device, fft: str = "auto") -> str:
     # on PoCL, and MKL 2-3x faster than pocketfft; on GPUs VkFFT avoids two host transfers per
     # transform.
     if not device.is_cpu:
-        return "vkfft"
+        return "vkfft" if vkfft_available() else "host"
     return "mkl" if mkl_available() else "host"
 
 
 def mkl_available() -> bool:
     """True when the optional ``mkl_fft`` package (``pip install 'clisar[mkl]'``) is installed."""
     return importlib.util.find_spec("mkl_fft") is not None
+
+
+def vkfft_available() -> bool:
+    """True when the optional ``pyvkfft`` package (``pip install 'clisar[gpu]'``) is installed."""
+    return importlib.util.find_spec("pyvkfft") is not None
+
+
+def describe_auto(device: Device) -> str:
+    """What ``fft="auto"`` uses on ``device``, and what would make it faster (one line)."""
+    provider = resolve_provider(device, "auto")
+    if device.is_cpu:
+        return provider + ("" if provider == "mkl" else " (pocketfft; MKL's FFT is 2-3x faster on x86: pip install 'clisar[mkl]')")
+    return provider + ("" if provider == "vkfft" else " (pyvkfft not installed, so transforms cross the bus: "
+                       "pip install 'clisar[gpu]')")
 
 
 class FFTPlan(abc.ABC):
@@ -110,8 +125,9 @@ class _VkFFTPlan(FFTPlan):
         super().__init__(device, shape, dtype, ndim)
         try:
             from pyvkfft.opencl import VkFFTApp
-        except ImportError as exc:  # pragma: no cover - pyvkfft is a hard dependency
-            raise DeviceError(f"fft: 'vkfft' needs pyvkfft with its OpenCL backend ({exc}); pip install pyvkfft, or use fft='host'") from None
+        except ImportError as exc:  # pyvkfft is the optional extra clisar[gpu]
+            raise DeviceError(f"fft: 'vkfft' needs pyvkfft with its OpenCL backend ({exc}); pip install 'clisar[gpu]', "
+                              "or use fft='host'") from None
         t0 = time.perf_counter()
         try:
             self._app = VkFFTApp(self.shape, self.dtype, queue=device.queue, ndim=self.ndim, inplace=True,
@@ -253,6 +269,12 @@ def fft_plan(device=None, shape=None, dtype=np.complex64, fft: str = "auto", ndi
         twin.device = dev
         return twin
     return plan
+
+
+def cached_plans() -> int:
+    """How many plans the cache holds (each (context, shape, dtype, provider, ndim) once)."""
+    with _PLANS_LOCK:
+        return len(_PLANS)
 
 
 def clear_plan_cache() -> None:

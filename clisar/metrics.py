@@ -1,4 +1,4 @@
-"""Image quality metrics (NUMERICS.md §4). Inputs are complex or real images of any shape;
+"""Image quality metrics (docs/numerics.md §4). Inputs are complex or real images of any shape;
 all sums run in float64.
 
 * :func:`entropy` ``E = −Σ p·ln p`` with ``p = |X|²/Σ|X|²`` over p > 0 (0·ln 0 = 0); nats;

@@ -21,10 +21,12 @@ from __future__ import annotations
 import os
 
 import numpy as np
-import trimesh
 
 from ._io import write_atomic
+from ._lazy import LazyModule
 from .errors import ClisarValueError
+
+trimesh = LazyModule("trimesh")  # imported on first use: most commands never touch a mesh
 
 __all__ = ["satellite_parts", "satellite_scene", "satellite_mesh", "export_model", "EXPORT_FORMATS", "add_cli"]
 
@@ -168,10 +170,11 @@ def _cmd_info(args) -> int:
     return 0
 
 
-def add_cli(subparsers) -> None:
-    """Register ``model export PATH`` and ``model info [PATH]`` on an argparse subparsers object."""
-    p = subparsers.add_parser("model", help="the built-in satellite model and mesh summaries")
-    sub = p.add_subparsers(dest="model_command", required=True)
+def add_cli(subparsers, command=None) -> None:
+    """Register ``model export PATH`` and ``model info [PATH]`` on an argparse subparsers object;
+    ``command(name, **kw)``, when given, makes the subparser (the CLI's, with its shared options)."""
+    p = (command or subparsers.add_parser)("model", help="the built-in satellite model and mesh summaries")
+    sub = p.add_subparsers(dest="model_command", required=True, metavar="SUBCOMMAND")
     e = sub.add_parser("export", help="write the built-in satellite to a mesh file")
     e.add_argument("path", help=f"output file; format from the extension ({', '.join(EXPORT_FORMATS)}; glb keeps the parts)")
     e.add_argument("--format", default=None, choices=EXPORT_FORMATS, help="override the format given by the extension")

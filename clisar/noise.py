@@ -3,7 +3,7 @@
 Models (total power ``P = E|n|²``, normalised by theory, never by the realised sample power):
 
 * AWGN: circular complex Gaussian, ``n = sqrt(P/2)·(g1 + j·g2)``.
-* Middleton Class A (NUMERICS.md §2): a Poisson mixture of circular Gaussians,
+* Middleton Class A (docs/numerics.md §2): a Poisson mixture of circular Gaussians,
   ``m ~ Poisson(A)`` per sample, ``n | m ~ CN(0, P·W_m)``, ``W_m = (m/A + Γ)/(1 + Γ)``. ``A`` is
   the impulsive index (small: rare strong impulses; large: Gaussian), ``Γ`` (``gamma``) the
   Gaussian-to-impulsive power ratio. ``P(m >= 1) = 1 − e^{−A}``; excess kurtosis of Re(n) is

@@ -1013,12 +1013,13 @@ def _culmination_snr(args, sat, site, passes) -> list:
     return [float(budget.snr_db(site.observe(sat, p.culmination).range_m, args.rcs)) for p in passes]
 
 
-def add_cli(subparsers) -> None:
-    """Register ``clisar passes`` on an argparse subparsers object."""
-    p = subparsers.add_parser("passes", help="list passes of a satellite over a radar site")
+def add_cli(subparsers, command=None) -> None:
+    """Register ``clisar passes`` on an argparse subparsers object; ``command(name, **kw)``, when
+    given, makes the subparser (the CLI's, with its shared options)."""
+    p = (command or subparsers.add_parser)("passes", help="list passes of a satellite over a radar site")
     p.add_argument("--tle", metavar="FILE", default=None, help="TLE file (2- or 3-line sets; default: the embedded ISS TLE)")
     p.add_argument("--name", default=None, help="satellite name or catalogue number, when the file holds several")
-    p.add_argument("--site", metavar="LAT,LON,HEIGHT_M", default=None, help="geodetic latitude, longitude (deg) and height (m); default: 40.39,116.69,100")
+    p.add_argument("--site", metavar="LAT,LON,HEIGHT_M", default=None, help="geodetic latitude, longitude (deg) and height (m), e.g. --site -33.9,18.4,10; default: 40.39,116.69,100")
     p.add_argument("--start", metavar="ISO", required=True, help="start of the window, ISO 8601 (UTC unless an offset is given), e.g. 2025-01-28T00:00Z")
     p.add_argument("--hours", metavar="H", type=float, default=24.0, help="length of the window in hours (default 24)")
     p.add_argument("--min-elevation", metavar="DEG", type=float, default=None, help="elevation mask in degrees (default 0)")

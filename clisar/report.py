@@ -16,6 +16,9 @@ import platform
 
 import numpy as np
 
+from . import plotting
+from ._io import json_number
+from .plotting import png_bytes, pyplot
 from .scene import scene_to_toml
 
 __all__ = ["write_outputs", "report_dict", "report_markdown", "DYNAMIC_RANGE_DB"]
@@ -32,16 +35,6 @@ def _versions() -> dict:
         except importlib.metadata.PackageNotFoundError:
             out[pkg] = None
     return out
-
-
-def _num(x):
-    """JSON-safe number (NaN/inf become strings, numpy scalars plain)."""
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    x = float(x)
-    return x if math.isfinite(x) else str(x)
 
 
 #: How to read every array of the data files; stored in them as ``conventions``.
@@ -63,7 +56,7 @@ def report_dict(run, device_description: str = "") -> dict:
     """The content of report.json."""
     sim = run.simulation
     g = sim.geometry
-    methods = {name: {k: _num(v) for k, v in m.metrics.items()} | _rules_of(m.result) for name, m in run.methods.items()}
+    methods = {name: {k: json_number(v) for k, v in m.metrics.items()} | _rules_of(m.result) for name, m in run.methods.items()}
     return {
         "scene": sim.scene.name,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -74,23 +67,23 @@ def report_dict(run, device_description: str = "") -> dict:
             "reference_time_utc": None if g.reference_time_utc is None else str(g.reference_time_utc) + "Z",
             "n_pulses": int(g.los_m.shape[0]),
             "n_freqs": int(sim.freqs_hz.size),
-            "range_resolution_m": _num(g.range_resolution_m),
-            "cross_range_resolution_m": _num(g.cross_range_resolution_m),
-            "range_pixel_m": _num(g.range_pixel_m),
-            "cross_range_pixel_m": _num(g.cross_range_pixel_m),
-            "range_window_m": _num(g.range_pixel_m * g.range_axis_m.size),
-            "cross_range_window_m": _num(g.cross_range_pixel_m * g.cross_range_axis_m.size),
-            "rotation_angle_rad": _num(g.rotation_angle_rad),
-            "reference_range_m": _num(g.ref_range_m[g.ref_range_m.size // 2]),
-            "elevation_deg": None if g.elevation_deg is None else _num(g.elevation_deg[g.elevation_deg.size // 2]),
-            "migration_range_cells": None if g.migration is None else _num(g.migration.range_cells),
-            "migration_cross_range_cells": None if g.migration is None else _num(g.migration.cross_range_cells),
+            "range_resolution_m": json_number(g.range_resolution_m),
+            "cross_range_resolution_m": json_number(g.cross_range_resolution_m),
+            "range_pixel_m": json_number(g.range_pixel_m),
+            "cross_range_pixel_m": json_number(g.cross_range_pixel_m),
+            "range_window_m": json_number(g.range_pixel_m * g.range_axis_m.size),
+            "cross_range_window_m": json_number(g.cross_range_pixel_m * g.cross_range_axis_m.size),
+            "rotation_angle_rad": json_number(g.rotation_angle_rad),
+            "reference_range_m": json_number(g.ref_range_m[g.ref_range_m.size // 2]),
+            "elevation_deg": None if g.elevation_deg is None else json_number(g.elevation_deg[g.elevation_deg.size // 2]),
+            "migration_range_cells": None if g.migration is None else json_number(g.migration.range_cells),
+            "migration_cross_range_cells": None if g.migration is None else json_number(g.migration.cross_range_cells),
         },
         "target": {"scatterers": int(sim.scatterers.offsets_m.shape[0]), "visibility": sim.echo_inputs.visibility,
                    "outside_window": int(sim.truth_dropped)},
-        "aperture": {"observed_pulses": int(sim.mask.any(axis=0).sum()), "missing_fraction": _num(1 - sim.mask.any(axis=0).mean())},
-        "noise": {"model": sim.scene.noise.model, "snr_db": _num(sim.scene.noise.snr_db), "noise_power": _num(sim.noise_power)},
-        "timings_s": {k: _num(v) for k, v in (sim.timings_s | run.timings_s).items()},
+        "aperture": {"observed_pulses": int(sim.mask.any(axis=0).sum()), "missing_fraction": json_number(1 - sim.mask.any(axis=0).mean())},
+        "noise": {"model": sim.scene.noise.model, "snr_db": json_number(sim.scene.noise.snr_db), "noise_power": json_number(sim.noise_power)},
+        "timings_s": {k: json_number(v) for k, v in (sim.timings_s | run.timings_s).items()},
         "warnings": list(sim.warnings),
         "conventions": CONVENTIONS,
         "link": _link(sim),
@@ -108,13 +101,13 @@ def _link(sim) -> dict | None:
     snr = sim.snr_per_pulse_db
     n_obs = int(sim.mask.sum())
     terms = sim.link.terms(float(g.ref_range_m[mid]), float(max(rcs[mid], 1e-300)))
-    return {"terms": [{"term": t, "value": v, "db": _num(d)} for t, v, d in terms],
-            "rcs_m2_mid": _num(rcs[mid]), "range_m": [_num(g.ref_range_m[0]), _num(g.ref_range_m[mid]), _num(g.ref_range_m[-1])],
-            "snr_db_per_pulse": [_num(v) for v in snr], "snr_db_min": _num(float(np.min(snr))),
-            "snr_db_max": _num(float(np.max(snr))), "observed_samples": n_obs,
-            "integration_gain_db": _num(10 * math.log10(max(n_obs, 1))),
-            "image_snr_db_mid": _num(float(snr[mid]) + 10 * math.log10(max(n_obs, 1))),
-            "noise_power_mean": _num(sim.noise_power)}
+    return {"terms": [{"term": t, "value": v, "db": json_number(d)} for t, v, d in terms],
+            "rcs_m2_mid": json_number(rcs[mid]), "range_m": [json_number(g.ref_range_m[0]), json_number(g.ref_range_m[mid]), json_number(g.ref_range_m[-1])],
+            "snr_db_per_pulse": [json_number(v) for v in snr], "snr_db_min": json_number(float(np.min(snr))),
+            "snr_db_max": json_number(float(np.max(snr))), "observed_samples": n_obs,
+            "integration_gain_db": json_number(10 * math.log10(max(n_obs, 1))),
+            "image_snr_db_mid": json_number(float(snr[mid]) + 10 * math.log10(max(n_obs, 1))),
+            "noise_power_mean": json_number(sim.noise_power)}
 
 
 def _rules_of(res) -> dict:
@@ -190,6 +183,8 @@ def report_markdown(report: dict, figures=()) -> str:
         lines += ["", "Warnings:", ""] + [f"- {w}" for w in report["warnings"]]
     for name in figures:
         lines += ["", f"![{name[:-4].replace('_', ' ')}]({name})"]
+    if not figures and not plotting.available():
+        lines += ["", f"(No figures: matplotlib is not installed; {plotting.INSTALL_HINT} and run again.)"]
     lines += ["", "Timings (s): " + ", ".join(f"{k} {v:.3f}" for k, v in report["timings_s"].items() if isinstance(v, float))]
     return "\n".join(lines) + "\n"
 
@@ -245,22 +240,6 @@ def _mat_bytes(arrays: dict, meta: dict) -> bytes:
 # ---------------------------------------------------------------------------------------------
 # figures
 # ---------------------------------------------------------------------------------------------
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    _plt().close(fig)
-    return buf.getvalue()
-
-
 def _crop(sim, margin_cells: float = 4.0) -> tuple:
     """((x0, x1), (r0, r1)): the window the figures show, the target's projected extent plus a
     margin (at least four cells or 15 % of the extent), inside the image window."""
@@ -291,7 +270,7 @@ def _panel(ax, sim, image, title, limits, colorbar=True):
 
 
 def _figures(run) -> dict:
-    plt = _plt()
+    plt = pyplot()
     sim = run.simulation
     limits = _crop(sim)
     out = {}
@@ -302,7 +281,7 @@ def _figures(run) -> dict:
         title = method_title(name, _rules_of(m.result))
         _panel(ax, sim, m.result.image, f"{title}: entropy {m.metrics['entropy']:.2f}, NMSE vs truth "
                f"{m.metrics['nmse_truth_db']:.1f} dB, {m.metrics['runtime_s'] * 1e3:.0f} ms", limits)
-        out[f"image_{name}.png"] = _png(fig)
+        out[f"image_{name}.png"] = png_bytes(fig)
     panels = [("truth map", sim.truth)] + [(method_title(n, _rules_of(m.result)), m.result.image) for n, m in run.methods.items()]
     cols = min(3, len(panels))
     rows = -(-len(panels) // cols)
@@ -315,7 +294,7 @@ def _figures(run) -> dict:
                  f"{sim.scene.noise.model} SNR {sim.scene.noise.snr_db:g} dB ({DYNAMIC_RANGE_DB:g} dB range, cropped to "
                  "the target)", fontsize=10)
     fig.tight_layout()
-    out["comparison.png"] = _png(fig)
+    out["comparison.png"] = png_bytes(fig)
 
     fig, ax = plt.subplots(figsize=(6, 3.5), layout="constrained")
     r = sim.range_axis_m
@@ -328,7 +307,7 @@ def _figures(run) -> dict:
     ax.set_ylabel("peak over cross-range (dB)")
     ax.legend(fontsize=8)
     ax.set_title("range profiles", fontsize=9)
-    out["range_profiles.png"] = _png(fig)
+    out["range_profiles.png"] = png_bytes(fig)
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.5), layout="constrained")
     for name, m in run.methods.items():
@@ -348,7 +327,7 @@ def _figures(run) -> dict:
         if a.get_legend_handles_labels()[0]:
             a.legend(fontsize=8)
     fig.suptitle("convergence: ‖X_k − X_ref‖² / ‖X_ref‖²", fontsize=10)
-    out["convergence.png"] = _png(fig)
+    out["convergence.png"] = png_bytes(fig)
 
     g = sim.geometry
     if g.azimuth_deg is not None:
@@ -365,7 +344,7 @@ def _figures(run) -> dict:
         ax.set_yticklabels(["90°", "60°", "30°", "0°"])
         ax.legend(fontsize=8, loc="lower left")
         ax.set_title("sky track (azimuth, elevation)", fontsize=9)
-        out["sky_track.png"] = _png(fig)
+        out["sky_track.png"] = png_bytes(fig)
     return out
 
 
@@ -380,7 +359,7 @@ def output_files(run, *, device_description: str = "", figures: bool = True) -> 
         "data.mat": _mat_bytes(arrays, report),
         "report.json": (json.dumps(report, indent=2) + "\n").encode(),
     }
-    figs = _figures(run) if figures else {}
+    figs = _figures(run) if figures and plotting.available() else {}
     files["report.md"] = report_markdown(report, [n for n in ("comparison.png", "sky_track.png", "convergence.png") if n in figs]).encode()
     files.update(figs)
     return files

@@ -67,7 +67,7 @@ class RadarSpec:
     bandwidth_hz: float = _f(0.4e9, "bandwidth B, Hz (range resolution c/2B)", lo=0, hi=1e12, lo_open=True)
     n_freqs: int = _f(128, "frequencies per burst M >= 2 (range window M·c/2B)", lo=2, hi=65536)
     prf_hz: float = _f(50.0, "burst repetition frequency, Hz", lo=0, hi=1e7, lo_open=True)
-    n_pulses: int = _f(128, "bursts (pulses) in the CPI N; CPI = N/PRF", lo=1, hi=1_000_000)
+    n_pulses: int = _f(128, "bursts (pulses) in the CPI N (at least 2: the rotation is measured between pulses); the CPI spans (N - 1)/PRF between the first and last pulse", lo=2, hi=1_000_000)
     precision: str = _f("single", "echo precision", choices=("single", "double"))
     peak_power_w: float = _f(0.0, "noise.snr_mode = radar_equation: peak transmit power P_t, W (0: not given)", lo=0,
                              hi=1e10)

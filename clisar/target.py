@@ -46,9 +46,11 @@ import os
 import warnings
 
 import numpy as np
-import trimesh
 
+from ._lazy import LazyModule
 from .errors import ClisarError, ClisarTypeError, ClisarValueError
+
+trimesh = LazyModule("trimesh")  # imported on first use: most commands never touch a mesh
 
 __all__ = [
     "AMPLITUDE_MODELS",

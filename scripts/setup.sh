@@ -52,7 +52,7 @@ fi
 say "installing clisar and its dependencies into $venv (pyvkfft builds for OpenCL; first time ~1-3 min)"
 # VKFFT_BACKEND=opencl: pyvkfft's build would otherwise also try CUDA wherever nvcc exists.
 VKFFT_BACKEND=opencl "$venv/bin/python" -m pip install -q --disable-pip-version-check \
-    -e "$root[test]" 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+    -e "$root[all,test]" 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
 "$venv/bin/python" - <<'PY'
 import pyopencl as cl
 try:

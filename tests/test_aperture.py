@@ -173,10 +173,12 @@ def test_errors_name_the_argument():
         as_mask(np.ones((4, 9), bool), (4, 10))
     with pytest.raises(clisar.ClisarValueError, match=r"mask: no sample is observed"):
         as_mask(np.zeros(10, bool), (4, 10))
-    with pytest.raises(clisar.ClisarTypeError, match=r"mask: expected a bool array \(True = observed\) or 0/1 integers, got dtype float64"):
-        as_mask(np.ones(10), (4, 10))
-    with pytest.raises(clisar.ClisarTypeError, match=r"mask: expected a bool array \(True = observed\) or 0/1 integers, got dtype int64"):
+    # 0/1 numbers of any real dtype are a mask (MATLAB logicals and doubles read back from files)
+    np.testing.assert_array_equal(as_mask(np.array([1.0, 0.0] * 5), (4, 10)), as_mask(np.array([True, False] * 5), (4, 10)))
+    with pytest.raises(clisar.ClisarTypeError, match=r"mask: expected a bool array \(True = observed\) or 0/1 numbers, got the value 2 \(dtype int64\)"):
         as_mask(np.full(10, 2), (4, 10))
+    with pytest.raises(clisar.ClisarTypeError, match=r"mask: expected a bool array \(True = observed\) or 0/1 numbers, got the value nan"):
+        as_mask(np.full(10, np.nan), (4, 10))
     with pytest.raises(clisar.ClisarTypeError, match=r"mask: expected a 2-D bool array \(M, N\), got shape \(10,\)"):
         pulse_mask(np.ones(10, bool))
 

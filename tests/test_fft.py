@@ -22,11 +22,14 @@ def _rel(a, b):
     return np.linalg.norm(a - b) / np.linalg.norm(b)
 
 
+needs_vkfft = pytest.mark.skipif(not cfft.vkfft_available(), reason="pyvkfft (the optional extra clisar[gpu]) not installed")
 needs_mkl = pytest.mark.skipif(not cfft.mkl_available(), reason="mkl_fft (the optional extra clisar[mkl]) not installed")
 
 # keep VkFFT plans few: each compiles kernels on PoCL (0.2-2.5 s)
 CASES = [("host", (32, 48), np.complex64), ("host", (33, 47), np.complex64), ("host", (33, 47), np.complex128),
-         ("vkfft", (32, 48), np.complex64), ("vkfft", (33, 47), np.complex64), ("vkfft", (32, 48), np.complex128),
+         pytest.param("vkfft", (32, 48), np.complex64, marks=needs_vkfft),
+         pytest.param("vkfft", (33, 47), np.complex64, marks=needs_vkfft),
+         pytest.param("vkfft", (32, 48), np.complex128, marks=needs_vkfft),
          pytest.param("mkl", (32, 48), np.complex64, marks=needs_mkl),
          pytest.param("mkl", (33, 47), np.complex64, marks=needs_mkl),
          pytest.param("mkl", (33, 47), np.complex128, marks=needs_mkl)]
@@ -55,7 +58,7 @@ def test_providers_agree_and_leave_neighbours_untouched(device):
     """Every provider transforms exactly its own array; a sentinel buffer beside it is unchanged."""
     x = _rand((32, 48), np.complex64, seed=3)
     outs = []
-    for provider in ("host", "vkfft") + (("mkl",) if cfft.mkl_available() else ()):
+    for provider in ("host",) + (("vkfft",) if cfft.vkfft_available() else ()) + (("mkl",) if cfft.mkl_available() else ()):
         plan = cfft.fft_plan(device, x.shape, x.dtype, provider)
         a = cla.to_device(device.queue, x)
         sentinel = cla.to_device(device.queue, np.full(16, 7 + 7j, np.complex64))
@@ -67,7 +70,7 @@ def test_providers_agree_and_leave_neighbours_untouched(device):
 
 
 def test_auto_picks_by_device_type(device):
-    expected = ("mkl" if cfft.mkl_available() else "host") if device.is_cpu else "vkfft"
+    expected = ("mkl" if cfft.mkl_available() else "host") if device.is_cpu else ("vkfft" if cfft.vkfft_available() else "host")
     assert cfft.resolve_provider(device, "auto") == expected
     assert cfft.fft_plan(device, (32, 48), np.complex64, "auto").provider == expected
 
@@ -105,7 +108,7 @@ def test_errors_name_the_argument(device):
         cfft.fft2(np.zeros((4, 4), np.complex256 if hasattr(np, "complex256") else object), device=device)
 
 
-@pytest.mark.parametrize("provider", ["host", "vkfft", pytest.param("mkl", marks=needs_mkl)])
+@pytest.mark.parametrize("provider", ["host", pytest.param("vkfft", marks=needs_vkfft), pytest.param("mkl", marks=needs_mkl)])
 @pytest.mark.parametrize("dtype", [np.complex64, np.complex128])
 def test_row_plans_match_numpy(device, provider, dtype):
     """ndim=1 plans (the separable solvers' transforms) are numpy.fft.fft along each row."""

@@ -472,8 +472,10 @@ def test_errors_name_the_argument(device, nofp64_device):
         rc(data, np.ones(8, bool), engine="numpy")
     with pytest.raises(ClisarValueError, match="mask: no observed samples"):
         rc(data, np.zeros(12, bool), engine="numpy")
-    with pytest.raises(ClisarTypeError, match="mask: expected a boolean array"):
+    with pytest.raises(ClisarTypeError, match=r"mask: expected a bool array .* or 0/1 numbers, got the value 0.5"):
         rc(data, np.full(12, 0.5), engine="numpy")
+    with pytest.raises(ClisarTypeError, match=r"mask: expected a bool array .* got dtype complex128"):
+        rc(data, np.ones(12, complex), engine="numpy")
     with pytest.raises(ClisarValueError, match="lam: expected a finite number >= 0 .* got -0.1"):
         rc(data, mask, lam=-0.1, engine="numpy")
     with pytest.raises(ClisarValueError, match="lam: expected a number >= 0, 'auto' or 'min_entropy', got 'best'"):
@@ -534,24 +536,22 @@ def test_errors_name_the_argument(device, nofp64_device):
 
 
 def test_cli_reconstruct(tmp_path, capsys, device):
-    import argparse
+    from clisar import cli
 
     data, mask, truth = scene(16, 24, 3, seed=17, frac=0.5, dtype=np.complex64)
     src = tmp_path / "aperture.npz"
-    np.savez(src, data=data, mask=mask, truth=truth)
-    ap = argparse.ArgumentParser()
-    im.add_cli(ap.add_subparsers(dest="command", required=True))
-    args = ap.parse_args(["reconstruct", str(src), "--method", "iadmm", "--device", device.info.index])
-    assert args.func(args) == 0
+    np.savez(src, data=data, mask=mask.astype(np.float32), truth=truth)  # a 0/1 float mask is a mask
+    assert cli.main(["reconstruct", str(src), "--method", "iadmm", "--device", device.info.index]) == 0
     out = np.load(tmp_path / "aperture.iadmm.npz")
     direct = im.reconstruct(data, mask, method="iadmm", device=device)
     assert rel(out["image"], direct.image) < 1e-6 and out["history_objective"].size == direct.iterations
     assert "converged" in capsys.readouterr().out
     np.savez(src, data=data, mask=np.zeros(24, bool))
-    assert args.func(args) == 2
-    assert "mask: no observed samples" in capsys.readouterr().out
-    bad = ap.parse_args(["reconstruct", str(src), "--lam", "big"])
-    assert bad.func(bad) == 2
+    assert cli.main(["reconstruct", str(src), "--device", device.info.index]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("clisar: error:") and "mask: no observed samples" in err
+    assert cli.main(["reconstruct", str(src), "--lam", "big"]) == 2
+    assert "--lam: expected a number" in capsys.readouterr().err
 
 
 def test_single_precision_runs_without_fp64(nofp64_device):

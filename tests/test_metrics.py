@@ -1,4 +1,4 @@
-"""Image metrics against hand-computed values (NUMERICS.md §4)."""
+"""Image metrics against hand-computed values (docs/numerics.md §4)."""
 
 import math
 

@@ -17,7 +17,7 @@ import peers  # noqa: E402
 
 from clisar import fft as cfft  # noqa: E402
 from clisar import metrics  # noqa: E402
-from clisar.cli import _demo_scene  # noqa: E402
+from clisar.echo import example_poses  # noqa: E402
 from clisar.imaging import reconstruct  # noqa: E402
 from clisar.reference import echo_from_poses_reference  # noqa: E402
 
@@ -67,7 +67,7 @@ def test_pylops_omp_reaches_clisars_nmse(device):
 
 
 def test_numpy_recurrence_echo_is_exact_to_float64():
-    offsets, amps, freqs, los, rots = _demo_scene(6, 40, 300)
+    offsets, amps, freqs, los, rots = example_poses(6, 40, 300)
     exact = echo_from_poses_reference(offsets, amps, freqs, los, rots)
     got = peers.numpy_recurrence_echo(offsets, amps, freqs, los, rots, chunk=4)
     assert _rel(got, exact) < 1e-11  # observed ~3e-13: 40 steps of float64 phasor products
@@ -76,7 +76,7 @@ def test_numpy_recurrence_echo_is_exact_to_float64():
 @pytest.mark.parametrize("eps", [1e-3, 1e-6, 1e-9])
 def test_finufft_plan_peer_meets_its_eps(eps):
     pytest.importorskip("finufft")
-    offsets, amps, freqs, los, rots = _demo_scene(6, 64, 500)
+    offsets, amps, freqs, los, rots = example_poses(6, 64, 500)
     exact = echo_from_poses_reference(offsets, amps, freqs, los, rots)
     pts, strengths = peers.finufft_plan_inputs(offsets, amps, freqs, los, rots)
     plan = peers.finufft_make_plan(freqs.size, eps)

@@ -543,7 +543,7 @@ def test_cli_runs_unchanged_on_a_running_dask_cluster(tmp_path):
         r = subprocess.run([sys.executable, "-m", "clisar.cli", "sweep", str(tmp_path / "s.toml"), "--out",
                             str(tmp_path / "out"), "--scheduler", address], capture_output=True, text=True, timeout=180)
         assert r.returncode == 0, r.stdout + r.stderr
-        assert f"({address}, 1 worker)" in r.stdout
+        assert f"({address}, 1 worker)" in r.stderr
         rows = _read_csv(tmp_path / "out" / "results.csv")
         assert [row["status"] for row in rows] == ["ok", "ok"] and {row["worker"] for row in rows} == {"0"}
     finally:

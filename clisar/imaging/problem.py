@@ -1,6 +1,6 @@
 """The shared forward model, the result type and the device workspace of every imaging method.
 
-Forward model (NUMERICS.md §3). The image X is an R × C grid (R = upsample·M range bins,
+Forward model (docs/numerics.md §3). The image X is an R × C grid (R = upsample·M range bins,
 C = upsample·N cross-range bins). The data are the samples of its unitary 2-D DFT
 ``F(X) = numpy.fft.fft2(X, norm="ortho")`` at rows 0..M-1 and columns 0..N-1 where ``mask`` is
 true: ``y = P·F(X)``. ``A = P·F`` has ``‖A‖ = 1`` and ``A^H A = F^H diag(P) F``.
@@ -145,11 +145,9 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
     if y.ndim != 2 or y.size == 0:
         raise ClisarValueError(f"data: expected a non-empty 2-D array (M frequencies x N pulses), got shape {y.shape}")
     m, n = y.shape
-    mk = np.asarray(mask)
-    if mk.dtype != np.bool_:
-        if not np.issubdtype(mk.dtype, np.integer) or not np.all((mk == 0) | (mk == 1)):
-            raise ClisarTypeError(f"mask: expected a boolean array (True = observed), got dtype {mk.dtype}")
-        mk = mk.astype(bool)
+    from ..aperture import bool_mask
+
+    mk = bool_mask(mask)
     if mk.shape == (n,):
         mk = np.broadcast_to(mk[None, :], (m, n))
     elif mk.shape != (m, n):

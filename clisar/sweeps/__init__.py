@@ -5,14 +5,31 @@
 * :mod:`clisar.sweeps.runner`: :func:`sweep`, on a ``dask.distributed`` cluster or in process
 * :mod:`clisar.sweeps.store`: the results folder (records, arrays, results.csv; resumable)
 * :mod:`clisar.sweeps.summary`: mean ± std over seeds, summary.md and plots
+
+Names are imported from their modules on first use: the runner loads dask.distributed (0.25 s),
+which ``clisar --help`` and the in-process mode (``workers=0``) never need.
 """
 
-from .runner import SweepResult, local_cluster_plan, sweep
-from .spec import EXAMPLE, SAVE_OPTIONS, Case, SweepSpec, case_id, load_sweep, sweep_from_dict, sweep_to_toml
-from .store import SweepStore
-from .summary import aggregate, write_summary
-from .worker import WorkerSetup, run_case
+import importlib
 
-__all__ = ["sweep", "SweepResult", "SweepSpec", "Case", "SweepStore", "WorkerSetup", "load_sweep",
-           "sweep_from_dict", "sweep_to_toml", "case_id", "run_case", "aggregate", "write_summary",
-           "local_cluster_plan", "SAVE_OPTIONS", "EXAMPLE"]
+#: public name → the module that defines it
+_HOMES = {
+    "sweep": "runner", "SweepResult": "runner", "local_cluster_plan": "runner",
+    "EXAMPLE": "spec", "SAVE_OPTIONS": "spec", "Case": "spec", "SweepSpec": "spec", "case_id": "spec",
+    "load_sweep": "spec", "sweep_from_dict": "spec", "sweep_to_toml": "spec",
+    "SweepStore": "store", "aggregate": "summary", "write_summary": "summary",
+    "WorkerSetup": "worker", "run_case": "worker",
+}
+
+__all__ = list(_HOMES)
+
+
+def __getattr__(name):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'clisar.sweeps' has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{home}", __name__), name)
+
+
+def __dir__():
+    return sorted(list(globals()) + __all__)

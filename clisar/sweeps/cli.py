@@ -6,8 +6,10 @@ import sys
 import time
 
 
-def add_cli(subparsers) -> None:
-    p = subparsers.add_parser(
+def add_cli(subparsers, command=None) -> None:
+    """Register ``clisar sweep``; ``command(name, **kw)``, when given, makes the subparser (the
+    CLI's, with its shared options: --device, --quiet, ...)."""
+    p = (command or subparsers.add_parser)(
         "sweep", help="run a parameter sweep (a scene file plus a [sweep] table) as Dask tasks; re-running resumes",
         description="Run every case of a sweep file on a dask.distributed cluster (default: a local cluster, one "
                     "worker per GPU, or two CPU workers) and write one row per case to DIR/results.csv, each "
@@ -22,8 +24,6 @@ def add_cli(subparsers) -> None:
                        help="local cluster size (default: one per GPU, else 2); 0 runs in this process without Dask")
     p.add_argument("--dashboard", default=None, metavar="HOST:PORT", help="where a local cluster serves Dask's "
                    "dashboard and metrics (default 127.0.0.1 on a free port: this machine only)")
-    p.add_argument("--device", default=None, help="device selection for every case, over the scenes' own device "
-                   "(default: the scene's device, else each worker's GPU, else CLISAR_DEVICE, first GPU, first CPU)")
     p.add_argument("--seeds", type=int, default=None, help="override sweep.seeds with a count")
     p.add_argument("--save", default=None, help="override sweep.save, comma separated: metrics,images,echo,history")
     p.add_argument("--no-retry", action="store_true", help="keep cases recorded as failed instead of re-running them")
@@ -31,18 +31,30 @@ def add_cli(subparsers) -> None:
                    "sweep (other name or base scene); the old spec is kept under DIR/history/")
     p.add_argument("--dry-run", action="store_true", help="list the cases (and which are finished) and stop")
     p.add_argument("--example", action="store_true", help="print an example sweep file and stop")
-    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
-    p.add_argument("--verbose", "-v", action="store_true", help="tracebacks on internal errors")
     p.set_defaults(func=_cmd_sweep)
 
 
 class _Console:
-    """One line per finished case, with the rate and the time left."""
+    """Progress on stderr: a tqdm bar on a terminal (when tqdm is installed; failed cases are
+    written above it), else one line per finished case with the rate and the time left."""
 
     def __init__(self, quiet: bool):
         self.quiet = quiet
         self.t0 = time.perf_counter()
         self.started = 0
+        self.bar = None
+        self.failed = 0
+
+    def _say(self, text: str) -> None:
+        if self.bar is not None:
+            self.bar.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
     def __call__(self, event: dict) -> None:
         if self.quiet:
@@ -53,10 +65,16 @@ class _Console:
             where = event["scheduler"]
             if event.get("workers") is not None:
                 where += f", {event['workers']} worker{'s' * (event['workers'] != 1)}"
-            print(f"{event['total']} cases: {event['skipped']} already finished, {event['todo']} to run ({where})",
-                  flush=True)
+            self._say(f"{event['total']} cases: {event['skipped']} already finished, {event['todo']} to run ({where})")
             if event.get("dashboard"):
-                print(f"Dask dashboard: {event['dashboard']}", flush=True)
+                self._say(f"Dask dashboard: {event['dashboard']}")
+            if sys.stderr.isatty() and event["todo"]:
+                try:
+                    from tqdm import tqdm
+                except ImportError:
+                    tqdm = None
+                if tqdm is not None:
+                    self.bar = tqdm(total=event["todo"], file=sys.stderr, unit="case", dynamic_ncols=True)
             return
         rec, case = event["record"], event["case"]
         done, total = event["done"], event["total"]
@@ -73,7 +91,14 @@ class _Console:
             line += f"\n      {err.get('type', '')}: {err.get('message', '')}"
         if total - done and rate > 0:
             line += f"  · {60 * rate:.0f} cases/min, {left:.0f} s left"
-        print(line, flush=True)
+        if self.bar is None:
+            self._say(line)
+            return
+        self.failed += rec["status"] != "ok"
+        if rec["status"] != "ok":
+            self._say(line)
+        self.bar.set_postfix_str(f"{self.failed} failed" if self.failed else "all ok")
+        self.bar.update(1)
 
 
 def _cmd_sweep(args) -> int:
@@ -87,6 +112,9 @@ def _cmd_sweep(args) -> int:
     if args.example:
         print(EXAMPLE, end="")
         return 0
+    if args.seed is not None:
+        raise ClisarValueError("--seed: a sweep's seeds come from sweep.seeds or --seeds (a count from the base "
+                               "scene's scene.seed); set scene.seed in the sweep file")
     if not args.spec:
         raise ClisarValueError("spec: expected a sweep TOML file (clisar sweep --example prints one)")
     spec = load_sweep(args.spec)
@@ -108,9 +136,12 @@ def _cmd_sweep(args) -> int:
     console = _Console(args.quiet)
     workers = args.workers
     try:
-        result = sweep(spec, out, client=args.scheduler, workers=workers, device=args.device,
-                       retry_failed=not args.no_retry, progress=console, force=args.force, summary=True,
-                       dashboard=args.dashboard)
+        try:
+            result = sweep(spec, out, client=args.scheduler, workers=workers, device=args.device,
+                           retry_failed=not args.no_retry, progress=console, force=args.force, summary=True,
+                           dashboard=args.dashboard)
+        finally:
+            console.close()
     except KeyboardInterrupt:
         print(f"clisar: interrupted; finished cases are kept in {out}/: run the same command again to resume",
               file=sys.stderr)

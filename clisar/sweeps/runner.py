@@ -80,12 +80,12 @@ def local_cluster_plan(device=None, workers=None, *, check_only=False) -> tuple[
     otherwise one worker per GPU, pinned, or :data:`CPU_WORKERS` (at most the core count) on the
     CPU device. ``check_only``: validate
     ``workers`` and ``device`` (it must name a device of this machine) and return (0, None)."""
-    from ..device import _select, devices
+    from ..device import devices, find_device
 
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
         raise ClisarValueError(f"workers: expected an integer >= 0 (0: run in this process), got {workers!r}")
     if device is not None:
-        _select(device)  # DeviceNotFoundError, naming the devices there are
+        find_device(device)  # DeviceNotFoundError, naming the devices there are
         return (0, None) if check_only else ((workers or 1), [device])
     if check_only:
         return 0, None

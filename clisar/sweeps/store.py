@@ -31,7 +31,7 @@ import numpy as np
 
 from .._io import write_atomic
 from .._lock import FileLock, LockHeld
-from ..report import _num
+from .._io import json_number
 from ..scene import SceneError
 from .spec import SAVE_OPTIONS, Case, SweepSpec, scene_value, sweep_to_toml
 
@@ -252,13 +252,13 @@ def _dumps(obj) -> bytes:
 
 
 def _plain(obj):
-    """Nested dicts / lists of JSON types: NumPy values plain, numbers through report's ``_num``."""
+    """Nested dicts / lists of JSON types: NumPy values plain, numbers through ``json_number``."""
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple, np.ndarray)):
         return [_plain(v) for v in obj]
     if isinstance(obj, (bool, int, float, np.bool_, np.number)):
-        return _num(obj)
+        return json_number(obj)
     return obj if obj is None or isinstance(obj, str) else str(obj)
 
 

@@ -51,12 +51,12 @@ def aggregate(rows: list, varied_keys: list, methods: list, metrics=PLOT_METRICS
     out = []
     for combo, members in groups.items():
         for m in methods:
-            ran = [r for r in members if np.isfinite(_num(r.get(f"{m}.runtime_s")))]
+            ran = [r for r in members if np.isfinite(json_number(r.get(f"{m}.runtime_s")))]
             if not ran:
                 continue  # the method did not run in this combination
             entry = dict(zip(varied_keys, combo)) | {"method": m, "n": len(ran)}
             for metric in metrics:
-                vals = np.array([_num(r.get(f"{m}.{metric}")) for r in ran], float)
+                vals = np.array([json_number(r.get(f"{m}.{metric}")) for r in ran], float)
                 vals = vals[~np.isnan(vals)]  # ±inf stays (an exact reconstruction has NMSE -inf dB)
                 with np.errstate(invalid="ignore"):
                     mean = float(vals.mean()) if vals.size else math.nan
@@ -73,7 +73,7 @@ def _mean(values) -> float:
         return float(a.mean()) if a.size else math.nan
 
 
-def _num(v) -> float:
+def json_number(v) -> float:
     try:
         return float(v)
     except (TypeError, ValueError):
@@ -94,7 +94,9 @@ def write_summary(result, out=None) -> list:
     methods = result.spec.methods
     table = aggregate(rows, keys, methods)
     files = [_write_csv(out / "summary.csv", table)]
-    plots = plot_axes(table, keys, methods, out / "plots")
+    from .. import plotting
+
+    plots = plot_axes(table, keys, methods, out / "plots") if plotting.available() else []
     files += plots
     write_atomic(out / "summary.md", markdown(result, table, keys, methods, plots, out).encode())
     files.append(out / "summary.md")
@@ -125,9 +127,9 @@ def plot_axes(table: list, keys: list, methods: list, folder: Path, metrics=PLOT
     """One PNG per varied axis with at least two values: ``<axis>.png``; returns the paths."""
     if not table or not keys:
         return []
-    from ..report import _plt, _png
+    from ..plotting import png_bytes, pyplot
 
-    plt = _plt()
+    plt = pyplot()
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
     for axis in keys:
@@ -177,7 +179,7 @@ def plot_axes(table: list, keys: list, methods: list, folder: Path, metrics=PLOT
         fig.legend(handles=handles, loc="upper right", fontsize=7, ncol=min(len(methods), 5))
         fig.suptitle(f"metrics against {axis} (mean ± std over seeds)", fontsize=9)
         path = folder / f"{_slug(axis)}.png"
-        write_atomic(path, _png(fig))
+        write_atomic(path, png_bytes(fig))
         paths.append(path)
     return paths
 
@@ -219,5 +221,10 @@ def markdown(result, table, keys, methods, plots, out: Path) -> str:
         lines.append("")
     if plots:
         lines += ["## Plots", ""] + [f"![{p.stem}]({p.relative_to(out).as_posix()})" for p in plots] + [""]
+    else:
+        from .. import plotting
+
+        if not plotting.available():
+            lines += [f"(No plots: matplotlib is not installed; {plotting.INSTALL_HINT}.)", ""]
     return "\n".join(lines)
 

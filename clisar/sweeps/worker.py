@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from .._io import write_atomic
 
 __all__ = ["CaseTask", "run_case", "WorkerSetup", "device_state"]
@@ -49,8 +49,8 @@ def device_state(dev) -> dict:
     """Counters that show reuse: the context's id, programs built and FFT plans cached."""
     from .. import fft
 
-    return {"context_id": f"{os.getpid()}:{id(dev.context):x}", "programs_built": len(dev._programs),
-            "fft_plans": len(fft._PLANS)}
+    return {"context_id": f"{os.getpid()}:{id(dev.context):x}", "programs_built": dev.programs_built,
+            "fft_plans": fft.cached_plans()}
 
 
 def _now() -> str:
