@@ -10,6 +10,8 @@ program caches, threads and memory never colour another's timings):
   pylops, skyfield where installed) run interleaved in the same process.
 * ``e2e``: :func:`clisar.pipeline.run` on the default scene, stage by stage (first call and
   min / median of the repeats), single against double precision.
+* ``startup``: ``import clisar``, ``clisar --help`` and the first demo on emptied caches against
+  a warm one, each in a fresh process (``bench/startup.py``).
 * ``paper``: the source paper's experiments (``bench/paper.py``).
 
 Every result line records device, platform version, package versions, git commit and machine.
@@ -46,7 +48,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 import _common  # noqa: E402
 
-SUITES = ("echo", "noise", "imaging", "geometry", "target", "optics", "e2e", "sweep", "paper")
+SUITES = ("echo", "noise", "imaging", "geometry", "target", "optics", "e2e", "sweep", "startup", "paper")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +82,7 @@ CASES = {
     "optics": [Case("optics", "optics", "optics", full=(), quick=("--quick", "--repeats", "1"))],
     "e2e": [Case("e2e", "pipeline", "e2e", full=("--repeats", "5"), quick=("--quick", "--repeats", "2"))],
     "sweep": [Case("sweep", "sweep", "sweep", full=(), quick=("--quick",))],
+    "startup": [Case("startup", "startup", "startup", full=(), quick=("--repeats", "2", "--cold", "1"))],
     "paper": [Case("paper", "paper", "paper", full=(), quick=("--quick",))],
 }
 
@@ -274,6 +277,12 @@ def headline(suite: str, rows: list) -> list:
                     out.append(f"sweep, {r['size']} cases, {where}: {r['cases_per_min']:.0f} cases/min, overhead "
                                f"{1e3 * r['overhead_s']:.1f} ms/case, max metric difference vs in process "
                                f"{r['max_metric_diff']:.2g}")
+        elif suite == "startup":
+            for r in rows:
+                if "ratio" in r:
+                    out.append(f"first demo on a cold machine {r['ratio']:.2f}× a warm one")
+                elif r["what"] in ("import clisar", "clisar --help") or r["what"].startswith("clisar demo"):
+                    out.append(f"{r['what']}: median {r['median_s']:.2f} s")
         elif suite == "paper":
             rt = {(r["method"], r["runs"]): r for r in rows if r.get("kind") == "runtime"}
             n = max((k[1] for k in rt), default=0)

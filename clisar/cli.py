@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
 
@@ -127,11 +128,11 @@ def _run_scene(scene, args) -> int:
         f"{result.simulation.scatterers.offsets_m.shape[0]} scatterers; resolution {g.range_resolution_m:.3f} m (range) × "
         f"{g.cross_range_resolution_m:.3f} m (cross-range)")
     w = max(8, *(len(n) + 1 for n in result.methods))
-    say(f"{'method':<{w}}{'entropy':>9}{'contrast':>10}{'NMSE dB':>9}{'truth dB':>9}{'TBR dB':>8}{'iters':>7}{'time s':>9}")
+    say(f"{'method':<{w}}{'entropy':>9}{'contrast':>10}{'NMSE dB':>9}{'truth dB':>9}{'TBR dB':>8}{'iters':>7}{'time s':>9}{'setup s':>9}")
     for name, m in result.methods.items():
         x = m.metrics
         say(f"{name:<{w}}{x['entropy']:>9.3f}{x['contrast']:>10.3f}{x['nmse_db']:>9.2f}{x['nmse_truth_db']:>9.2f}"
-            f"{x['tbr_db']:>8.1f}{x['iterations']:>7d}{x['runtime_s']:>9.3f}")
+            f"{x['tbr_db']:>8.1f}{x['iterations']:>7d}{x['runtime_s']:>9.3f}{x['setup_s']:>9.3f}")
     for warning in result.simulation.warnings:
         note(f"warning: {warning}")
     from . import plotting
@@ -434,11 +435,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _NoticeHandler(logging.Handler):
+    """The library's notices (logger "clisar", e.g. a kernel compilation) on stderr, above a
+    progress bar when one is shown."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = f"  {record.getMessage()}"
+        if sys.stderr.isatty():
+            try:
+                from tqdm import tqdm
+
+                tqdm.write(text, file=sys.stderr)
+                return
+            except ImportError:
+                pass
+        print(text, file=sys.stderr, flush=True)
+
+
+def _configure_notices(args) -> None:
+    log = logging.getLogger("clisar")
+    if not any(isinstance(h, _NoticeHandler) for h in log.handlers):
+        log.addHandler(_NoticeHandler())
+        log.propagate = False
+    quiet, verbose = getattr(args, "quiet", False), getattr(args, "verbose", False)
+    log.setLevel(logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO)
+
+
 def main(argv=None) -> int:
     from .errors import ClisarError
 
     argv = _split_negative_values(sys.argv[1:] if argv is None else list(argv))
     args = build_parser().parse_args(argv)
+    _configure_notices(args)
     try:
         return int(args.func(args) or 0)
     except ClisarError as exc:

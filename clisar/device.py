@@ -15,13 +15,17 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import logging
 import os
 import re
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 from .errors import DeviceError, DeviceNotFoundError, KernelBuildError, PrecisionError
+
+_LOG = logging.getLogger("clisar")
 
 __all__ = ["DeviceInfo", "Device", "devices", "get_device", "find_device", "device_for_precision", "kernel_dir"]
 
@@ -209,12 +213,20 @@ class Device:
         self.queue = queue if queue is not None else cl.CommandQueue(self.context, cl_device)
         self._programs: dict = {}
         self._kernels: dict = {}
+        self._seen: set = set()
+        self._build_s = [0.0]  # a list, so that an emulated twin adds to the same total
         self._lock = threading.Lock()
 
     @property
     def programs_built(self) -> int:
         """How many OpenCL programs this context has built (each (source, defines) once)."""
         return len(self._programs)
+
+    @property
+    def build_s(self) -> float:
+        """Seconds this context has spent building OpenCL programs (from source or from the
+        driver's and pyopencl's caches), in total."""
+        return self._build_s[0]
 
     # -- capabilities ----------------------------------------------------------------------
     @property
@@ -243,7 +255,8 @@ class Device:
             raise DeviceError(f"fp64: {self.info.describe()} has no cl_khr_fp64; it cannot be emulated on")
         info = self.info if fp64 is None else dataclasses.replace(self.info, fp64=bool(fp64))
         twin = Device(info, self.cl_device, self.context, self.queue)
-        twin._programs, twin._kernels, twin._lock = self._programs, self._kernels, self._lock
+        twin._programs, twin._kernels, twin._seen, twin._lock = self._programs, self._kernels, self._seen, self._lock
+        twin._build_s = self._build_s
         return twin
 
     def __repr__(self) -> str:
@@ -257,9 +270,27 @@ class Device:
         with self._lock:
             prog = self._programs.get(key)
             if prog is None:
+                stamp = _build_stamp(self.info, source, options)
+                if stamp is not None and not stamp.exists() and "compile notice" not in self._seen:
+                    self._seen.add("compile notice")  # once per context (the lock is held here)
+                    _LOG.info("compiling OpenCL kernels for %s (cached afterwards) …", self.info.name)
+                t0 = time.perf_counter()
                 prog = self._build(source, options)
+                dt = time.perf_counter() - t0
+                self._build_s[0] += dt
+                _LOG.debug("built %s %s in %.2f s", source, " ".join(options), dt)
+                _touch(stamp)
                 self._programs[key] = prog
         return prog
+
+    def first_time(self, key) -> bool:
+        """True the first time ``key`` (any hashable) is asked about on this context, then
+        False: lets a caller do a one-off per context (e.g. a warm-up launch)."""
+        with self._lock:
+            if key in self._seen:
+                return False
+            self._seen.add(key)
+            return True
 
     def kernel(self, source: str, name: str, defines: dict | None = None):
         """One kernel object of a cached program, fetched once."""
@@ -291,6 +322,39 @@ class Device:
                 f"full source (common.h inlined, defines prepended) saved to {saved}\n"
                 f"build log:\n{log}"
             ) from None
+
+
+def _cache_dir() -> Path:
+    """The user's cache folder for clisar (the platform's convention, e.g. ~/.cache/clisar)."""
+    try:
+        from platformdirs import user_cache_dir  # installed with pyopencl
+    except ImportError:  # pragma: no cover - pyopencl always brings it
+        return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "clisar"
+    return Path(user_cache_dir("clisar", appauthor=False))
+
+
+def _build_stamp(info: DeviceInfo, source: str, options: tuple) -> Path | None:
+    """A marker file for one (source text, options, device, driver): present once that program
+    was built here, so the next build comes from the driver's and pyopencl's binary caches.
+    It only decides whether to announce a compilation; None when the sources are unreadable."""
+    try:
+        kdir = kernel_dir()
+        text = (kdir / source).read_bytes() + (kdir / "common.h").read_bytes()
+    except (OSError, DeviceError):
+        return None
+    key = hashlib.sha1(b"\0".join([text, " ".join(options).encode(), info.name.encode(), info.platform_version.encode(),
+                                    info.driver_version.encode()]))
+    return _cache_dir() / "builds" / key.hexdigest()
+
+
+def _touch(stamp: Path | None) -> None:
+    if stamp is None:
+        return
+    try:
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.touch()
+    except OSError:  # a read-only home: the notice then shows on every first build, nothing else
+        pass
 
 
 def _options(defines: dict) -> tuple:

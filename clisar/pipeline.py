@@ -13,6 +13,7 @@ import warnings
 import numpy as np
 
 from . import aperture, geometry, metrics, noise, optics, orbit, resources, target
+from .device import get_device
 from .echo import C_M_S, echo_from_poses
 from .link import LinkBudget
 from .imaging import ImagingResult, reconstruct
@@ -83,8 +84,10 @@ class MethodResult:
     ``name``: the ``imaging.methods`` entry (a method, or ``<method>_<loss>``).
     ``metrics``: entropy, contrast (of |image|²), nmse_db (gain-corrected magnitudes against
     ``reference``), nmse_truth_db (the same against the truth map), tbr_db (mean target over
-    mean background, target region from the truth map), runtime_s, iterations, converged, lam
-    (the λ used, or OMP's noise threshold) and lam_rel (it over λ_max).
+    mean background, target region from the truth map), runtime_s (the reconstruction's wall
+    time, setup included), setup_s (kernel builds, first-launch compiles and FFT plans of both
+    reconstructions), iterations, converged, lam (the λ used, or OMP's noise threshold) and
+    lam_rel (it over λ_max).
     """
 
     name: str
@@ -95,6 +98,11 @@ class MethodResult:
 
 @dataclasses.dataclass
 class RunResult:
+    """What :func:`run` returns: the simulation, one :class:`MethodResult` per method, and the
+    run's timings in seconds (``simulate``, ``image``, ``total``, and ``setup``: the part of the
+    total spent building OpenCL programs, compiling kernels at their first launch and planning
+    FFTs, which a warm cache makes small)."""
+
     simulation: Simulation
     methods: dict  # name -> MethodResult
     timings_s: dict
@@ -278,8 +286,6 @@ def plan(scene: Scene, *, device=None, memory_fraction=None, check: bool = True)
     caught = [str(w.message) for w in wlist] + _size_warnings(scene, body)
     res = resources.estimate(scene, scat.offsets_m.shape[0])
     if check:
-        from .device import get_device
-
         dev = get_device(device if device is not None else (scene.device or None))
         resources.check(res, device=dev, fraction=memory_fraction)
     return Plan(scene=scene, target=body, scatterers=scat, resources=res, target_s=time.perf_counter() - t0,
@@ -313,6 +319,7 @@ def simulate(scene: Scene, *, device=None, progress=None, prepared: Plan | None 
     dev = device if device is not None else (scene.device or None)
     timings, caught = {}, []
     t0 = time.perf_counter()
+    built0 = get_device(dev).build_s
     freqs = radar_frequencies(scene)
     r = scene.radar
 
@@ -379,6 +386,7 @@ def simulate(scene: Scene, *, device=None, progress=None, prepared: Plan | None 
     truth, dropped = _truth_map(geom, inputs)
     caught += _window_warnings(geom, scene)
     timings["simulate"] = time.perf_counter() - t0
+    timings["setup"] = get_device(dev).build_s - built0  # OpenCL program builds (echo, noise, optics)
     return Simulation(scene=scene, freqs_hz=freqs, geometry=geom, scatterers=scat, echo_inputs=inputs,
                       clean=clean, mask=mask, noisy=noisy, noise_power=power, truth=truth,
                       timings_s=timings, warnings=caught, pass_track=track, truth_dropped=dropped,
@@ -425,6 +433,9 @@ def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
         "nmse_truth_db": _nmse_db(img, truth),
         "tbr_db": metrics.tbr(img, truth=truth) if truth.any() and not truth.all() else float("nan"),
         "runtime_s": res.elapsed_s,
+        # what the method paid for kernel builds, first-launch compiles and FFT plans in this
+        # run (both its reconstructions): large on a cold cache, near zero once warm
+        "setup_s": res.setup_s + ref.setup_s,
         "iterations": int(res.iterations),
         "converged": bool(res.converged),
         "lam": float(res.lam),
@@ -466,4 +477,6 @@ def run(scene: Scene, *, device=None, progress=None, prepared: Plan | None = Non
     t1 = time.perf_counter()
     methods = image(sim, device=device, progress=progress)
     t2 = time.perf_counter()
-    return RunResult(simulation=sim, methods=methods, timings_s={"simulate": t1 - t0, "image": t2 - t1, "total": t2 - t0})
+    setup = sim.timings_s.get("setup", 0.0) + sum(m.metrics["setup_s"] for m in methods.values())
+    return RunResult(simulation=sim, methods=methods,
+                     timings_s={"simulate": t1 - t0, "image": t2 - t1, "total": t2 - t0, "setup": setup})

@@ -8,7 +8,6 @@ or an interrupt leaves the previous outputs.
 from __future__ import annotations
 
 import datetime
-import importlib.metadata
 import io
 import json
 import math
@@ -28,6 +27,8 @@ DYNAMIC_RANGE_DB = 40.0
 
 
 def _versions() -> dict:
+    import importlib.metadata  # 15 ms: only when a report is written
+
     out = {}
     for pkg in ("clisar", "numpy", "scipy", "pyopencl", "pyvkfft", "sgp4", "trimesh"):
         try:
@@ -156,8 +157,8 @@ def report_markdown(report: dict, figures=()) -> str:
              "amplitude, target cells from the truth map. Entropy (lower is better focused) and contrast "
              "(higher) of |image|². λ: the sparsity weight (\"auto\": from the noise; for omp the noise "
              "threshold at which it stops).", "",
-             "| method | loss | λ (rule) | entropy | contrast | NMSE dB | NMSE vs truth dB | TBR dB | iterations | converged | run time s |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+             "| method | loss | λ (rule) | entropy | contrast | NMSE dB | NMSE vs truth dB | TBR dB | iterations | converged | run time s | setup s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
 
     def f(v, fmt):
         return v if isinstance(v, str) else format(v, fmt)
@@ -166,7 +167,7 @@ def report_markdown(report: dict, figures=()) -> str:
         lam = f"{_g(m['lam'])} ({m['lam_rule']})" if m.get("lam_rule") else "–"
         lines.append(f"| {name} | {m.get('loss') or '–'} | {lam} | {f(m['entropy'], '.2f')} | {f(m['contrast'], '.1f')} | "
                      f"{f(m['nmse_db'], '.2f')} | {f(m['nmse_truth_db'], '.2f')} | {f(m['tbr_db'], '.1f')} | {m['iterations']} | "
-                     f"{m['converged']} | {f(m['runtime_s'], '.3f')} |")
+                     f"{m['converged']} | {f(m['runtime_s'], '.3f')} | {f(m.get('setup_s', math.nan), '.3f')} |")
     link = report.get("link")
     if link:
         lines += ["", "## Link budget (noise.snr_mode = radar_equation)", "",

@@ -510,11 +510,12 @@ void omp_argmax_clear(__global real *W, const int n, const int nq, const int qa,
     }
 }
 
-/* W[idx[k]] = vals[k] for the s atoms of the current support (W was cleared). */
+/* W[idx[k]] = vals[k] for the s atoms of the current support (W was cleared). Launched with
+ * one fixed global size whatever s (a grid-stride loop): a launch geometry that changed with
+ * s would make PoCL compile a work-group function per support size. */
 __kernel void omp_scatter(__global real *W, __global const int *idx, __global const real *vals, const int s)
 {
-    const int k = get_global_id(0);
-    if (k < s) {
+    for (int k = get_global_id(0); k < s; k += get_global_size(0)) {
         const int i = idx[k];
         W[2 * i] = vals[2 * k];
         W[2 * i + 1] = vals[2 * k + 1];

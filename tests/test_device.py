@@ -88,3 +88,34 @@ def test_emulated_no_fp64_device_shares_context(device):
     assert not twin.fp64 and twin.context is device.context
     with pytest.raises(clisar.PrecisionError, match="precision: 'double' needs cl_khr_fp64"):
         clisar.phase_sum(np.full((2, 2), 1e6), np.ones(2), np.array([1e10]), precision="double", device=twin)
+
+
+def test_a_first_compilation_is_announced_once(monkeypatch, tmp_path, device, caplog):
+    """A build with no mark in the cache folder logs the notice the CLI shows; the next context
+    that builds the same program (from the binary caches) stays quiet."""
+    import logging
+
+    from clisar.device import Device
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    caplog.set_level(logging.INFO, logger="clisar")
+    notices = []
+    for _ in range(2):
+        fresh = Device(device.info, device.cl_device)  # a new context: nothing built yet
+        caplog.clear()
+        fresh.program("noise.cl", {"REAL_DOUBLE": 0, "VW": 8, "PHILOX_WIDE": 1, "USE_FP64": 0})
+        notices.append([r.getMessage() for r in caplog.records if "compiling OpenCL kernels" in r.getMessage()])
+        assert fresh.programs_built == 1 and fresh.build_s > 0
+    assert notices[0] == [f"compiling OpenCL kernels for {device.info.name} (cached afterwards) …"]
+    assert notices[1] == []
+
+
+def test_imaging_workspace_warms_only_its_methods_kernels(device):
+    from clisar.imaging.problem import KERNEL_SETS, DeviceOps
+
+    ops = DeviceOps(device, (32, 32), np.complex64, kernels=KERNEL_SETS["omp"])
+    assert set(ops.k) == set(KERNEL_SETS["omp"])
+    ops.zeros()  # any other kernel is fetched at its first call
+    W = ops.zeros()
+    ops.scale(W, 0.5)
+    assert "scale_buffer" in ops.k

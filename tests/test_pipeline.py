@@ -54,8 +54,10 @@ def test_every_method_scored(small_run):
     truth = small_run.simulation.truth
     for name, m in small_run.methods.items():
         x = m.metrics
-        for key in ("entropy", "contrast", "nmse_db", "tbr_db", "runtime_s", "iterations", "lam"):
+        for key in ("entropy", "contrast", "nmse_db", "tbr_db", "runtime_s", "setup_s", "iterations", "lam"):
             assert key in x and np.isfinite(x[key]), (name, key)
+        # setup (builds, first launches, plans) is part of both reconstructions' wall time
+        assert 0 <= x["setup_s"] <= x["runtime_s"] + m.reference.elapsed_s
         assert m.result.image.shape == (64, 64)
         # the scores are the documented quantities, recomputed here in float64
         i = np.abs(m.result.image.astype(np.complex128)) ** 2

@@ -36,7 +36,7 @@ def _read_csv(path):
 
 
 def _no_timing(metrics: dict) -> dict:
-    return {m: {k: v for k, v in d.items() if k != "runtime_s"} for m, d in metrics.items()}
+    return {m: {k: v for k, v in d.items() if k not in ("runtime_s", "setup_s")} for m, d in metrics.items()}
 
 
 # ---------------------------------------------------------------------------------------------

@@ -241,7 +241,7 @@ def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=N
         # RD is one 2-D inverse transform of the windowed data; the iterative methods use the
         # separable form when it applies
         ndim = 1 if (prob.separable and method != "rd") else 2
-        ops = DeviceOps(device, prob.image_shape, prob.dtype, fft, ndim=ndim)
+        ops = DeviceOps(device, prob.image_shape, prob.dtype, fft, ndim=ndim, kernels=_kernel_set(method, loss, huber_delta))
     setup_s = time.perf_counter() - t_start
 
     g = prob.gain
@@ -372,6 +372,19 @@ def _penalty_options(method, loss, penalty, prob: Problem, lam_rel, delta_u, ove
     return _admm.AdmmOptions(rho=rho_u, adapt_every=overrides.get("adapt_every", 1),
                              freeze_after=overrides.get("freeze_after", 100), rho_min=min(1e-9, rho_u * 1e-9),
                              rho_max=max(1e9, rho_u * 1e9), **base)
+
+
+def _kernel_set(method, loss, huber_delta) -> tuple:
+    """The device kernels one reconstruction launches (compiled and warmed in its setup)."""
+    from .problem import KERNEL_SETS
+
+    if method in ("admm", "iadmm"):
+        names = KERNEL_SETS["robust" if loss != "l2" else "admm"]
+    else:
+        names = tuple(k for k in KERNEL_SETS[method] if loss == "huber" or k != "huber_gradient")
+    if loss == "huber" and huber_delta is None:  # δ comes from a LAD pilot (the robust ADMM)
+        names += tuple(k for k in KERNEL_SETS["robust"] if k not in names)
+    return names
 
 
 class _Job:

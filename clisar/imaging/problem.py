@@ -42,7 +42,7 @@ import numpy as np
 
 from ..errors import ClisarTypeError, ClisarValueError, PrecisionError
 
-__all__ = ["Problem", "History", "ImagingResult", "prepare", "DeviceOps", "DFTS"]
+__all__ = ["Problem", "History", "ImagingResult", "prepare", "DeviceOps", "DFTS", "KERNEL_SETS"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -387,6 +387,30 @@ def objective(prob: Problem, image_unshifted: np.ndarray, lam: float, loss: str 
 # ---------------------------------------------------------------------------------------------
 NSUM = 8
 
+# The kernels of kernels/imaging.cl with their argument types (None: a buffer, "r": a real
+# scalar, "i": an int), and the subset each solver launches: a workspace compiles (on drivers
+# that compile at the first launch) and warms only the kernels of the method it serves.
+_ARG_TYPES = {
+    "fourier_update": (None, None, None, "r", "r", "r", "i", "i", "i", "i", "i", None),
+    "admm_shrink": (None, None, None, None, "r", "r", "i", "i", "i", "i", "i", "i", None),
+    "admm_rescale": (None, None, "r", "i"),
+    "scale_buffer": (None, "r", "i"),
+    "robust_update": (None, None, None, None, None, "r", "r", "r", "r", "r", "i", "i", "i", "i", "i", None),
+    "huber_gradient": (None, None, None, "r", "i", "i", "i", "i", "i", None),
+    "fista_shrink": (None, None, None, "r", "r", "i", "i", "i", "i", "i", "i", None),
+    "omp_argmax_clear": (None, "i", "i", "i", "i", "i", None, None),
+    "omp_scatter": (None, None, None, "i"),
+}
+KERNEL_NAMES = tuple(_ARG_TYPES)
+KERNEL_SETS = {
+    "rd": (),
+    "omp": ("omp_argmax_clear", "omp_scatter", "fourier_update"),
+    "admm": ("fourier_update", "admm_shrink", "admm_rescale"),
+    "fista": ("fourier_update", "fista_shrink", "huber_gradient"),
+    "robust": ("robust_update", "admm_shrink", "admm_rescale", "scale_buffer"),
+}
+_SCATTER_ITEMS = 64  # work-items of omp_scatter, whatever the support size (see the kernel)
+
 
 class DeviceOps:
     """Device buffers, fused kernels and the FFT plan of one (device, grid, dtype).
@@ -394,10 +418,12 @@ class DeviceOps:
     Each kernel call enqueues one pass; ``sums(k)`` blocks and returns the kernel's NSUM
     reductions, added in float64. ``layout`` ("cpu" contiguous chunks or "gpu" interleaved
     work-items) defaults to the device type. ``ndim``: 2 for the 2-D FFT, 1 for the separable
-    form (FFTs along each row only).
+    form (FFTs along each row only). ``kernels``: the kernels to compile and warm up now (a
+    :data:`KERNEL_SETS` entry; None: all); any other is fetched at its first call.
     """
 
-    def __init__(self, device, shape: tuple, dtype, fft: str = "auto", layout: str | None = None, ndim: int = 2):
+    def __init__(self, device, shape: tuple, dtype, fft: str = "auto", layout: str | None = None, ndim: int = 2,
+                 kernels: tuple | None = None):
         import pyopencl as cl
         import pyopencl.array as cla
 
@@ -443,27 +469,46 @@ class DeviceOps:
         self.groups, self.wg, self.gsize = groups, wg, gsize
         self._args = (np.int32(n), np.int32(nq), np.int32(qa), np.int32(ql), np.int32(qs))
         self.n = n
-        defines = {"REAL_DOUBLE": int(self.double), "WG": wg}
-        k = {name: dev.kernel("imaging.cl", name, defines)
-             for name in ("fourier_update", "admm_shrink", "admm_rescale", "fista_shrink", "omp_argmax_clear", "omp_scatter",
-                          "robust_update", "huber_gradient", "scale_buffer")}
-        r = self.real.type
-        i32 = np.int32
-        k["fourier_update"].set_scalar_arg_dtypes([None, None, None, r, r, r, i32, i32, i32, i32, i32, None])
-        k["admm_shrink"].set_scalar_arg_dtypes([None, None, None, None, r, r, i32, i32, i32, i32, i32, i32, None])
-        k["admm_rescale"].set_scalar_arg_dtypes([None, None, r, i32])
-        k["scale_buffer"].set_scalar_arg_dtypes([None, r, i32])
-        k["robust_update"].set_scalar_arg_dtypes([None, None, None, None, None, r, r, r, r, r, i32, i32, i32, i32, i32, None])
-        k["huber_gradient"].set_scalar_arg_dtypes([None, None, None, r, i32, i32, i32, i32, i32, None])
-        k["fista_shrink"].set_scalar_arg_dtypes([None, None, None, r, r, i32, i32, i32, i32, i32, i32, None])
-        k["omp_argmax_clear"].set_scalar_arg_dtypes([None, i32, i32, i32, i32, i32, None, None])
-        k["omp_scatter"].set_scalar_arg_dtypes([None, None, None, i32])
-        self.k = k
+        self._defines = {"REAL_DOUBLE": int(self.double), "WG": wg}
+        self.k: dict = {}
         self._partial = [cla.zeros(self.queue, groups * NSUM, self.real) for _ in range(2)]
         self._host_partial = [np.empty(groups * NSUM, self.real) for _ in range(2)]
         self._best_val = cla.zeros(self.queue, groups, self.real)
         self._best_idx = cla.zeros(self.queue, groups, np.int32)
+        for name in (KERNEL_NAMES if kernels is None else kernels):
+            self._warm(name)
         self.setup_s = time.perf_counter() - t0
+
+    def _kernel(self, name: str):
+        """The kernel ``name`` of this workspace's program, fetched (and typed) on first use."""
+        kern = self.k.get(name)
+        if kern is None:
+            kern = self.dev.kernel("imaging.cl", name, self._defines)
+            kern.set_scalar_arg_dtypes([None if t is None else (self.real.type if t == "r" else np.int32)
+                                        for t in _ARG_TYPES[name]])
+            self.k[name] = kern
+        return kern
+
+    def _geometry(self, name: str) -> tuple:
+        """(global, local) launch sizes of kernel ``name`` in this workspace (fixed per workspace)."""
+        if name in ("admm_rescale", "scale_buffer"):
+            return (2 * self.n,), None
+        if name == "omp_scatter":
+            return (_SCATTER_ITEMS,), None
+        return (self.gsize,), (self.wg,)
+
+    def _warm(self, name: str) -> None:
+        """Launch ``name`` once on no data with its real launch sizes, so that the compilation a
+        driver does at the first launch (PoCL builds a work-group function per kernel and launch
+        geometry) is paid here, in :attr:`setup_s`, and not inside a solve."""
+        kern = self._kernel(name)
+        glob, loc = self._geometry(name)
+        if not self.dev.first_time(("imaging.cl", name, tuple(sorted(self._defines.items())), glob, loc)):
+            return
+        scratch = self._partial[0].data  # holds every write a kernel makes with n = 0 (its group sums)
+        args = [scratch if t is None else (self.real.type(0) if t == "r" else np.int32(0)) for t in _ARG_TYPES[name]]
+        kern(self.queue, glob, loc, *args)
+        self.queue.finish()
 
     # -- buffers ---------------------------------------------------------------------------
     def to_device(self, host: np.ndarray):
@@ -477,7 +522,7 @@ class DeviceOps:
 
     # -- kernels ---------------------------------------------------------------------------
     def _run(self, name, *args):
-        self.k[name](self.queue, (self.gsize,), (self.wg,), *args)
+        self._kernel(name)(self.queue, (self.gsize,), (self.wg,), *args)
 
     def fourier_update(self, W, Y, D, a, b, e, slot=0):
         self._run("fourier_update", W.data, Y.data, D.data, a, b, e, *self._args, self._partial[slot].data)
@@ -489,11 +534,11 @@ class DeviceOps:
 
     def admm_rescale(self, W, U, kappa):
         n2 = 2 * self.n
-        self.k["admm_rescale"](self.queue, (n2,), None, W.data, U.data, kappa, np.int32(n2))
+        self._kernel("admm_rescale")(self.queue, (n2,), None, W.data, U.data, kappa, np.int32(n2))
 
     def scale(self, U, kappa):
         n2 = 2 * self.n
-        self.k["scale_buffer"](self.queue, (n2,), None, U.data, kappa, np.int32(n2))
+        self._kernel("scale_buffer")(self.queue, (n2,), None, U.data, kappa, np.int32(n2))
 
     def robust_update(self, W, Y, D, R, U1, alpha, p1, p2, p3, hd, slot=0):
         """The robust ADMM's x-update and data block (see ``kernels/imaging.cl``); ``hd`` < 0: LAD."""
@@ -528,7 +573,8 @@ class DeviceOps:
         (the uploads are not blocking)."""
         self.cl.enqueue_copy(self.queue, idx_dev.data, idx, is_blocking=False)
         self.cl.enqueue_copy(self.queue, vals_dev.data, vals, is_blocking=False)
-        self.k["omp_scatter"](self.queue, (max(1, s),), None, W.data, idx_dev.data, vals_dev.data, np.int32(s))
+        self._kernel("omp_scatter")(self.queue, (_SCATTER_ITEMS,), None, W.data, idx_dev.data, vals_dev.data,
+                                    np.int32(s))
 
     def sums(self, *slots) -> list[np.ndarray]:
         """Blocking read of the partial sums of the given slots, each reduced to NSUM float64."""

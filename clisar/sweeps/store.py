@@ -38,7 +38,7 @@ from .spec import SAVE_OPTIONS, Case, SweepSpec, scene_value, sweep_to_toml
 __all__ = ["SweepStore", "table_rows", "METRIC_COLUMNS", "TIMING_COLUMNS"]
 
 #: per-method metrics in the table, as ``<method>.<metric>`` columns
-METRIC_COLUMNS = ("entropy", "contrast", "nmse_db", "nmse_truth_db", "tbr_db", "runtime_s", "iterations", "converged",
+METRIC_COLUMNS = ("entropy", "contrast", "nmse_db", "nmse_truth_db", "tbr_db", "runtime_s", "setup_s", "iterations", "converged",
                   "lam", "lam_rel")
 #: timings in the table (seconds): the pipeline's stages and the whole case on its worker
 TIMING_COLUMNS = ("target", "geometry", "visibility", "echo", "noise", "simulate", "image", "total")
