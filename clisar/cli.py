@@ -271,7 +271,7 @@ def _cmd_reconstruct(args) -> int:
     lam_txt = (f", λ = {res.lam:.4g} ({res.lam_rule}; {res.lam_rel:.3g}·λ_max), loss {res.loss}"
                if res.method in ("admm", "iadmm", "fista") else "")
     print(f"{res.method} on {res.device} (fft {res.fft}): {res.iterations} iterations, "
-          f"{'converged' if res.converged else 'not converged'}, {res.elapsed_s:.3f} s{nm}{lam_txt}")
+          f"{'converged' if res.converged else 'not converged'}, {res.runtime_s:.3f} s{nm}{lam_txt}")
     if np.any(res.image):
         print(f"entropy {metrics.entropy(res.image):.3f}, contrast {metrics.contrast(res.image):.3f}; wrote {out}")
     else:

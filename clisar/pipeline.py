@@ -7,6 +7,7 @@ the methods on it, :func:`run` does both. Nothing here prints or plots (see :mod
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 import warnings
 
@@ -52,6 +53,14 @@ class Simulation:
     link: LinkBudget | None = None  # noise.snr_mode = radar_equation: the link budget
     noise_power_per_pulse: np.ndarray | None = None  # (N,) then: the noise-equivalent RCS at each pulse, m²
 
+    def __repr__(self) -> str:
+        m, n = self.clean.shape
+        observed = np.count_nonzero(self.mask.any(axis=0))
+        noise = self.scene.noise
+        how = "no noise" if noise.model == "none" else f"{noise.model} noise, power {self.noise_power:.3g}"
+        return (f"<Simulation {self.scene.name!r}: {m} frequencies × {n} pulses ({observed} observed), "
+                f"{self.scatterers.offsets_m.shape[0]} scatterers, {how}, {len(self.warnings)} warnings>")
+
     @property
     def snr_per_pulse_db(self) -> np.ndarray:
         """(N,) single-sample SNR of each pulse: mean |clean echo|² over its frequencies (m²)
@@ -95,6 +104,11 @@ class MethodResult:
     reference: ImagingResult
     metrics: dict
 
+    def __repr__(self) -> str:
+        x = self.metrics
+        return (f"<MethodResult {self.name}: entropy {x['entropy']:.3f}, NMSE {x['nmse_db']:.2f} dB, "
+                f"vs truth {x['nmse_truth_db']:.2f} dB, {x['iterations']} iterations, {x['runtime_s']:.3g} s>")
+
 
 @dataclasses.dataclass
 class RunResult:
@@ -106,6 +120,12 @@ class RunResult:
     simulation: Simulation
     methods: dict  # name -> MethodResult
     timings_s: dict
+
+    def __repr__(self) -> str:
+        t = self.timings_s
+        return (f"<RunResult {self.simulation.scene.name!r}: methods {', '.join(self.methods)}; total "
+                f"{t.get('total', math.nan):.3g} s (setup {t.get('setup', math.nan):.3g} s); "
+                f"{self.simulation!r}>")
 
 
 def radar_frequencies(scene: Scene) -> np.ndarray:
@@ -432,7 +452,7 @@ def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
         "nmse_db": _nmse_db(img, ref.image),
         "nmse_truth_db": _nmse_db(img, truth),
         "tbr_db": metrics.tbr(img, truth=truth) if truth.any() and not truth.all() else float("nan"),
-        "runtime_s": res.elapsed_s,
+        "runtime_s": res.runtime_s,
         # what the method paid for kernel builds, first-launch compiles and FFT plans in this
         # run (both its reconstructions): large on a cold cache, near zero once warm
         "setup_s": res.setup_s + ref.setup_s,

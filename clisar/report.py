@@ -18,7 +18,7 @@ import numpy as np
 from . import plotting
 from ._io import json_number
 from .plotting import png_bytes, pyplot
-from .scene import scene_to_toml
+from .scene import portable_scene, scene_to_toml
 
 __all__ = ["write_outputs", "report_dict", "report_markdown", "DYNAMIC_RANGE_DB"]
 
@@ -266,7 +266,7 @@ def _panel(ax, sim, image, title, limits, colorbar=True):
     g = sim.geometry
     res = ImagingResult(image=np.asarray(image), range_axis=g.range_axis_m, cross_range_axis=g.cross_range_axis_m,
                         axis_unit="m", method=title, engine="", fft="", lam=0.0, lam_rel=0.0, iterations=0,
-                        converged=True, elapsed_s=0.0, setup_s=0.0, objective=math.nan, nmse=math.nan, history=None)
+                        converged=True, runtime_s=0.0, setup_s=0.0, objective=math.nan, nmse=math.nan, history=None)
     return res.plot(ax, DYNAMIC_RANGE_DB, title=title, colorbar=colorbar, limits=limits)
 
 
@@ -354,8 +354,10 @@ def output_files(run, *, device_description: str = "", figures: bool = True) -> 
     """Every output of ``run`` as {file name: bytes}."""
     report = report_dict(run, device_description)
     arrays = _arrays(run)
+    scene, beside = portable_scene(run.simulation.scene)  # TLE text and a copy of the mesh: the folder re-runs anywhere
     files = {
-        "scene.toml": scene_to_toml(run.simulation.scene).encode(),
+        "scene.toml": scene_to_toml(scene).encode(),
+        **beside,
         "data.npz": _npz_bytes(arrays, report),
         "data.mat": _mat_bytes(arrays, report),
         "report.json": (json.dumps(report, indent=2) + "\n").encode(),

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import difflib
+import hashlib
 import math
 import tomllib
 from pathlib import Path
@@ -23,7 +24,7 @@ from .errors import ClisarValueError
 
 __all__ = ["Scene", "SiteSpec", "RadarSpec", "TargetSpec", "IntervalSpec", "ApertureSpec", "NoiseSpec",
            "ImagingSpec", "MethodSpec", "SceneError", "DEFAULT_SCENE", "load_scene", "scene_from_dict",
-           "scene_to_dict", "scene_to_toml", "IMAGING_METHODS", "METHOD_LABELS", "method_label", "rekeyed"]
+           "scene_to_dict", "scene_to_toml", "portable_scene", "IMAGING_METHODS", "METHOD_LABELS", "method_label", "rekeyed"]
 
 IMAGING_METHODS = ("rd", "omp", "admm", "iadmm", "fista")
 #: ``imaging.methods`` entries: a method, or ``<method>_<loss>`` for a robust-loss variant that
@@ -43,13 +44,12 @@ class SceneError(ClisarValueError):
 
 
 def _f(default, doc, *, choices=None, lo=None, hi=None, lo_open=False):
-    if isinstance(default, (list, dict)):
-        return dataclasses.field(default_factory=lambda d=default: type(d)(d),
-                                 metadata=dict(doc=doc, choices=choices, lo=lo, hi=hi, lo_open=lo_open))
+    if isinstance(default, list):  # scene objects are immutable: lists are held as tuples
+        default = tuple(default)
     return dataclasses.field(default=default, metadata=dict(doc=doc, choices=choices, lo=lo, hi=hi, lo_open=lo_open))
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class SiteSpec:
     """The radar site (WGS84)."""
 
@@ -59,7 +59,7 @@ class SiteSpec:
     min_elevation_deg: float = _f(10.0, "elevation mask, degrees, in [0, 90)", lo=0, hi=89.999)
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class RadarSpec:
     """Stepped-frequency radar: f_m = carrier - B/2 + m·B/M, m = 0..M-1."""
 
@@ -85,7 +85,7 @@ class RadarSpec:
                               "1/τ); 0: the whole dwell per step, 1/(prf_hz·n_freqs)", lo=0)
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class TargetSpec:
     """Where the target is and what it is made of."""
 
@@ -95,8 +95,8 @@ class TargetSpec:
     tle_name: str = _f("", "satellite name or catalogue number to pick from a file of several; empty: the first")
     attitude: str = _f("lvlh", "attitude: nadir pointing, inertially fixed, or spinning", choices=("lvlh", "inertial", "spin"))
     spin_rate_deg_s: float = _f(0.0, "attitude = spin: rate, degrees per second")
-    spin_axis: list = _f([0.0, 0.0, 1.0], "attitude = spin: body axis")
-    orientation_deg: list = _f([], "the body's pose in its attitude frame: [roll, pitch, yaw] in degrees about body x, "
+    spin_axis: tuple = _f([0.0, 0.0, 1.0], "attitude = spin: body axis")
+    orientation_deg: tuple = _f([], "the body's pose in its attitude frame: [roll, pitch, yaw] in degrees about body x, "
                                "y, z (applied yaw, then pitch, then roll); [] (empty): the model's own pose, a mesh file "
                                "as drawn and the built-in satellite at yaw 90°, its wings along the velocity and so "
                                "across the image plane of an overhead pass ([0, 0, 0] flies them along the orbit "
@@ -104,6 +104,8 @@ class TargetSpec:
     turntable_rate_deg_s: float = _f(1.0, "orbit = turntable: rotation rate, degrees per second")
     turntable_range_m: float = _f(1.0e6, "orbit = turntable: range to the rotation centre, metres", lo=0, lo_open=True)
     model: str = _f("builtin", "mesh file (STL, OBJ, PLY, OFF, GLB/GLTF) or \"builtin\" (the built-in satellite)")
+    model_sha256: str = _f("", "SHA-256 of the mesh file (written with a run's scene); when given, a mesh file with "
+                           "other content is refused; empty: not checked")
     scale: float = _f(1.0, "mesh unit in metres (0.001 for millimetre CAD)", lo=0, lo_open=True)
     origin: str = _f("mass", "body origin", choices=("mass", "bbox", "file"))
     scatterers: str = _f("edges", "scatterer extraction", choices=("edges", "vertices", "surface", "facets"))
@@ -115,7 +117,7 @@ class TargetSpec:
     visibility: str = _f("backface", "visibility per pulse", choices=("none", "backface", "occlusion"))
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class IntervalSpec:
     """When the CPI is: an explicit start, or centred on the best pass after a time."""
 
@@ -124,7 +126,7 @@ class IntervalSpec:
     search_days: float = _f(7.0, "how far to search, days", lo=0, hi=30, lo_open=True)
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class ApertureSpec:
     """Which pulses are lost."""
 
@@ -137,7 +139,7 @@ class ApertureSpec:
     jitter: int = _f(0, "pattern = beam: dwell start jitter, pulses", lo=0)
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class NoiseSpec:
     """Receiver noise on the observed samples."""
 
@@ -154,7 +156,7 @@ class NoiseSpec:
                        "RCS (4π)³R⁴kTF/(τ·P_t·G²·λ²)); snr_db is then unused", choices=("given", "radar_equation"))
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class MethodSpec:
     """Per-method overrides of the imaging defaults; 0 / "" keep the default."""
 
@@ -179,11 +181,11 @@ class MethodSpec:
                             "pilot", lo=0)
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class ImagingSpec:
     """Reconstruction methods and their parameters."""
 
-    methods: list = _f(["rd", "omp", "admm", "iadmm", "iadmm_lad"],
+    methods: tuple = _f(["rd", "omp", "admm", "iadmm", "iadmm_lad"],
                        "methods to run, in order; an entry method_loss runs the method with that data term "
                        "and the method's settings (iadmm_lad: iadmm with the LAD loss, beside the l2 iadmm)", choices=METHOD_LABELS)
     lam: float | str = _f("auto", "sparsity weight λ: \"auto\" (from the noise: 0.8·√(ln N) noise scales of the "
@@ -243,7 +245,7 @@ class ImagingSpec:
         return out
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class Scene:
     """A complete, reproducible run description."""
 
@@ -320,9 +322,10 @@ def _convert(path: str, f: dataclasses.Field, value):
     elif want == "str":
         if not isinstance(value, str):
             raise SceneError(f"{path}: expected a string, got {value!r}")
-    elif want == "list":
-        if not isinstance(value, list):
+    elif want == "tuple":  # a TOML array (a list, or a tuple from another scene)
+        if not isinstance(value, (list, tuple)):
             raise SceneError(f"{path}: expected a list, got {value!r}")
+        value = tuple(value)
     elif want == "float | str":  # a number, or one of the named rules in choices
         if isinstance(value, bool) or not isinstance(value, (int, float, str)):
             raise SceneError(f"{path}: expected a number or one of {', '.join(repr(c) for c in meta['choices'] if c)}, "
@@ -333,12 +336,12 @@ def _convert(path: str, f: dataclasses.Field, value):
                 raise SceneError(f"{path}: expected a finite number, got {value!r}")
     choices = meta.get("choices")
     if choices is not None and not (want == "float | str" and not isinstance(value, str)):
-        items = value if isinstance(value, list) else [value]
+        items = value if isinstance(value, tuple) else [value]
         for item in items:
             if item not in choices:
                 raise SceneError(f"{path}: expected one of {', '.join(repr(c) for c in choices)}, got {item!r}"
                                  + _closest(str(item), [c for c in choices if c]).replace("valid keys", "choices"))
-        if isinstance(value, list) and not value:
+        if isinstance(value, tuple) and not value:
             raise SceneError(f"{path}: expected at least one of {', '.join(repr(c) for c in choices)}, got []")
     lo, hi = meta.get("lo"), meta.get("hi")
     if lo is not None and isinstance(value, (int, float)):
@@ -422,6 +425,8 @@ def _cross_checks(scene: Scene) -> None:
         _check_tle(scene)
     if t.model != "builtin" and not Path(t.model).expanduser().is_file():
         raise SceneError(f"target.model: {t.model!r} is neither \"builtin\" nor an existing mesh file")
+    if t.model_sha256:
+        _check_mesh_hash(t)
     if t.attitude == "spin" and t.spin_rate_deg_s == 0:
         raise SceneError("target.spin_rate_deg_s: attitude = spin needs a non-zero rate, got 0.0")
     if scene.imaging.fft == "mkl":
@@ -435,6 +440,58 @@ def _cross_checks(scene: Scene) -> None:
         raise SceneError(f"aperture.missing_fraction: expected a fraction in [0, 1), got {a.missing_fraction!r}")
     if not scene.interval.start_utc and not scene.interval.search_from_utc and t.orbit == "tle":
         raise SceneError("interval.start_utc: expected a start time or interval.search_from_utc, got neither")
+
+
+def _check_mesh_hash(t: TargetSpec) -> None:
+    want = t.model_sha256.strip().lower()
+    if len(want) != 64 or any(c not in "0123456789abcdef" for c in want):
+        raise SceneError(f"target.model_sha256: expected 64 hexadecimal digits (a SHA-256), got {t.model_sha256!r}")
+    if t.model == "builtin":
+        raise SceneError("target.model_sha256: checks a mesh file, but target.model is \"builtin\"; leave it empty")
+    got = _sha256(Path(t.model).expanduser())
+    if got != want:
+        raise SceneError(f"target.model_sha256: {t.model!r} has SHA-256 {got[:16]}…, the scene expects {want[:16]}… "
+                         "(the mesh changed since the scene was written); point target.model at the mesh the scene "
+                         "was made with, or empty target.model_sha256 to accept this one")
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def portable_scene(scene: Scene) -> tuple[Scene, dict]:
+    """The scene as a run's output folder stores it, so that a copy of the folder re-runs
+    anywhere: a TLE read from ``target.tle_file`` (the satellite ``target.tle_name`` picks) is
+    written as ``target.tle`` text, and a mesh file is copied beside the scene file under its
+    own name (``target.model`` then names the copy, which :func:`load_scene` reads relative to
+    the scene file) with its SHA-256 in ``target.model_sha256``. A ``.gltf`` (whose buffers are
+    other files) is not copied; it is named by its absolute path.
+
+    Returns (scene, {file name: bytes}): the scene to write (not re-validated here, as its mesh
+    name is relative to the folder it will be written to) and the files to write beside it.
+    """
+    t = scene.target
+    changes, files = {}, {}
+    if t.orbit == "tle" and t.tle_file:
+        from .orbit import Satellite
+
+        sat = Satellite.from_tle_file(t.tle_file, select=t.tle_name or None)
+        changes.update(tle=f"{sat.name}\n{sat.line1}\n{sat.line2}", tle_file="", tle_name="")
+    if t.model != "builtin":
+        path = Path(t.model).expanduser().resolve()
+        changes["model_sha256"] = _sha256(path)
+        if path.suffix.lower() == ".gltf":
+            changes["model"] = str(path)
+        else:
+            files[path.name] = path.read_bytes()
+            changes["model"] = path.name
+    if not changes:
+        return scene, files
+    return dataclasses.replace(scene, target=dataclasses.replace(t, **changes)), files
 
 
 def _check_tle(scene: Scene) -> None:
@@ -468,9 +525,18 @@ def _check_tle(scene: Scene) -> None:
 
 def scene_to_dict(scene: Scene) -> dict:
     """Nested dictionaries (TOML tables) of a scene; name, seed and device under ``scene``."""
-    out = dataclasses.asdict(scene)
+    out = _lists(dataclasses.asdict(scene))
     out = {"scene": {k: out.pop(k) for k in ("name", "seed", "device")}, **out}
     return out
+
+
+def _lists(obj):
+    """``asdict`` output with tuples as lists (what TOML and JSON hold)."""
+    if isinstance(obj, dict):
+        return {k: _lists(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_lists(v) for v in obj]
+    return obj
 
 
 def read_toml(path, what: str = "scene file") -> dict:
@@ -522,7 +588,7 @@ def _toml_value(value) -> str:
         return "true" if value else "false"
     if isinstance(value, (int, float)):
         return repr(value)
-    if isinstance(value, list):
+    if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     text = str(value)
     if "\n" in text:

@@ -17,7 +17,8 @@ def rows(obj):
         if choices:
             either = "a number or one of " if f.type == "float | str" else "one of "
             doc += " — " + either + ", ".join(f"`{c}`" if c else '`""`' for c in choices)
-        shown = "the ISS TLE (3 lines)" if isinstance(value, str) and "\n" in value else repr(value)
+        shown = ("the ISS TLE (3 lines)" if isinstance(value, str) and "\n" in value else
+                 repr(list(value)) if isinstance(value, tuple) else repr(value))
         out.append(f"| `{f.name}` | `{shown}` | {doc} |")
     return out
 
@@ -28,7 +29,12 @@ def main():
              "writes the default scene with comments; `clisar run scene.toml --out DIR` runs it; `DIR/scene.toml` of any run",
              "reproduces it. Unknown keys and bad values are refused with the key path, the value, what was expected and the",
              "closest valid key. TOML has no null: optional strings are `\"\"` and optional numbers `0`, as each line says.",
-             "File paths (`target.model`, `target.tle_file`) may be relative to the scene file's folder.", "",
+             "File paths (`target.model`, `target.tle_file`) may be relative to the scene file's folder. A run's",
+             "`DIR/scene.toml` is self-contained: the TLE as text, the mesh copied beside it with its SHA-256",
+             "(`target.model_sha256`), so a copy of `DIR` re-runs anywhere.",
+             "",
+             "In Python a `clisar.Scene` is immutable (lists are tuples): make a changed copy with",
+             "`scene.replace(**{\"noise.snr_db\": 0})`, which validates the result like a file.", "",
              "## [scene]", ""]
     top = ["| key | default | meaning |", "|---|---|---|"]
     for key in ("name", "seed", "device"):

@@ -57,7 +57,7 @@ def test_every_method_scored(small_run):
         for key in ("entropy", "contrast", "nmse_db", "tbr_db", "runtime_s", "setup_s", "iterations", "lam"):
             assert key in x and np.isfinite(x[key]), (name, key)
         # setup (builds, first launches, plans) is part of both reconstructions' wall time
-        assert 0 <= x["setup_s"] <= x["runtime_s"] + m.reference.elapsed_s
+        assert 0 <= x["setup_s"] <= x["runtime_s"] + m.reference.runtime_s
         assert m.result.image.shape == (64, 64)
         # the scores are the documented quantities, recomputed here in float64
         i = np.abs(m.result.image.astype(np.complex128)) ** 2
@@ -237,3 +237,43 @@ def test_full_size_demo(tmp_path, device):
     assert cli.main(["demo", "--out", str(tmp_path / "demo"), "--device", device.info.index, "--quiet"]) == 0
     report = json.loads((tmp_path / "demo" / "report.json").read_text())
     assert set(report["methods"]) == {"rd", "omp", "admm", "iadmm", "iadmm_lad"}
+
+
+def test_a_copied_output_folder_reruns_anywhere(device, tmp_path, monkeypatch):
+    """The run's scene.toml names its mesh relative to itself (a copy with its SHA-256 beside
+    it): the folder, copied elsewhere after the original mesh is gone and read from another
+    working directory, re-runs to the same image; an edited mesh copy is refused by its key."""
+    import shutil
+
+    from clisar.scene import SceneError, load_scene
+
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    scene = _turntable_scene(work / "points.ply").replace(**{"target.model": "points.ply"})  # relative to the cwd
+    first = run(scene, device=device)
+    files = write_outputs(first, tmp_path / "out", figures=False)
+    assert "points.ply" in files
+    shutil.copytree(tmp_path / "out", tmp_path / "copy")
+    shutil.rmtree(work)
+    monkeypatch.chdir(tmp_path)
+    again = load_scene(tmp_path / "copy" / "scene.toml")
+    assert again.target.model == str(tmp_path / "copy" / "points.ply") and len(again.target.model_sha256) == 64
+    second = run(again, device=device)
+    np.testing.assert_array_equal(second.methods["rd"].result.image, first.methods["rd"].result.image)
+    with open(tmp_path / "copy" / "points.ply", "ab") as fh:
+        fh.write(b"\n")
+    with pytest.raises(SceneError, match=r"target.model_sha256: .*points.ply.* \(the mesh changed"):
+        load_scene(tmp_path / "copy" / "scene.toml")
+
+
+def test_results_print_compactly(small_run):
+    """A result at the prompt is one readable line (shapes and scores), not its arrays."""
+    text = repr(small_run)
+    assert len(text) < 400 and "rd, omp, admm, iadmm, iadmm_lad" in text and "64 frequencies × 64 pulses" in text
+    m = small_run.methods["iadmm"]
+    assert repr(m).startswith("<MethodResult iadmm: entropy ") and len(repr(m)) < 200
+    res = repr(m.result)
+    assert res.startswith("<ImagingResult iadmm (l2) complex64[64×64]") and len(res) < 300
+    with pytest.warns(DeprecationWarning, match="runtime_s"):
+        assert m.result.elapsed_s == m.result.runtime_s

@@ -40,7 +40,7 @@ def test_default_scene_is_the_documented_one():
     assert s.target.scatterers == "edges" and s.target.amplitude == "uniform"
     assert s.aperture.pattern == "random" and s.aperture.missing_fraction == 0.6
     assert s.noise.model == "class_a" and s.noise.snr_db == -10.0
-    assert s.imaging.methods == ["rd", "omp", "admm", "iadmm", "iadmm_lad"] and s.imaging.lam == "auto"
+    assert s.imaging.methods == ("rd", "omp", "admm", "iadmm", "iadmm_lad") and s.imaging.lam == "auto"
     assert 8e9 <= s.radar.carrier_hz <= 12e9  # X band
 
 
@@ -91,3 +91,36 @@ def test_scene_dict_layout():
     assert set(d["scene"]) == {"name", "seed", "device"}
     assert scene_from_dict(d) == DEFAULT_SCENE
     assert isinstance(dataclasses.replace(DEFAULT_SCENE, name="x"), Scene)
+
+
+def test_written_scenes_carry_the_tle_text_they_used(tmp_path):
+    """A TLE file of several satellites, one picked by name: the written scene holds that TLE as
+    text and needs neither the file nor the name."""
+    from clisar.data import ISS_TLE
+    from clisar.orbit import Satellite
+    from clisar.scene import portable_scene, scene_to_toml
+
+    iss = Satellite.from_tle(ISS_TLE)
+    other = ISS_TLE.replace("ISS (ZARYA)", "DECOY").replace(iss.line1, iss.line1)
+    (tmp_path / "many.tle").write_text(other + "\n" + ISS_TLE + "\n")
+    scene = DEFAULT_SCENE.replace(**{"target.tle_file": str(tmp_path / "many.tle"), "target.tle_name": "ISS (ZARYA)"})
+    portable, beside = portable_scene(scene)
+    assert beside == {} and portable.target.tle_file == "" and portable.target.tle_name == ""
+    (tmp_path / "many.tle").unlink()
+    (tmp_path / "w").mkdir()
+    (tmp_path / "w" / "scene.toml").write_text(scene_to_toml(portable))
+    again = load_scene(tmp_path / "w" / "scene.toml")
+    sat = Satellite.from_tle(again.target.tle)
+    assert (sat.name, sat.line1, sat.line2) == (iss.name, iss.line1, iss.line2)
+
+
+def test_scenes_are_immutable_and_replace_validates():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        DEFAULT_SCENE.noise.snr_db = 5.0
+    assert isinstance(DEFAULT_SCENE.imaging.methods, tuple)  # no list to append to either
+    changed = DEFAULT_SCENE.replace(**{"noise.snr_db": 5.0, "imaging.methods": ["rd"]})
+    assert changed.noise.snr_db == 5.0 and changed.imaging.methods == ("rd",) and DEFAULT_SCENE.noise.snr_db == -10.0
+    with pytest.raises(SceneError, match=r"noise.model: expected one of 'none', 'awgn', 'class_a', got 'gauss'"):
+        DEFAULT_SCENE.replace(**{"noise.model": "gauss"})
+    with pytest.raises(SceneError, match=r"target.model_sha256: expected 64 hexadecimal digits"):
+        DEFAULT_SCENE.replace(**{"target.model_sha256": "abc"})

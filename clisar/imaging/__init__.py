@@ -284,7 +284,7 @@ def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=N
             solved[float(lr)] = res
             ent = metrics.entropy(res["image"]) if np.any(res["image"] != 0) else math.nan
             tries.append({"lam_rel": float(lr), "lam": la * lam_unit, "entropy": ent, "iterations": res["iterations"],
-                          "converged": res["converged"], "elapsed_s": time.perf_counter() - t0})
+                          "converged": res["converged"], "runtime_s": time.perf_counter() - t0})
             if not math.isnan(ent) and (best is None or ent < best[0]):
                 best = (ent, float(lr))
         chosen = best[1] if best is not None else float(sweep[0])
@@ -320,7 +320,7 @@ def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=N
         image=image, range_axis=prob.range_axis, cross_range_axis=prob.cross_range_axis, axis_unit=prob.axis_unit,
         method=method, engine=engine, fft=("none" if ops is None else ops.plan.provider), lam=float(lam_u * lam_unit),
         lam_rel=(float(lam_u / lmax) if lmax > 0 else 0.0), iterations=int(out["iterations"]),
-        converged=bool(out["converged"]), elapsed_s=time.perf_counter() - t_start, setup_s=setup_s,
+        converged=bool(out["converged"]), runtime_s=time.perf_counter() - t_start, setup_s=setup_s,
         objective=obj, nmse=final_nmse, history=out["history"], support=out.get("support"), sweep=out["sweep"],
         device=("numpy" if ops is None else ops.dev.info.describe()), loss=loss, lam_rule=lam_rule,
         noise_scale=float(sigma * lam_unit) if math.isfinite(sigma) else math.nan,

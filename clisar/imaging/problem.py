@@ -265,12 +265,13 @@ class ImagingResult:
     upsampled grid). ``lam``: the absolute λ used; ``lam_rel``: λ / max|A^H y|.
     ``objective``: the final ½‖A·image − y‖² + λ‖image‖₁, evaluated exactly on the host (NaN
     for rd; ½‖residual‖² for omp, whose λ is 0). ``nmse``: final ‖image − truth‖²/‖truth‖²
-    (NaN without truth). ``elapsed_s``: wall time of the whole call; ``setup_s``: the part spent
-    on validation, plans, kernel builds and buffers. ``support``: OMP's atoms in the order
+    (NaN without truth). ``runtime_s``: wall time of the whole call (``elapsed_s``, its former
+    name, is a deprecated alias); ``setup_s``: the part spent on validation, plans, kernel
+    builds, first-launch compiles and buffers. ``support``: OMP's atoms in the order
     chosen, as (row, column) of ``image`` (K, 2); None for the other methods. ``fft``: the
     provider used ("none" for the NumPy engine); ``device``: the device's description or "numpy".
     ``sweep``: for ``lam="min_entropy"``, one dict per λ tried (lam_rel, lam, entropy,
-    iterations, converged, elapsed_s), else None.
+    iterations, converged, runtime_s), else None.
 
     How the result was made: ``loss`` ("l2", "lad", "huber"); ``lam_rule`` ("auto": the noise
     rule of :mod:`clisar.imaging.rules`, "min_entropy", or "given"); ``noise_scale``: σ_ψ, the
@@ -292,7 +293,7 @@ class ImagingResult:
     lam_rel: float
     iterations: int
     converged: bool
-    elapsed_s: float
+    runtime_s: float
     setup_s: float
     objective: float
     nmse: float
@@ -308,6 +309,22 @@ class ImagingResult:
     penalty: str = ""
     dft: str = "unitary"
     doppler_axis_hz: np.ndarray | None = None
+
+    def __repr__(self) -> str:
+        nmse = f", NMSE {self.nmse:.3g}" if math.isfinite(self.nmse) else ""
+        lam = f", λ {self.lam:.3g} ({self.lam_rule})" if self.method != "rd" else ""
+        return (f"<ImagingResult {self.method} ({self.loss}) {self.image.dtype}[{'×'.join(map(str, self.image.shape))}] "
+                f"on {(self.device or self.engine).split(' on ')[0]}: {self.iterations} iterations, "
+                f"{'converged' if self.converged else 'not converged'}, {self.runtime_s:.3g} s "
+                f"(setup {self.setup_s:.3g} s){lam}{nmse}>")
+
+    @property
+    def elapsed_s(self) -> float:
+        """Deprecated alias of :attr:`runtime_s` (removed in the next release)."""
+        import warnings
+
+        warnings.warn("ImagingResult.elapsed_s is deprecated; use runtime_s", DeprecationWarning, stacklevel=2)
+        return self.runtime_s
 
     @property
     def range_axis_m(self) -> np.ndarray | None:

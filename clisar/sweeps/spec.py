@@ -350,7 +350,7 @@ def _axis_values(key: str, value, base: Scene) -> list:
             values = [int(round(v)) for v in values]
     elif isinstance(value, list):
         values = list(value)
-        if kind == "list" and values and not all(isinstance(v, list) for v in values):
+        if kind == "tuple" and values and not all(isinstance(v, list) for v in values):
             raise SceneError(f"{where}: {key} is itself a list, so the axis is a list of lists, "
                              f"e.g. [{_toml_value(values[:1])}, ...]; got {_toml_value(values)}")
     else:
