@@ -25,10 +25,14 @@ Masks combine with ``&``. Intended use: pulses that are never observed need not 
 from __future__ import annotations
 
 import numbers
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import ClisarTypeError, ClisarValueError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 __all__ = [
     "pulse_dropout_mask",
@@ -95,7 +99,8 @@ def _columns(shape: tuple[int, int], observed: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # generators
 # ---------------------------------------------------------------------------------------------
-def pulse_dropout_mask(shape, missing_fraction, seed=None) -> np.ndarray:
+def pulse_dropout_mask(shape: tuple[int, int], missing_fraction: float,
+                       seed: int | np.random.Generator | None = None) -> np.ndarray:
     """Random pulse dropout: exactly ``round(missing_fraction·N)`` pulses (columns) missing.
 
     The missing set is uniform over all subsets of that size (``seed``: None, int >= 0 or a
@@ -111,7 +116,8 @@ def pulse_dropout_mask(shape, missing_fraction, seed=None) -> np.ndarray:
     return _columns((m, n), observed)
 
 
-def frequency_dropout_mask(shape, missing_fraction, seed=None) -> np.ndarray:
+def frequency_dropout_mask(shape: tuple[int, int], missing_fraction: float,
+                           seed: int | np.random.Generator | None = None) -> np.ndarray:
     """Random frequency (row) dropout: exactly ``round(missing_fraction·M)`` rows missing.
 
     Models a frequency-agile radar that skips sub-bands; every pulse keeps the same rows.
@@ -125,7 +131,8 @@ def frequency_dropout_mask(shape, missing_fraction, seed=None) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(observed[:, None], (m, n)))
 
 
-def gap_mask(shape, n_gaps, gap_length, seed=None) -> np.ndarray:
+def gap_mask(shape: tuple[int, int], n_gaps: int, gap_length: int,
+             seed: int | np.random.Generator | None = None) -> np.ndarray:
     """``n_gaps`` contiguous gaps of exactly ``gap_length`` missing pulses each.
 
     Gaps are separated by at least one observed pulse (so they stay distinct) and may touch
@@ -157,7 +164,8 @@ def gap_mask(shape, n_gaps, gap_length, seed=None) -> np.ndarray:
     return _columns((m, n), observed)
 
 
-def beam_switching_mask(shape, dwell_on, dwell_off, *, jitter=0, phase=0, seed=None) -> np.ndarray:
+def beam_switching_mask(shape: tuple[int, int], dwell_on: int, dwell_off: int, *, jitter: int = 0, phase: int = 0,
+                        seed: int | np.random.Generator | None = None) -> np.ndarray:
     """Periodic beam switching: dwells of ``dwell_on`` observed pulses, period ``dwell_on + dwell_off``.
 
     Dwell k nominally starts at pulse ``phase + k·(dwell_on + dwell_off)``; with ``jitter > 0``
@@ -213,7 +221,7 @@ def bool_mask(mask, name: str = "mask") -> np.ndarray:
     return a.astype(bool)
 
 
-def as_mask(mask, shape) -> np.ndarray:
+def as_mask(mask: npt.ArrayLike, shape: tuple[int, int]) -> np.ndarray:
     """A user-supplied mask checked and expanded to a C-contiguous (M, N) bool array.
 
     ``mask`` may be (M, N) or an (N,) pulse mask (broadcast over frequencies); bool, or any
@@ -238,11 +246,11 @@ def _mask2d(mask) -> np.ndarray:
     return a
 
 
-def pulse_mask(mask) -> np.ndarray:
+def pulse_mask(mask: np.ndarray) -> np.ndarray:
     """(N,) bool: pulses with at least one observed sample — the ``pulse_mask=`` of the echo engine."""
     return _mask2d(mask).any(axis=0)
 
 
-def observed_pulses(mask) -> np.ndarray:
+def observed_pulses(mask: np.ndarray) -> np.ndarray:
     """Indices (int64, ascending) of the pulses with at least one observed sample."""
     return np.flatnonzero(pulse_mask(mask))

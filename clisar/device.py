@@ -22,8 +22,14 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import DeviceError, DeviceNotFoundError, KernelBuildError, PrecisionError
+
+if TYPE_CHECKING:
+    from collections.abc import Hashable
+
+    import pyopencl as cl
 
 _LOG = logging.getLogger("clisar")
 
@@ -34,7 +40,7 @@ PYOPENCL_ENV_VAR = "PYOPENCL_CTX"
 #: what to install when no OpenCL device is found
 NO_DEVICE_HINT = (
     "install an OpenCL driver: PoCL for CPUs (Debian/Ubuntu package pocl-opencl-icd, or without root "
-    "`pip install pocl-binary-distribution` in this environment) or your GPU vendor's driver with its OpenCL ICD")
+    "`pip install 'clisar[pocl]'` in this environment: PoCL's wheel) or your GPU vendor's driver with its OpenCL ICD")
 _TYPE_RANK = {"GPU": 0, "ACCELERATOR": 1, "CPU": 2}
 
 
@@ -205,7 +211,8 @@ class Device:
     once per (source, options) and kernels fetched once per program.
     """
 
-    def __init__(self, info: DeviceInfo, cl_device, context=None, queue=None):
+    def __init__(self, info: DeviceInfo, cl_device: cl.Device, context: cl.Context | None = None,
+                 queue: cl.CommandQueue | None = None):
         cl = _cl()
         self.info = info
         self.cl_device = cl_device
@@ -263,7 +270,7 @@ class Device:
         return f"<clisar.Device {self.info.describe()}>"
 
     # -- programs --------------------------------------------------------------------------
-    def program(self, source: str, defines: dict | None = None):
+    def program(self, source: str, defines: dict | None = None) -> cl.Program:
         """Built program for ``kernels/<source>`` with ``-D`` defines, cached per options."""
         options = _options(defines or {})
         key = (source, options)
@@ -283,7 +290,7 @@ class Device:
                 self._programs[key] = prog
         return prog
 
-    def first_time(self, key) -> bool:
+    def first_time(self, key: Hashable) -> bool:
         """True the first time ``key`` (any hashable) is asked about on this context, then
         False: lets a caller do a one-off per context (e.g. a warm-up launch)."""
         with self._lock:
@@ -292,7 +299,7 @@ class Device:
             self._seen.add(key)
             return True
 
-    def kernel(self, source: str, name: str, defines: dict | None = None):
+    def kernel(self, source: str, name: str, defines: dict | None = None) -> cl.Kernel:
         """One kernel object of a cached program, fetched once."""
         options = _options(defines or {})
         key = (source, options, name)
@@ -385,7 +392,7 @@ _DEVICES: dict = {}
 _DEVICES_LOCK = threading.Lock()
 
 
-def get_device(device=None) -> Device:
+def get_device(device: Device | str | cl.Device | cl.Context | cl.CommandQueue | None = None) -> Device:
     """Resolve ``device`` to a :class:`Device` (cached: one context per OpenCL device).
 
     ``device`` may be a :class:`Device`, a selection string (see the module docstring), a

@@ -13,7 +13,8 @@ ranges, or ``|los[n]|``): they are formed exactly in float64 (Sterbenz) or witho
 fraction of a cycle in float64 (or float-float on devices without fp64) before any float32
 trigonometry. The absolute part ``exp(-j·4π·f_m·(r[n] − ref[n])/c)`` — up to 3e10 cycles at
 GEO/100 GHz — is one factor per (m, n), formed on the host in double-double arithmetic. Each
-work-item sums a chunk of at most ~1024 scatterers in the working precision; chunks are added on
+work-item of the direct and recurrence kernels sums a chunk of at most 1024 scatterers in the
+working precision (a NUFFT work-item spreads at most 16384 onto its grid); chunks are added on
 the host in complex128.
 
 Methods: ``"direct"`` (one sincos per term, any frequency spacing), ``"recurrence"`` (uniformly
@@ -33,6 +34,7 @@ import dataclasses
 import functools
 import math
 import os
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,6 +42,9 @@ from . import _checks
 from ._exact import C_M_S, cycles_frac, norm3_dd, two_sum
 from .device import Device, device_for_precision
 from .errors import ClisarValueError, PrecisionError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 __all__ = ["phase_sum", "echo_from_poses", "example_poses", "C_M_S", "ACCURACY_BOUNDS", "NUFFT_DEFAULT_EPS"]
 
@@ -80,8 +85,10 @@ def example_poses(n_pulses: int, n_freqs: int, n_scatterers: int, seed: int = 0)
     return offsets, amps, freqs, los, rot
 
 
-def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, pulse_mask=None, precision="single",
-              method="auto", eps=None, device=None, memory_limit_bytes=None):
+def phase_sum(ranges_m: np.ndarray, amplitudes: npt.ArrayLike, freqs_hz: np.ndarray, *,
+              ref_range_m: np.ndarray | None = None, pulse_mask: np.ndarray | None = None,
+              precision: str = "single", method: str = "auto", eps: float | None = None, device: Any = None,
+              memory_limit_bytes: int | None = None) -> np.ndarray:
     """Echo matrix from one-way ranges.
 
     Parameters
@@ -156,9 +163,11 @@ def phase_sum(ranges_m, amplitudes, freqs_hz, *, ref_range_m=None, pulse_mask=No
     return _run(dev, job, precision, method, memory_limit_bytes, eps).astype(out_dtype, copy=False)
 
 
-def echo_from_poses(offsets_m, amplitudes, freqs_hz, los_m, rotations, *, normals=None, specular_exponent=None,
-                    compensate=True, pulse_mask=None, precision="single", method="auto", eps=None, device=None,
-                    memory_limit_bytes=None):
+def echo_from_poses(offsets_m: np.ndarray, amplitudes: npt.ArrayLike, freqs_hz: np.ndarray, los_m: np.ndarray,
+                    rotations: np.ndarray, *, normals: np.ndarray | None = None, specular_exponent: float | None = None,
+                    compensate: bool = True, pulse_mask: np.ndarray | None = None, precision: str = "single",
+                    method: str = "auto", eps: float | None = None, device: Any = None,
+                    memory_limit_bytes: int | None = None) -> np.ndarray:
     """Echo matrix of a rigid body seen over N poses, ranges formed on the device.
 
     ``R[n,k] = |los_m[n] + rotations[n] @ offsets_m[k]|`` and ``ref[n] = |los_m[n]|`` when

@@ -35,11 +35,16 @@ import importlib.util
 import os
 import threading
 import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .device import Device, get_device
 from .errors import ClisarTypeError, ClisarValueError, DeviceError, PrecisionError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+    import pyopencl.array as cl_array
 
 __all__ = ["FFT_PROVIDERS", "FFTPlan", "fft_plan", "resolve_provider", "mkl_available", "vkfft_available", "describe_auto", "fft2", "cached_plans", "clear_plan_cache"]
 
@@ -92,7 +97,7 @@ class FFTPlan(abc.ABC):
 
     provider = ""
 
-    def __init__(self, device: Device, shape: tuple, dtype, ndim: int = 2):
+    def __init__(self, device: Device, shape: tuple, dtype: npt.DTypeLike, ndim: int = 2):
         self.device = device
         self.shape = tuple(shape)
         self.dtype = np.dtype(dtype)
@@ -107,11 +112,11 @@ class FFTPlan(abc.ABC):
             )
 
     @abc.abstractmethod
-    def forward(self, a):
+    def forward(self, a: cl_array.Array) -> cl_array.Array:
         """Forward unitary transform of ``a`` in place; returns ``a``."""
 
     @abc.abstractmethod
-    def inverse(self, a):
+    def inverse(self, a: cl_array.Array) -> cl_array.Array:
         """Inverse unitary transform of ``a`` in place; returns ``a``."""
 
     def __repr__(self) -> str:
@@ -237,7 +242,8 @@ _PLANS: dict = {}
 _PLANS_LOCK = threading.Lock()
 
 
-def fft_plan(device=None, shape=None, dtype=np.complex64, fft: str = "auto", ndim: int = 2) -> FFTPlan:
+def fft_plan(device: Any = None, shape: tuple[int, int] | None = None, dtype: npt.DTypeLike = np.complex64,
+             fft: str = "auto", ndim: int = 2) -> FFTPlan:
     """The cached plan for an in-place unitary FFT of a (rows, cols) array of ``dtype``.
 
     ``fft``: ``"auto"`` | ``"vkfft"`` | ``"host"`` | ``"mkl"`` (see the module docstring). ``ndim``: 2 (the

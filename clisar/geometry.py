@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -46,6 +46,11 @@ from .orbit import (
     julian_dates,
     next_pass,
 )
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+    from .orbit import EarthOrientation, _UtcTime, _UtcTimes
 
 __all__ = [
     "Attitude",
@@ -75,7 +80,7 @@ class MigrationWarning(UserWarning):
 # ---------------------------------------------------------------------------------------------
 # attitude
 # ---------------------------------------------------------------------------------------------
-def lvlh_rotations(position_m, velocity_m_s) -> np.ndarray:
+def lvlh_rotations(position_m: npt.ArrayLike, velocity_m_s: npt.ArrayLike) -> np.ndarray:
     """Nadir-pointing (LVLH) body → frame rotations (N, 3, 3).
 
     Body z points to nadir (−r̂), body y against the orbit normal (−(r × v)/|r × v|), body x
@@ -138,7 +143,7 @@ class Attitude:
         return cls("lvlh")
 
     @classmethod
-    def inertial(cls, rotation=None) -> "Attitude":
+    def inertial(cls, rotation: npt.ArrayLike | None = None) -> "Attitude":
         """Fixed in inertial space: ``rotation`` (3, 3) body → TEME, or None for the LVLH
         orientation at the CPI reference time."""
         if rotation is not None:
@@ -146,7 +151,8 @@ class Attitude:
         return cls("inertial", rotation=rotation)
 
     @classmethod
-    def spin(cls, rate_rad_s: float, axis_body=(0.0, 0.0, 1.0), initial=None) -> "Attitude":
+    def spin(cls, rate_rad_s: float, axis_body: npt.ArrayLike = (0.0, 0.0, 1.0),
+             initial: npt.ArrayLike | None = None) -> "Attitude":
         """Spinning at ``rate_rad_s`` (right-handed) about the body axis ``axis_body``:
         ``R(t) = R0 · Rot(axis_body, rate·(t − t_ref))`` with ``R0 = initial`` (3, 3) body → TEME, or
         the LVLH orientation at the CPI reference time when None."""
@@ -167,7 +173,7 @@ class Attitude:
         return cls("function", function=function)
 
     @classmethod
-    def from_quaternions(cls, times_utc, quaternions, *, scalar_first: bool) -> "Attitude":
+    def from_quaternions(cls, times_utc: _UtcTimes, quaternions: npt.ArrayLike, *, scalar_first: bool) -> "Attitude":
         """A table of body → TEME unit quaternions (K, 4) at increasing UTC times (K ≥ 2),
         interpolated by SLERP. ``scalar_first`` says whether rows are (w, x, y, z) or (x, y, z, w);
         it has no default because the two orders are easily confused."""
@@ -349,13 +355,13 @@ class CPIGeometry:
     def duration_s(self) -> float:
         return float(self.slow_time_s[-1] - self.slow_time_s[0])
 
-    def project(self, offsets_m):
+    def project(self, offsets_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(range_m, cross_range_m), each (K,): body offsets (K, 3) projected on the image plane
         at the reference time (far-field, linear in the offsets)."""
         o = _offsets(offsets_m)
         return o @ self.range_unit_body, o @ self.cross_range_unit_body
 
-    def predict_migration(self, offsets_m, *, warn: bool = True, _stacklevel: int = 2) -> Migration:
+    def predict_migration(self, offsets_m: np.ndarray, *, warn: bool = True, _stacklevel: int = 2) -> Migration:
         """Migration of each scatterer through range and cross-range cells over the CPI; warns
         (:class:`MigrationWarning`) when it exceeds one cell and ``warn``."""
         o = _offsets(offsets_m)
@@ -381,7 +387,7 @@ class CPIGeometry:
                 MigrationWarning, stacklevel=_stacklevel)
         return mig
 
-    def subpulse_ranges_m(self, offsets_m, m: int) -> np.ndarray:
+    def subpulse_ranges_m(self, offsets_m: np.ndarray, m: int) -> np.ndarray:
         """Ranges (N, K) of the scatterers when frequency ``m`` of each burst is sent (needs
         ``subpulse_interval_s``). Row m of an echo with intra-burst motion, compensated on the
         reference point at the burst time, is ``phase_sum(geom.subpulse_ranges_m(offsets, m),
@@ -393,7 +399,7 @@ class CPIGeometry:
         rho = self.subpulse_los_m[:, m]
         return np.linalg.norm(rho, axis=1)[:, None] + _range_offsets(rho, self.subpulse_rotations[:, m], _offsets(offsets_m))
 
-    def range_offsets_m(self, offsets_m, pulses=None) -> np.ndarray:
+    def range_offsets_m(self, offsets_m: np.ndarray, pulses: npt.ArrayLike | None = None) -> np.ndarray:
         """ΔR[n, k] = |los[n] + rot[n] @ offset[k]| − |los[n]| (N, K), formed without cancellation
         as ``(2ρ·q + q·q)/(|ρ + q| + |ρ|)``: exact to ~1e-15 m at any range, GEO included."""
         o = _offsets(offsets_m)
@@ -604,10 +610,12 @@ def _next_pass_text(sat, site, after, eop, mask):
     return p, f"next pass: {p.describe()}"
 
 
-def cpi_poses(satellite: Satellite, site: Site, freqs_hz, *, prf_hz: float, n_pulses: int | None = None,
-              cross_range_resolution_m: float | None = None, start_utc=None, center_utc=None, search_from_utc=None,
-              search_days: float = 7.0, attitude="lvlh", offsets_m=None, subpulse_interval_s: float | None = None,
-              eop=None, max_cross_range_resolution_m: float | None = 100.0, warn_migration: bool = True) -> CPIGeometry:
+def cpi_poses(satellite: Satellite, site: Site, freqs_hz: npt.ArrayLike, *, prf_hz: float, n_pulses: int | None = None,
+              cross_range_resolution_m: float | None = None, start_utc: _UtcTime | None = None,
+              center_utc: _UtcTime | None = None, search_from_utc: _UtcTime | None = None, search_days: float = 7.0,
+              attitude: str | Attitude | Callable = "lvlh", offsets_m: np.ndarray | None = None,
+              subpulse_interval_s: float | None = None, eop: EarthOrientation | None = None,
+              max_cross_range_resolution_m: float | None = 100.0, warn_migration: bool = True) -> CPIGeometry:
     """Per-pulse poses of a satellite seen from a site over one CPI, with its imaging geometry.
 
     Timing — exactly one of:
@@ -777,7 +785,8 @@ def _duration_for_resolution(scene, sat, site, ref, centred, req, wavelength, ba
 # ---------------------------------------------------------------------------------------------
 # turntable
 # ---------------------------------------------------------------------------------------------
-def turntable_ranges_m(offsets_m, slow_time_s, *, range_m: float, rotation_rate_rad_s: float) -> np.ndarray:
+def turntable_ranges_m(offsets_m: np.ndarray, slow_time_s: npt.ArrayLike, *, range_m: float,
+                       rotation_rate_rad_s: float) -> np.ndarray:
     """Closed-form turntable ranges ``R[n, k] = R0 + x_k·sin(Ω t_n) + y_k·cos(Ω t_n)`` (N, K).
 
     The far-field (plane-wave) model: y is range and x cross-range at t = 0; z does not enter.
@@ -793,8 +802,9 @@ def turntable_ranges_m(offsets_m, slow_time_s, *, range_m: float, rotation_rate_
     return r0 + np.sin(a)[:, None] * o[None, :, 0] + np.cos(a)[:, None] * o[None, :, 1]
 
 
-def turntable_poses(freqs_hz, *, prf_hz: float, n_pulses: int, rotation_rate_rad_s: float, range_m: float = 1.0e6,
-                    offsets_m=None, max_cross_range_resolution_m: float | None = 100.0,
+def turntable_poses(freqs_hz: npt.ArrayLike, *, prf_hz: float, n_pulses: int, rotation_rate_rad_s: float,
+                    range_m: float = 1.0e6, offsets_m: np.ndarray | None = None,
+                    max_cross_range_resolution_m: float | None = 100.0,
                     warn_migration: bool = True) -> CPIGeometry:
     """Poses of a target rotating on a turntable, for algorithm studies and physics tests.
 

@@ -23,10 +23,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import ClisarValueError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+    from .scene import RadarSpec
 
 __all__ = ["BOLTZMANN_J_K", "radar_snr_db", "antenna_gain_db", "noise_equivalent_rcs_m2", "LinkBudget"]
 
@@ -54,8 +60,9 @@ def _array(name, value) -> np.ndarray:
     return a
 
 
-def radar_snr_db(range_m, rcs_m2, *, peak_power_w, gain_db, wavelength_m, noise_figure_db, losses_db, bandwidth_hz,
-                 temperature_k=290.0):
+def radar_snr_db(range_m: npt.ArrayLike, rcs_m2: npt.ArrayLike, *, peak_power_w: float, gain_db: float,
+                 wavelength_m: float, noise_figure_db: float, losses_db: float, bandwidth_hz: float,
+                 temperature_k: float = 290.0) -> np.ndarray:
     """Single-pulse SNR in dB of the monostatic radar equation (module docstring), vectorised
     over ``range_m`` and ``rcs_m2`` (broadcast together; NumPy only).
 
@@ -91,7 +98,7 @@ def antenna_gain_db(diameter_m: float, wavelength_m: float, efficiency: float = 
     return 10 * math.log10(eta * (math.pi * d / lam) ** 2)
 
 
-def noise_equivalent_rcs_m2(range_m, **link) -> np.ndarray:
+def noise_equivalent_rcs_m2(range_m: npt.ArrayLike, **link: float) -> np.ndarray:
     """The RCS whose single-sample SNR is 0 dB at ``range_m`` (the link of :func:`radar_snr_db`)."""
     return 10 ** (-radar_snr_db(range_m, 1.0, **link) / 10)
 
@@ -109,7 +116,7 @@ class LinkBudget:
     temperature_k: float = 290.0
 
     @classmethod
-    def from_radar(cls, radar) -> "LinkBudget":
+    def from_radar(cls, radar: RadarSpec) -> "LinkBudget":
         """The link of a scene's ``[radar]`` table at the band centre: the gain from
         antenna_gain_db, else from antenna_diameter_m and aperture_efficiency; the noise bandwidth
         1/τ with τ = pulse_width_s, else the dwell per frequency step 1/(prf_hz·n_freqs)."""
@@ -125,10 +132,10 @@ class LinkBudget:
                     noise_figure_db=self.noise_figure_db, losses_db=self.losses_db, bandwidth_hz=self.bandwidth_hz,
                     temperature_k=self.temperature_k)
 
-    def snr_db(self, range_m, rcs_m2):
+    def snr_db(self, range_m: npt.ArrayLike, rcs_m2: npt.ArrayLike) -> np.ndarray:
         return radar_snr_db(range_m, rcs_m2, **self.link())
 
-    def noise_equivalent_rcs_m2(self, range_m):
+    def noise_equivalent_rcs_m2(self, range_m: npt.ArrayLike) -> np.ndarray:
         return noise_equivalent_rcs_m2(range_m, **self.link())
 
     def terms(self, range_m: float, rcs_m2: float) -> list:

@@ -16,10 +16,14 @@ An all-zero image has no defined entropy or contrast: both return NaN (documente
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import ClisarTypeError, ClisarValueError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 __all__ = ["entropy", "contrast", "tbr", "nmse", "target_mask"]
 
@@ -46,7 +50,7 @@ def _power(a: np.ndarray) -> np.ndarray:
     return mag * mag
 
 
-def entropy(image) -> float:
+def entropy(image: npt.ArrayLike) -> float:
     """Image entropy in nats (NaN for an all-zero image)."""
     p = _power(_image("image", image)).ravel()
     total = p.sum()
@@ -57,7 +61,7 @@ def entropy(image) -> float:
     return float(-(nz * np.log(nz)).sum())
 
 
-def contrast(image) -> float:
+def contrast(image: npt.ArrayLike) -> float:
     """std(|X|²)/mean(|X|²) (NaN for an all-zero image)."""
     i = _power(_image("image", image)).ravel()
     mean = i.mean()
@@ -66,7 +70,7 @@ def contrast(image) -> float:
     return float(i.std() / mean)
 
 
-def target_mask(truth, *, guard: int = 1, rel_threshold: float = 0.0) -> np.ndarray:
+def target_mask(truth: npt.ArrayLike, *, guard: int = 1, rel_threshold: float = 0.0) -> np.ndarray:
     """Boolean target region: cells where ``|truth| > rel_threshold·max|truth|`` grown by
     ``guard`` cells in each direction (a square neighbourhood)."""
     t = np.abs(_image("truth", truth))
@@ -85,7 +89,8 @@ def target_mask(truth, *, guard: int = 1, rel_threshold: float = 0.0) -> np.ndar
     return binary_dilation(core, structure=np.ones((3,) * core.ndim, bool), iterations=int(guard))
 
 
-def tbr(image, *, truth=None, target=None, guard: int = 1, mode: str = "mean", floor_rel: float = 1e-6) -> float:
+def tbr(image: npt.ArrayLike, *, truth: npt.ArrayLike | None = None, target: npt.ArrayLike | None = None,
+        guard: int = 1, mode: str = "mean", floor_rel: float = 1e-6) -> float:
     """Target-to-background ratio in dB.
 
     The target region is ``target`` (boolean, the image's shape) or :func:`target_mask` of
@@ -124,7 +129,8 @@ def tbr(image, *, truth=None, target=None, guard: int = 1, mode: str = "mean", f
     return float(20.0 * math.log10(tgt / bg))
 
 
-def nmse(estimate, reference, *, db: bool = False, magnitude: bool = False, gain_correct: bool = False) -> float:
+def nmse(estimate: npt.ArrayLike, reference: npt.ArrayLike, *, db: bool = False, magnitude: bool = False,
+         gain_correct: bool = False) -> float:
     """Normalised mean square error ``‖X̂ − X_ref‖²/‖X_ref‖²``.
 
     ``magnitude``: compare ``|X̂|`` with ``|X_ref|`` (ignores phase). ``gain_correct``: first

@@ -128,7 +128,7 @@ def satellite_mesh(**kwargs) -> trimesh.Trimesh:
     return trimesh.util.concatenate(list(satellite_parts(**kwargs).values()))
 
 
-def export_model(path, *, file_type: str | None = None, **kwargs) -> str:
+def export_model(path: os.PathLike | str, *, file_type: str | None = None, **kwargs) -> str:
     """Write the built-in satellite to ``path`` atomically (temporary file, then rename).
 
     ``file_type`` defaults to the extension of ``path``: one of :data:`EXPORT_FORMATS`.

@@ -39,7 +39,7 @@ import functools
 import itertools
 import math
 import numbers
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -47,6 +47,9 @@ from . import _checks
 from .aperture import as_mask
 from .device import Device, device_for_precision
 from .errors import ClisarTypeError, ClisarValueError, PrecisionError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 __all__ = [
     "awgn",
@@ -85,7 +88,8 @@ class ClassASample(NamedTuple):
 
 class NoisyEcho(NamedTuple):
     """:func:`add_noise`'s result: the noisy echo (masked entries exactly 0) and the total noise
-    power ``P = E|n|²`` that was added (the Gaussian background is ``P·Γ/(1+Γ)`` for Class A)."""
+    power ``P = E|n|²`` that was added (the Gaussian background is ``P·Γ/(1+Γ)`` for Class A;
+    for a per-pulse ``noise_power``, the mean of the pulses' powers)."""
 
     echo: np.ndarray
     noise_power: float
@@ -94,8 +98,9 @@ class NoisyEcho(NamedTuple):
 # ---------------------------------------------------------------------------------------------
 # public generators
 # ---------------------------------------------------------------------------------------------
-def awgn(shape, power=1.0, seed=None, device=None, *, precision="single", method="device", offset=0,
-         chunk_samples=None) -> np.ndarray:
+def awgn(shape: int | tuple[int, ...], power: float = 1.0, seed: int | None = None, device: Any = None, *,
+         precision: str = "single", method: str = "device", offset: int = 0,
+         chunk_samples: int | None = None) -> np.ndarray:
     """Circular complex white Gaussian noise with ``E|n|² = power``.
 
     Parameters
@@ -130,8 +135,9 @@ def awgn(shape, power=1.0, seed=None, device=None, *, precision="single", method
     return _device_run(_device(device, gen.precision), gen, p, None, False)[0].reshape(shape)
 
 
-def class_a_noise(shape, A, gamma, power=1.0, seed=None, device=None, *, precision="single", method="device",
-                  offset=0, chunk_samples=None) -> np.ndarray:
+def class_a_noise(shape: int | tuple[int, ...], A: float, gamma: float, power: float = 1.0, seed: int | None = None,
+                  device: Any = None, *, precision: str = "single", method: str = "device", offset: int = 0,
+                  chunk_samples: int | None = None) -> np.ndarray:
     """Middleton Class A noise with total power ``E|n|² = power`` (exact Poisson mixture).
 
     ``A`` in (0, 1e6] is the impulsive index, ``gamma`` > 0 the Gaussian-to-impulsive power
@@ -141,8 +147,9 @@ def class_a_noise(shape, A, gamma, power=1.0, seed=None, device=None, *, precisi
     return _class_a(shape, A, gamma, power, seed, device, precision, method, offset, chunk_samples, False)[0]
 
 
-def class_a_sample(shape, A, gamma, power=1.0, seed=None, device=None, *, precision="single", method="device",
-                   offset=0, chunk_samples=None) -> ClassASample:
+def class_a_sample(shape: int | tuple[int, ...], A: float, gamma: float, power: float = 1.0, seed: int | None = None,
+                   device: Any = None, *, precision: str = "single", method: str = "device", offset: int = 0,
+                   chunk_samples: int | None = None) -> ClassASample:
     """Class A noise together with its per-sample Poisson index (:class:`ClassASample`).
 
     The counts are the ground truth of where impulses hit, e.g. to score impulse blanking.
@@ -170,7 +177,8 @@ def _class_a(shape, A, gamma, power, seed, device, precision, method, offset, ch
     return noise.reshape(shape), (counts.reshape(shape) if want_counts else None)
 
 
-def noise_power_for_snr(signal_power, snr_db, *, model="awgn", gamma=None, convention="total") -> float:
+def noise_power_for_snr(signal_power: float, snr_db: float, *, model: str = "awgn", gamma: float | None = None,
+                        convention: str = "total") -> float:
     """Total noise power ``P`` that gives ``snr_db`` for a mean signal power ``signal_power``.
 
     ``convention="total"``: ``P = S / 10^(snr/10)``; ``"gaussian"`` (Class A): the Gaussian
@@ -192,8 +200,10 @@ def noise_power_for_snr(signal_power, snr_db, *, model="awgn", gamma=None, conve
     return p
 
 
-def add_noise(echo, snr_db=None, *, mask=None, model="awgn", A=None, gamma=None, convention="total", domain="sample",
-              seed=None, precision="single", method="device", device=None, noise_power=None) -> NoisyEcho:
+def add_noise(echo: np.ndarray, snr_db: float | None = None, *, mask: npt.ArrayLike | None = None, model: str = "awgn",
+              A: float | None = None, gamma: float | None = None, convention: str = "total", domain: str = "sample",
+              seed: int | None = None, precision: str = "single", method: str = "device", device: Any = None,
+              noise_power: float | npt.ArrayLike | None = None) -> NoisyEcho:
     """Add AWGN or Class A noise to an (M, N) echo at a requested SNR, on the observed samples only.
 
     Parameters

@@ -28,11 +28,17 @@ twin; :func:`physical_optics_rcs` is the RCS of a whole target for given directi
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from . import _checks
 from .errors import ClisarValueError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+    from .target import Target
 
 __all__ = ["facet_amplitudes", "facet_geometry", "physical_optics_rcs", "simplex_integral"]
 
@@ -99,8 +105,8 @@ def _amplitudes_numpy(geo: dict, l_hat: np.ndarray, wavelength_m: float) -> np.n
     return (math.sqrt(4 * math.pi) / wavelength_m) * lit * integral
 
 
-def facet_amplitudes(target, face_index, los_body, wavelength_m: float, *, method="device", device=None,
-                     precision="single") -> np.ndarray:
+def facet_amplitudes(target: Target, face_index: npt.ArrayLike | None, los_body: npt.ArrayLike, wavelength_m: float,
+                     *, method: str = "device", device: Any = None, precision: str = "single") -> np.ndarray:
     """(N, K) complex PO amplitudes (m) of the facets ``face_index`` of ``target`` for the lines of
     sight ``los_body`` (N, 3, body frame, radar → target; normalised here), referred to each
     facet's centroid (module docstring). ``method``: "device" (the ``po_amplitudes`` kernel) or
@@ -144,7 +150,8 @@ def _amplitudes_device(geo: dict, l_hat, lam, device, precision) -> np.ndarray:
     return out.astype(np.complex128)
 
 
-def physical_optics_rcs(target, freqs_hz, directions_body, *, method="numpy", device=None) -> np.ndarray:
+def physical_optics_rcs(target: Target, freqs_hz: npt.ArrayLike, directions_body: npt.ArrayLike, *,
+                        method: str = "numpy", device: Any = None) -> np.ndarray:
     """RCS in m², (F, D), of ``target`` at ``freqs_hz`` (F,) seen from ``directions_body`` (D, 3):
     body-frame directions from the target towards the radar. Every facet, lit by the PO rule
     (no shadowing by other parts), is summed coherently with its centroid's phase."""

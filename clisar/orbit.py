@@ -38,11 +38,22 @@ import math
 import os
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from sgp4.api import SGP4_ERRORS, Satrec
 
 from .errors import ClisarTypeError, ClisarValueError
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    import numpy.typing as npt
+
+    # one UTC time: numpy datetime64 (taken as UTC), a timezone-aware datetime or an ISO 8601 string
+    _UtcTime = np.datetime64 | _dt.datetime | str
+    # UTC times: one, a sequence (nested: an array of the sequence's shape) or a datetime64 array
+    _UtcTimes = _UtcTime | Sequence | np.ndarray
 
 __all__ = [
     "WGS84_A_M",
@@ -166,7 +177,7 @@ def _one_datetime64(v, name: str, index):
     raise ClisarTypeError(f"{name}: expected a datetime64, timezone-aware datetime or ISO 8601 string{where}, got {type(v).__name__} {v!r:.80}")
 
 
-def julian_dates(times_utc, name: str = "times_utc"):
+def julian_dates(times_utc: _UtcTimes, name: str = "times_utc") -> tuple[np.ndarray, np.ndarray]:
     """Split UTC Julian dates ``(jd, fr)`` of UTC times (arrays of the input's shape).
 
     ``jd`` is the Julian day number at the preceding 0h UTC (ends in .5) and ``fr`` the fraction
@@ -178,7 +189,7 @@ def julian_dates(times_utc, name: str = "times_utc"):
     return _JD_UNIX_EPOCH + days.astype(np.float64), rem.astype(np.float64) / _NS_PER_DAY
 
 
-def datetimes_from_jd(jd, fr) -> np.ndarray:
+def datetimes_from_jd(jd: npt.ArrayLike, fr: npt.ArrayLike) -> np.ndarray:
     """``datetime64[ns]`` UTC times from split Julian dates (rounded to the nanosecond)."""
     jd = np.asarray(jd, dtype=np.float64)
     fr = np.asarray(fr, dtype=np.float64)
@@ -246,7 +257,7 @@ def _eop(eop) -> EarthOrientation:
     return eop
 
 
-def gmst82_rad(jd_ut1, fr_ut1) -> np.ndarray:
+def gmst82_rad(jd_ut1: npt.ArrayLike, fr_ut1: npt.ArrayLike) -> np.ndarray:
     """Greenwich mean sidereal time, IAU 1982 (the angle SGP4's TEME is tied to), radians in [0, 2π).
 
     The 876600 h·T term equals 86400 s per day, so only the fraction of the day is kept: the
@@ -315,7 +326,9 @@ def _split(jd, fr, name="jd, fr"):
     return np.ascontiguousarray(jd), np.ascontiguousarray(fr)
 
 
-def teme_to_itrs(jd, fr, position_teme, velocity_teme=None, *, eop=None):
+def teme_to_itrs(jd: npt.ArrayLike, fr: npt.ArrayLike, position_teme: npt.ArrayLike,
+                 velocity_teme: npt.ArrayLike | None = None, *,
+                 eop: EarthOrientation | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Rotate TEME states to ITRS (Earth-fixed) at UTC split Julian dates.
 
     Units are whatever the input uses (km or m; velocity per second). Velocity is relative to
@@ -335,7 +348,9 @@ def teme_to_itrs(jd, fr, position_teme, velocity_teme=None, *, eop=None):
     return _apply(pm, r_pef), _apply(pm, v_pef)
 
 
-def itrs_to_teme(jd, fr, position_itrs, velocity_itrs=None, *, eop=None):
+def itrs_to_teme(jd: npt.ArrayLike, fr: npt.ArrayLike, position_itrs: npt.ArrayLike,
+                 velocity_itrs: npt.ArrayLike | None = None, *,
+                 eop: EarthOrientation | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`teme_to_itrs`. Returns ``r`` or ``(r, v)``; with ``velocity_itrs`` given
     (zeros for a fixed site) ``v`` is the inertial velocity, ``ω⊕ × r`` included."""
     jd, fr = _split(jd, fr)
@@ -536,7 +551,7 @@ class Satellite:
         return sats[0]
 
     @classmethod
-    def from_tle_file(cls, path, *, select: str | int | None = None, checksum: bool = True,
+    def from_tle_file(cls, path: os.PathLike | str, *, select: str | int | None = None, checksum: bool = True,
                       warn_epoch_days: float = 3.0, max_epoch_days: float = 30.0) -> "Satellite":
         """One satellite from a TLE file; with several in the file, ``select`` picks one by name
         (case-insensitive) or catalogue number."""
@@ -578,12 +593,12 @@ class Satellite:
         return 2.0 * math.pi / self.satrec.no_kozai * 60.0
 
     # -- propagation ----------------------------------------------------------------------------
-    def propagate(self, times_utc) -> TemeStates:
+    def propagate(self, times_utc: _UtcTimes) -> TemeStates:
         """TEME states at UTC times (see :func:`julian_dates` for accepted forms)."""
         jd, fr = julian_dates(times_utc)
         return self.propagate_jd(jd.ravel(), fr.ravel())
 
-    def propagate_jd(self, jd, fr, *, check_epoch: bool = True) -> TemeStates:
+    def propagate_jd(self, jd: npt.ArrayLike, fr: npt.ArrayLike, *, check_epoch: bool = True) -> TemeStates:
         """TEME states at split UTC Julian dates ``(jd, fr)`` (1-D, broadcast together).
 
         Raises :class:`PropagationError` on any SGP4 error code, including 6 (decayed) whose
@@ -626,7 +641,7 @@ def _names(sats) -> str:
     return shown + (f", ... ({len(sats) - 8} more)" if len(sats) > 8 else "")
 
 
-def load_tles(source, *, checksum: bool = True, warn_epoch_days: float = 3.0,
+def load_tles(source: os.PathLike | str, *, checksum: bool = True, warn_epoch_days: float = 3.0,
               max_epoch_days: float = 30.0) -> list[Satellite]:
     """Every TLE in a file (path) or text (str containing newlines), 2- or 3-line, in order."""
     if isinstance(source, str) and "\n" in source:
@@ -728,12 +743,14 @@ class Site:
         sp, cp, sl, cl = math.sin(phi), math.cos(phi), math.sin(lam), math.cos(lam)
         return np.array([[-sl, cl, 0.0], [-sp * cl, -sp * sl, cp], [cp * cl, cp * sl, sp]])
 
-    def states_teme_m(self, jd, fr, *, eop=None):
+    def states_teme_m(self, jd: npt.ArrayLike, fr: npt.ArrayLike, *,
+                      eop: EarthOrientation | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Inertial (TEME) position (N, 3) m and velocity (N, 3) m/s of the site at split UTC dates."""
         jd, fr = _split(jd, fr)
         return itrs_to_teme(jd, fr, self.position_itrs_m, np.zeros(3), eop=eop)
 
-    def observe(self, satellite: Satellite, times_utc, *, eop=None) -> Observation:
+    def observe(self, satellite: Satellite, times_utc: _UtcTimes, *,
+                eop: EarthOrientation | None = None) -> Observation:
         """Azimuth, elevation, range and range rate of ``satellite`` at ``times_utc``."""
         if not isinstance(satellite, Satellite):
             raise ClisarTypeError(f"satellite: expected a clisar.Satellite, got {type(satellite).__name__}")
@@ -766,7 +783,7 @@ def default_site(min_elevation_deg: float = 0.0) -> Site:
     return Site(*DEFAULT_SITE, min_elevation_deg=min_elevation_deg, name="default")
 
 
-def earth_occludes(observer_m, target_m) -> np.ndarray:
+def earth_occludes(observer_m: npt.ArrayLike, target_m: npt.ArrayLike) -> np.ndarray:
     """True where the WGS84 ellipsoid blocks the straight line from observer to target.
 
     Both in metres in an Earth-centred frame whose z axis is the rotation axis (ITRS, or TEME:
@@ -858,8 +875,9 @@ def _grid_step_s(satellite: Satellite) -> float:
     return float(np.clip(satellite.period_s / 100.0, 10.0, 300.0))
 
 
-def find_passes(satellite: Satellite, site: Site, start_utc, end_utc, *, min_elevation_deg: float | None = None,
-                eop=None, step_s: float | None = None) -> list[Pass]:
+def find_passes(satellite: Satellite, site: Site, start_utc: _UtcTime, end_utc: _UtcTime, *,
+                min_elevation_deg: float | None = None, eop: EarthOrientation | None = None,
+                step_s: float | None = None) -> list[Pass]:
     """Intervals with the satellite above the elevation mask between two UTC times.
 
     The mask is ``site.min_elevation_deg`` unless ``min_elevation_deg`` is given. Elevation is
@@ -930,8 +948,8 @@ def find_passes(satellite: Satellite, site: Site, start_utc, end_utc, *, min_ele
     return passes
 
 
-def next_pass(satellite: Satellite, site: Site, after_utc, *, within_days: float = 7.0,
-              min_elevation_deg: float | None = None, eop=None) -> Pass | None:
+def next_pass(satellite: Satellite, site: Site, after_utc: _UtcTime, *, within_days: float = 7.0,
+              min_elevation_deg: float | None = None, eop: EarthOrientation | None = None) -> Pass | None:
     """The first pass that rises after ``after_utc`` (or is in progress then), searching up to
     ``within_days`` ahead but never beyond the TLE's ``max_epoch_days``; None if there is none."""
     (jd0,), (fr0,) = julian_dates([after_utc], "after_utc")

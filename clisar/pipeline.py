@@ -10,6 +10,7 @@ import dataclasses
 import math
 import time
 import warnings
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +20,9 @@ from .echo import C_M_S, echo_from_poses
 from .link import LinkBudget
 from .imaging import ImagingResult, reconstruct
 from .scene import Scene, rekeyed
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterable
 
 __all__ = ["Plan", "Simulation", "MethodResult", "RunResult", "plan", "simulate", "image", "run", "radar_frequencies",
            "image_cross_range_axis_m"]
@@ -33,7 +37,9 @@ class Simulation:
     on the image grid (rows = range, columns = cross-range, fftshifted like every image), the
     summed visible amplitude of the scatterers falling in each cell (``truth_dropped``: how many
     visible scatterers fall outside the window and are not in it); ``noise_power``: the noise
-    power per sample; ``timings_s``: seconds per stage; ``warnings``: what the run warned about.
+    power per sample (with ``noise.snr_mode = "radar_equation"`` the mean over the pulses of
+    ``noise_power_per_pulse``, each pulse's own power); ``timings_s``: seconds per stage;
+    ``warnings``: what the run warned about.
     """
 
     scene: Scene
@@ -329,7 +335,8 @@ def _size_warnings(scene: Scene, body) -> list:
     return []
 
 
-def simulate(scene: Scene, *, device=None, progress=None, prepared: Plan | None = None) -> Simulation:
+def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None] | None = None,
+             prepared: Plan | None = None) -> Simulation:
     """Geometry, scatterers, clean echo, mask, noisy echo and truth map for ``scene``.
 
     ``device`` overrides ``scene.device``; ``progress(stage: str)`` is called before each stage;
@@ -464,7 +471,8 @@ def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
     return out
 
 
-def image(sim: Simulation, methods=None, *, device=None, progress=None) -> dict:
+def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any = None,
+          progress: Callable[[str], None] | None = None) -> dict[str, MethodResult]:
     """Reconstruct ``sim.noisy`` with each method and score it.
 
     ``methods``: ``imaging.methods`` entries (default: the scene's). Returns {name: MethodResult}.
@@ -487,7 +495,8 @@ def image(sim: Simulation, methods=None, *, device=None, progress=None) -> dict:
     return out
 
 
-def run(scene: Scene, *, device=None, progress=None, prepared: Plan | None = None) -> RunResult:
+def run(scene: Scene, *, device: Any = None, progress: Callable[[str], None] | None = None,
+        prepared: Plan | None = None) -> RunResult:
     """:func:`simulate` then :func:`image`; without ``prepared``, :func:`plan` first checks that
     the scene fits this machine."""
     t0 = time.perf_counter()

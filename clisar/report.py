@@ -12,6 +12,7 @@ import io
 import json
 import math
 import platform
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,12 @@ from . import plotting
 from ._io import json_number
 from .plotting import png_bytes, pyplot
 from .scene import portable_scene, scene_to_toml
+
+if TYPE_CHECKING:
+    import os
+
+    from .outputs import OutputFolder
+    from .pipeline import RunResult
 
 __all__ = ["write_outputs", "report_dict", "report_markdown", "DYNAMIC_RANGE_DB"]
 
@@ -368,8 +375,8 @@ def output_files(run, *, device_description: str = "", figures: bool = True) -> 
     return files
 
 
-def write_outputs(run, out_dir, *, force: bool = False, device_description: str = "", figures: bool = True,
-                  folder=None) -> dict:
+def write_outputs(run: RunResult, out_dir: os.PathLike | str, *, force: bool = False, device_description: str = "",
+                  figures: bool = True, folder: OutputFolder | None = None) -> dict:
     """Write every output of ``run`` into ``out_dir`` as one transaction; returns {file name: path}.
 
     The folder is checked and locked first (a file in the way, a folder that cannot be written, a

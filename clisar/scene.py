@@ -18,9 +18,13 @@ import hashlib
 import math
 import tomllib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .data import DEFAULT_SEARCH_START_UTC, DEFAULT_SITE, ISS_TLE
 from .errors import ClisarValueError
+
+if TYPE_CHECKING:
+    import os
 
 __all__ = ["Scene", "SiteSpec", "RadarSpec", "TargetSpec", "IntervalSpec", "ApertureSpec", "NoiseSpec",
            "ImagingSpec", "MethodSpec", "SceneError", "DEFAULT_SCENE", "load_scene", "scene_from_dict",
@@ -556,7 +560,7 @@ def read_toml(path, what: str = "scene file") -> dict:
         raise SceneError(f"{what} {str(path)!r}: not valid TOML ({exc})") from None
 
 
-def load_scene(path) -> Scene:
+def load_scene(path: os.PathLike | str) -> Scene:
     """Read and validate a TOML scene file."""
     path = Path(path)
     data = read_toml(path)

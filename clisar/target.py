@@ -44,6 +44,7 @@ import importlib.util
 import math
 import os
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -51,6 +52,15 @@ from ._lazy import LazyModule
 from .errors import ClisarError, ClisarTypeError, ClisarValueError
 
 trimesh = LazyModule("trimesh")  # imported on first use: most commands never touch a mesh
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    import numpy.typing as npt
+
+    # what Target.from_mesh (and load_target) take: one mesh, a scene, a point cloud, or parts
+    _MeshLike = (trimesh.Trimesh | trimesh.Scene | trimesh.PointCloud | Sequence[trimesh.Trimesh]
+                 | dict[str, trimesh.Trimesh])
 
 __all__ = [
     "AMPLITUDE_MODELS",
@@ -162,7 +172,7 @@ class Target:
     _cache: dict = dataclasses.field(default_factory=dict, init=False, repr=False, compare=False)
 
     # -- constructors ------------------------------------------------------------------------
-    def rotated(self, rotation) -> "Target":
+    def rotated(self, rotation: npt.ArrayLike) -> "Target":
         """This target turned about its body origin: every point p becomes ``rotation @ p``
         (a proper rotation, (3, 3)). Turning the body is how a pose relative to the attitude
         frame is given (``target.orientation_deg`` in a scene)."""
@@ -181,7 +191,8 @@ class Target:
         return dataclasses.replace(self, mesh=mesh, points_m=pts)
 
     @classmethod
-    def from_file(cls, path, *, scale: float = 1.0, origin="mass", file_type: str | None = None) -> "Target":
+    def from_file(cls, path: os.PathLike | str, *, scale: float = 1.0, origin: str | npt.ArrayLike = "mass",
+                  file_type: str | None = None) -> "Target":
         """Load a mesh file (one of :data:`MESH_FORMATS`); every mesh in it becomes a part.
 
         Parameters
@@ -231,7 +242,8 @@ class Target:
         return cls._build(parts, scale=scale, origin=origin, name=name, source=repr(path_s))
 
     @classmethod
-    def from_mesh(cls, mesh, *, scale: float = 1.0, origin="mass", name: str = "mesh") -> "Target":
+    def from_mesh(cls, mesh: _MeshLike, *, scale: float = 1.0, origin: str | npt.ArrayLike = "mass",
+                  name: str = "mesh") -> "Target":
         """A target from a trimesh.Trimesh, trimesh.Scene, trimesh.PointCloud, a sequence of
         Trimesh, or a dict name → Trimesh (the input is copied, never modified)."""
         if isinstance(mesh, trimesh.Scene):
@@ -252,7 +264,8 @@ class Target:
         return cls._build(parts, scale=scale, origin=origin, name=name, source=f"mesh {name!r}")
 
     @classmethod
-    def builtin(cls, *, origin="mass", panel_tilt_deg: float = 0.0, sections: int = 24) -> "Target":
+    def builtin(cls, *, origin: str | npt.ArrayLike = "mass", panel_tilt_deg: float = 0.0,
+                sections: int = 24) -> "Target":
         """The built-in satellite of :mod:`clisar.models` (~13.6 m across), the default target."""
         from .models import satellite_parts
 
@@ -352,7 +365,8 @@ class Target:
         return extract_scatterers(self, mode, **kwargs)
 
 
-def load_target(source=None, *, scale: float = 1.0, origin="mass", file_type: str | None = None) -> Target:
+def load_target(source: str | os.PathLike | _MeshLike | None = None, *, scale: float = 1.0,
+                origin: str | npt.ArrayLike = "mass", file_type: str | None = None) -> Target:
     """The built-in satellite (``source`` None or ``"builtin"``), a mesh file path, or a trimesh object."""
     if source is None or (isinstance(source, str) and source == "builtin"):
         if scale != 1.0:
@@ -483,7 +497,8 @@ class Scatterers:
         return self.offsets_m.shape[0]
 
     @classmethod
-    def from_points(cls, offsets_m, amplitudes=None, normals=None) -> "Scatterers":
+    def from_points(cls, offsets_m: npt.ArrayLike, amplitudes: npt.ArrayLike | None = None,
+                    normals: npt.ArrayLike | None = None) -> "Scatterers":
         """A point-cloud target: offsets (K, 3) float64 metres, amplitudes (K,) (default 1),
         optional normals (K, 3) (normalised here)."""
         raw = np.asarray(offsets_m)
@@ -509,7 +524,8 @@ class Scatterers:
 
 def extract_scatterers(target: Target, mode: str = "edges", *, amplitude: str = "uniform", spacing_m: float | None = None,
                        range_resolution_m: float | None = None, density_per_m2: float | None = None,
-                       feature_angle_deg: float = 30.0, silhouette_dirs=None, specular_exponent: float = 2.0,
+                       feature_angle_deg: float = 30.0, silhouette_dirs: npt.ArrayLike | None = None,
+                       specular_exponent: float = 2.0,
                        seed: int = 0, memory_limit_bytes: int | None = None) -> Scatterers:
     """Point scatterers of a target.
 
@@ -723,7 +739,7 @@ def _poses(los_m, rotations):
     return los, rot
 
 
-def radar_directions_body(los_m, rotations) -> np.ndarray:
+def radar_directions_body(los_m: npt.ArrayLike, rotations: npt.ArrayLike) -> np.ndarray:
     """(N, 3) unit vectors from the body origin towards the radar, body frame: −Rᵀ·los/|los|."""
     los, rot = _poses(los_m, rotations)
     u = -np.einsum("nji,nj->ni", rot, los)
@@ -739,7 +755,8 @@ def _pulse_chunk(k: int) -> int:
     return max(1, (1 << 22) // max(1, k))  # ~32 MB of float64 per (pulses × K) temporary
 
 
-def backface_visible(offsets_m, normals, los_m, rotations) -> np.ndarray:
+def backface_visible(offsets_m: npt.ArrayLike, normals: npt.ArrayLike, los_m: npt.ArrayLike,
+                     rotations: npt.ArrayLike) -> np.ndarray:
     """(N, K) bool: normal k faces the radar at pulse n, ``n̂_k · (o_k − p_n) < 0`` with p_n the
     radar in the body frame — the same test the echo engine's ``normals=`` applies."""
     los, rot = _poses(los_m, rotations)
@@ -756,7 +773,8 @@ def backface_visible(offsets_m, normals, los_m, rotations) -> np.ndarray:
     return out
 
 
-def specular_amplitudes(amplitudes, normals, specular_exponent, offsets_m, los_m, rotations) -> np.ndarray:
+def specular_amplitudes(amplitudes: npt.ArrayLike, normals: npt.ArrayLike, specular_exponent: float,
+                        offsets_m: npt.ArrayLike, los_m: npt.ArrayLike, rotations: npt.ArrayLike) -> np.ndarray:
     """(N, K) per-pulse amplitudes of the specular lobe, the NumPy form of what the echo engine
     evaluates on the device: ``a_k · max(0, −(R_n n̂_k)·l̂_nk)^n`` with
     ``l̂_nk = (los_n + R_n o_k)/|los_n + R_n o_k|`` (radar → scatterer). Real or complex ``a``."""
@@ -822,7 +840,8 @@ def _intersector(target: Target, backend: str):
     return target._cache[key], backend
 
 
-def aspect_groups(los_m, rotations, aspect_step_deg: float = 0.5):
+def aspect_groups(los_m: npt.ArrayLike, rotations: npt.ArrayLike,
+                  aspect_step_deg: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
     """Aspects at which occlusion is evaluated, and the aspect each pulse uses.
 
     Walks the pulses in order and opens a new aspect whenever the direction to the radar (body
@@ -858,8 +877,9 @@ def aspect_groups(los_m, rotations, aspect_step_deg: float = 0.5):
     return anchors, assign
 
 
-def occlusion_visible(target: Target, scatterers: Scatterers, los_m, rotations, *, aspect_step_deg: float = 0.5,
-                      backend: str = "auto", memory_limit_bytes: int | None = None) -> np.ndarray:
+def occlusion_visible(target: Target, scatterers: Scatterers, los_m: npt.ArrayLike, rotations: npt.ArrayLike, *,
+                      aspect_step_deg: float = 0.5, backend: str = "auto",
+                      memory_limit_bytes: int | None = None) -> np.ndarray:
     """(N, K) bool: scatterer k is seen at pulse n — a face normal (``normal_kind="face"``)
     turns towards the radar at that pulse, and the ray from the scatterer (lifted off its surface
     along its normal) to the radar misses the target's mesh at the pulse's aspect
@@ -934,7 +954,7 @@ class EchoInputs:
             out["specular_exponent"] = self.specular_exponent
         return out
 
-    def effective_amplitudes(self, los_m, rotations) -> np.ndarray:
+    def effective_amplitudes(self, los_m: npt.ArrayLike, rotations: npt.ArrayLike) -> np.ndarray:
         """(N, K): the amplitude each scatterer has at each pulse once the engine has culled
         back faces and applied the lobe — the NumPy reference of what the device sums."""
         los, rot = _poses(los_m, rotations)
@@ -955,8 +975,9 @@ class EchoInputs:
         return np.where(backface_visible(self.offsets_m, self.normals, los, rot), full, 0)
 
 
-def echo_inputs(scatterers: Scatterers, los_m, rotations, *, visibility: str = "backface", target: Target | None = None,
-                aspect_step_deg: float = 0.5, backend: str = "auto", memory_limit_bytes: int | None = None) -> EchoInputs:
+def echo_inputs(scatterers: Scatterers, los_m: npt.ArrayLike, rotations: npt.ArrayLike, *, visibility: str = "backface",
+                target: Target | None = None, aspect_step_deg: float = 0.5, backend: str = "auto",
+                memory_limit_bytes: int | None = None) -> EchoInputs:
     """Apply a visibility model and give the echo engine its inputs.
 
     Parameters

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +32,13 @@ from . import rd as _rd
 from . import robust as _robust
 from . import rules as _rules
 from .problem import DFTS, History, ImagingResult, Problem, _Recorder, objective, prepare
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    import numpy.typing as npt
+
+    from ..geometry import CPIGeometry
 
 __all__ = ["reconstruct", "ImagingResult", "History", "METHODS", "ENGINES", "WINDOWS", "LOSSES", "PENALTIES",
            "LAM_RULES", "LAM_SCALES", "DFTS", "DEFAULT_LAM_SWEEP"]
@@ -75,11 +83,17 @@ def _finite(name, value, *, positive=False, allow_none=False):
     return float(value)
 
 
-def reconstruct(data, mask, *, method="iadmm", loss="l2", lam="auto", max_iter=None, tol=None, truth=None,
-                device=None, fft="auto", callback=None, engine="opencl", upsample=1, window="none",
-                lam_scale="max", lam_sweep=None, penalty=None, rho=None, alpha=None, mu=None, tau=None,
-                adapt_every=1, freeze_after=100, balance=None, huber_delta=None, dft="unitary", precision=None,
-                range_axis_m=None, cross_range_axis_m=None, geometry=None, separable=None) -> ImagingResult:
+def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadmm", loss: str = "l2",
+                lam: float | str = "auto", max_iter: int | None = None, tol: float | None = None,
+                truth: npt.ArrayLike | None = None, device: Any = None, fft: str = "auto",
+                callback: Callable[[dict], bool | None] | None = None, engine: str = "opencl", upsample: int = 1,
+                window: str = "none", lam_scale: str = "max", lam_sweep: npt.ArrayLike | None = None,
+                penalty: str | None = None, rho: float | None = None, alpha: float | None = None,
+                mu: float | None = None, tau: float | None = None, adapt_every: int = 1, freeze_after: int = 100,
+                balance: str | None = None, huber_delta: float | None = None, dft: str = "unitary",
+                precision: str | None = None, range_axis_m: npt.ArrayLike | None = None,
+                cross_range_axis_m: npt.ArrayLike | None = None, geometry: CPIGeometry | None = None,
+                separable: bool | None = None) -> ImagingResult:
     """Image a sparse aperture.
 
     Parameters

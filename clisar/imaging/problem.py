@@ -37,10 +37,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import ClisarTypeError, ClisarValueError, PrecisionError
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.image import AxesImage
 
 __all__ = ["Problem", "History", "ImagingResult", "prepare", "DeviceOps", "DFTS", "KERNEL_SETS"]
 
@@ -350,8 +355,8 @@ class ImagingResult:
                                    "cross_range_axis_m) for metres")
         return self.extent
 
-    def plot(self, ax=None, dynamic_range_db: float = 40.0, *, title: str | None = None, colorbar: bool = True,
-             limits=None):
+    def plot(self, ax: Axes | None = None, dynamic_range_db: float = 40.0, *, title: str | None = None,
+             colorbar: bool = True, limits: tuple[tuple[float, float], tuple[float, float]] | None = None) -> AxesImage:
         """Draw |image| in dB below its peak over ``dynamic_range_db`` (needs matplotlib), range
         up (away from the radar), cross-range to the right; ``limits``: ((x0, x1), (r0, r1)) to
         crop the view. Returns the matplotlib image."""

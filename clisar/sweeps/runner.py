@@ -18,12 +18,18 @@ import importlib.util
 import os
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import ClisarValueError
 from ..scene import scene_to_dict
 from .spec import Case, SweepSpec, load_sweep, scene_files, sweep_from_dict
 from .store import SweepStore, table_rows
 from .worker import CaseTask, WorkerSetup, run_case
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from distributed import Client
 
 __all__ = ["sweep", "SweepResult", "local_cluster_plan", "TABLE_EVERY_S"]
 
@@ -95,8 +101,10 @@ def local_cluster_plan(device=None, workers=None, *, check_only=False) -> tuple[
     return (workers or max(1, min(CPU_WORKERS, os.cpu_count() or 1))), None
 
 
-def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_failed=True, progress=None,
-          dashboard=None, force=False, summary=False) -> SweepResult:
+def sweep(spec: SweepSpec | os.PathLike | str | dict, out: os.PathLike | str | None = None, *,
+          client: Client | str | None = None, workers: int | None = None, device: str | None = None,
+          retry_failed: bool = True, progress: Callable[[dict], None] | None = None, dashboard: str | None = None,
+          force: bool = False, summary: bool = False) -> SweepResult:
     """Run every case of a sweep; resume from ``out`` when it holds an earlier run.
 
     ``spec``: a :class:`SweepSpec`, a sweep TOML file, or its dictionary. ``out``: results
@@ -123,6 +131,10 @@ def sweep(spec, out=None, *, client=None, workers=None, device=None, retry_faile
     spec = _as_spec(spec)
     if client is not None and workers is not None:
         raise ClisarValueError("workers: give either a client (an existing cluster) or workers (a local one), not both")
+    if workers != 0 and importlib.util.find_spec("distributed") is None:
+        raise ClisarValueError("workers: running the cases on a Dask cluster needs dask.distributed, which is not "
+                               "installed: pip install 'clisar[sweep]'; or pass workers=0 (CLI: --workers 0) to run "
+                               "them in this process")
     if client is None:
         local_cluster_plan(device, workers, check_only=True)
     cases = spec.expand()

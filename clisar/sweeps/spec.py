@@ -38,11 +38,15 @@ import itertools
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..scene import Scene, SceneError, _resolve_paths, read_toml, scene_from_dict, scene_to_dict, scene_to_toml
 from ..scene import _toml_value
+
+if TYPE_CHECKING:
+    import os
 
 __all__ = ["SweepSpec", "Case", "SAVE_OPTIONS", "load_sweep", "sweep_from_dict", "sweep_to_toml", "case_id"]
 
@@ -188,7 +192,7 @@ def scene_value(scene: Scene, key: str):
 # ---------------------------------------------------------------------------------------------
 # parsing
 # ---------------------------------------------------------------------------------------------
-def load_sweep(path) -> SweepSpec:
+def load_sweep(path: os.PathLike | str) -> SweepSpec:
     """Read and validate a sweep TOML file (scene keys plus a ``[sweep]`` table)."""
     path = Path(path)
     data = read_toml(path, "sweep file")
