@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-C_M_S = 299792458.0
+from .constants import C_M_S
 _SPLIT = 134217729.0  # 2**27 + 1, Veltkamp splitting constant for float64
 
 

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .constants import BOLTZMANN_J_K, C_M_S
 from .errors import ClisarValueError
 
 if TYPE_CHECKING:
@@ -36,7 +37,6 @@ if TYPE_CHECKING:
 
 __all__ = ["BOLTZMANN_J_K", "radar_snr_db", "antenna_gain_db", "noise_equivalent_rcs_m2", "LinkBudget"]
 
-BOLTZMANN_J_K = 1.380649e-23  # exact (SI 2019)
 
 
 def _positive(name, value) -> float:
@@ -120,7 +120,7 @@ class LinkBudget:
         """The link of a scene's ``[radar]`` table at the band centre: the gain from
         antenna_gain_db, else from antenna_diameter_m and aperture_efficiency; the noise bandwidth
         1/τ with τ = pulse_width_s, else the dwell per frequency step 1/(prf_hz·n_freqs)."""
-        lam = 299792458.0 / radar.carrier_hz
+        lam = C_M_S / radar.carrier_hz
         gain = radar.antenna_gain_db if radar.antenna_gain_db > 0 else antenna_gain_db(
             radar.antenna_diameter_m, lam, radar.aperture_efficiency)
         tau = radar.pulse_width_s if radar.pulse_width_s > 0 else 1.0 / (radar.prf_hz * radar.n_freqs)

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import _checks
+from .constants import C_M_S
 from .errors import ClisarValueError
 
 if TYPE_CHECKING:
@@ -161,7 +162,7 @@ def physical_optics_rcs(target: Target, freqs_hz: npt.ArrayLike, directions_body
     geo = facet_geometry(target)
     out = np.empty((f.size, d.shape[0]))
     for i, fi in enumerate(f):
-        lam = 299792458.0 / fi
+        lam = C_M_S / fi
         a = facet_amplitudes(target, None, l_hat, lam, method=method, device=device)
         phase = np.exp(-1j * (4 * math.pi / lam) * (l_hat @ geo["centroid"].T))
         out[i] = np.abs((a * phase).sum(axis=1)) ** 2

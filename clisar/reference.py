@@ -17,9 +17,9 @@ Everything is chunked so the working memory stays at a few tens of MB for any si
 
 import numpy as np
 
-__all__ = ["C_M_S", "phase_sum_reference", "echo_from_poses_reference"]
+from .constants import C_M_S
 
-C_M_S = 299792458.0
+__all__ = ["C_M_S", "phase_sum_reference", "echo_from_poses_reference"]
 
 # Elements per working array (float64).  ~30 temporaries of this size are alive at
 # once (~8 MB).  Measured fastest: small enough to stay in cache, large enough to
