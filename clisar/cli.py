@@ -372,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_devices)
 
     def run_options(p):
-        p.add_argument("--out", default="clisar-out", help="output folder (default: clisar-out); written as a "
+        p.add_argument("-o", "--out", default="clisar-out", help="output folder (default: clisar-out); written as a "
                        "whole at the end, so it holds either the previous outputs or all the new ones")
         p.add_argument("--force", action="store_true", help="replace the outputs of an earlier run in --out")
         p.add_argument("--dry-run", action="store_true", help="check the scene, device, memory and output folder, "
@@ -416,7 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", default="none", choices=WINDOWS, help="range-Doppler window (rd only)")
     p.add_argument("--engine", default="opencl", choices=ENGINES, help="opencl (the device) or numpy (the reference)")
     p.add_argument("--fft", default="auto", choices=FFT_PROVIDERS, help="FFT provider (auto: mkl or host on CPUs, vkfft on GPUs)")
-    p.add_argument("--output", default=None, help="output .npz (default: INPUT with suffix .<method>.npz)")
+    p.add_argument("-o", "--output", default=None, help="output .npz (default: INPUT with suffix .<method>.npz)")
     p.set_defaults(func=_cmd_reconstruct)
 
     p = command("echo-check", help="run the echo engine with every method and precision: time and error "

@@ -26,6 +26,13 @@ def test_shared_options_before_or_after_the_command(argv):
     assert args.quiet is True and args.device == "cpu" and args.scene == "s.toml" and args.debug is False
 
 
+def test_output_folders_take_the_short_option():
+    parse = cli.build_parser().parse_args
+    assert parse(["demo", "-o", "x"]).out == "x" and parse(["run", "s.toml", "-o", "y"]).out == "y"
+    assert parse(["sweep", "s.toml", "-o", "z"]).out == "z"
+    assert parse(["reconstruct", "data.npz", "-o", "img.npz"]).output == "img.npz"
+
+
 def test_an_option_after_the_command_does_not_reset_one_before():
     args = cli.build_parser().parse_args(["--seed", "7", "-v", "demo", "--out", "x"])
     assert args.seed == 7 and args.verbose is True and args.quiet is False

@@ -16,7 +16,7 @@ def add_cli(subparsers, command=None) -> None:
                     "case's record to DIR/cases/, arrays on request to DIR/data/, and summary.md with plots. "
                     "Re-running the same command skips the finished cases.")
     p.add_argument("spec", nargs="?", help="sweep TOML file (print an example with --example)")
-    p.add_argument("--out", default=None, help="results folder (default: sweep-out/<sweep name>)")
+    p.add_argument("-o", "--out", default=None, help="results folder (default: sweep-out/<sweep name>)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="address of a running Dask scheduler, e.g. tcp://head:8786")
