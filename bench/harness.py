@@ -10,6 +10,8 @@ program caches, threads and memory never colour another's timings):
   pylops, skyfield where installed) run interleaved in the same process.
 * ``e2e``: :func:`clisar.pipeline.run` on the default scene, stage by stage (first call and
   min / median of the repeats), single against double precision.
+* ``backprojection``: back-projection terms per second, device against its NumPy twin
+  (``bench/backprojection.py``).
 * ``startup``: ``import clisar``, ``clisar --help`` and the first demo on emptied caches against
   a warm one, each in a fresh process (``bench/startup.py``).
 * ``paper``: the source paper's experiments (``bench/paper.py``).
@@ -48,7 +50,8 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 import _common  # noqa: E402
 
-SUITES = ("echo", "noise", "imaging", "geometry", "target", "optics", "e2e", "sweep", "startup", "paper")
+SUITES = ("echo", "noise", "imaging", "backprojection", "geometry", "target", "optics", "e2e", "sweep", "startup",
+          "paper")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,6 +80,8 @@ CASES = {
     "noise": [Case("noise", "noise", "noise", full=(), quick=("--repeats", "1", "--sizes", "65536"))],
     "imaging": [Case("imaging", "imaging", "imaging", full=(),
                      quick=("--quick", "--sizes", "128", "--error-sizes", "64", "--omp-sizes", "64"))],
+    "backprojection": [Case("backprojection", "backprojection", "backprojection", full=(),
+                            quick=("--size", "32", "--repeats", "1"))],
     "geometry": [Case("geometry", "geometry", "geometry", full=(), quick=("--repeats", "1", "--pulses", "512"))],
     "target": [Case("target", "target", "target", full=(), quick=("--quick", "--repeats", "1"), device=False)],
     "optics": [Case("optics", "optics", "optics", full=(), quick=("--quick", "--repeats", "1"))],
@@ -277,6 +282,11 @@ def headline(suite: str, rows: list) -> list:
                     out.append(f"sweep, {r['size']} cases, {where}: {r['cases_per_min']:.0f} cases/min, overhead "
                                f"{1e3 * r['overhead_s']:.1f} ms/case, max metric difference vs in process "
                                f"{r['max_metric_diff']:.2g}")
+        elif suite == "backprojection":
+            for r in rows:
+                if r["engine"] == "opencl":
+                    out.append(f"back-projection {r['precision']}: {r['terms_per_s']:.3g} terms/s, {r['x_numpy']:.1f}× the "
+                               f"NumPy twin, error {r['error']:.2g}")
         elif suite == "startup":
             for r in rows:
                 if "ratio" in r:

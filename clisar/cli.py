@@ -455,8 +455,7 @@ class _NoticeHandler(logging.Handler):
 def _configure_notices(args) -> None:
     log = logging.getLogger("clisar")
     if not any(isinstance(h, _NoticeHandler) for h in log.handlers):
-        log.addHandler(_NoticeHandler())
-        log.propagate = False
+        log.addHandler(_NoticeHandler())  # (a CLI process's root logger has no handler to repeat it)
     quiet, verbose = getattr(args, "quiet", False), getattr(args, "verbose", False)
     log.setLevel(logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO)
 

@@ -11,18 +11,10 @@
  * e2 (3), the outward unit normal (3), the area (1); los[n] the unit line of sight (3), body
  * frame. Inputs are offsets from the facet's centroid, so the phases stay small numbers.
  */
-#ifndef REAL_DOUBLE
-#error "REAL_DOUBLE must be defined (0 or 1)"
-#endif
-
 #if REAL_DOUBLE
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
-typedef double real;
-typedef double2 real2;
-#else
-typedef float real;
-typedef float2 real2;
 #endif
+#include "real.h"
 
 #define SMALL ((real)1e-3)
 #define CLOSE ((real)1e-2)

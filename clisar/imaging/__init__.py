@@ -40,10 +40,11 @@ if TYPE_CHECKING:
 
     from ..geometry import CPIGeometry
 
-__all__ = ["reconstruct", "ImagingResult", "History", "METHODS", "ENGINES", "WINDOWS", "LOSSES", "PENALTIES",
+__all__ = ["reconstruct", "ImagingResult", "History", "METHODS", "FORMATIONS", "ENGINES", "WINDOWS", "LOSSES", "PENALTIES",
            "LAM_RULES", "LAM_SCALES", "DFTS", "DEFAULT_LAM_SWEEP"]
 
 METHODS = ("rd", "omp", "admm", "iadmm", "fista")
+FORMATIONS = ("rd", "backprojection")
 ENGINES = ("opencl", "numpy")
 WINDOWS = _rd.WINDOWS
 LOSSES = _robust.LOSSES
@@ -93,7 +94,8 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
                 balance: str | None = None, huber_delta: float | None = None, dft: str = "unitary",
                 precision: str | None = None, range_axis_m: npt.ArrayLike | None = None,
                 cross_range_axis_m: npt.ArrayLike | None = None, geometry: CPIGeometry | None = None,
-                separable: bool | None = None) -> ImagingResult:
+                separable: bool | None = None, formation: str = "rd",
+                grid_m: tuple | None = None) -> ImagingResult:
     """Image a sparse aperture.
 
     Parameters
@@ -172,6 +174,14 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         Device engine: use the exactly equivalent range-compressed form with 1-D FFTs over the
         pulses (see :mod:`clisar.imaging.problem`) when the mask is per pulse, upsample = 1 and
         the loss is l2 (None: whenever it applies; False: always the 2-D form).
+    formation : "rd" | "backprojection"
+        How the image is formed from the data. "rd": the range-Doppler model (a 2-D DFT; every
+        method). "backprojection" (method "rd" only, needs ``geometry``): the matched filter of
+        the exact geometry, pixel by pixel (:mod:`clisar.imaging.backprojection`): no
+        migration or small-angle assumption, at O(M·N) per pixel.
+    grid_m : (range_axis_m, cross_range_axis_m) or None
+        Back-projection's image grid in metres in the image plane of the geometry's reference
+        time (ascending axes, any spacing); None: the geometry's range-Doppler grid.
 
     Returns
     -------
@@ -240,6 +250,13 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         except AttributeError:
             raise ClisarValueError(f"geometry: expected a CPIGeometry (with range_axis_m, cross_range_axis_m, "
                                    f"doppler_axis_hz), got {type(geometry).__name__}") from None
+    formation = _check_choice("formation", formation, FORMATIONS)
+    if formation == "backprojection":
+        return _backprojection(data, mask, method, geometry, grid_m, engine, window, truth, precision, device,
+                               upsample, t_start)
+    if grid_m is not None:
+        raise ClisarValueError("grid_m: sets the grid of formation='backprojection'; the range-Doppler grid is the "
+                               "data's own (use upsample= to refine it)")
     prob = prepare(data, mask, upsample=upsample, truth=truth, precision=precision, range_axis_m=range_axis_m,
                    cross_range_axis_m=cross_range_axis_m, separable=(False if loss != "l2" else separable), dft=dft,
                    doppler_axis_hz=doppler)
@@ -386,6 +403,57 @@ def _penalty_options(method, loss, penalty, prob: Problem, lam_rel, delta_u, ove
     return _admm.AdmmOptions(rho=rho_u, adapt_every=overrides.get("adapt_every", 1),
                              freeze_after=overrides.get("freeze_after", 100), rho_min=min(1e-9, rho_u * 1e-9),
                              rho_max=max(1e9, rho_u * 1e9), **base)
+
+
+def _backprojection(data, mask, method, geometry, grid_m, engine, window, truth, precision, device, upsample,
+                    t_start) -> ImagingResult:
+    """``reconstruct(..., formation="backprojection")``: checks, then the device kernel or its twin."""
+    from . import backprojection as _bp
+
+    if method != "rd":
+        raise ClisarValueError(f"formation: 'backprojection' forms the image directly (method='rd'); method "
+                               f"{method!r} images through the range-Doppler model, use formation='rd'")
+    if geometry is None:
+        raise ClisarValueError("formation: 'backprojection' needs geometry= (the CPIGeometry the data were simulated "
+                               "or measured with: its poses give each pixel's range at each pulse)")
+    if upsample != 1:
+        raise ClisarValueError(f"upsample: refines the range-Doppler grid; back-projection takes its grid from "
+                               f"grid_m, got upsample={upsample!r}")
+    a = np.asarray(data)
+    if precision is None:
+        precision = "double" if a.dtype == np.complex128 else "single"
+    elif precision not in ("single", "double"):
+        raise ClisarValueError(f"precision: expected 'single', 'double' or None, got {precision!r}")
+    rax, xax = _bp.image_grid(geometry, grid_m)
+    weights = None
+    if window != "none":
+        m, n = a.shape if a.ndim == 2 else (0, 0)
+        weights = np.outer(_rd.window(window, m), _rd.window(window, n))
+    t_solve = time.perf_counter()
+    if engine == "numpy":
+        img = _bp.backproject_numpy(a, mask, geometry, (rax, xax), weights=weights)
+    else:
+        img = _bp.backproject_device(a, mask, geometry, (rax, xax), device=device, precision=precision,
+                                     weights=weights)
+    elapsed = time.perf_counter() - t_start
+    out_dtype = np.complex128 if precision == "double" else np.complex64
+    final_nmse = math.nan
+    if truth is not None:
+        t = np.asarray(truth)
+        if t.shape != img.shape:
+            raise ClisarValueError(f"truth: expected the image grid's shape {img.shape}, got {t.shape}")
+        final_nmse = metrics.nmse(img, t)
+    dev_name = "numpy"
+    if engine != "numpy":
+        from ..device import get_device
+
+        dev_name = get_device(device).info.describe()
+    return ImagingResult(
+        image=img.astype(out_dtype), range_axis=rax, cross_range_axis=xax, axis_unit="m", method="rd", engine=engine,
+        fft="none", lam=0.0, lam_rel=0.0, iterations=0, converged=True, runtime_s=elapsed,
+        setup_s=t_solve - t_start, objective=math.nan, nmse=final_nmse, history=_Recorder().history(), device=dev_name,
+        lam_rule="given", doppler_axis_hz=(geometry.doppler_axis_hz if grid_m is None else None),
+        formation="backprojection")
 
 
 def _kernel_set(method, loss, huber_delta) -> tuple:

@@ -283,7 +283,8 @@ class ImagingResult:
     noise scale the λ rule used (NaN when none was needed); ``huber_delta``: δ (NaN unless
     Huber); ``pilot_iterations``: iterations of the LAD pilot that set δ (0 without one);
     ``penalty``: the ADMM penalty rule ("fixed", "adaptive", "residual_balancing"; "" for
-    other methods); ``dft``: the convention λ, ρ, objective and image are stated in. For OMP,
+    other methods); ``dft``: the convention λ, ρ, objective and image are stated in;
+    ``formation``: the image formation ("rd", or "backprojection" on the exact geometry). For OMP,
     ``lam`` is the noise threshold on max|A^H r| and ``lam_rel`` it relative to max|A^H y|.
     """
 
@@ -314,13 +315,16 @@ class ImagingResult:
     penalty: str = ""
     dft: str = "unitary"
     doppler_axis_hz: np.ndarray | None = None
+    formation: str = "rd"
 
     def __repr__(self) -> str:
         nmse = f", NMSE {self.nmse:.3g}" if math.isfinite(self.nmse) else ""
         lam = f", λ {self.lam:.3g} ({self.lam_rule})" if self.method != "rd" else ""
-        return (f"<ImagingResult {self.method} ({self.loss}) {self.image.dtype}[{'×'.join(map(str, self.image.shape))}] "
-                f"on {(self.device or self.engine).split(' on ')[0]}: {self.iterations} iterations, "
-                f"{'converged' if self.converged else 'not converged'}, {self.runtime_s:.3g} s "
+        how = f"{self.method} ({self.loss})" if self.formation == "rd" else self.formation
+        its = "" if self.method == "rd" else (f"{self.iterations} iterations, "
+                                              f"{'converged' if self.converged else 'not converged'}, ")
+        return (f"<ImagingResult {how} {self.image.dtype}[{'×'.join(map(str, self.image.shape))}] "
+                f"on {(self.device or self.engine).split(' on ')[0]}: {its}{self.runtime_s:.3g} s "
                 f"(setup {self.setup_s:.3g} s){lam}{nmse}>")
 
     @property

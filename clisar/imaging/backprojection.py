@@ -1,0 +1,162 @@
+"""Back-projection image formation: the matched filter of the exact geometry.
+
+The image of a point ``p = r·û_r + x·û_x`` of the image plane (body frame, through the body
+origin, at the geometry's reference time; ``û_r``, ``û_x`` = ``geometry.range_unit_body``,
+``cross_range_unit_body``) is
+
+    I(p) = (1/n_obs) · Σ_{observed (m, n)} S[m, n] · exp(+j·4π·f_m·ΔR_n(p)/c),
+    ΔR_n(p) = |l_n + R_n·p| − |l_n|,
+
+the conjugate of the phase the echo engine gives a scatterer at ``p`` (docs/numerics.md §7), so a
+unit scatterer on a pixel images to 1 there, wherever it is: no far-field, small-angle or
+no-migration assumption, any frequency list, any mask. It costs O(M·N) per pixel (the device
+kernel: one work-item per pixel, ``kernels/backprojection.cl``); ``backproject_numpy`` is the
+independent NumPy twin, vectorised over pixels and frequencies.
+
+Grid: ``grid_m = (range_axis_m, cross_range_axis_m)``, ascending 1-D axes in metres (any
+spacing); None takes the geometry's range-Doppler grid, so a BP image and an RD image of the
+same data are compared cell by cell. Images are (R, C): rows range, columns cross-range, like
+every clisar image.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..constants import C_M_S
+from ..errors import ClisarTypeError, ClisarValueError, PrecisionError
+
+if TYPE_CHECKING:
+    from ..geometry import CPIGeometry
+
+__all__ = ["image_grid", "backproject_numpy", "backproject_device"]
+
+#: pixels per NumPy chunk (the twin's working arrays are (M, chunk) complex128)
+_NUMPY_CHUNK = 4096
+#: work-items per work-group of the device kernel
+_GROUP = 64
+#: uniform frequencies: an exact phase seed every _SEED frequencies, phasor steps in between
+#: (float32 steps drift ~_SEED·1e-7 rad before the next seed)
+_SEED = 32
+
+
+def image_grid(geometry: CPIGeometry, grid_m: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(range_axis_m (R,), cross_range_axis_m (C,)) of a back-projection image: ``grid_m``
+    checked (two ascending, finite 1-D axes in metres), or the geometry's RD grid."""
+    if grid_m is None:
+        return (np.asarray(geometry.range_axis_m, np.float64), np.asarray(geometry.cross_range_axis_m, np.float64))
+    try:
+        rax, xax = grid_m
+    except (TypeError, ValueError):
+        raise ClisarValueError(f"grid_m: expected (range_axis_m, cross_range_axis_m), two 1-D axes in metres, got "
+                               f"{type(grid_m).__name__}") from None
+    out = []
+    for name, axis in (("range_axis_m", rax), ("cross_range_axis_m", xax)):
+        a = np.asarray(axis, dtype=np.float64)
+        if a.ndim != 1 or a.size == 0 or not np.all(np.isfinite(a)):
+            raise ClisarValueError(f"grid_m: {name} must be a non-empty 1-D axis of finite metres, got shape {a.shape}")
+        if a.size > 1 and not np.all(np.diff(a) > 0):
+            raise ClisarValueError(f"grid_m: {name} must be strictly ascending (rows and columns in image order)")
+        out.append(a)
+    if out[0].size * out[1].size >= 2**31:
+        raise ClisarValueError(f"grid_m: {out[0].size} × {out[1].size} pixels exceed the kernel's 2^31 limit")
+    return out[0], out[1]
+
+
+def _inputs(data, mask, geometry, weights=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Observed pulses' weighted data (NP, M) zero where unobserved, their poses (NP, 10), k2
+    (M,) and the sum of the observed samples' weights (their number without weights)."""
+    from ..aperture import bool_mask
+
+    s = np.asarray(data)
+    if s.ndim != 2 or not np.iscomplexobj(s):
+        raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {s.dtype} {s.shape}")
+    m_, n_ = s.shape
+    freqs = np.asarray(geometry.freqs_hz, np.float64)
+    los = np.asarray(geometry.los_m, np.float64)
+    if freqs.shape != (m_,) or los.shape != (n_, 3):
+        raise ClisarValueError(f"geometry: made for {freqs.size} frequencies × {los.shape[0]} pulses, but data is "
+                               f"{m_} × {n_}")
+    d = bool_mask(mask)
+    if d.shape == (n_,):
+        d = np.broadcast_to(d[None, :], (m_, n_))
+    if d.shape != (m_, n_):
+        raise ClisarValueError(f"mask: expected shape ({m_}, {n_}) or ({n_},) (per pulse), got {d.shape}")
+    pulses = np.flatnonzero(d.any(axis=0))
+    rot = np.asarray(geometry.rotations, np.float64)[pulses]
+    a = rot @ np.asarray(geometry.range_unit_body, np.float64)
+    b = rot @ np.asarray(geometry.cross_range_unit_body, np.float64)
+    l = los[pulses]
+    pose = np.concatenate([l, a, b, np.linalg.norm(l, axis=1)[:, None]], axis=1)
+    w = np.where(d, 1.0 if weights is None else np.asarray(weights, np.float64), 0.0)
+    obs = (s * w)[:, pulses].T  # (NP, M), pulse-major
+    return obs, np.ascontiguousarray(pose), 2.0 * freqs / C_M_S, float(w.sum())
+
+
+def backproject_numpy(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m: tuple | None = None, *,
+                      weights: np.ndarray | None = None) -> np.ndarray:
+    """The NumPy twin of :func:`backproject_device`: (R, C) complex128 on :func:`image_grid`."""
+    rax, xax = image_grid(geometry, grid_m)
+    obs, pose, k2, count = _inputs(data, mask, geometry, weights)
+    rr, xx = np.meshgrid(rax, xax, indexing="ij")
+    r, x = rr.ravel(), xx.ravel()
+    out = np.zeros(r.size, np.complex128)
+    if count == 0:
+        return out.reshape(rr.shape)
+    s = obs.astype(np.complex128)
+    for p0 in range(0, r.size, _NUMPY_CHUNK):
+        rc, xc = r[p0:p0 + _NUMPY_CHUNK], x[p0:p0 + _NUMPY_CHUNK]
+        acc = np.zeros(rc.size, np.complex128)
+        for n in range(pose.shape[0]):
+            lv, av, bv, ln = pose[n, 0:3], pose[n, 3:6], pose[n, 6:9], pose[n, 9]
+            q = rc[:, None] * av[None, :] + xc[:, None] * bv[None, :]  # (P, 3)
+            dr = (2.0 * (q @ lv) + np.einsum("pi,pi->p", q, q)) / (np.linalg.norm(lv[None, :] + q, axis=1) + ln)
+            cyc = np.multiply.outer(k2, dr)  # (M, P) cycles
+            cyc -= np.rint(cyc)
+            acc += s[n] @ np.exp(2j * np.pi * cyc)
+        out[p0:p0 + rc.size] = acc
+    return (out / count).reshape(rr.shape)
+
+
+def backproject_device(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m: tuple | None = None, *,
+                       device: Any = None, precision: str = "single", weights: np.ndarray | None = None) -> np.ndarray:
+    """Back-projection on the OpenCL device: (R, C) complex128 on :func:`image_grid`.
+
+    ``precision``: "single" (trig and each pulse's sum in float32, the phase reduced in float64;
+    relative error ~1e-6) or "double". Either needs cl_khr_fp64 for the ranges. ``weights``:
+    (M, N) taper of the samples (a window); the image is normalised by their sum over the
+    observed samples, so a unit scatterer on a pixel images to 1 either way."""
+    import pyopencl.array as cla
+
+    from ..device import get_device
+
+    if precision not in ("single", "double"):
+        raise ClisarValueError(f"precision: expected 'single' or 'double', got {precision!r}")
+    dev = get_device(device)
+    if not dev.fp64:
+        raise PrecisionError(f"backprojection: forming the ranges to each pixel exactly needs cl_khr_fp64, which "
+                             f"{dev.info.describe()} lacks; use engine='numpy'")
+    rax, xax = image_grid(geometry, grid_m)
+    obs, pose, k2, count = _inputs(data, mask, geometry, weights)
+    nr, nc = rax.size, xax.size
+    if count == 0:
+        return np.zeros((nr, nc), np.complex128)
+    double = precision == "double"
+    q = dev.queue
+    s_dev = cla.to_device(q, np.ascontiguousarray(obs.astype(np.complex128 if double else np.complex64)))
+    args = [cla.to_device(q, np.ascontiguousarray(v)) for v in (pose, k2, rax, xax)]
+    out = cla.empty(q, nr * nc, np.complex128)
+    dk = np.diff(k2)
+    uniform = bool(k2.size > 1 and np.all(np.abs(dk - dk[0]) <= 1e-12 * np.abs(k2).max()))
+    defines = {"REAL_DOUBLE": int(double), "UNIFORM": int(uniform), "SEED": _SEED}
+    kern = dev.kernel("backprojection.cl", "backproject", defines)
+    kern.set_scalar_arg_dtypes([None, None, None, None, None, np.int32, np.int32, np.int32, np.int32, np.float64, None])
+    # one work-group size whatever the grid (the kernel skips the padding): drivers that compile
+    # per launch geometry (PoCL) then compile once
+    local = int(min(_GROUP, dev.cl_device.max_work_group_size))
+    glob = -(-nr * nc // local) * local
+    kern(q, (glob,), (local,), s_dev.data, *(a.data for a in args), nr, nc, obs.shape[0], obs.shape[1],
+         float(dk[0]) if uniform else 0.0, out.data)
+    return (out.get(queue=q) / count).reshape(nr, nc)
