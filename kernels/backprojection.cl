@@ -2,7 +2,8 @@
  *     S[n, m] * exp(+j * 2*pi * k2[m] * dR_n(p)),   k2[m] = 2 f_m / c (1/m),
  *     dR_n(p) = |l_n + q| - |l_n|,  q = r_p * a_n + x_p * b_n  (a_n = R_n u_r, b_n = R_n u_x),
  * the matched filter of the echo model for a pixel at range r_p, cross-range x_p in the image
- * plane (docs/numerics.md §7). One work-item per pixel.
+ * plane (docs/numerics.md §7). Each work-item images 8 pixels in the lanes of 8-wide vectors
+ * (the data sample of a term is the same for every pixel: one scalar load feeds 8 lanes).
  *
  * Exact-phase care (as in the echo engine): dR is formed in float64 without cancellation,
  * (2 l.q + q.q) / (|l + q| + |l|), and each phase k2[m] dR (up to ~1e5 cycles at W band) is
@@ -11,66 +12,77 @@
  *
  * Defines: REAL_DOUBLE 1 (trig and per-pulse sums in double) or 0 (float); UNIFORM 1 for
  * uniformly spaced frequencies (k2[m] = k2[0] + m dk): exact seeds every SEED frequencies and
- * phasor steps between them, 0 for any frequency list (one sincos per term).
+ * phasor steps between them (M then a multiple of SEED, the data zero-padded), 0 for any
+ * frequency list (one sincos per term).
  * Arguments: S (NP, M) real2 pulse-major, zero where unobserved; pose (NP, 10) double:
- * l (3), a (3), b (3), |l|; k2 (M) double; rax (R), xax (C) double; dk (UNIFORM); out (R*C)
- * double2.
+ * l (3), a (3), b (3), |l|; k2 (M) double; rpix, xpix (NPIX, a multiple of 8) each pixel's range
+ * and cross-range, double; dk (UNIFORM); out (2 NPIX) double: real parts, then imaginary parts.
  */
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 #include "real.h"
 
+typedef double8 dv;
+#if REAL_DOUBLE
+typedef double8 realv;
+#define TO_REALV(x) (x)
+#define TO_DV(x) (x)
+#else
+typedef float8 realv;
+#define TO_REALV(x) convert_float8(x)
+#define TO_DV(x) convert_double8(x)
+#endif
+#define TWO_PI 6.283185307179586
+
 __kernel void backproject(__global const real2 *S, __global const double *pose, __global const double *k2,
-                          __global const double *rax, __global const double *xax, const int R, const int C,
-                          const int NP, const int M, const double dk, __global double2 *out)
+                          __global const double *rpix, __global const double *xpix, const int NPIX,
+                          const int NP, const int M, const double dk, __global double *out)
 {
-    const int gid = get_global_id(0);
-    if (gid >= R * C)
+    const int g = get_global_id(0);
+    if (8 * g >= NPIX)
         return;
-    const double r = rax[gid / C], x = xax[gid % C];
-    double acc_re = 0.0, acc_im = 0.0;
+    const dv r = vload8(g, rpix), x = vload8(g, xpix);
+    dv acc_re = (dv)(0.0), acc_im = (dv)(0.0);
     for (int n = 0; n < NP; ++n) {
         __global const double *P = pose + 10 * n;
-        const double qx = r * P[3] + x * P[6], qy = r * P[4] + x * P[7], qz = r * P[5] + x * P[8];
-        const double ex = P[0] + qx, ey = P[1] + qy, ez = P[2] + qz;
-        const double num = 2.0 * (P[0] * qx + P[1] * qy + P[2] * qz) + (qx * qx + qy * qy + qz * qz);
-        const double dr = num / (sqrt(ex * ex + ey * ey + ez * ez) + P[9]);
+        const dv qx = r * P[3] + x * P[6], qy = r * P[4] + x * P[7], qz = r * P[5] + x * P[8];
+        const dv ex = P[0] + qx, ey = P[1] + qy, ez = P[2] + qz;
+        const dv num = 2.0 * (P[0] * qx + P[1] * qy + P[2] * qz) + (qx * qx + qy * qy + qz * qz);
+        const dv dr = num / (sqrt(ex * ex + ey * ey + ez * ez) + P[9]);
         __global const real2 *s = S + (size_t)n * (size_t)M;
-        real sr = 0, si = 0;
+        realv sr = (realv)(0), si = (realv)(0);
 #if UNIFORM
-        /* uniform spacing dk: an exact seed every SEED frequencies, phasor steps in between
-         * (one complex multiply per term instead of a sincos) */
-        double ds = dk * dr;
+        dv ds = dk * dr;
         ds -= rint(ds);
-        real step_c;
-        const real step_s = sincos((real)(6.283185307179586 * ds), &step_c);
+        realv step_c;
+        const realv step_s = sincos(TO_REALV(TWO_PI * ds), &step_c);
         for (int m0 = 0; m0 < M; m0 += SEED) {
-            double cyc = k2[m0] * dr;
+            dv cyc = k2[m0] * dr;
             cyc -= rint(cyc);
-            real c;
-            real sn = sincos((real)(6.283185307179586 * cyc), &c);
-            const int m1 = min(m0 + SEED, M);
-            for (int m = m0; m < m1; ++m) {
-                const real2 v = s[m];
+            realv c;
+            realv sn = sincos(TO_REALV(TWO_PI * cyc), &c);
+            for (int mm = 0; mm < SEED; ++mm) {
+                const real2 v = s[m0 + mm];
                 sr += v.x * c - v.y * sn;
                 si += v.x * sn + v.y * c;
-                const real c2 = c * step_c - sn * step_s;
+                const realv c2 = c * step_c - sn * step_s;
                 sn = c * step_s + sn * step_c;
                 c = c2;
             }
         }
 #else
         for (int m = 0; m < M; ++m) {
-            double cyc = k2[m] * dr;
+            dv cyc = k2[m] * dr;
             cyc -= rint(cyc);
-            real cs;
-            const real sn = sincos((real)(6.283185307179586 * cyc), &cs);
+            realv c;
+            const realv sn = sincos(TO_REALV(TWO_PI * cyc), &c);
             const real2 v = s[m];
-            sr += v.x * cs - v.y * sn;
-            si += v.x * sn + v.y * cs;
+            sr += v.x * c - v.y * sn;
+            si += v.x * sn + v.y * c;
         }
 #endif
-        acc_re += (double)sr;
-        acc_im += (double)si;
+        acc_re += TO_DV(sr);
+        acc_im += TO_DV(si);
     }
-    out[gid] = (double2)(acc_re, acc_im);
+    vstore8(acc_re, g, out);
+    vstore8(acc_im, g, out + NPIX);
 }

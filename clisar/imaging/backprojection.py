@@ -10,7 +10,7 @@ origin, at the geometry's reference time; ``û_r``, ``û_x`` = ``geometry.range_
 the conjugate of the phase the echo engine gives a scatterer at ``p`` (docs/numerics.md §7), so a
 unit scatterer on a pixel images to 1 there, wherever it is: no far-field, small-angle or
 no-migration assumption, any frequency list, any mask. It costs O(M·N) per pixel (the device
-kernel: one work-item per pixel, ``kernels/backprojection.cl``); ``backproject_numpy`` is the
+kernel: 8 pixels per work-item in vector lanes, ``kernels/backprojection.cl``); ``backproject_numpy`` is the
 independent NumPy twin, vectorised over pixels and frequencies.
 
 Grid: ``grid_m = (range_axis_m, cross_range_axis_m)``, ascending 1-D axes in metres (any
@@ -35,8 +35,9 @@ __all__ = ["image_grid", "backproject_numpy", "backproject_device"]
 
 #: pixels per NumPy chunk (the twin's working arrays are (M, chunk) complex128)
 _NUMPY_CHUNK = 4096
-#: work-items per work-group of the device kernel
+#: work-items per work-group of the device kernel, and pixels per work-item (vector lanes)
 _GROUP = 64
+_LANES = 8
 #: uniform frequencies: an exact phase seed every _SEED frequencies, phasor steps in between
 #: (float32 steps drift ~_SEED·1e-7 rad before the next seed)
 _SEED = 32
@@ -145,18 +146,29 @@ def backproject_device(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_
         return np.zeros((nr, nc), np.complex128)
     double = precision == "double"
     q = dev.queue
-    s_dev = cla.to_device(q, np.ascontiguousarray(obs.astype(np.complex128 if double else np.complex64)))
-    args = [cla.to_device(q, np.ascontiguousarray(v)) for v in (pose, k2, rax, xax)]
-    out = cla.empty(q, nr * nc, np.complex128)
     dk = np.diff(k2)
     uniform = bool(k2.size > 1 and np.all(np.abs(dk - dk[0]) <= 1e-12 * np.abs(k2).max()))
+    if uniform:  # whole blocks of _SEED frequencies (a fixed inner trip count): zero data beyond M
+        pad = -k2.size % _SEED
+        k2 = np.concatenate([k2, k2[-1] + dk[0] * np.arange(1, pad + 1)])
+        obs = np.pad(obs, ((0, 0), (0, pad)))
+    rr, xx = np.meshgrid(rax, xax, indexing="ij")
+    npix = -(-nr * nc // _LANES) * _LANES  # whole vectors of pixels; the padding repeats pixel 0
+    rpix = np.full(npix, rax[0])
+    xpix = np.full(npix, xax[0])
+    rpix[:nr * nc], xpix[:nr * nc] = rr.ravel(), xx.ravel()
+    s_dev = cla.to_device(q, np.ascontiguousarray(obs.astype(np.complex128 if double else np.complex64)))
+    args = [cla.to_device(q, np.ascontiguousarray(v)) for v in (pose, k2, rpix, xpix)]
+    out = cla.empty(q, 2 * npix, np.float64)
     defines = {"REAL_DOUBLE": int(double), "UNIFORM": int(uniform), "SEED": _SEED}
     kern = dev.kernel("backprojection.cl", "backproject", defines)
-    kern.set_scalar_arg_dtypes([None, None, None, None, None, np.int32, np.int32, np.int32, np.int32, np.float64, None])
+    kern.set_scalar_arg_dtypes([None, None, None, None, None, np.int32, np.int32, np.int32, np.float64, None])
     # one work-group size whatever the grid (the kernel skips the padding): drivers that compile
     # per launch geometry (PoCL) then compile once
     local = int(min(_GROUP, dev.cl_device.max_work_group_size))
-    glob = -(-nr * nc // local) * local
-    kern(q, (glob,), (local,), s_dev.data, *(a.data for a in args), nr, nc, obs.shape[0], obs.shape[1],
+    glob = -(-(npix // _LANES) // local) * local
+    kern(q, (glob,), (local,), s_dev.data, *(a.data for a in args), npix, obs.shape[0], obs.shape[1],
          float(dk[0]) if uniform else 0.0, out.data)
-    return (out.get(queue=q) / count).reshape(nr, nc)
+    res = out.get(queue=q)
+    img = res[:nr * nc] + 1j * res[npix:npix + nr * nc]
+    return (img / count).reshape(nr, nc)
