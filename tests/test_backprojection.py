@@ -99,7 +99,7 @@ def test_bad_backprojection_arguments(small):
     full = np.ones(echo.shape[1], bool)
     with pytest.raises(ClisarValueError, match="formation: 'backprojection' needs geometry="):
         clisar.reconstruct(echo, full, method="rd", formation="backprojection")
-    with pytest.raises(ClisarValueError, match="formation: 'backprojection' forms the image directly"):
+    with pytest.raises(ClisarValueError, match="formation: 'backprojection' images with method 'rd'"):
         clisar.reconstruct(echo, full, method="iadmm", formation="backprojection", geometry=geom)
     with pytest.raises(ClisarValueError, match="formation: expected one of 'rd', 'backprojection', got 'polar2'"):
         clisar.reconstruct(echo, full, method="rd", formation="polar2", geometry=geom)
@@ -110,3 +110,66 @@ def test_bad_backprojection_arguments(small):
         clisar.reconstruct(echo, full, method="rd", geometry=geom, grid_m=(np.array([0.0]), np.array([0.0])))
     with pytest.raises(ClisarValueError, match=r"geometry: made for 48 frequencies × 40 pulses, but data is 48 × 39"):
         clisar.reconstruct(echo[:, :39], full[:39], method="rd", formation="backprojection", geometry=geom)
+
+
+def _migrating_scene():
+    """1 GHz, 0.1 rad: points 7 m from the centre migrate through ~4 range cells; half the
+    pulses dropped, complex Gaussian noise."""
+    pts = np.array([[0, 0, 0], [5.5, 5.0, 0], [-5.0, 5.5, 0], [5.0, -5.5, 0], [-5.5, -5.0, 0], [2.0, -1.0, 0]], float)
+    m = n = 96
+    geom, echo = _turntable(m, n, pts, f0_hz=10e9, bandwidth_hz=1e9, prf_hz=50.0, rate_rad_s=0.1 / (n / 50.0))
+    mask = clisar.pulse_dropout_mask((m, n), 0.5, seed=2)[0]
+    rng = np.random.default_rng(1)
+    noisy = np.where(mask, echo + 0.3 * (rng.standard_normal(echo.shape) + 1j * rng.standard_normal(echo.shape)), 0)
+    truth = np.zeros((m, n))
+    for r0, x0 in zip(geom.scatterer_range_m, geom.scatterer_cross_range_m):
+        truth[np.argmin(abs(geom.range_axis_m - r0)), np.argmin(abs(geom.cross_range_axis_m - x0))] += 1
+    return geom, noisy, mask, truth
+
+
+def test_the_exact_operator_against_its_explicit_matrix(small, device):
+    """The echo engine as A and back-projection as Aᴴ, against A written out from the formula
+    (every pixel's exact range history): A·x, <A x, s> = <x, Aᴴ s>, and the step's ‖A‖² against
+    the largest singular value (2.2 here, not the DFT's 1: migration correlates the pixel
+    responses)."""
+    from clisar.imaging.exact import ExactOperator
+
+    geom, echo = small
+    m, n = echo.shape
+    mask = np.random.default_rng(6).random(n) > 0.3
+    op = ExactOperator((m, n), mask, geom, None, device=device, precision="single")
+    q = np.einsum("nij,pj->npi", geom.rotations, op.offsets_m)
+    dr = np.linalg.norm(geom.los_m[:, None, :] + q, axis=2) - np.linalg.norm(geom.los_m, axis=1)[:, None]
+    a = np.exp(-4j * np.pi * geom.freqs_hz[:, None, None] * dr[None] / clisar.C_M_S) / np.sqrt(m * n)
+    a = (a * op.d[:, :, None]).reshape(m * n, -1)
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal(op.image_shape) + 1j * rng.standard_normal(op.image_shape)
+    s = np.where(op.d, rng.standard_normal((m, n)) + 1j * rng.standard_normal((m, n)), 0)
+    y = op.forward(x)
+    assert np.linalg.norm(y.ravel() - a @ x.ravel()) <= 1e-5 * np.linalg.norm(y)
+    back = op.adjoint(s)
+    assert np.linalg.norm(back.ravel() - a.conj().T @ s.ravel()) <= 1e-5 * np.linalg.norm(back)
+    lhs, rhs = np.vdot(y, s), np.vdot(x, back)
+    assert abs(lhs - rhs) <= 1e-5 * abs(lhs)
+    top = np.linalg.svd(a, compute_uv=False)[0] ** 2
+    assert top <= op.norm2() <= 1.15 * top  # an upper bound, within the 10 % margin and the estimate's
+
+
+def test_sparse_imaging_on_the_exact_model_beats_the_range_doppler_model(device):
+    """FISTA with the echo engine and back-projection as its operator focuses the migrating
+    corners that FISTA on the range-Doppler model smears: ≥ 2 dB better NMSE against the truth
+    map, and the corners ≥ 4 dB stronger (relative to the centre)."""
+    geom, noisy, mask, truth = _migrating_scene()
+    out = {}
+    for formation in ("rd", "backprojection"):
+        res = clisar.reconstruct(noisy, mask, method="fista", formation=formation, geometry=geom, device=device)
+        assert res.formation == formation and res.iterations > 0 and res.converged
+        a = np.abs(res.image)
+        peaks = []
+        for r0, x0 in zip(geom.scatterer_range_m, geom.scatterer_cross_range_m):
+            i, j = np.argmin(abs(res.range_axis_m - r0)), np.argmin(abs(res.cross_range_axis_m - x0))
+            peaks.append(a[max(i - 1, 0):i + 2, max(j - 1, 0):j + 2].max())
+        corners_db = 20 * np.log10(np.array(peaks[1:5]) / peaks[0])
+        out[formation] = (clisar.nmse(res.image, truth, db=True, magnitude=True, gain_correct=True), corners_db)
+    assert out["backprojection"][0] <= out["rd"][0] - 2.0, out
+    assert np.all(out["backprojection"][1] >= out["rd"][1] + 4.0), out

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .. import metrics
-from ..errors import ClisarValueError
+from ..errors import ClisarTypeError, ClisarValueError
 from . import admm as _admm
 from . import fista as _fista
 from . import omp as _omp
@@ -176,9 +176,11 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         the loss is l2 (None: whenever it applies; False: always the 2-D form).
     formation : "rd" | "backprojection"
         How the image is formed from the data. "rd": the range-Doppler model (a 2-D DFT; every
-        method). "backprojection" (method "rd" only, needs ``geometry``): the matched filter of
-        the exact geometry, pixel by pixel (:mod:`clisar.imaging.backprojection`): no
-        migration or small-angle assumption, at O(M·N) per pixel.
+        method). "backprojection" (needs ``geometry``): the exact geometry, no migration or
+        small-angle assumption; with method "rd" the matched filter pixel by pixel
+        (:mod:`clisar.imaging.backprojection`, O(M·N) per pixel), with "fista" the sparse
+        problem on that model (:mod:`clisar.imaging.exact`: the echo engine as the operator,
+        back-projection as its adjoint; ``lam`` "auto" or relative to λ_max).
     grid_m : (range_axis_m, cross_range_axis_m) or None
         Back-projection's image grid in metres in the image plane of the geometry's reference
         time (ascending axes, any spacing); None: the geometry's range-Doppler grid.
@@ -253,7 +255,8 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     formation = _check_choice("formation", formation, FORMATIONS)
     if formation == "backprojection":
         return _backprojection(data, mask, method, geometry, grid_m, engine, window, truth, precision, device,
-                               upsample, t_start)
+                               upsample, t_start, dict(lam=lam, lam_scale=lam_scale, loss=loss, max_iter=max_iter,
+                                                       tol=tol, callback=callback))
     if grid_m is not None:
         raise ClisarValueError("grid_m: sets the grid of formation='backprojection'; the range-Doppler grid is the "
                                "data's own (use upsample= to refine it)")
@@ -406,13 +409,18 @@ def _penalty_options(method, loss, penalty, prob: Problem, lam_rel, delta_u, ove
 
 
 def _backprojection(data, mask, method, geometry, grid_m, engine, window, truth, precision, device, upsample,
-                    t_start) -> ImagingResult:
-    """``reconstruct(..., formation="backprojection")``: checks, then the device kernel or its twin."""
+                    t_start, sparse) -> ImagingResult:
+    """``reconstruct(..., formation="backprojection")``: checks, then back-projection (rd) or
+    FISTA on the exact model (fista), on the device (the back-projection also as its twin)."""
     from . import backprojection as _bp
 
-    if method != "rd":
-        raise ClisarValueError(f"formation: 'backprojection' forms the image directly (method='rd'); method "
-                               f"{method!r} images through the range-Doppler model, use formation='rd'")
+    if method not in ("rd", "fista"):
+        raise ClisarValueError(f"formation: 'backprojection' images with method 'rd' (back-projection) or 'fista' "
+                               f"(sparse, on the exact geometry); method {method!r} uses the range-Doppler model, "
+                               f"use formation='rd'")
+    if method == "fista":
+        return _exact_fista(data, mask, geometry, grid_m, engine, window, truth, precision, device, upsample, t_start,
+                            **sparse)
     if geometry is None:
         raise ClisarValueError("formation: 'backprojection' needs geometry= (the CPIGeometry the data were simulated "
                                "or measured with: its poses give each pixel's range at each pulse)")
@@ -454,6 +462,49 @@ def _backprojection(data, mask, method, geometry, grid_m, engine, window, truth,
         setup_s=t_solve - t_start, objective=math.nan, nmse=final_nmse, history=_Recorder().history(), device=dev_name,
         lam_rule="given", doppler_axis_hz=(geometry.doppler_axis_hz if grid_m is None else None),
         formation="backprojection")
+
+
+def _exact_fista(data, mask, geometry, grid_m, engine, window, truth, precision, device, upsample, t_start, *,
+                 lam, lam_scale, loss, max_iter, tol, callback) -> ImagingResult:
+    """``reconstruct(..., method="fista", formation="backprojection")`` (:mod:`.exact`)."""
+    from . import backprojection as _bp
+    from . import exact as _exact
+
+    if geometry is None:
+        raise ClisarValueError("formation: 'backprojection' needs geometry= (the CPIGeometry the data were simulated "
+                               "or measured with: its poses give each pixel's range at each pulse)")
+    for name, value, allowed in (("engine", engine, "opencl"), ("window", window, "none"), ("loss", loss, "l2"),
+                                 ("upsample", upsample, 1)):
+        if value != allowed:
+            raise ClisarValueError(f"{name}: FISTA on the exact model takes {name}={allowed!r}, got {value!r}")
+    if lam == "min_entropy" or (lam != "auto" and lam_scale != "max"):
+        raise ClisarValueError(f"lam: FISTA on the exact model takes 'auto' or a number relative to λ_max "
+                               f"(lam_scale='max'), got lam={lam!r}, lam_scale={lam_scale!r}")
+    a = np.asarray(data)
+    if a.ndim != 2 or not np.iscomplexobj(a):
+        raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {a.dtype} {a.shape}")
+    if precision is None:
+        precision = "double" if a.dtype == np.complex128 else "single"
+    _bp._inputs(a, mask, geometry)  # shapes of data, mask and geometry agree
+    op = _exact.ExactOperator(a.shape, mask, geometry, grid_m, device=device, precision=precision)
+    t = None if truth is None else np.asarray(truth, np.complex128)
+    if t is not None and t.shape != op.image_shape:
+        raise ClisarValueError(f"truth: expected the image grid's shape {op.image_shape}, got {t.shape}")
+    setup = time.perf_counter() - t_start
+    rec = _Recorder(callback)
+    out = _exact.fista(op, a, lam, max_iter=_DEFAULT_MAX_ITER["fista"] if max_iter is None else max_iter,
+                       tol=_DEFAULT_TOL["fista"] if tol is None else tol, truth=t, recorder=rec)
+    img = out["image"]
+    from ..device import get_device
+
+    return ImagingResult(
+        image=img.astype(np.complex128 if precision == "double" else np.complex64), range_axis=op.rax,
+        cross_range_axis=op.xax, axis_unit="m", method="fista", engine=engine, fft="none", lam=float(out["lam"]),
+        lam_rel=float(out["lam_rel"]), iterations=int(out["iterations"]), converged=bool(out["converged"]),
+        runtime_s=time.perf_counter() - t_start, setup_s=setup, objective=float(out["objective"]),
+        nmse=(metrics.nmse(img, t) if t is not None else math.nan), history=rec.history(),
+        device=get_device(device).info.describe(), lam_rule=("auto" if lam == "auto" else "given"),
+        doppler_axis_hz=(geometry.doppler_axis_hz if grid_m is None else None), formation="backprojection")
 
 
 def _kernel_set(method, loss, huber_delta) -> tuple:

@@ -320,7 +320,7 @@ class ImagingResult:
     def __repr__(self) -> str:
         nmse = f", NMSE {self.nmse:.3g}" if math.isfinite(self.nmse) else ""
         lam = f", λ {self.lam:.3g} ({self.lam_rule})" if self.method != "rd" else ""
-        how = f"{self.method} ({self.loss})" if self.formation == "rd" else self.formation
+        how = f"{self.method} ({self.loss})" + ("" if self.formation == "rd" else f" by {self.formation}")
         its = "" if self.method == "rd" else (f"{self.iterations} iterations, "
                                               f"{'converged' if self.converged else 'not converged'}, ")
         return (f"<ImagingResult {how} {self.image.dtype}[{'×'.join(map(str, self.image.shape))}] "
