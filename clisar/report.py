@@ -119,17 +119,19 @@ def _link(sim) -> dict | None:
 
 
 def _rules_of(res) -> dict:
-    """How an image was made: method, loss, λ rule, penalty rule, DFT convention."""
+    """How an image was made: method, loss, λ rule, penalty rule, DFT convention, formation."""
     return {"method": res.method, "loss": res.loss if res.method in ("admm", "iadmm", "fista") else "",
-            "lam_rule": res.lam_rule if res.method != "rd" else "", "penalty": res.penalty, "dft": res.dft}
+            "lam_rule": res.lam_rule if res.method != "rd" else "", "penalty": res.penalty, "dft": res.dft,
+            "formation": res.formation}
 
 
 def method_title(name: str, m: dict) -> str:
     """A label that tells a robust-loss variant apart: "iadmm_lad (LAD loss)"."""
     loss = m.get("loss", "")
+    how = " by back-projection" if m.get("formation") == "backprojection" else ""
     if not loss or loss == "l2":
-        return name
-    return f"{name} ({'LAD' if loss == 'lad' else 'Huber'} loss)"
+        return name + how
+    return f"{name} ({'LAD' if loss == 'lad' else 'Huber'} loss){how}"
 
 
 def _g(v, digits=3) -> str:

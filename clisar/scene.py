@@ -203,6 +203,9 @@ class ImagingSpec:
     max_iter: int = _f(0, "iterations / atoms; 0: each method's default", lo=0)
     tol: float = _f(0.0, "stopping tolerance; 0: each method's default", lo=0)
     window: str = _f("none", "range-Doppler window", choices=("none", "hann", "hamming", "taylor"))
+    formation: str = _f("rd", "image formation: rd (the range-Doppler model, every method) or backprojection (the "
+                        "exact geometry: rd back-projects every pixel, fista solves the sparse problem on that model; "
+                        "the other methods need rd)", choices=("rd", "backprojection"))
     fft: str = _f("auto", "FFT provider: auto (mkl when installed, else host, on CPU devices; vkfft on GPUs), vkfft, "
                   "host (pocketfft) or mkl (the optional extra clisar[mkl])", choices=("auto", "vkfft", "host", "mkl"))
     rd: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for rd"))
@@ -217,6 +220,8 @@ class ImagingSpec:
         method, loss = method_label(label)
         over = getattr(self, method)
         out = {"method": method, "fft": self.fft}
+        if self.formation != "rd":
+            out["formation"] = self.formation
         if method != "rd":
             lam = over.lam if over.lam not in (0, 0.0, "") else self.lam
             out["lam"] = lam
@@ -439,11 +444,34 @@ def _cross_checks(scene: Scene) -> None:
         if importlib.util.find_spec("mkl_fft") is None:
             raise SceneError("imaging.fft: 'mkl' needs the optional package mkl_fft (pip install 'clisar[mkl]', x86-64); "
                              "expected one of auto, vkfft, host without it")
+    if scene.imaging.formation == "backprojection":
+        _check_exact_formation(scene.imaging)
     a = scene.aperture
     if a.pattern == "random" and not a.missing_fraction < 1:
         raise SceneError(f"aperture.missing_fraction: expected a fraction in [0, 1), got {a.missing_fraction!r}")
     if not scene.interval.start_utc and not scene.interval.search_from_utc and t.orbit == "tle":
         raise SceneError("interval.start_utc: expected a start time or interval.search_from_utc, got neither")
+
+
+def _check_exact_formation(im: ImagingSpec) -> None:
+    """imaging.formation = "backprojection": the methods and settings the exact model takes."""
+    for label in im.methods:
+        method, loss = method_label(label)
+        if method not in ("rd", "fista"):
+            raise SceneError(f"imaging.formation: 'backprojection' images with rd (back-projection) and fista (sparse, "
+                             f"on the exact geometry); imaging.methods has {label!r}, which needs formation = \"rd\"")
+        if method == "fista":
+            settings = im.settings(label)
+            if settings.get("loss", "l2") != "l2":
+                raise SceneError(f"imaging.formation: fista on the exact model takes the l2 loss; imaging.methods has "
+                                 f"{label!r}")
+            if settings["lam"] == "min_entropy" or (settings["lam"] != "auto" and im.lam_scale != "max"):
+                raise SceneError(f"imaging.lam: fista on the exact model takes \"auto\" or a number relative to "
+                                 f"λ_max (imaging.lam_scale = \"max\"), got lam = {settings['lam']!r}, "
+                                 f"lam_scale = {im.lam_scale!r}")
+            if im.dft != "unitary":
+                raise SceneError(f"imaging.dft: fista on the exact model states its problem in the unitary "
+                                 f"convention, got {im.dft!r}")
 
 
 def _check_mesh_hash(t: TargetSpec) -> None:

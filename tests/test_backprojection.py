@@ -173,3 +173,24 @@ def test_sparse_imaging_on_the_exact_model_beats_the_range_doppler_model(device)
         out[formation] = (clisar.nmse(res.image, truth, db=True, magnitude=True, gain_correct=True), corners_db)
     assert out["backprojection"][0] <= out["rd"][0] - 2.0, out
     assert np.all(out["backprojection"][1] >= out["rd"][1] + 4.0), out
+
+
+def test_a_scene_images_by_back_projection(device):
+    """imaging.formation = "backprojection" reaches the pipeline: rd back-projects and fista
+    solves on the exact model, on the geometry's grid and axes; a method without an exact-model
+    form is refused by the key."""
+    from clisar.pipeline import run
+    from clisar.scene import DEFAULT_SCENE, SceneError
+
+    scene = DEFAULT_SCENE.replace(**{
+        "target.orbit": "turntable", "radar.n_freqs": 32, "radar.n_pulses": 32, "radar.bandwidth_hz": 0.25e9,
+        "radar.prf_hz": 10.0, "imaging.methods": ["rd", "fista"], "imaging.formation": "backprojection"})
+    result = run(scene, device=device)
+    geom = result.simulation.geometry
+    for name in ("rd", "fista"):
+        res = result.methods[name].result
+        assert res.formation == "backprojection" and res.image.shape == (32, 32)
+        np.testing.assert_array_equal(res.range_axis_m, geom.range_axis_m)
+        assert np.isfinite(result.methods[name].metrics["nmse_truth_db"])
+    with pytest.raises(SceneError, match=r"imaging.formation: 'backprojection' images with rd .* has 'omp'"):
+        scene.replace(**{"imaging.methods": ["rd", "omp"]})

@@ -256,7 +256,7 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     if formation == "backprojection":
         return _backprojection(data, mask, method, geometry, grid_m, engine, window, truth, precision, device,
                                upsample, t_start, dict(lam=lam, lam_scale=lam_scale, loss=loss, max_iter=max_iter,
-                                                       tol=tol, callback=callback))
+                                                       tol=tol, callback=callback, dft=dft))
     if grid_m is not None:
         raise ClisarValueError("grid_m: sets the grid of formation='backprojection'; the range-Doppler grid is the "
                                "data's own (use upsample= to refine it)")
@@ -465,7 +465,7 @@ def _backprojection(data, mask, method, geometry, grid_m, engine, window, truth,
 
 
 def _exact_fista(data, mask, geometry, grid_m, engine, window, truth, precision, device, upsample, t_start, *,
-                 lam, lam_scale, loss, max_iter, tol, callback) -> ImagingResult:
+                 lam, lam_scale, loss, max_iter, tol, callback, dft) -> ImagingResult:
     """``reconstruct(..., method="fista", formation="backprojection")`` (:mod:`.exact`)."""
     from . import backprojection as _bp
     from . import exact as _exact
@@ -474,7 +474,7 @@ def _exact_fista(data, mask, geometry, grid_m, engine, window, truth, precision,
         raise ClisarValueError("formation: 'backprojection' needs geometry= (the CPIGeometry the data were simulated "
                                "or measured with: its poses give each pixel's range at each pulse)")
     for name, value, allowed in (("engine", engine, "opencl"), ("window", window, "none"), ("loss", loss, "l2"),
-                                 ("upsample", upsample, 1)):
+                                 ("upsample", upsample, 1), ("dft", dft, "unitary")):
         if value != allowed:
             raise ClisarValueError(f"{name}: FISTA on the exact model takes {name}={allowed!r}, got {value!r}")
     if lam == "min_entropy" or (lam != "auto" and lam_scale != "max"):
