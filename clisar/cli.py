@@ -180,9 +180,11 @@ def _cmd_scene_init(args) -> int:
     from pathlib import Path
 
     from ._io import write_atomic
-    from .scene import DEFAULT_SCENE, scene_to_toml
+    from .scene import PRESETS, preset_scene, scene_to_toml
 
-    text = scene_to_toml(DEFAULT_SCENE)
+    text = scene_to_toml(preset_scene(args.preset))
+    if args.preset != "x":
+        text = f"# preset {args.preset}: {PRESETS[args.preset][0]}\n" + text
     if args.path in (None, "-"):
         print(text, end="")
         return 0
@@ -191,7 +193,7 @@ def _cmd_scene_init(args) -> int:
     if not Path(args.path).expanduser().absolute().parent.is_dir():
         raise _bad_input(f"path: the folder of {args.path!r} does not exist; create it first or choose another path")
     write_atomic(args.path, text.encode())
-    print(f"wrote the default scene to {args.path}")
+    print(f"wrote the {'default' if args.preset == 'x' else args.preset + ' preset'} scene to {args.path}")
     return 0
 
 
@@ -396,6 +398,9 @@ def build_parser() -> argparse.ArgumentParser:
     _shared_options(q, on_command=True)
     q.add_argument("path", nargs="?", default=None, help="file to write (default: print it)")
     q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    q.add_argument("--preset", default="x", choices=("x", "ku", "w"),
+                   help="the radar: x (default: 10 GHz, 400 MHz, 0.375 m cells), ku (16.7 GHz, 2.1 GHz, 7.1 cm) or "
+                   "w (96 GHz, 8 GHz, 1.9 cm); see docs/scene.md")
     q.set_defaults(func=_cmd_scene_init)
 
     p = command("reconstruct", help="image a sparse aperture stored in an .npz or .mat file (a run's data.npz / "

@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 
 __all__ = ["Scene", "SiteSpec", "RadarSpec", "TargetSpec", "IntervalSpec", "ApertureSpec", "NoiseSpec",
            "ImagingSpec", "MethodSpec", "SceneError", "DEFAULT_SCENE", "load_scene", "scene_from_dict",
-           "scene_to_dict", "scene_to_toml", "portable_scene", "IMAGING_METHODS", "METHOD_LABELS", "method_label", "rekeyed"]
+           "scene_to_dict", "scene_to_toml", "portable_scene", "PRESETS", "preset_scene", "IMAGING_METHODS", "METHOD_LABELS", "method_label", "rekeyed"]
 
 IMAGING_METHODS = ("rd", "omp", "admm", "iadmm", "fista")
 #: ``imaging.methods`` entries: a method, or ``<method>_<loss>`` for a robust-loss variant that
@@ -287,6 +287,34 @@ _TOP_KEYS = ("name", "seed", "device")
 
 #: What ``clisar demo`` runs (the default of every field).
 DEFAULT_SCENE = Scene()
+
+#: Radars of ``clisar scene init --preset``: {name: (what it is, dotted-key changes to the
+#: default scene)}. Each keeps the default pass (rotation ≈ 0.0156 rad/s at culmination), so the
+#: CPI N/PRF is chosen for square cells, λ/(2·Δθ) = c/(2B), and M = N cells cover the built-in
+#: satellite (13.6 m) with margin.
+PRESETS = {
+    "x": ("X band, 10 GHz centre, 400 MHz (the default scene): 0.375 m cells over a 48 m window, 128 × 128 "
+          "samples, a 2.56 s CPI; the satellite migrates < 1 range cell, so range-Doppler holds", {}),
+    "ku": ("Ku band, 16.7 GHz centre, 2.1 GHz (a TIRA-like imaging radar): 7.1 cm cells over an 18.3 m window, "
+           "256 × 256 samples, an 8.2 s CPI; the wing tips migrate through ~12 range cells: range-Doppler smears "
+           "them (the migration warning), imaging.formation = \"backprojection\" with methods [\"rd\"] images them "
+           "on the exact geometry",
+           {"radar.carrier_hz": 16.7e9, "radar.bandwidth_hz": 2.1e9, "radar.n_freqs": 256, "radar.n_pulses": 256,
+            "radar.prf_hz": 31.2}),
+    "w": ("W band, 96 GHz centre, 8 GHz (a HUSIR-like imaging radar): 1.9 cm cells over a 19.2 m window, "
+          "1024 × 1024 samples, a 5.3 s CPI; the wing tips migrate through ~30 range cells; back-projection of the "
+          "whole grid costs ~1e12 terms (minutes on a GPU, hours on a CPU)",
+          {"radar.carrier_hz": 96e9, "radar.bandwidth_hz": 8e9, "radar.n_freqs": 1024, "radar.n_pulses": 1024,
+           "radar.prf_hz": 193.0}),
+}
+
+
+def preset_scene(name: str) -> Scene:
+    """The default scene with the radar of preset ``name`` (see :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise SceneError(f"preset: expected one of {', '.join(repr(p) for p in PRESETS)}, got {name!r}")
+    changes = PRESETS[name][1]
+    return DEFAULT_SCENE.replace(**changes, name=f"preset-{name}") if changes else DEFAULT_SCENE
 
 
 # ---------------------------------------------------------------------------------------------

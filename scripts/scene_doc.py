@@ -3,7 +3,7 @@
 import dataclasses
 from pathlib import Path
 
-from clisar.scene import DEFAULT_SCENE, Scene
+from clisar.scene import DEFAULT_SCENE, PRESETS, Scene
 
 
 def rows(obj):
@@ -44,6 +44,13 @@ def main():
     for section in ("site", "radar", "target", "interval", "aperture", "noise", "imaging"):
         obj = getattr(DEFAULT_SCENE, section)
         lines += [f"## [{section}]", "", type(obj).__doc__.strip().splitlines()[0], ""] + rows(obj) + [""]
+    lines += ["## Presets", "", "`clisar scene init --preset NAME` writes the default scene with another radar "
+              "(`clisar.scene.preset_scene(NAME)` in Python):", "",
+              "| preset | radar | keys changed |", "|---|---|---|"]
+    for name, (what, changes) in PRESETS.items():
+        keys = ", ".join(f"`{k} = {v!r}`" for k, v in changes.items()) or "none"
+        lines.append(f"| `{name}` | {what} | {keys} |")
+    lines += [""]
     lines += ["## [imaging.rd], [imaging.omp], [imaging.admm], [imaging.iadmm], [imaging.fista]", "",
               "Per-method overrides of the shared imaging settings.", ""] + rows(DEFAULT_SCENE.imaging.iadmm) + [""]
     Path(__file__).resolve().parents[1].joinpath("docs", "scene.md").write_text("\n".join(lines))

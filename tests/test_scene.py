@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from clisar.scene import DEFAULT_SCENE, Scene, SceneError, load_scene, scene_from_dict, scene_to_dict, scene_to_toml
@@ -124,3 +125,24 @@ def test_scenes_are_immutable_and_replace_validates():
         DEFAULT_SCENE.replace(**{"noise.model": "gauss"})
     with pytest.raises(SceneError, match=r"target.model_sha256: expected 64 hexadecimal digits"):
         DEFAULT_SCENE.replace(**{"target.model_sha256": "abc"})
+
+
+def test_presets_give_square_cells_over_the_satellite(tmp_path):
+    """clisar scene init --preset: each radar's cells are square on the default pass, its window
+    covers the built-in satellite, and the migration warning fires exactly where the preset says
+    range-Doppler no longer holds (ku, w)."""
+    from clisar import cli
+    from clisar.pipeline import simulate
+
+    for name, cell_m, migrates in (("x", 0.375, False), ("ku", 0.0714, True), ("w", 0.0187, True)):
+        path = tmp_path / f"{name}.toml"
+        assert cli.main(["scene", "init", "--preset", name, str(path), "-q"]) == 0
+        scene = load_scene(path).replace(**{"imaging.methods": ["rd"], "noise.model": "none"})
+        sim = simulate(scene)
+        g = sim.geometry
+        assert abs(g.range_resolution_m / cell_m - 1) < 0.01
+        assert abs(g.cross_range_resolution_m / g.range_resolution_m - 1) < 0.05, name
+        assert min(np.ptp(g.range_axis_m), np.ptp(g.cross_range_axis_m)) > 14.0
+        assert any("migrate through" in w for w in sim.warnings) == migrates, (name, sim.warnings)
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["scene", "init", "--preset", "ka"])
