@@ -274,17 +274,21 @@ def numpy_recurrence_echo(offsets_m, amps, freqs_hz, los_m, rots, *, chunk=64):
     out = np.empty((m, n), np.complex128)
     for p0 in range(0, n, chunk):
         p1 = min(n, p0 + chunk)
-        q = np.einsum("nij,kj->nki", rots[p0:p1], offsets_m)
-        rho = los_m[p0:p1, None, :]
-        # |ρ + q| − |ρ| without cancellation: (2ρ·q + |q|²)/(|ρ + q| + |ρ|)
-        dr = (2 * np.einsum("nki,nki->nk", np.broadcast_to(rho, q.shape), q) + np.einsum("nki,nki->nk", q, q)) / (
-            np.linalg.norm(rho + q, axis=2) + np.linalg.norm(los_m[p0:p1], axis=1)[:, None])
+        dr = _delta_range(los_m[p0:p1], rots[p0:p1], offsets_m)
         e = amps[None, :] * np.exp(-4j * np.pi * freqs_hz[0] * dr / C_M_S)  # (pulses, K) phasors at f_0
         step = np.exp(-4j * np.pi * df * dr / C_M_S)
         for i in range(m):
             out[i, p0:p1] = e.sum(axis=1)
             e *= step
     return out
+
+
+def _delta_range(los_m, rots, offsets_m):
+    """|ρ + q| − |ρ| (pulses, K), q = R·o, without cancellation: (2ρ·q + |q|²)/(|ρ + q| + |ρ|)."""
+    q = np.einsum("nij,kj->nki", rots, offsets_m)
+    rho = los_m[:, None, :]
+    return (2 * np.einsum("nki,nki->nk", np.broadcast_to(rho, q.shape), q) + np.einsum("nki,nki->nk", q, q)) / (
+        np.linalg.norm(rho + q, axis=2) + np.linalg.norm(los_m, axis=1)[:, None])
 
 
 def finufft_plan_inputs(offsets_m, amps, freqs_hz, los_m, rots, chunk=8):
@@ -300,10 +304,7 @@ def finufft_plan_inputs(offsets_m, amps, freqs_hz, los_m, rots, chunk=8):
     strengths = np.empty((n, k), np.complex128)
     for p0 in range(0, n, chunk):
         p1 = min(n, p0 + chunk)
-        q = np.einsum("nij,kj->nki", rots[p0:p1], offsets_m)
-        rho = los_m[p0:p1, None, :]
-        dr = (2 * np.einsum("nki,nki->nk", np.broadcast_to(rho, q.shape), q) + np.einsum("nki,nki->nk", q, q)) / (
-            np.linalg.norm(rho + q, axis=2) + np.linalg.norm(los_m[p0:p1], axis=1)[:, None])
+        dr = _delta_range(los_m[p0:p1], rots[p0:p1], offsets_m)
         points[p0:p1] = 2 * np.pi * cycles_frac(df, dr)
         strengths[p0:p1] = amps[None, :] * np.exp(-2j * np.pi * cycles_frac(fc, dr))
     return points, strengths

@@ -277,12 +277,17 @@ class Device:
         with self._lock:
             prog = self._programs.get(key)
             if prog is None:
-                stamp = _build_stamp(self.info, source, options)
-                if stamp is not None and not stamp.exists() and "compile notice" not in self._seen:
+                kdir = kernel_dir()
+                path = kdir / source
+                if not path.is_file():
+                    raise DeviceError(f"kernel source {source!r} not found in {kdir}")
+                text = path.read_text()
+                stamp = _build_stamp(self.info, kdir, text, options)
+                if not stamp.exists() and "compile notice" not in self._seen:
                     self._seen.add("compile notice")  # once per context (the lock is held here)
                     _LOG.info("compiling OpenCL kernels for %s (cached afterwards) …", self.info.name)
                 t0 = time.perf_counter()
-                prog = self._build(source, options)
+                prog = self._build(source, kdir, text, options)
                 dt = time.perf_counter() - t0
                 self._build_s[0] += dt
                 _LOG.debug("built %s %s in %.2f s", source, " ".join(options), dt)
@@ -309,13 +314,8 @@ class Device:
             self._kernels[key] = kern
         return kern
 
-    def _build(self, source: str, options: tuple):
+    def _build(self, source: str, kdir: Path, text: str, options: tuple):
         cl = _cl()
-        kdir = kernel_dir()
-        path = kdir / source
-        if not path.is_file():
-            raise DeviceError(f"kernel source {source!r} not found in {kdir}")
-        text = path.read_text()
         opts = list(options) + ["-I", str(kdir)]
         try:
             return cl.Program(self.context, text).build(options=opts)
@@ -340,23 +340,17 @@ def _cache_dir() -> Path:
     return Path(user_cache_dir("clisar", appauthor=False))
 
 
-def _build_stamp(info: DeviceInfo, source: str, options: tuple) -> Path | None:
-    """A marker file for one (source text, options, device, driver): present once that program
-    was built here, so the next build comes from the driver's and pyopencl's binary caches.
-    It only decides whether to announce a compilation; None when the sources are unreadable."""
-    try:
-        kdir = kernel_dir()
-        text = (kdir / source).read_bytes() + (kdir / "common.h").read_bytes()
-    except (OSError, DeviceError):
-        return None
-    key = hashlib.sha1(b"\0".join([text, " ".join(options).encode(), info.name.encode(), info.platform_version.encode(),
-                                    info.driver_version.encode()]))
+def _build_stamp(info: DeviceInfo, kdir: Path, text: str, options: tuple) -> Path:
+    """A marker file for one (source text and headers, options, device, driver): present once
+    that program was built here, so the next build comes from the driver's and pyopencl's
+    binary caches. It only decides whether to announce a compilation."""
+    headers = b"".join(h.read_bytes() for h in sorted(kdir.glob("*.h")))
+    key = hashlib.sha1(b"\0".join([text.encode(), headers, " ".join(options).encode(), info.name.encode(),
+                                    info.platform_version.encode(), info.driver_version.encode()]))
     return _cache_dir() / "builds" / key.hexdigest()
 
 
-def _touch(stamp: Path | None) -> None:
-    if stamp is None:
-        return
+def _touch(stamp: Path) -> None:
     try:
         stamp.parent.mkdir(parents=True, exist_ok=True)
         stamp.touch()

@@ -346,7 +346,8 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
     dev = device if device is not None else (scene.device or None)
     timings, caught = {}, []
     t0 = time.perf_counter()
-    built0 = get_device(dev).build_s
+    builder = get_device(dev)  # its build_s counts the programs this simulation builds
+    built0 = builder.build_s
     freqs = radar_frequencies(scene)
     r = scene.radar
 
@@ -413,7 +414,7 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
     truth, dropped = _truth_map(geom, inputs)
     caught += _window_warnings(geom, scene)
     timings["simulate"] = time.perf_counter() - t0
-    timings["setup"] = get_device(dev).build_s - built0  # OpenCL program builds (echo, noise, optics)
+    timings["setup"] = builder.build_s - built0  # OpenCL program builds (echo, noise, optics)
     return Simulation(scene=scene, freqs_hz=freqs, geometry=geom, scatterers=scat, echo_inputs=inputs,
                       clean=clean, mask=mask, noisy=noisy, noise_power=power, truth=truth,
                       timings_s=timings, warnings=caught, pass_track=track, truth_dropped=dropped,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import difflib
+import functools
 import hashlib
 import math
 import tomllib
@@ -516,6 +517,14 @@ def _check_mesh_hash(t: TargetSpec) -> None:
 
 
 def _sha256(path: Path) -> str:
+    """SHA-256 of a file, remembered per (path, size, modification time): a sweep validates one
+    scene per case, and a large mesh need not be read for each."""
+    st = path.stat()
+    return _sha256_cached(str(path.resolve()), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=64)
+def _sha256_cached(path: str, size: int, mtime_ns: int) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -543,12 +552,11 @@ def portable_scene(scene: Scene) -> tuple[Scene, dict]:
         changes.update(tle=f"{sat.name}\n{sat.line1}\n{sat.line2}", tle_file="", tle_name="")
     if t.model != "builtin":
         path = Path(t.model).expanduser().resolve()
-        changes["model_sha256"] = _sha256(path)
         if path.suffix.lower() == ".gltf":
-            changes["model"] = str(path)
+            changes.update(model=str(path), model_sha256=_sha256(path))
         else:
-            files[path.name] = path.read_bytes()
-            changes["model"] = path.name
+            files[path.name] = data = path.read_bytes()
+            changes.update(model=path.name, model_sha256=hashlib.sha256(data).hexdigest())
     if not changes:
         return scene, files
     return dataclasses.replace(scene, target=dataclasses.replace(t, **changes)), files

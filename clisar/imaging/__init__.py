@@ -467,7 +467,6 @@ def _backprojection(data, mask, method, geometry, grid_m, engine, window, truth,
 def _exact_fista(data, mask, geometry, grid_m, engine, window, truth, precision, device, upsample, t_start, *,
                  lam, lam_scale, loss, max_iter, tol, callback, dft) -> ImagingResult:
     """``reconstruct(..., method="fista", formation="backprojection")`` (:mod:`.exact`)."""
-    from . import backprojection as _bp
     from . import exact as _exact
 
     if geometry is None:
@@ -485,7 +484,6 @@ def _exact_fista(data, mask, geometry, grid_m, engine, window, truth, precision,
         raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {a.dtype} {a.shape}")
     if precision is None:
         precision = "double" if a.dtype == np.complex128 else "single"
-    _bp._inputs(a, mask, geometry)  # shapes of data, mask and geometry agree
     op = _exact.ExactOperator(a.shape, mask, geometry, grid_m, device=device, precision=precision)
     t = None if truth is None else np.asarray(truth, np.complex128)
     if t is not None and t.shape != op.image_shape:

@@ -31,7 +31,7 @@ from ..errors import ClisarTypeError, ClisarValueError, PrecisionError
 if TYPE_CHECKING:
     from ..geometry import CPIGeometry
 
-__all__ = ["image_grid", "backproject_numpy", "backproject_device"]
+__all__ = ["image_grid", "pixel_offsets_m", "observed", "backproject_numpy", "backproject_device"]
 
 #: pixels per NumPy chunk (the twin's working arrays are (M, chunk) complex128)
 _NUMPY_CHUNK = 4096
@@ -66,17 +66,21 @@ def image_grid(geometry: CPIGeometry, grid_m: tuple | None = None) -> tuple[np.n
     return out[0], out[1]
 
 
-def _inputs(data, mask, geometry, weights=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Observed pulses' weighted data (NP, M) zero where unobserved, their poses (NP, 10), k2
-    (M,) and the sum of the observed samples' weights (their number without weights)."""
+def pixel_offsets_m(geometry: CPIGeometry, range_axis_m: np.ndarray, cross_range_axis_m: np.ndarray) -> np.ndarray:
+    """(R·C, 3) body-frame positions r·û_r + x·û_x of the grid's pixels, row-major (range rows)."""
+    rr, xx = np.meshgrid(range_axis_m, cross_range_axis_m, indexing="ij")
+    ur = np.asarray(geometry.range_unit_body, np.float64)
+    ux = np.asarray(geometry.cross_range_unit_body, np.float64)
+    return rr.ravel()[:, None] * ur[None, :] + xx.ravel()[:, None] * ux[None, :]
+
+
+def observed(shape: tuple, mask: Any, geometry: CPIGeometry) -> np.ndarray:
+    """The (M, N) bool mask of data of ``shape``, after checking that data, mask and geometry
+    describe the same frequencies and pulses (a per-pulse (N,) mask is broadcast)."""
     from ..aperture import bool_mask
 
-    s = np.asarray(data)
-    if s.ndim != 2 or not np.iscomplexobj(s):
-        raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {s.dtype} {s.shape}")
-    m_, n_ = s.shape
-    freqs = np.asarray(geometry.freqs_hz, np.float64)
-    los = np.asarray(geometry.los_m, np.float64)
+    m_, n_ = shape
+    freqs, los = np.asarray(geometry.freqs_hz), np.asarray(geometry.los_m)
     if freqs.shape != (m_,) or los.shape != (n_, 3):
         raise ClisarValueError(f"geometry: made for {freqs.size} frequencies × {los.shape[0]} pulses, but data is "
                                f"{m_} × {n_}")
@@ -85,40 +89,49 @@ def _inputs(data, mask, geometry, weights=None) -> tuple[np.ndarray, np.ndarray,
         d = np.broadcast_to(d[None, :], (m_, n_))
     if d.shape != (m_, n_):
         raise ClisarValueError(f"mask: expected shape ({m_}, {n_}) or ({n_},) (per pulse), got {d.shape}")
+    return d
+
+
+def _inputs(data, mask, geometry, weights=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """Observed pulses' weighted data (NP, M) zero where unobserved, their indices (NP,), their
+    poses (NP, 10), k2 (M,) and the sum of the observed samples' weights (their number without
+    weights)."""
+    s = np.asarray(data)
+    if s.ndim != 2 or not np.iscomplexobj(s):
+        raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {s.dtype} {s.shape}")
+    d = observed(s.shape, mask, geometry)
     pulses = np.flatnonzero(d.any(axis=0))
     rot = np.asarray(geometry.rotations, np.float64)[pulses]
     a = rot @ np.asarray(geometry.range_unit_body, np.float64)
     b = rot @ np.asarray(geometry.cross_range_unit_body, np.float64)
-    l = los[pulses]
+    l = np.asarray(geometry.los_m, np.float64)[pulses]
     pose = np.concatenate([l, a, b, np.linalg.norm(l, axis=1)[:, None]], axis=1)
     w = np.where(d, 1.0 if weights is None else np.asarray(weights, np.float64), 0.0)
     obs = (s * w)[:, pulses].T  # (NP, M), pulse-major
-    return obs, np.ascontiguousarray(pose), 2.0 * freqs / C_M_S, float(w.sum())
+    k2 = 2.0 * np.asarray(geometry.freqs_hz, np.float64) / C_M_S
+    return obs, pulses, np.ascontiguousarray(pose), k2, float(w.sum())
 
 
 def backproject_numpy(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m: tuple | None = None, *,
                       weights: np.ndarray | None = None) -> np.ndarray:
-    """The NumPy twin of :func:`backproject_device`: (R, C) complex128 on :func:`image_grid`."""
+    """The NumPy twin of :func:`backproject_device`: (R, C) complex128 on :func:`image_grid`,
+    the ranges from :meth:`CPIGeometry.range_offsets_m`."""
     rax, xax = image_grid(geometry, grid_m)
-    obs, pose, k2, count = _inputs(data, mask, geometry, weights)
-    rr, xx = np.meshgrid(rax, xax, indexing="ij")
-    r, x = rr.ravel(), xx.ravel()
-    out = np.zeros(r.size, np.complex128)
+    obs, pulses, _, k2, count = _inputs(data, mask, geometry, weights)
+    pix = pixel_offsets_m(geometry, rax, xax)
+    out = np.zeros(pix.shape[0], np.complex128)
     if count == 0:
-        return out.reshape(rr.shape)
+        return out.reshape(rax.size, xax.size)
     s = obs.astype(np.complex128)
-    for p0 in range(0, r.size, _NUMPY_CHUNK):
-        rc, xc = r[p0:p0 + _NUMPY_CHUNK], x[p0:p0 + _NUMPY_CHUNK]
-        acc = np.zeros(rc.size, np.complex128)
-        for n in range(pose.shape[0]):
-            lv, av, bv, ln = pose[n, 0:3], pose[n, 3:6], pose[n, 6:9], pose[n, 9]
-            q = rc[:, None] * av[None, :] + xc[:, None] * bv[None, :]  # (P, 3)
-            dr = (2.0 * (q @ lv) + np.einsum("pi,pi->p", q, q)) / (np.linalg.norm(lv[None, :] + q, axis=1) + ln)
-            cyc = np.multiply.outer(k2, dr)  # (M, P) cycles
+    for p0 in range(0, pix.shape[0], _NUMPY_CHUNK):
+        dr = geometry.range_offsets_m(pix[p0:p0 + _NUMPY_CHUNK], pulses)  # (NP, P)
+        acc = np.zeros(dr.shape[1], np.complex128)
+        for n in range(dr.shape[0]):
+            cyc = np.multiply.outer(k2, dr[n])  # (M, P) cycles
             cyc -= np.rint(cyc)
             acc += s[n] @ np.exp(2j * np.pi * cyc)
-        out[p0:p0 + rc.size] = acc
-    return (out / count).reshape(rr.shape)
+        out[p0:p0 + dr.shape[1]] = acc
+    return (out / count).reshape(rax.size, xax.size)
 
 
 def backproject_device(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m: tuple | None = None, *,
@@ -140,7 +153,7 @@ def backproject_device(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_
         raise PrecisionError(f"backprojection: forming the ranges to each pixel exactly needs cl_khr_fp64, which "
                              f"{dev.info.describe()} lacks; use engine='numpy'")
     rax, xax = image_grid(geometry, grid_m)
-    obs, pose, k2, count = _inputs(data, mask, geometry, weights)
+    obs, _, pose, k2, count = _inputs(data, mask, geometry, weights)
     nr, nc = rax.size, xax.size
     if count == 0:
         return np.zeros((nr, nc), np.complex128)

@@ -40,21 +40,15 @@ class ExactOperator:
 
     def __init__(self, shape: tuple, mask: np.ndarray, geometry: CPIGeometry, grid_m: tuple | None, *,
                  device: Any = None, precision: str = "single"):
-        from ..aperture import bool_mask
-
         m, n = shape
-        d = bool_mask(mask)
-        self.d = np.broadcast_to(d[None, :], (m, n)) if d.shape == (n,) else d
+        self.d = _bp.observed(shape, mask, geometry)
         self.geometry, self.device, self.precision = geometry, device, precision
         self.rax, self.xax = _bp.image_grid(geometry, grid_m)
-        rr, xx = np.meshgrid(self.rax, self.xax, indexing="ij")
-        ur = np.asarray(geometry.range_unit_body, np.float64)
-        ux = np.asarray(geometry.cross_range_unit_body, np.float64)
-        self.offsets_m = rr.ravel()[:, None] * ur[None, :] + xx.ravel()[:, None] * ux[None, :]
+        self.offsets_m = _bp.pixel_offsets_m(geometry, self.rax, self.xax)
         self.pulses = self.d.any(axis=0)
         self.count = int(np.count_nonzero(self.d))
         self.scale = 1.0 / math.sqrt(m * n)
-        self.image_shape = rr.shape
+        self.image_shape = (self.rax.size, self.xax.size)
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """(M, N) complex128: A·x for pixel amplitudes x (R, C)."""

@@ -527,13 +527,13 @@ class DeviceOps:
         """Launch ``name`` once on no data with its real launch sizes, so that the compilation a
         driver does at the first launch (PoCL builds a work-group function per kernel and launch
         geometry) is paid here, in :attr:`setup_s`, and not inside a solve."""
-        kern = self._kernel(name)
         glob, loc = self._geometry(name)
         if not self.dev.first_time(("imaging.cl", name, tuple(sorted(self._defines.items())), glob, loc)):
+            self._kernel(name)  # fetched and typed all the same
             return
         scratch = self._partial[0].data  # holds every write a kernel makes with n = 0 (its group sums)
         args = [scratch if t is None else (self.real.type(0) if t == "r" else np.int32(0)) for t in _ARG_TYPES[name]]
-        kern(self.queue, glob, loc, *args)
+        self._run(name, *args)
         self.queue.finish()
 
     # -- buffers ---------------------------------------------------------------------------
@@ -548,7 +548,9 @@ class DeviceOps:
 
     # -- kernels ---------------------------------------------------------------------------
     def _run(self, name, *args):
-        self._kernel(name)(self.queue, (self.gsize,), (self.wg,), *args)
+        """Enqueue kernel ``name`` at this workspace's launch sizes for it (:meth:`_geometry`)."""
+        glob, loc = self._geometry(name)
+        self._kernel(name)(self.queue, glob, loc, *args)
 
     def fourier_update(self, W, Y, D, a, b, e, slot=0):
         self._run("fourier_update", W.data, Y.data, D.data, a, b, e, *self._args, self._partial[slot].data)
@@ -560,11 +562,11 @@ class DeviceOps:
 
     def admm_rescale(self, W, U, kappa):
         n2 = 2 * self.n
-        self._kernel("admm_rescale")(self.queue, (n2,), None, W.data, U.data, kappa, np.int32(n2))
+        self._run("admm_rescale", W.data, U.data, kappa, np.int32(n2))
 
     def scale(self, U, kappa):
         n2 = 2 * self.n
-        self._kernel("scale_buffer")(self.queue, (n2,), None, U.data, kappa, np.int32(n2))
+        self._run("scale_buffer", U.data, kappa, np.int32(n2))
 
     def robust_update(self, W, Y, D, R, U1, alpha, p1, p2, p3, hd, slot=0):
         """The robust ADMM's x-update and data block (see ``kernels/imaging.cl``); ``hd`` < 0: LAD."""
@@ -599,8 +601,7 @@ class DeviceOps:
         (the uploads are not blocking)."""
         self.cl.enqueue_copy(self.queue, idx_dev.data, idx, is_blocking=False)
         self.cl.enqueue_copy(self.queue, vals_dev.data, vals, is_blocking=False)
-        self._kernel("omp_scatter")(self.queue, (_SCATTER_ITEMS,), None, W.data, idx_dev.data, vals_dev.data,
-                                    np.int32(s))
+        self._run("omp_scatter", W.data, idx_dev.data, vals_dev.data, np.int32(s))
 
     def sums(self, *slots) -> list[np.ndarray]:
         """Blocking read of the partial sums of the given slots, each reduced to NSUM float64."""
