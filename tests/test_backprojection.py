@@ -99,14 +99,15 @@ def test_bad_backprojection_arguments(small):
     full = np.ones(echo.shape[1], bool)
     with pytest.raises(ClisarValueError, match="formation: 'backprojection' needs geometry="):
         clisar.reconstruct(echo, full, method="rd", formation="backprojection")
-    with pytest.raises(ClisarValueError, match="formation: 'backprojection' images with method 'rd'"):
-        clisar.reconstruct(echo, full, method="iadmm", formation="backprojection", geometry=geom)
-    with pytest.raises(ClisarValueError, match="formation: expected one of 'rd', 'backprojection', got 'polar2'"):
+    with pytest.raises(ClisarValueError, match="formation: 'backprojection' images with method 'rd' or the sparse"):
+        clisar.reconstruct(echo, full, method="omp", formation="backprojection", geometry=geom)
+    with pytest.raises(ClisarValueError, match="formation: expected one of 'rd', 'polar', 'backprojection', 'auto', "
+                                               "got 'polar2'"):
         clisar.reconstruct(echo, full, method="rd", formation="polar2", geometry=geom)
     with pytest.raises(ClisarValueError, match="grid_m: range_axis_m must be strictly ascending"):
         clisar.reconstruct(echo, full, method="rd", formation="backprojection", geometry=geom,
                            grid_m=(np.array([1.0, 0.0]), np.array([0.0])))
-    with pytest.raises(ClisarValueError, match="grid_m: sets the grid of formation='backprojection'"):
+    with pytest.raises(ClisarValueError, match="grid_m: sets the grid of formation='polar' or 'backprojection'"):
         clisar.reconstruct(echo, full, method="rd", geometry=geom, grid_m=(np.array([0.0]), np.array([0.0])))
     with pytest.raises(ClisarValueError, match=r"geometry: made for 48 frequencies × 40 pulses, but data is 48 × 39"):
         clisar.reconstruct(echo[:, :39], full[:39], method="rd", formation="backprojection", geometry=geom)

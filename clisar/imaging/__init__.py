@@ -28,6 +28,7 @@ from ..errors import ClisarTypeError, ClisarValueError
 from . import admm as _admm
 from . import fista as _fista
 from . import omp as _omp
+from . import polar as _polar
 from . import rd as _rd
 from . import robust as _robust
 from . import rules as _rules
@@ -44,7 +45,7 @@ __all__ = ["reconstruct", "ImagingResult", "History", "METHODS", "FORMATIONS", "
            "LAM_RULES", "LAM_SCALES", "DFTS", "DEFAULT_LAM_SWEEP"]
 
 METHODS = ("rd", "omp", "admm", "iadmm", "fista")
-FORMATIONS = ("rd", "backprojection")
+FORMATIONS = ("rd", "polar", "backprojection", "auto")
 ENGINES = ("opencl", "numpy")
 WINDOWS = _rd.WINDOWS
 LOSSES = _robust.LOSSES
@@ -174,15 +175,18 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         Device engine: use the exactly equivalent range-compressed form with 1-D FFTs over the
         pulses (see :mod:`clisar.imaging.problem`) when the mask is per pulse, upsample = 1 and
         the loss is l2 (None: whenever it applies; False: always the 2-D form).
-    formation : "rd" | "backprojection"
+    formation : "rd" | "polar" | "backprojection" | "auto"
         How the image is formed from the data. "rd": the range-Doppler model (a 2-D DFT; every
-        method). "backprojection" (needs ``geometry``): the exact geometry, no migration or
-        small-angle assumption; with method "rd" the matched filter pixel by pixel
-        (:mod:`clisar.imaging.backprojection`, O(M·N) per pixel), with "fista" the sparse
-        problem on that model (:mod:`clisar.imaging.exact`: the echo engine as the operator,
-        back-projection as its adjoint; ``lam`` "auto" or relative to λ_max).
+        method). "polar" (needs ``geometry``): the far-field model on each sample's true
+        spatial frequency (:mod:`clisar.imaging.polar`, a 2-D NUFFT; no migration or
+        small-angle assumption). "backprojection" (needs ``geometry``): the exact geometry,
+        each pixel's true range at each pulse (:mod:`clisar.imaging.backprojection`, O(M·N) per
+        pixel). On both, method "rd" is the matched-filter image and admm, iadmm and fista
+        solve the sparse problem on that model (:mod:`clisar.imaging.linear`; l2 loss, ``lam``
+        "auto" or relative to λ_max). "auto": "polar" when ``geometry`` predicts migration
+        beyond one cell (its migration warning) and the method runs there, else "rd".
     grid_m : (range_axis_m, cross_range_axis_m) or None
-        Back-projection's image grid in metres in the image plane of the geometry's reference
+        The polar or back-projection image grid (uniform for polar) in metres in the image plane of the geometry's reference
         time (ascending axes, any spacing); None: the geometry's range-Doppler grid.
 
     Returns
@@ -252,13 +256,17 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         except AttributeError:
             raise ClisarValueError(f"geometry: expected a CPIGeometry (with range_axis_m, cross_range_axis_m, "
                                    f"doppler_axis_hz), got {type(geometry).__name__}") from None
-    formation = _check_choice("formation", formation, FORMATIONS)
-    if formation == "backprojection":
-        return _backprojection(data, mask, method, geometry, grid_m, engine, window, truth, precision, device,
-                               upsample, t_start, dict(lam=lam, lam_scale=lam_scale, loss=loss, max_iter=max_iter,
-                                                       tol=tol, callback=callback, dft=dft))
+    formation = _resolve_formation(_check_choice("formation", formation, FORMATIONS), method, loss, geometry)
+    if formation != "rd":
+        overrides = dict(rho=rho, alpha=alpha, mu=mu, tau=tau, balance=balance)
+        if method == "iadmm":
+            overrides.update(adapt_every=adapt_every, freeze_after=freeze_after)
+        return _model_formation(formation, data, mask, method, geometry, grid_m, engine, window, truth, precision,
+                                device, upsample, fft, t_start, lam=lam, lam_scale=lam_scale, loss=loss,
+                                max_iter=max_iter, tol=tol, callback=callback, dft=dft, overrides=overrides,
+                                penalty=penalty)
     if grid_m is not None:
-        raise ClisarValueError("grid_m: sets the grid of formation='backprojection'; the range-Doppler grid is the "
+        raise ClisarValueError("grid_m: sets the grid of formation='polar' or 'backprojection'; the range-Doppler grid is the "
                                "data's own (use upsample= to refine it)")
     prob = prepare(data, mask, upsample=upsample, truth=truth, precision=precision, range_axis_m=range_axis_m,
                    cross_range_axis_m=cross_range_axis_m, separable=(False if loss != "l2" else separable), dft=dft,
@@ -408,101 +416,112 @@ def _penalty_options(method, loss, penalty, prob: Problem, lam_rel, delta_u, ove
                              rho_max=max(1e9, rho_u * 1e9), **base)
 
 
-def _backprojection(data, mask, method, geometry, grid_m, engine, window, truth, precision, device, upsample,
-                    t_start, sparse) -> ImagingResult:
-    """``reconstruct(..., formation="backprojection")``: checks, then back-projection (rd) or
-    FISTA on the exact model (fista), on the device (the back-projection also as its twin)."""
+#: methods each model formation runs (the others need the range-Doppler model)
+MODEL_METHODS = ("rd", "admm", "iadmm", "fista")
+
+
+def _resolve_formation(formation, method, loss, geometry) -> str:
+    """``formation="auto"``: polar when the geometry predicts migration beyond one cell (the
+    migration warning) and the method runs on the polar model, else rd."""
+    if formation != "auto":
+        return formation
+    mig = getattr(geometry, "migration", None)
+    if mig is not None and mig.exceeds_one_cell and method in MODEL_METHODS and loss == "l2":
+        return "polar"
+    return "rd"
+
+
+def _model_formation(formation, data, mask, method, geometry, grid_m, engine, window, truth, precision, device,
+                     upsample, fft, t_start, *, lam, lam_scale, loss, max_iter, tol, callback, dft,
+                     overrides, penalty) -> ImagingResult:
+    """``reconstruct(..., formation="polar" | "backprojection")``: checks, then the image
+    (method rd: polar format or back-projection) or a sparse solve on that model
+    (:mod:`.linear` with :class:`~.polar.PolarOperator` or :class:`~.exact.ExactOperator`)."""
     from . import backprojection as _bp
+    from . import linear as _linear
 
-    if method not in ("rd", "fista"):
-        raise ClisarValueError(f"formation: 'backprojection' images with method 'rd' (back-projection) or 'fista' "
-                               f"(sparse, on the exact geometry); method {method!r} uses the range-Doppler model, "
-                               f"use formation='rd'")
-    if method == "fista":
-        return _exact_fista(data, mask, geometry, grid_m, engine, window, truth, precision, device, upsample, t_start,
-                            **sparse)
+    name = {"polar": "the polar model", "backprojection": "the exact geometry"}[formation]
+    if method not in MODEL_METHODS:
+        raise ClisarValueError(f"formation: {formation!r} images with method 'rd' or the sparse solvers admm, iadmm "
+                               f"and fista (on {name}); method {method!r} uses the range-Doppler model, use "
+                               f"formation='rd'")
     if geometry is None:
-        raise ClisarValueError("formation: 'backprojection' needs geometry= (the CPIGeometry the data were simulated "
-                               "or measured with: its poses give each pixel's range at each pulse)")
+        raise ClisarValueError(f"formation: {formation!r} needs geometry= (the CPIGeometry the data were simulated or "
+                               f"measured with: its poses give each sample's position in k-space)")
     if upsample != 1:
-        raise ClisarValueError(f"upsample: refines the range-Doppler grid; back-projection takes its grid from "
+        raise ClisarValueError(f"upsample: refines the range-Doppler grid; formation {formation!r} takes its grid from "
                                f"grid_m, got upsample={upsample!r}")
-    a = np.asarray(data)
-    if precision is None:
-        precision = "double" if a.dtype == np.complex128 else "single"
-    elif precision not in ("single", "double"):
-        raise ClisarValueError(f"precision: expected 'single', 'double' or None, got {precision!r}")
-    rax, xax = _bp.image_grid(geometry, grid_m)
-    weights = None
-    if window != "none":
-        m, n = a.shape if a.ndim == 2 else (0, 0)
-        weights = np.outer(_rd.window(window, m), _rd.window(window, n))
-    t_solve = time.perf_counter()
-    if engine == "numpy":
-        img = _bp.backproject_numpy(a, mask, geometry, (rax, xax), weights=weights)
-    else:
-        img = _bp.backproject_device(a, mask, geometry, (rax, xax), device=device, precision=precision,
-                                     weights=weights)
-    elapsed = time.perf_counter() - t_start
-    out_dtype = np.complex128 if precision == "double" else np.complex64
-    final_nmse = math.nan
-    if truth is not None:
-        t = np.asarray(truth)
-        if t.shape != img.shape:
-            raise ClisarValueError(f"truth: expected the image grid's shape {img.shape}, got {t.shape}")
-        final_nmse = metrics.nmse(img, t)
-    dev_name = "numpy"
-    if engine != "numpy":
-        from ..device import get_device
-
-        dev_name = get_device(device).info.describe()
-    return ImagingResult(
-        image=img.astype(out_dtype), range_axis=rax, cross_range_axis=xax, axis_unit="m", method="rd", engine=engine,
-        fft="none", lam=0.0, lam_rel=0.0, iterations=0, converged=True, runtime_s=elapsed,
-        setup_s=t_solve - t_start, objective=math.nan, nmse=final_nmse, history=_Recorder().history(), device=dev_name,
-        lam_rule="given", doppler_axis_hz=(geometry.doppler_axis_hz if grid_m is None else None),
-        formation="backprojection")
-
-
-def _exact_fista(data, mask, geometry, grid_m, engine, window, truth, precision, device, upsample, t_start, *,
-                 lam, lam_scale, loss, max_iter, tol, callback, dft) -> ImagingResult:
-    """``reconstruct(..., method="fista", formation="backprojection")`` (:mod:`.exact`)."""
-    from . import exact as _exact
-
-    if geometry is None:
-        raise ClisarValueError("formation: 'backprojection' needs geometry= (the CPIGeometry the data were simulated "
-                               "or measured with: its poses give each pixel's range at each pulse)")
-    for name, value, allowed in (("engine", engine, "opencl"), ("window", window, "none"), ("loss", loss, "l2"),
-                                 ("upsample", upsample, 1), ("dft", dft, "unitary")):
-        if value != allowed:
-            raise ClisarValueError(f"{name}: FISTA on the exact model takes {name}={allowed!r}, got {value!r}")
-    if lam == "min_entropy" or (lam != "auto" and lam_scale != "max"):
-        raise ClisarValueError(f"lam: FISTA on the exact model takes 'auto' or a number relative to λ_max "
-                               f"(lam_scale='max'), got lam={lam!r}, lam_scale={lam_scale!r}")
     a = np.asarray(data)
     if a.ndim != 2 or not np.iscomplexobj(a):
         raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {a.dtype} {a.shape}")
     if precision is None:
         precision = "double" if a.dtype == np.complex128 else "single"
-    op = _exact.ExactOperator(a.shape, mask, geometry, grid_m, device=device, precision=precision)
+    elif precision not in ("single", "double"):
+        raise ClisarValueError(f"precision: expected 'single', 'double' or None, got {precision!r}")
+    if method != "rd":
+        for key, value, allowed in (("engine", engine, "opencl"), ("window", window, "none"), ("loss", loss, "l2"),
+                                    ("dft", dft, "unitary")):
+            if value != allowed:
+                raise ClisarValueError(f"{key}: {method} on {name} takes {key}={allowed!r}, got {value!r}")
+        if lam == "min_entropy" or (lam != "auto" and lam_scale != "max"):
+            raise ClisarValueError(f"lam: {method} on {name} takes 'auto' or a number relative to λ_max "
+                                   f"(lam_scale='max'), got lam={lam!r}, lam_scale={lam_scale!r}")
+    grid = (_polar.polar_grid if formation == "polar" else _bp.image_grid)(geometry, grid_m)
     t = None if truth is None else np.asarray(truth, np.complex128)
-    if t is not None and t.shape != op.image_shape:
-        raise ClisarValueError(f"truth: expected the image grid's shape {op.image_shape}, got {t.shape}")
+    if t is not None and t.shape != (grid[0].size, grid[1].size):
+        raise ClisarValueError(f"truth: expected the image grid's shape {(grid[0].size, grid[1].size)}, got {t.shape}")
+    dev_name = "numpy"
+    if engine != "numpy":
+        from ..device import get_device
+
+        dev_name = get_device(device).info.describe()
+    out_dtype = np.complex128 if precision == "double" else np.complex64
+    common = dict(range_axis=grid[0], cross_range_axis=grid[1], axis_unit="m", engine=engine, device=dev_name,
+                  doppler_axis_hz=(geometry.doppler_axis_hz if grid_m is None else None), formation=formation)
+    if method == "rd":
+        weights = None
+        if window != "none":
+            weights = np.outer(_rd.window(window, a.shape[0]), _rd.window(window, a.shape[1]))
+        t_solve = time.perf_counter()
+        if formation == "polar":
+            img = (_polar.polar_numpy(a, mask, geometry, grid, weights=weights) if engine == "numpy" else
+                   _polar.polar_device(a, mask, geometry, grid, device=device, precision=precision, weights=weights,
+                                       fft=fft))
+        else:
+            img = (_bp.backproject_numpy(a, mask, geometry, grid, weights=weights) if engine == "numpy" else
+                   _bp.backproject_device(a, mask, geometry, grid, device=device, precision=precision, weights=weights))
+        return ImagingResult(
+            image=img.astype(out_dtype), method="rd", fft="none", lam=0.0, lam_rel=0.0, iterations=0, converged=True,
+            runtime_s=time.perf_counter() - t_start, setup_s=t_solve - t_start, objective=math.nan,
+            nmse=(metrics.nmse(img, t) if t is not None else math.nan), history=_Recorder().history(),
+            lam_rule="given", **common)
+    if formation == "polar":
+        op = _polar.PolarOperator(a.shape, mask, geometry, grid, device=device, precision=precision, fft=fft)
+    else:
+        from . import exact as _exact
+
+        op = _exact.ExactOperator(a.shape, mask, geometry, grid, device=device, precision=precision)
+    y = np.where(op.d, a.astype(np.complex128), 0)
+    aty = op.adjoint(y)
+    lam_abs, lmax = _linear.lam_for(aty, lam)
     setup = time.perf_counter() - t_start
     rec = _Recorder(callback)
-    out = _exact.fista(op, a, lam, max_iter=_DEFAULT_MAX_ITER["fista"] if max_iter is None else max_iter,
-                       tol=_DEFAULT_TOL["fista"] if tol is None else tol, truth=t, recorder=rec)
+    solve = dict(max_iter=max_iter, tol=tol, truth=t, recorder=rec)
+    y2 = float(np.sum(np.abs(y) ** 2))
+    if method == "fista":
+        out = _linear.fista(op, aty, y2, lam_abs, lmax, **solve)
+        rule = ""
+    else:
+        opts = _linear.admm_options(method, lam_abs / lmax if lmax > 0 else 0.0, op.norm2(), overrides, penalty)
+        out = _linear.admm(op, aty, y2, lam_abs, lmax, opts, **solve)
+        rule = _rule_name(method, penalty)
     img = out["image"]
-    from ..device import get_device
-
     return ImagingResult(
-        image=img.astype(np.complex128 if precision == "double" else np.complex64), range_axis=op.rax,
-        cross_range_axis=op.xax, axis_unit="m", method="fista", engine=engine, fft="none", lam=float(out["lam"]),
+        image=img.astype(out_dtype), method=method, fft=getattr(op, "fft_provider", "none"), lam=float(out["lam"]),
         lam_rel=float(out["lam_rel"]), iterations=int(out["iterations"]), converged=bool(out["converged"]),
         runtime_s=time.perf_counter() - t_start, setup_s=setup, objective=float(out["objective"]),
         nmse=(metrics.nmse(img, t) if t is not None else math.nan), history=rec.history(),
-        device=get_device(device).info.describe(), lam_rule=("auto" if lam == "auto" else "given"),
-        doppler_axis_hz=(geometry.doppler_axis_hz if grid_m is None else None), formation="backprojection")
+        lam_rule=("auto" if lam == "auto" else "given"), penalty=rule, **common)
 
 
 def _kernel_set(method, loss, huber_delta) -> tuple:

@@ -1,5 +1,5 @@
-"""Sparse imaging on the exact geometry: FISTA with the echo engine as the forward operator and
-back-projection as its adjoint.
+"""Sparse imaging on the exact geometry: the echo engine as the forward operator and
+back-projection as its adjoint (the solvers, FISTA and ADMM, are :mod:`.linear`'s).
 
 The range-Doppler model behind omp/admm/iadmm/fista (a 2-D DFT) assumes no migration. On the
 exact model a pixel p of the image grid is a point scatterer at ``r·û_r + x·û_x`` in the body
@@ -14,9 +14,9 @@ rule and the images keep their range-Doppler meaning. The step is 1/L with L an 
 of ‖A‖² from power iterations (1 for the DFT; larger where migration correlates the pixels'
 responses: 2.2 on a 2° turntable of 48 × 40 samples).
 
-One iteration costs one echo (K = pixels; the NUFFT method for uniform frequencies) and one
-back-projection (O(M·N) per pixel): far more than a range-Doppler FISTA iteration (two FFTs), the
-price of an exact model.
+One product AᴴA·x costs one echo (K = pixels; the NUFFT method for uniform frequencies) and one
+back-projection (O(M·N) per pixel): far more than on the range-Doppler model (two FFTs) or the
+polar one (two FFTs of twice the grid, :mod:`.polar`), the price of the exact model.
 """
 
 from __future__ import annotations
@@ -27,12 +27,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import backprojection as _bp
-from . import rules as _rules
 
 if TYPE_CHECKING:
     from ..geometry import CPIGeometry
 
-__all__ = ["ExactOperator", "fista"]
+__all__ = ["ExactOperator"]
 
 
 class ExactOperator:
@@ -47,6 +46,7 @@ class ExactOperator:
         self.offsets_m = _bp.pixel_offsets_m(geometry, self.rax, self.xax)
         self.pulses = self.d.any(axis=0)
         self.count = int(np.count_nonzero(self.d))
+        self.n_samples = m * n
         self.scale = 1.0 / math.sqrt(m * n)
         self.image_shape = (self.rax.size, self.xax.size)
 
@@ -65,6 +65,10 @@ class ExactOperator:
                                      precision=self.precision)
         return self.scale * self.count * img
 
+    def normal(self, x: np.ndarray) -> np.ndarray:
+        """(R, C) complex128: AᴴA·x (an echo, then a back-projection)."""
+        return self.adjoint(self.forward(x))
+
     def norm2(self, iterations: int = 20, seed: int = 0) -> float:
         """An upper estimate of ‖A‖²: power iteration on AᴴA from a random start, plus 10 %
         (the iteration approaches the top eigenvalue from below; FISTA needs a step ≤ 1/‖A‖²)."""
@@ -77,49 +81,3 @@ class ExactOperator:
             lam = float(np.vdot(v, w).real)
             v = w
         return 1.1 * max(lam, 1e-30)
-
-
-def fista(op: ExactOperator, y: np.ndarray, lam: float | str, *, max_iter: int, tol: float, truth=None,
-          recorder=None) -> dict:
-    """FISTA on the exact model. ``lam``: "auto" (the range-Doppler noise rule on Aᴴy) or
-    λ/λ_max. Returns {image (R, C) complex128, iterations, converged, lam, lam_rel, objective}."""
-    y = np.where(op.d, np.asarray(y, np.complex128), 0)
-    aty = op.adjoint(y)
-    lmax = float(np.abs(aty).max())
-    if lmax == 0.0:
-        return {"image": np.zeros(op.image_shape, np.complex128), "iterations": 0, "converged": True, "lam": 0.0,
-                "lam_rel": 0.0, "objective": 0.0}
-    if lam == "auto":
-        sigma = float(np.median(np.abs(aty))) / math.sqrt(math.log(2.0))
-        lam_abs = max(_rules.auto_lam(sigma, aty.size, _rules.AUTO_FACTOR), _rules.AUTO_FLOOR * lmax)
-    else:
-        lam_abs = float(lam) * lmax
-    step = 1.0 / op.norm2()
-    x = np.zeros(op.image_shape, np.complex128)
-    v = x.copy()
-    t = 1.0
-    tnorm2 = None if truth is None else float(np.sum(np.abs(truth) ** 2))
-    converged, k = False, 0
-    for k in range(1, max_iter + 1):
-        r = op.forward(v) - y
-        g = v - step * op.adjoint(r)
-        mag = np.abs(g)
-        thr = step * lam_abs
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_new = np.where(mag > thr, g * (1 - thr / mag), 0)
-        t_new = 0.5 * (1 + math.sqrt(1 + 4 * t * t))
-        v = x_new + ((t - 1) / t_new) * (x_new - x)
-        change = float(np.linalg.norm(x_new - x))
-        x, t = x_new, t_new
-        if recorder is not None:
-            nm = math.nan if tnorm2 is None else float(np.sum(np.abs(x - truth) ** 2) / tnorm2)
-            obj_v = 0.5 * float(np.sum(np.abs(r) ** 2)) + lam_abs * float(np.abs(v).sum())
-            if recorder.add(k, objective=obj_v, primal_residual=change, penalty=step, nmse=nm):
-                break
-        if change <= tol * float(np.linalg.norm(x)) + 1e-3 * tol * lmax:
-            converged = True
-            break
-    res = op.forward(x) - y
-    objective = 0.5 * float(np.sum(np.abs(res) ** 2)) + lam_abs * float(np.abs(x).sum())
-    return {"image": x, "iterations": k, "converged": converged, "lam": lam_abs, "lam_rel": lam_abs / lmax,
-            "objective": objective}
