@@ -383,8 +383,9 @@ class CPIGeometry:
                 f"scatterers migrate through up to {mig.range_cells:.2f} range cells ({mig.range_m.max():.3g} m) and "
                 f"{mig.cross_range_cells:.2f} cross-range cells ({mig.cross_range_m.max():.3g} m) during the CPI "
                 f"(Δθ = {self.rotation_angle_rad:.4g} rad); range-Doppler imaging and the Fourier sparse model assume "
-                f"less than one cell: image on the exact geometry (imaging.formation = \"backprojection\" with rd or "
-                f"fista; formation=\"backprojection\" in clisar.reconstruct), or shorten the CPI or lower the bandwidth",
+                f"less than one cell: image on the true k-space samples (imaging.formation = \"polar\" or \"auto\"; "
+                f"formation=\"polar\" in clisar.reconstruct) or on the exact geometry (\"backprojection\"), or "
+                f"shorten the CPI or lower the bandwidth",
                 MigrationWarning, stacklevel=_stacklevel)
         return mig
 

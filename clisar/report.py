@@ -128,7 +128,7 @@ def _rules_of(res) -> dict:
 def method_title(name: str, m: dict) -> str:
     """A label that tells a robust-loss variant apart: "iadmm_lad (LAD loss)"."""
     loss = m.get("loss", "")
-    how = " by back-projection" if m.get("formation") == "backprojection" else ""
+    how = {"backprojection": " by back-projection", "polar": " in polar format"}.get(m.get("formation"), "")
     if not loss or loss == "l2":
         return name + how
     return f"{name} ({'LAD' if loss == 'lad' else 'Huber'} loss){how}"

@@ -204,9 +204,12 @@ class ImagingSpec:
     max_iter: int = _f(0, "iterations / atoms; 0: each method's default", lo=0)
     tol: float = _f(0.0, "stopping tolerance; 0: each method's default", lo=0)
     window: str = _f("none", "range-Doppler window", choices=("none", "hann", "hamming", "taylor"))
-    formation: str = _f("rd", "image formation: rd (the range-Doppler model, every method) or backprojection (the "
-                        "exact geometry: rd back-projects every pixel, fista solves the sparse problem on that model; "
-                        "the other methods need rd)", choices=("rd", "backprojection"))
+    formation: str = _f("rd", "image formation: rd (the range-Doppler model, every method), polar (the far-field model "
+                        "on each sample's true spatial frequency: rd is the polar-format image by a 2-D NUFFT, admm, "
+                        "iadmm and fista solve the sparse problem on that model), backprojection (the same on the exact "
+                        "geometry, each pixel's true range), or auto (polar where the geometry predicts migration "
+                        "beyond one cell and the method runs on the polar model, else rd); omp and the robust losses "
+                        "need rd", choices=("rd", "polar", "backprojection", "auto"))
     fft: str = _f("auto", "FFT provider: auto (mkl when installed, else host, on CPU devices; vkfft on GPUs), vkfft, "
                   "host (pocketfft) or mkl (the optional extra clisar[mkl])", choices=("auto", "vkfft", "host", "mkl"))
     rd: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for rd"))
@@ -298,13 +301,14 @@ PRESETS = {
           "samples, a 2.56 s CPI; the satellite migrates < 1 range cell, so range-Doppler holds", {}),
     "ku": ("Ku band, 16.7 GHz centre, 2.1 GHz (a TIRA-like imaging radar): 7.1 cm cells over an 18.3 m window, "
            "256 × 256 samples, an 8.2 s CPI; the wing tips migrate through ~12 range cells: range-Doppler smears "
-           "them (the migration warning), imaging.formation = \"backprojection\" with methods [\"rd\"] images them "
-           "on the exact geometry",
+           "them (the migration warning); imaging.formation = \"polar\" (or \"auto\") images them on their true "
+           "k-space samples, \"backprojection\" on the exact geometry",
            {"radar.carrier_hz": 16.7e9, "radar.bandwidth_hz": 2.1e9, "radar.n_freqs": 256, "radar.n_pulses": 256,
             "radar.prf_hz": 31.2}),
     "w": ("W band, 96 GHz centre, 8 GHz (a HUSIR-like imaging radar): 1.9 cm cells over a 19.2 m window, "
-          "1024 × 1024 samples, a 5.3 s CPI; the wing tips migrate through ~30 range cells; back-projection of the "
-          "whole grid costs ~1e12 terms (minutes on a GPU, hours on a CPU)",
+          "1024 × 1024 samples, a 5.3 s CPI; the wing tips migrate through ~30 range cells: imaging.formation = "
+          "\"polar\" (or \"auto\") images them in about a second; back-projection of the whole grid costs ~1e12 "
+          "terms (minutes on a GPU, about 8 minutes on a 2-core CPU)",
           {"radar.carrier_hz": 96e9, "radar.bandwidth_hz": 8e9, "radar.n_freqs": 1024, "radar.n_pulses": 1024,
            "radar.prf_hz": 193.0}),
 }
@@ -473,8 +477,8 @@ def _cross_checks(scene: Scene) -> None:
         if importlib.util.find_spec("mkl_fft") is None:
             raise SceneError("imaging.fft: 'mkl' needs the optional package mkl_fft (pip install 'clisar[mkl]', x86-64); "
                              "expected one of auto, vkfft, host without it")
-    if scene.imaging.formation == "backprojection":
-        _check_exact_formation(scene.imaging)
+    if scene.imaging.formation in ("polar", "backprojection"):
+        _check_model_formation(scene.imaging)
     a = scene.aperture
     if a.pattern == "random" and not a.missing_fraction < 1:
         raise SceneError(f"aperture.missing_fraction: expected a fraction in [0, 1), got {a.missing_fraction!r}")
@@ -482,25 +486,26 @@ def _cross_checks(scene: Scene) -> None:
         raise SceneError("interval.start_utc: expected a start time or interval.search_from_utc, got neither")
 
 
-def _check_exact_formation(im: ImagingSpec) -> None:
-    """imaging.formation = "backprojection": the methods and settings the exact model takes."""
+def _check_model_formation(im: ImagingSpec) -> None:
+    """imaging.formation = "polar" | "backprojection": the methods and settings those models take."""
+    form = im.formation
     for label in im.methods:
         method, loss = method_label(label)
-        if method not in ("rd", "fista"):
-            raise SceneError(f"imaging.formation: 'backprojection' images with rd (back-projection) and fista (sparse, "
-                             f"on the exact geometry); imaging.methods has {label!r}, which needs formation = \"rd\"")
-        if method == "fista":
+        if method not in ("rd", "admm", "iadmm", "fista"):
+            raise SceneError(f"imaging.formation: {form!r} images with rd and the sparse solvers admm, iadmm and fista; "
+                             f"imaging.methods has {label!r}, which needs formation = \"rd\" (or \"auto\")")
+        if method != "rd":
             settings = im.settings(label)
             if settings.get("loss", "l2") != "l2":
-                raise SceneError(f"imaging.formation: fista on the exact model takes the l2 loss; imaging.methods has "
-                                 f"{label!r}")
+                raise SceneError(f"imaging.formation: {method} on the {form} model takes the l2 loss; imaging.methods "
+                                 f"has {label!r}")
             if settings["lam"] == "min_entropy" or (settings["lam"] != "auto" and im.lam_scale != "max"):
-                raise SceneError(f"imaging.lam: fista on the exact model takes \"auto\" or a number relative to "
+                raise SceneError(f"imaging.lam: {method} on the {form} model takes \"auto\" or a number relative to "
                                  f"λ_max (imaging.lam_scale = \"max\"), got lam = {settings['lam']!r}, "
                                  f"lam_scale = {im.lam_scale!r}")
-            if im.dft != "unitary":
-                raise SceneError(f"imaging.dft: fista on the exact model states its problem in the unitary "
-                                 f"convention, got {im.dft!r}")
+            if settings.get("dft", "unitary") != "unitary":
+                raise SceneError(f"imaging.dft: {method} on the {form} model is stated with the unitary scaling, got "
+                                 f"{settings['dft']!r}")
 
 
 def _check_mesh_hash(t: TargetSpec) -> None:

@@ -205,3 +205,35 @@ def test_bad_polar_arguments(small):
         clisar.reconstruct(echo, full, method="fista", lam="min_entropy", formation="polar", geometry=geom)
     with pytest.raises(ClisarValueError, match="upsample: refines the range-Doppler grid"):
         clisar.reconstruct(echo, full, method="rd", formation="polar", geometry=geom, upsample=2)
+
+
+def test_a_scene_images_in_polar_format(device):
+    """imaging.formation = "polar" reaches the pipeline (rd and a sparse solver, on the
+    geometry's grid); "auto" on the Ku preset, whose wing tips migrate through ~12 range cells,
+    images rd in polar format and keeps omp on the range-Doppler model; omp with "polar" and a
+    robust loss are refused by their keys."""
+    import warnings
+
+    from clisar.pipeline import image, run, simulate
+    from clisar.scene import DEFAULT_SCENE, SceneError, preset_scene
+
+    scene = DEFAULT_SCENE.replace(**{
+        "target.orbit": "turntable", "radar.n_freqs": 32, "radar.n_pulses": 32, "radar.bandwidth_hz": 0.25e9,
+        "radar.prf_hz": 10.0, "imaging.methods": ["rd", "iadmm"], "imaging.formation": "polar"})
+    result = run(scene, device=device)
+    geom = result.simulation.geometry
+    for name in ("rd", "iadmm"):
+        res = result.methods[name].result
+        assert res.formation == "polar" and res.image.shape == (32, 32)
+        np.testing.assert_array_equal(res.range_axis_m, geom.range_axis_m)
+        assert np.isfinite(result.methods[name].metrics["nmse_truth_db"])
+    with pytest.raises(SceneError, match=r"imaging.formation: 'polar' images with rd and the sparse solvers .* 'omp'"):
+        scene.replace(**{"imaging.methods": ["rd", "omp"]})
+    with pytest.raises(SceneError, match=r"imaging.formation: iadmm on the polar model takes the l2 loss"):
+        scene.replace(**{"imaging.methods": ["iadmm_lad"]})
+    ku = preset_scene("ku").replace(**{"imaging.methods": ["rd", "omp"], "imaging.formation": "auto"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", clisar.MigrationWarning)
+        sim = simulate(ku, device=device)
+    out = image(sim, device=device)
+    assert out["rd"].result.formation == "polar" and out["omp"].result.formation == "rd"

@@ -256,7 +256,8 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         except AttributeError:
             raise ClisarValueError(f"geometry: expected a CPIGeometry (with range_axis_m, cross_range_axis_m, "
                                    f"doppler_axis_hz), got {type(geometry).__name__}") from None
-    formation = _resolve_formation(_check_choice("formation", formation, FORMATIONS), method, loss, geometry)
+    formation = _resolve_formation(_check_choice("formation", formation, FORMATIONS), method, loss, geometry, lam=lam,
+                                   lam_scale=lam_scale, dft=dft, engine=engine, upsample=upsample)
     if formation != "rd":
         overrides = dict(rho=rho, alpha=alpha, mu=mu, tau=tau, balance=balance)
         if method == "iadmm":
@@ -420,15 +421,18 @@ def _penalty_options(method, loss, penalty, prob: Problem, lam_rel, delta_u, ove
 MODEL_METHODS = ("rd", "admm", "iadmm", "fista")
 
 
-def _resolve_formation(formation, method, loss, geometry) -> str:
+def _resolve_formation(formation, method, loss, geometry, *, lam, lam_scale, dft, engine, upsample) -> str:
     """``formation="auto"``: polar when the geometry predicts migration beyond one cell (the
-    migration warning) and the method runs on the polar model, else rd."""
+    migration warning) and the polar model takes the method and its settings, else rd."""
     if formation != "auto":
         return formation
     mig = getattr(geometry, "migration", None)
-    if mig is not None and mig.exceeds_one_cell and method in MODEL_METHODS and loss == "l2":
-        return "polar"
-    return "rd"
+    if mig is None or not mig.exceeds_one_cell or method not in MODEL_METHODS or upsample != 1:
+        return "rd"
+    if method != "rd" and (loss != "l2" or dft != "unitary" or engine != "opencl" or lam == "min_entropy"
+                           or (lam != "auto" and lam_scale != "max")):
+        return "rd"
+    return "polar"
 
 
 def _model_formation(formation, data, mask, method, geometry, grid_m, engine, window, truth, precision, device,
@@ -459,8 +463,7 @@ def _model_formation(formation, data, mask, method, geometry, grid_m, engine, wi
     elif precision not in ("single", "double"):
         raise ClisarValueError(f"precision: expected 'single', 'double' or None, got {precision!r}")
     if method != "rd":
-        for key, value, allowed in (("engine", engine, "opencl"), ("window", window, "none"), ("loss", loss, "l2"),
-                                    ("dft", dft, "unitary")):
+        for key, value, allowed in (("engine", engine, "opencl"), ("loss", loss, "l2"), ("dft", dft, "unitary")):
             if value != allowed:
                 raise ClisarValueError(f"{key}: {method} on {name} takes {key}={allowed!r}, got {value!r}")
         if lam == "min_entropy" or (lam != "auto" and lam_scale != "max"):
