@@ -12,6 +12,9 @@ program caches, threads and memory never colour another's timings):
   min / median of the repeats), single against double precision.
 * ``backprojection``: back-projection terms per second, device against its NumPy twin
   (``bench/backprojection.py``).
+* ``polar``: error against run time of range-Doppler, polar format and back-projection on a
+  wide-angle turntable and the radar presets, sparse imaging on each model, and the crossover
+  (``bench/polar.py``).
 * ``startup``: ``import clisar``, ``clisar --help`` and the first demo on emptied caches against
   a warm one, each in a fresh process (``bench/startup.py``).
 * ``paper``: the source paper's experiments (``bench/paper.py``).
@@ -50,7 +53,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 import _common  # noqa: E402
 
-SUITES = ("echo", "noise", "imaging", "backprojection", "geometry", "target", "optics", "e2e", "sweep", "startup",
+SUITES = ("echo", "noise", "imaging", "backprojection", "polar", "geometry", "target", "optics", "e2e", "sweep", "startup",
           "paper")
 
 
@@ -82,6 +85,7 @@ CASES = {
                      quick=("--quick", "--sizes", "128", "--error-sizes", "64", "--omp-sizes", "64"))],
     "backprojection": [Case("backprojection", "backprojection", "backprojection", full=(),
                             quick=("--size", "32", "--repeats", "1"))],
+    "polar": [Case("polar", "polar", "polar", full=(), quick=("--quick",))],
     "geometry": [Case("geometry", "geometry", "geometry", full=(), quick=("--repeats", "1", "--pulses", "512"))],
     "target": [Case("target", "target", "target", full=(), quick=("--quick", "--repeats", "1"), device=False)],
     "optics": [Case("optics", "optics", "optics", full=(), quick=("--quick", "--repeats", "1"))],
@@ -287,6 +291,16 @@ def headline(suite: str, rows: list) -> list:
                 if r["engine"] == "opencl":
                     out.append(f"back-projection {r['precision']}: {r['terms_per_s']:.3g} terms/s, {r['x_numpy']:.1f}× the "
                                f"NumPy twin, error {r['error']:.2g}")
+        elif suite == "polar":
+            for r in rows:
+                if r["case"] == "preset" and r["formation"] != "backprojection":
+                    nm = r["nmse_vs_bp_db"]
+                    out.append(f"preset {r['preset']} {r['formation']}: {r['s']:.3g} s, entropy {r['entropy']:.4f}"
+                               + (f", NMSE vs BP {nm:.1f} dB" if nm is not None else ""))
+                elif r["case"] == "sparse":
+                    nm = r["nmse_vs_bp_db"]
+                    out.append(f"sparse {r['preset']} iadmm on {r['formation']}: {r['s']:.3g} s"
+                               + (f", NMSE vs full-aperture BP {nm:.2f} dB" if nm is not None else ""))
         elif suite == "startup":
             for r in rows:
                 if "ratio" in r:

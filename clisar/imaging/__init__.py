@@ -26,6 +26,7 @@ import numpy as np
 from .. import metrics
 from ..errors import ClisarTypeError, ClisarValueError
 from . import admm as _admm
+from . import autofocus as _autofocus
 from . import fista as _fista
 from . import omp as _omp
 from . import polar as _polar
@@ -41,12 +42,14 @@ if TYPE_CHECKING:
 
     from ..geometry import CPIGeometry
 
-__all__ = ["reconstruct", "ImagingResult", "History", "METHODS", "FORMATIONS", "ENGINES", "WINDOWS", "LOSSES", "PENALTIES",
+__all__ = ["reconstruct", "ImagingResult", "History", "METHODS", "FORMATIONS", "AUTOFOCUS", "RANGE_ALIGNMENTS", "ENGINES", "WINDOWS", "LOSSES", "PENALTIES",
            "LAM_RULES", "LAM_SCALES", "DFTS", "DEFAULT_LAM_SWEEP"]
 
 METHODS = ("rd", "omp", "admm", "iadmm", "fista")
 FORMATIONS = ("rd", "polar", "backprojection", "auto")
 ENGINES = ("opencl", "numpy")
+AUTOFOCUS = _autofocus.AUTOFOCUS
+RANGE_ALIGNMENTS = _autofocus.RANGE_ALIGNMENT
 WINDOWS = _rd.WINDOWS
 LOSSES = _robust.LOSSES
 PENALTIES = _admm.PENALTIES
@@ -96,7 +99,7 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
                 precision: str | None = None, range_axis_m: npt.ArrayLike | None = None,
                 cross_range_axis_m: npt.ArrayLike | None = None, geometry: CPIGeometry | None = None,
                 separable: bool | None = None, formation: str = "rd",
-                grid_m: tuple | None = None) -> ImagingResult:
+                grid_m: tuple | None = None, autofocus: str = "none", range_alignment: str = "none") -> ImagingResult:
     """Image a sparse aperture.
 
     Parameters
@@ -185,6 +188,16 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         solve the sparse problem on that model (:mod:`clisar.imaging.linear`; l2 loss, ``lam``
         "auto" or relative to λ_max). "auto": "polar" when ``geometry`` predicts migration
         beyond one cell (its migration warning) and the method runs there, else "rd".
+    autofocus : "none" | "pga" | "entropy" | "joint"
+        Estimate and remove a residual per-pulse phase before imaging
+        (:mod:`clisar.imaging.autofocus`): phase gradient autofocus, minimum-entropy autofocus
+        (started from PGA), or, for admm, iadmm and fista on the range-Doppler model, sparse
+        imaging alternating with a closed-form per-pulse phase update (started from the
+        minimum-entropy estimate). Missing pulses are not estimated. The estimate is
+        ``phase_estimate_rad``.
+    range_alignment : "none" | "correlation" | "entropy"
+        Align the pulses' range profiles first (envelope correlation per pulse, or the linear walk
+        of minimum entropy of the average profile); the estimate is ``range_estimate_m``.
     grid_m : (range_axis_m, cross_range_axis_m) or None
         The polar or back-projection image grid (uniform for polar) in metres in the image plane of the geometry's reference
         time (ascending axes, any spacing); None: the geometry's range-Doppler grid.
@@ -195,7 +208,18 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     fftshifted), its axes, iterations, converged flag, timings, the λ and rules used and the
     per-iteration history. All-zero data give the zero image (iterations 0, converged).
     """
+    call = dict(locals())  # the arguments, for the motion-estimation wrapper
     t_start = time.perf_counter()
+    autofocus = _check_choice("autofocus", autofocus, _autofocus.AUTOFOCUS)
+    range_alignment = _check_choice("range_alignment", range_alignment, _autofocus.RANGE_ALIGNMENT)
+    if autofocus == "joint" and method not in _LASSO:
+        raise ClisarValueError(f"autofocus: 'joint' estimates the phase with a sparse solver (admm, iadmm, fista); "
+                               f"method {method!r} takes 'pga' or 'entropy'")
+    if autofocus == "joint" and formation not in ("rd", "auto"):
+        raise ClisarValueError(f"autofocus: 'joint' runs on the range-Doppler model (formation='rd'), got "
+                               f"formation={formation!r}; use 'pga' or 'entropy' with it")
+    if autofocus != "none" or range_alignment != "none":
+        return _with_motion_estimation(call, autofocus, range_alignment, t_start)
     method = _check_choice("method", method, METHODS)
     engine = _check_choice("engine", engine, ENGINES)
     lam_scale = _check_choice("lam_scale", lam_scale, LAM_SCALES)
@@ -415,6 +439,47 @@ def _penalty_options(method, loss, penalty, prob: Problem, lam_rel, delta_u, ove
     return _admm.AdmmOptions(rho=rho_u, adapt_every=overrides.get("adapt_every", 1),
                              freeze_after=overrides.get("freeze_after", 100), rho_min=min(1e-9, rho_u * 1e-9),
                              rho_max=max(1e9, rho_u * 1e9), **base)
+
+
+def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, t_start: float) -> ImagingResult:
+    """``reconstruct`` with range alignment and/or autofocus: estimate, correct, image."""
+    import dataclasses
+
+    data = np.asarray(call["data"])
+    if data.ndim != 2 or not np.iscomplexobj(data):
+        raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {data.dtype} {data.shape}")
+    mask = call["mask"]
+    _autofocus.pulse_mask(mask, data.shape)  # checks the mask's shape up front
+    call = dict(call, autofocus="none", range_alignment="none")
+    a, shifts, phi, its = data, None, None, 0
+    if range_alignment != "none":
+        a, shifts = _autofocus.range_align_numpy(a, mask, range_alignment)
+    if autofocus in ("pga", "entropy", "joint"):
+        a_pga, phi, its = _autofocus.pga_numpy(a, mask)
+        if autofocus != "pga":
+            a_me, phi, k, _ = _autofocus.entropy_autofocus_numpy(a, mask, start=phi)
+            its += k
+    cost = time.perf_counter() - t_start
+    if autofocus == "joint":
+        def solve(corrected):
+            return reconstruct(**dict(call, data=corrected))
+
+        res, raw, rounds = _autofocus.joint(a, mask, solve, start=phi)
+        phi = _autofocus._detrend(np.unwrap(np.nan_to_num(raw)), _autofocus.pulse_mask(mask, data.shape))
+        its = rounds
+        cost = time.perf_counter() - t_start - res.runtime_s
+    else:
+        res = reconstruct(**dict(call, data=(a_me if autofocus == "entropy" else a_pga if autofocus == "pga" else a)))
+    cell = None
+    rax = res.range_axis_m if res.axis_unit == "m" else None
+    if call.get("geometry") is not None:
+        cell = float(call["geometry"].range_pixel_m)
+    elif rax is not None and rax.size > 1:
+        cell = float(rax[1] - rax[0])
+    rng = None if shifts is None else (shifts * cell if cell is not None else shifts)
+    return dataclasses.replace(res, runtime_s=time.perf_counter() - t_start, range_alignment=range_alignment,
+                               autofocus=autofocus, range_estimate_m=rng, phase_estimate_rad=phi,
+                               autofocus_s=cost, autofocus_iterations=int(its))
 
 
 #: methods each model formation runs (the others need the range-Doppler model)

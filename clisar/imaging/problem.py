@@ -284,7 +284,13 @@ class ImagingResult:
     Huber); ``pilot_iterations``: iterations of the LAD pilot that set δ (0 without one);
     ``penalty``: the ADMM penalty rule ("fixed", "adaptive", "residual_balancing"; "" for
     other methods); ``dft``: the convention λ, ρ, objective and image are stated in;
-    ``formation``: the image formation ("rd", or "backprojection" on the exact geometry). For OMP,
+    ``formation``: the image formation ("rd", "polar", or "backprojection" on the exact geometry).
+    Motion estimation (:mod:`clisar.imaging.autofocus`): ``range_alignment`` and ``autofocus``
+    (the methods used, "none" without), ``range_estimate_m`` (N,) the residual range estimated per
+    pulse (metres when the axes are, else bins; relative to the CPI centre) and
+    ``phase_estimate_rad`` (N,) the residual phase without its constant and linear terms (NaN for
+    missing pulses; None when not estimated), ``autofocus_s`` their cost (within ``runtime_s``) and
+    ``autofocus_iterations`` (PGA + entropy iterations, or joint rounds). For OMP,
     ``lam`` is the noise threshold on max|A^H r| and ``lam_rel`` it relative to max|A^H y|.
     """
 
@@ -316,6 +322,12 @@ class ImagingResult:
     dft: str = "unitary"
     doppler_axis_hz: np.ndarray | None = None
     formation: str = "rd"
+    range_alignment: str = "none"
+    autofocus: str = "none"
+    range_estimate_m: np.ndarray | None = None
+    phase_estimate_rad: np.ndarray | None = None
+    autofocus_s: float = 0.0
+    autofocus_iterations: int = 0
 
     def __repr__(self) -> str:
         nmse = f", NMSE {self.nmse:.3g}" if math.isfinite(self.nmse) else ""

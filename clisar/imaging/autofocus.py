@@ -1,0 +1,408 @@
+"""Range alignment and phase autofocus: estimating the residual motion a compensated echo carries.
+
+Data are (M frequencies, N pulses), as everywhere in clisar; the range profile of pulse n is
+``ifft(S[:, n])`` (bin k at range k·c/(2B), cyclic over the window), and the range-Doppler image
+is the inverse DFT over pulses of the profiles. A residual range Δr_n shifts pulse n's profile by
+Δr_n/cell bins and a residual phase φ_n multiplies it by exp(+jφ_n) (:mod:`clisar.motion`).
+Missing pulses (the mask) are zero and are never estimated (NaN in the estimates).
+
+Range alignment (estimates δ_n, then re-compensates with exp(+j4π·f_m·δ_n/c)):
+
+* ``"correlation"``: each observed pulse's profile magnitude is cross-correlated (circularly, by
+  FFT) with the average of the profiles aligned so far, taken from the centre of the CPI outwards;
+  the peak is refined to a fraction of a bin by a parabola through its three samples, and the
+  cyclic estimates are unwrapped along the pulses.
+* ``"entropy"``: the same start, then sweeps over the pulses that move each one to the shift
+  (searched around its current one, refined by golden section) minimising the entropy of the
+  summed intensity profile, the contrast measure of a well-aligned profile stack.
+
+Phase autofocus (estimates φ_n up to a constant and a linear term, which only shift the image,
+and returns data multiplied by exp(−jφ̂_n)):
+
+* ``"pga"``: phase gradient autofocus (Wahl, Eichel, Ghiglia & Jakowatz, 1994): per range bin the
+  brightest cross-range cell is circularly shifted to the centre, a window (from the averaged
+  intensity, halved every iteration) keeps its blur, and the maximum-likelihood phase difference
+  between consecutive observed pulses, arg Σ_r G[r, n]·conj(G[r, n']), is integrated.
+* ``"entropy"``: minimum-entropy autofocus by a fixed point that lowers the image entropy at every
+  step (Kragh's majorisation: −x·ln x is concave, so the entropy is bounded by a weighted image
+  energy Σ w·|X|² with w = −ln(|X|²/S) − 1; that quadratic in the unit-modulus phasors is
+  minimised by v_n ← exp(j·arg z_n), z_n = Σ_r conj(g[r, n])·[Fᴴ((1 + ln(|X|²/S))·X)]_r[n]),
+  from the PGA estimate.
+
+``numpy`` functions are the references; the device engine (:func:`autofocus_device`) runs the
+same iterations with its FFTs and reductions on the OpenCL device.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..errors import ClisarTypeError, ClisarValueError
+
+__all__ = ["AUTOFOCUS", "RANGE_ALIGNMENT", "range_align_numpy", "pga_numpy", "entropy_autofocus_numpy",
+           "apply_range_correction", "apply_phase_correction", "pulse_mask", "image_entropy", "model_data",
+           "pulse_phase_update", "joint", "register"]
+
+AUTOFOCUS = ("none", "pga", "entropy", "joint")
+RANGE_ALIGNMENT = ("none", "correlation", "entropy")
+_PGA_ITER = 12
+_ENTROPY_ITER = 200
+
+
+def pulse_mask(mask: Any, shape: tuple) -> np.ndarray:
+    """(N,) bool: the pulses with at least one observed sample."""
+    from ..aperture import bool_mask
+
+    d = bool_mask(mask)
+    m, n = shape
+    if d.shape == (n,):
+        return d.copy()
+    if d.shape == (m, n):
+        return d.any(axis=0)
+    raise ClisarValueError(f"mask: expected shape ({m}, {n}) or ({n},) (per pulse), got {d.shape}")
+
+
+#: samples beyond this many times the median magnitude of the observed samples are treated as
+#: impulses (Class A noise) and left out of the estimates (not out of the corrected data)
+_SPIKE = 4.0
+
+
+def despiked(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """Complex128 copy of the observed pulses with impulsive samples (|s| > 4·median|s|) and
+    missing pulses set to zero: the estimates then follow the target, not the impulses (a Class A
+    impulse in one sample spreads over every range bin of its pulse)."""
+    z = np.where(obs[None, :], data, 0).astype(np.complex128)
+    mag = np.abs(z[:, obs])
+    if mag.size:
+        med = float(np.median(mag))
+        if med > 0:
+            z[np.abs(z) > _SPIKE * med] = 0
+    return z
+
+
+def _data(data) -> np.ndarray:
+    a = np.asarray(data)
+    if a.ndim != 2 or not np.iscomplexobj(a):
+        raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {a.dtype} {a.shape}")
+    return a
+
+
+def image_entropy(intensity: np.ndarray) -> float:
+    """Entropy −Σ p·ln p of an intensity map normalised to sum 1."""
+    s = float(intensity.sum())
+    if not s > 0:
+        return 0.0
+    p = intensity[intensity > 0] / s
+    return float(-(p * np.log(p)).sum())
+
+
+# ---------------------------------------------------------------------------------------------
+# range alignment
+# ---------------------------------------------------------------------------------------------
+#: range profiles are oversampled this many times for alignment (magnitudes of critically
+#: sampled profiles change shape under fractional shifts, which biases their correlation)
+_OVERSAMPLE = 8
+
+
+def _order(obs: np.ndarray) -> np.ndarray:
+    """Observed pulse indices from the centre of the CPI outwards (alternating sides)."""
+    idx = np.flatnonzero(obs)
+    c = (obs.size - 1) / 2
+    return idx[np.argsort(np.abs(idx - c), kind="stable")]
+
+
+def _subbin(c: np.ndarray, k: int) -> float:
+    """Parabolic refinement of the peak of cyclic c at k."""
+    m = c.size
+    a, b, d = c[(k - 1) % m], c[k], c[(k + 1) % m]
+    den = a - 2 * b + d
+    return float(k + (0.5 * (a - d) / den if den < 0 else 0.0))
+
+
+def _ramp(m: int, shifts_bins: np.ndarray) -> np.ndarray:
+    """(M, n) exp(+j2π·m·s/M): moves each pulse's profile s bins toward lower range (data indexed
+    m = 0..M−1 from the lowest frequency)."""
+    return np.exp(2j * np.pi * np.multiply.outer(np.arange(m), shifts_bins) / m)
+
+
+def _magnitudes(data: np.ndarray) -> np.ndarray:
+    """(U·M, n) magnitudes of the profiles, oversampled U times (zero-padded spectra)."""
+    m = data.shape[0]
+    return np.abs(np.fft.ifft(data, n=_OVERSAMPLE * m, axis=0))
+
+
+def _lag(c: np.ndarray, k: int) -> float:
+    """The sub-sample lag at peak k of a cyclic correlation, in [−L/2, L/2)."""
+    s = _subbin(c, k)
+    return (s + c.size / 2) % c.size - c.size / 2
+
+
+def _correlation_shifts(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """(N,) bins: each observed profile's shift against the running sum of the aligned ones
+    (from the CPI centre outwards), then against the sum of all of them (two passes: no drift)."""
+    m, n = data.shape
+    u = _OVERSAMPLE
+    shifts = np.full(n, np.nan)
+    order = _order(obs)
+    if order.size == 0:
+        return shifts
+    mag = _magnitudes(data[:, order])
+    spec = np.fft.fft(mag, axis=0)
+    ref = mag[:, 0].copy()
+    est = np.zeros(order.size)
+    for col in range(1, order.size):
+        c = np.fft.ifft(spec[:, col] * np.conj(np.fft.fft(ref))).real
+        est[col] = _lag(c, int(np.argmax(c))) / u
+        ref += np.roll(mag[:, col], -int(round(est[col] * u)))
+    shifts[order] = est
+    shifts = _unwrap(shifts, m)
+    idx = np.flatnonzero(obs)
+    for _ in range(2):
+        aligned = _magnitudes(data[:, idx] * _ramp(m, shifts[idx]))
+        ref_spec = np.conj(np.fft.fft(aligned.sum(axis=1)))
+        c = np.fft.ifft(np.fft.fft(aligned, axis=0) * ref_spec[:, None], axis=0).real
+        for col, j in enumerate(idx):
+            shifts[j] += _lag(c[:, col], int(np.argmax(c[:, col]))) / u
+        shifts[idx] -= np.median(shifts[idx])
+    return shifts
+
+
+def _unwrap(shifts: np.ndarray, m: int) -> np.ndarray:
+    """Unwrap cyclic bin estimates along the observed pulses (period M)."""
+    out = shifts.copy()
+    ok = np.isfinite(out)
+    if ok.sum() > 1:
+        out[ok] = np.unwrap(out[ok], period=m)
+        out[ok] -= m * np.round(np.median(out[ok]) / m)
+    return out
+
+
+def _entropy_polynomial(data: np.ndarray, obs: np.ndarray, shifts: np.ndarray, degree: int = 1) -> np.ndarray:
+    """Shifts s(τ) = s_0 + Σ_k c_k·τ^k (τ the normalised pulse index) minimising the entropy of the
+    summed intensity profile (oversampled), from a least-squares fit to ``shifts``."""
+    from scipy.optimize import minimize
+
+    m, n = data.shape
+    idx = np.flatnonzero(obs)
+    tau = (idx - (n - 1) / 2) / max((n - 1) / 2, 1)
+    basis = np.stack([tau ** k for k in range(1, degree + 1)], axis=1)
+    base = np.median(shifts[idx])
+    start = np.linalg.lstsq(basis, shifts[idx] - base, rcond=None)[0]
+    sub = data[:, idx]
+
+    def f(c):
+        return image_entropy((_magnitudes(sub * _ramp(m, base + basis @ c)) ** 2).sum(axis=1))
+
+    simplex = np.vstack([start, start + 0.25 * np.eye(degree)])
+    res = minimize(f, start, method="Nelder-Mead",
+                   options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-10, "maxiter": 600})
+    out = np.full(n, np.nan)
+    out[idx] = base + basis @ (res.x if res.fun <= f(start) else start)
+    return out
+
+
+def range_align_numpy(data: np.ndarray, mask: Any, method: str = "correlation") -> tuple[np.ndarray, np.ndarray]:
+    """(aligned data (M, N), estimated profile shift (N,) in range bins, NaN for missing pulses,
+    relative to the observed pulse nearest the CPI centre). The correction moves each profile
+    back by its shift, exp(+j2π·m·s_n/M): the envelope only (the carrier phase a residual range
+    also carries is the phase autofocus's to estimate)."""
+    a = _data(data)
+    if method not in RANGE_ALIGNMENT or method == "none":
+        raise ClisarValueError(f"range_alignment: expected 'correlation' or 'entropy', got {method!r}")
+    m, n = a.shape
+    obs = pulse_mask(mask, a.shape)
+    z = despiked(a, obs)
+    shifts = _correlation_shifts(z, obs)
+    if method == "entropy":
+        shifts = _entropy_polynomial(z, obs, shifts)
+    ok = np.isfinite(shifts)
+    if ok.any():
+        idx = np.flatnonzero(ok)
+        shifts = shifts - shifts[idx[np.argmin(np.abs(idx - (n - 1) / 2))]]
+    return apply_range_correction(a, shifts), shifts
+
+
+def apply_range_correction(data: np.ndarray, shift_bins: np.ndarray) -> np.ndarray:
+    """``data`` times exp(+j2π·m·s_n/M): moves pulse n's profile s_n bins toward lower range
+    (NaN: left alone)."""
+    a = np.asarray(data)
+    s = np.nan_to_num(np.asarray(shift_bins, np.float64))
+    return (a * _ramp(a.shape[0], s)).astype(a.dtype)
+
+
+# ---------------------------------------------------------------------------------------------
+# phase autofocus
+# ---------------------------------------------------------------------------------------------
+def apply_phase_correction(data: np.ndarray, phase_rad: np.ndarray) -> np.ndarray:
+    """``data`` times exp(−jφ_n) (NaN: left alone)."""
+    a = np.asarray(data)
+    p = np.nan_to_num(np.asarray(phase_rad, np.float64))
+    return (a * np.exp(-1j * p)[None, :]).astype(a.dtype)
+
+
+def _detrend(phase: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """Remove the constant and linear terms (least squares over the observed pulses)."""
+    out = np.full(phase.size, np.nan)
+    idx = np.flatnonzero(obs)
+    if idx.size == 0:
+        return out
+    if idx.size == 1:
+        out[idx] = 0.0
+        return out
+    coef = np.polyfit(idx.astype(np.float64), phase[idx], 1)
+    out[idx] = phase[idx] - np.polyval(coef, idx)
+    return out
+
+
+def pga_numpy(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_rad: float = 1e-3
+              ) -> tuple[np.ndarray, np.ndarray, int]:
+    """(corrected data, φ̂ (N,) rad, NaN where missing, iterations) by PGA. The data are corrected
+    with the estimate itself; φ̂ is returned without its constant and linear terms (least squares
+    over the observed pulses), the part that focuses."""
+    a = _data(data)
+    m, n = a.shape
+    obs = pulse_mask(mask, a.shape)
+    g = np.fft.ifft(despiked(a, obs), axis=0)  # range profiles (M, N)
+    idx = np.flatnonzero(obs)
+    total = np.zeros(n)
+    width = n
+    k = 0
+    for k in range(1, iterations + 1):
+        x = np.fft.ifft(g * np.exp(-1j * total)[None, :], axis=1)  # (range, cross-range)
+        power = np.abs(x) ** 2
+        peak = np.argmax(power, axis=1)
+        strength = power[np.arange(m), peak]
+        keep = strength >= np.quantile(strength, 0.8)  # the brightest fifth of the range bins
+        rows = np.flatnonzero(keep)
+        xs = np.stack([np.roll(x[r], n // 2 - peak[r]) for r in rows])
+        avg = (np.abs(xs) ** 2).sum(axis=0)
+        above = np.flatnonzero(avg >= avg.max() * 10 ** (-1.0))  # −10 dB extent of the blur
+        est = int(2 * max(abs(above - n // 2).max(), 2) + 1)
+        width = max(min(width, est), 5)
+        win = np.zeros(n)
+        win[n // 2 - width // 2:n // 2 + width // 2 + 1] = 1.0
+        gg = np.fft.fft(xs * win[None, :], axis=1)  # back to pulses
+        prod = (gg[:, idx[1:]] * np.conj(gg[:, idx[:-1]])).sum(axis=0)
+        dphi = np.angle(prod)
+        inc = np.zeros(n)
+        inc[idx[1:]] = np.cumsum(dphi)
+        inc = np.nan_to_num(_detrend(inc, obs))
+        total += inc
+        width = max(width // 2, 5)
+        if float(np.sqrt(np.mean(inc[idx] ** 2))) < tol_rad:
+            break
+    total[~obs] = np.nan
+    return apply_phase_correction(a, total), _detrend(total, obs), k
+
+
+def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | None = None,
+                            iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-4
+                            ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """(corrected data, φ̂ (N,) detrended like :func:`pga_numpy`'s, iterations, entropy per
+    iteration) by the fixed point of the module docstring, from ``start`` (φ̂, e.g. PGA's; None:
+    zero). Each accepted step lowers the entropy: a step that does not is retried with a larger
+    damping (B' + λ·diag(pulse energy)), which makes the majorisation hold."""
+    a = _data(data)
+    m, n = a.shape
+    obs = pulse_mask(mask, a.shape)
+    g = np.fft.ifft(despiked(a, obs), axis=0)
+    v = np.exp(-1j * np.nan_to_num(start)) if start is not None else np.ones(n, np.complex128)
+    v[~obs] = 1.0
+    power = (np.abs(g) ** 2).sum(axis=0)  # per-pulse energy: the scale of the damping term
+
+    def image(v):
+        x = np.fft.ifft(g * v[None, :], axis=1, norm="ortho")
+        inten = np.abs(x) ** 2
+        return x, inten, image_entropy(inten)
+
+    x, inten, ent = image(v)
+    hist = [ent]
+    damp = 0.0
+    k = 0
+    for k in range(1, iterations + 1):
+        s = float(inten.sum())
+        with np.errstate(divide="ignore"):
+            w = 1.0 + np.log(np.where(inten > 0, inten / s, 1.0))
+        z = (np.conj(g) * np.fft.fft(w * x, axis=1, norm="ortho")).sum(axis=0)  # B'·v (module docstring)
+        for _ in range(30):  # the majorisation holds once damp·I makes B' + damp·I positive: back off until it descends
+            v_new = np.where(obs & (np.abs(z + damp * power * v) > 0), np.exp(1j * np.angle(z + damp * power * v)), v)
+            x_new, inten_new, ent_new = image(v_new)
+            if ent_new <= ent:
+                break
+            damp = max(2.0 * damp, 1.0)
+        else:
+            break
+        change = float(np.sqrt(np.mean(np.angle(v_new[obs] * np.conj(v[obs])) ** 2))) if obs.any() else 0.0
+        v, x, inten, ent = v_new, x_new, inten_new, ent_new
+        hist.append(ent)
+        damp *= 0.5
+        if change < tol_rad:
+            break
+    raw = -np.angle(v)
+    raw[~obs] = np.nan
+    return apply_phase_correction(a, raw), _detrend(np.unwrap(np.nan_to_num(raw)), obs), k, np.asarray(hist)
+
+
+# ---------------------------------------------------------------------------------------------
+# sparse imaging with joint phase estimation, and registration
+# ---------------------------------------------------------------------------------------------
+def model_data(image: np.ndarray) -> np.ndarray:
+    """The range-Doppler model's data of an fftshifted (M, N) image: fft2(ifftshift(X)), unitary."""
+    return np.fft.fft2(np.fft.ifftshift(np.asarray(image, np.complex128)), norm="ortho")
+
+
+def pulse_phase_update(data: np.ndarray, model: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(N,) φ_n = arg Σ_m conj(model[m, n])·data[m, n] over the observed samples: the per-pulse
+    phase that best fits ``data`` = exp(jφ_n)·``model`` in least squares (NaN where a pulse has
+    no observed sample or no model energy)."""
+    z = (np.conj(model) * np.where(d, data, 0)).sum(axis=0)
+    out = np.angle(z)
+    out[np.abs(z) == 0] = np.nan
+    return out
+
+
+def joint(data: np.ndarray, mask: Any, solve, *, start: np.ndarray | None = None, rounds: int = 15,
+          tol_rad: float = 1e-3) -> tuple[Any, np.ndarray, int]:
+    """Sparse imaging alternating with the per-pulse phase: ``solve(corrected data)`` returns an
+    :class:`~clisar.imaging.ImagingResult` on the range-Doppler model; each round corrects the data
+    with the current φ̂, solves, and sets φ̂ to :func:`pulse_phase_update` of the data against the
+    solution's model data. Returns (last result, φ̂ (N,) raw, rounds)."""
+    a = _data(data)
+    m, n = a.shape
+    from ..aperture import bool_mask
+
+    d = bool_mask(mask)
+    d = np.broadcast_to(d[None, :], (m, n)) if d.shape == (n,) else d
+    obs = d.any(axis=0)
+    phi = np.zeros(n) if start is None else np.nan_to_num(np.asarray(start, np.float64)).copy()
+    clean = despiked(a, obs)  # the fit follows the target, not the impulses
+    res, k = None, 0
+    for k in range(1, rounds + 1):
+        res = solve(apply_phase_correction(a, phi))
+        if not np.any(res.image):
+            break
+        new = pulse_phase_update(clean, model_data(res.image), d & (clean != 0))
+        new = np.where(np.isfinite(new), new, phi)
+        change = float(np.sqrt(np.mean(np.angle(np.exp(1j * (new - phi)))[obs] ** 2))) if obs.any() else 0.0
+        phi = new
+        if change < tol_rad:
+            break
+    phi = phi.copy()
+    phi[~obs] = np.nan
+    return res, phi, k
+
+
+def register(image: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``image`` circularly shifted (by the Fourier shift theorem, to a fraction of a cell) to
+    where its magnitude best correlates with ``reference``'s: an image focused with a phase known
+    up to a linear term lands shifted, and an error against a reference is read after this."""
+    a, r = np.asarray(image, np.complex128), np.abs(np.asarray(reference))
+    c = np.fft.ifft2(np.fft.fft2(r) * np.conj(np.fft.fft2(np.abs(a)))).real
+    i, j = np.unravel_index(int(np.argmax(c)), c.shape)
+    di = _lag(c[:, j], int(i))
+    dj = _lag(c[i, :], int(j))
+    fi = np.fft.fftfreq(a.shape[0])[:, None]
+    fj = np.fft.fftfreq(a.shape[1])[None, :]
+    return np.fft.ifft2(np.fft.fft2(a) * np.exp(-2j * np.pi * (fi * di + fj * dj)))
