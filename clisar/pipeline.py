@@ -14,12 +14,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import aperture, geometry, metrics, noise, optics, orbit, resources, target
+from . import aperture, geometry, metrics, motion, noise, optics, orbit, resources, target
 from .device import get_device
 from .echo import C_M_S, echo_from_poses
 from .link import LinkBudget
+from .motion import MotionHistory, apply_motion_errors
 from .imaging import ImagingResult, reconstruct
-from .scene import Scene, rekeyed
+from .scene import Scene, SceneError, rekeyed
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable
@@ -39,7 +40,9 @@ class Simulation:
     visible scatterers fall outside the window and are not in it); ``noise_power``: the noise
     power per sample (with ``noise.snr_mode = "radar_equation"`` the mean over the pulses of
     ``noise_power_per_pulse``, each pulse's own power); ``timings_s``: seconds per stage;
-    ``warnings``: what the run warned about.
+    ``warnings``: what the run warned about; ``motion``: with a ``[motion]`` table, the residual
+    range and phase histories (:class:`clisar.motion.MotionHistory`) that ``noisy`` carries and
+    ``clean`` (the reference) does not.
     """
 
     scene: Scene
@@ -58,6 +61,8 @@ class Simulation:
     truth_dropped: int = 0  # visible scatterers outside the image window, left out of the truth map
     link: LinkBudget | None = None  # noise.snr_mode = radar_equation: the link budget
     noise_power_per_pulse: np.ndarray | None = None  # (N,) then: the noise-equivalent RCS at each pulse, m²
+    #: [motion] errors: the residual range and phase histories the observed echo carries (clean stays error-free)
+    motion: MotionHistory | None = None
 
     def __repr__(self) -> str:
         m, n = self.clean.shape
@@ -377,6 +382,7 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
             geom = geometry.cpi_poses(sat, site, freqs, prf_hz=r.prf_hz, n_pulses=r.n_pulses,
                                       attitude=_attitude(scene), offsets_m=scat.offsets_m, **timing)
             track = _pass_track(sat, site, geom.reference_time_utc)
+        history = _motion_history(scene, geom, sat if t.orbit == "tle" else None) if scene.motion.active else None
     caught += [str(w.message) for w in wlist]
     timings["geometry"] = time.perf_counter() - t1
 
@@ -397,7 +403,9 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
     step("noise")
     t1 = time.perf_counter()
     mask = _mask(scene, clean.shape)
-    observed = np.where(mask, clean, 0)
+    received = clean if history is None else apply_motion_errors(clean, freqs, history.residual_range_m,
+                                                                 history.phase_rad)
+    observed = np.where(mask, received, 0)
     nz = scene.noise
     budget = link_budget(scene) if nz.snr_mode == "radar_equation" else None
     per_pulse = None if budget is None else budget.noise_equivalent_rcs_m2(geom.ref_range_m)
@@ -418,7 +426,37 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
     return Simulation(scene=scene, freqs_hz=freqs, geometry=geom, scatterers=scat, echo_inputs=inputs,
                       clean=clean, mask=mask, noisy=noisy, noise_power=power, truth=truth,
                       timings_s=timings, warnings=caught, pass_track=track, truth_dropped=dropped,
-                      link=budget, noise_power_per_pulse=per_pulse)
+                      link=budget, noise_power_per_pulse=per_pulse, motion=history)
+
+
+def _motion_history(scene: Scene, geom: geometry.CPIGeometry, sat) -> MotionHistory:
+    """The [motion] table's residual histories over the CPI, after checking that the target's
+    reference point stays inside the range window (the error named by its key otherwise)."""
+    mo = scene.motion
+    errors = mo.errors()
+    plos = None
+    if errors.state_perturbed or errors.predicted_tle:
+        states = sat.propagate_jd(geom.jd, geom.fr, check_epoch=False)
+        pos, vel = states.position_km * 1e3, states.velocity_km_s * 1e3
+        if errors.predicted_tle:
+            pred = orbit.Satellite.from_tle(errors.predicted_tle, warn_epoch_days=1e9, max_epoch_days=1e9)
+            plos = motion.predicted_tle_los_m(geom, pos, pred)
+        else:
+            plos = motion.state_perturbation_los_m(geom, pos, vel, errors)
+    hist = motion.motion_history(geom, errors, seed=scene.seed, predicted_los_m=plos)
+    half = 0.5 * geom.range_pixel_m * geom.freqs_hz.size
+    worst = float(np.abs(hist.residual_range_m).max())
+    if worst > half:
+        parts = {("motion.predicted_tle_file" if mo.predicted_tle_file else "motion.predicted_tle")
+                 if errors.predicted_tle else "motion.along_track_error_m": hist.prediction_range_m,
+                 "motion.range_jitter_m": hist.jitter_range_m, "motion.range_drift_m": hist.drift_range_m}
+        key = max(parts, key=lambda k: float(np.abs(parts[k]).max()))
+        if key == "motion.along_track_error_m":
+            key = "motion.along_track_error_m (with radial_error_m, cross_track_error_m, velocity_error_m_s)"
+        raise SceneError(f"{key}: the residual range reaches {worst:.3g} m during the CPI, so the target's reference "
+                         f"point leaves the range window (±{half:.3g} m, radar.n_freqs × c/2B); expected errors that "
+                         f"keep it inside, or a wider window (more frequencies)")
+    return hist
 
 
 def link_budget(scene: Scene) -> LinkBudget:
@@ -454,6 +492,11 @@ def _nmse_db(img, reference) -> float:
 
 def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
     img = res.image
+    if res.phase_estimate_rad is not None and np.any(ref.image):
+        # an estimated phase is known up to a linear term, which only shifts the image
+        from .imaging.autofocus import register
+
+        img = register(img, ref.image).astype(img.dtype)
     out = {
         "entropy": metrics.entropy(img),
         "contrast": metrics.contrast(img),
@@ -488,12 +531,55 @@ def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any 
     for name in names:
         settings = scene.imaging.settings(name)
         step(f"imaging {name}")
-        ref = reconstruct(sim.clean, full, device=dev, **settings, **axes)
+        plain = {k: v for k, v in settings.items() if k not in ("autofocus", "range_alignment")}
+        ref = reconstruct(sim.clean, full, device=dev, **plain, **axes)
         # the reference as "truth": the history then holds the relative error per iteration
         res = reconstruct(sim.noisy, sim.mask, device=dev, truth=(ref.image if np.any(ref.image) else None), **settings,
                           **axes)
-        out[name] = MethodResult(name=name, result=res, reference=ref, metrics=_scores(res, ref, sim.truth))
+        scores = _scores(res, ref, sim.truth)
+        if len(plain) != len(settings):  # motion estimation: the same method without it, and the estimate's error
+            unc = reconstruct(sim.noisy, sim.mask, device=dev, **plain, **axes)
+            raw = _scores(unc, ref, sim.truth)
+            scores.update({f"{k}_uncorrected": raw[k] for k in ("entropy", "contrast", "nmse_db", "nmse_truth_db")})
+            scores["phase_error_rms_rad"] = _phase_error(res, sim)
+        out[name] = MethodResult(name=name, result=res, reference=ref, metrics=scores)
     return out
+
+
+def residual_phase_truth(res: ImagingResult, sim: Simulation) -> np.ndarray | None:
+    """(N,) the per-pulse phase the autofocus of ``res`` had to find: the phase errors plus the
+    carrier phase −4π·f_0·(Δr − δ̂)/c of the residual range its alignment left (f_0 the lowest
+    frequency, the reference of the envelope correction), without constant and linear terms."""
+    from .imaging.autofocus import _detrend
+
+    if sim.motion is None or res.phase_estimate_rad is None:
+        return None
+    dr = sim.motion.residual_range_m
+    if res.range_estimate_m is not None and res.axis_unit == "m":
+        dr = dr - np.nan_to_num(res.range_estimate_m)
+    truth = sim.motion.phase_rad - 4 * np.pi * sim.freqs_hz[0] * np.nan_to_num(dr) / C_M_S
+    return _detrend(np.unwrap(truth), np.ones(truth.size, bool))
+
+
+def _phase_error(res: ImagingResult, sim: Simulation) -> float:
+    """RMS over the estimated pulses of (estimate − truth), constant and linear terms removed."""
+    truth = residual_phase_truth(res, sim)
+    if truth is None:
+        return float("nan")
+    e = phase_difference(res.phase_estimate_rad, truth)
+    ok = np.isfinite(e)
+    return float(np.sqrt(np.mean(e[ok] ** 2))) if ok.any() else float("nan")
+
+
+def phase_difference(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(N,) estimate − truth over the estimated pulses (NaN elsewhere), unwrapped along them and
+    without its constant and linear terms: the error of a phase known up to those."""
+    from .imaging.autofocus import _detrend
+
+    ok = np.isfinite(estimate)
+    d = np.full(estimate.size, np.nan)
+    d[ok] = np.unwrap(np.angle(np.exp(1j * (estimate[ok] - truth[ok]))))
+    return _detrend(np.nan_to_num(d), ok)
 
 
 def run(scene: Scene, *, device: Any = None, progress: Callable[[str], None] | None = None,

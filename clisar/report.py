@@ -95,8 +95,24 @@ def report_dict(run, device_description: str = "") -> dict:
         "warnings": list(sim.warnings),
         "conventions": CONVENTIONS,
         "link": _link(sim),
+        "motion": _motion(sim),
         "methods": methods,
     }
+
+
+def _motion(sim) -> dict | None:
+    """The [motion] table's residual histories in numbers (the arrays are in the data files)."""
+    h = sim.motion
+    if h is None:
+        return None
+
+    def rms(a):
+        return json_number(float(np.sqrt(np.mean(np.asarray(a) ** 2))))
+
+    return {"residual_range_ptp_m": json_number(float(np.ptp(h.residual_range_m))),
+            "prediction_range_ptp_m": json_number(float(np.ptp(h.prediction_range_m))),
+            "jitter_range_rms_m": rms(h.jitter_range_m), "drift_range_ptp_m": json_number(float(np.ptp(h.drift_range_m))),
+            "phase_rms_rad": rms(h.phase_rad), "phase_ptp_rad": json_number(float(np.ptp(h.phase_rad)))}
 
 
 def _link(sim) -> dict | None:
@@ -122,7 +138,8 @@ def _rules_of(res) -> dict:
     """How an image was made: method, loss, λ rule, penalty rule, DFT convention, formation."""
     return {"method": res.method, "loss": res.loss if res.method in ("admm", "iadmm", "fista") else "",
             "lam_rule": res.lam_rule if res.method != "rd" else "", "penalty": res.penalty, "dft": res.dft,
-            "formation": res.formation}
+            "formation": res.formation, "range_alignment": res.range_alignment, "autofocus": res.autofocus,
+            "autofocus_s": json_number(res.autofocus_s), "autofocus_iterations": int(res.autofocus_iterations)}
 
 
 def method_title(name: str, m: dict) -> str:
@@ -189,6 +206,26 @@ def report_markdown(report: dict, figures=()) -> str:
                   f"- coherent integration over the {link['observed_samples']} observed samples: "
                   f"+{f(link['integration_gain_db'], '.2f')} dB, so {f(link['image_snr_db_mid'], '.2f')} dB in the image "
                   "for a point scatterer of the midpoint's RCS"]
+    mo = report.get("motion")
+    if mo:
+        lines += ["", "## Motion errors and their estimation", "",
+                  f"- residual range over the CPI: {_g(mo['residual_range_ptp_m'])} m peak to peak (orbit prediction "
+                  f"{_g(mo['prediction_range_ptp_m'])} m, drift {_g(mo['drift_range_ptp_m'])} m, jitter "
+                  f"{_g(mo['jitter_range_rms_m'])} m RMS); residual phase {_g(mo['phase_rms_rad'])} rad RMS, "
+                  f"{_g(mo['phase_ptp_rad'])} rad peak to peak"]
+        rows = [(n, m) for n, m in report["methods"].items() if "entropy_uncorrected" in m]
+        if rows:
+            lines += ["", "With and without the estimation (imaging.range_alignment, imaging.autofocus); phase error: "
+                      "RMS of estimate − truth over the observed pulses, constant and linear terms removed (with range "
+                      "errors the truth includes the carrier phase of what the alignment left, so it is read to a "
+                      "fraction of a wavelength only when the alignment is that good):", "",
+                      "| method | alignment | autofocus | entropy | entropy without | NMSE dB | NMSE without | "
+                      "NMSE vs truth dB | vs truth without | phase error rad | estimation s |",
+                      "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+            lines += [f"| {n} | {m['range_alignment']} | {m['autofocus']} | {f(m['entropy'], '.3f')} | "
+                      f"{f(m['entropy_uncorrected'], '.3f')} | {f(m['nmse_db'], '.2f')} | {f(m['nmse_db_uncorrected'], '.2f')} | "
+                      f"{f(m['nmse_truth_db'], '.2f')} | {f(m['nmse_truth_db_uncorrected'], '.2f')} | "
+                      f"{f(m['phase_error_rms_rad'], '.3f')} | {f(m['autofocus_s'], '.3f')} |" for n, m in rows]
     if report["warnings"]:
         lines += ["", "Warnings:", ""] + [f"- {w}" for w in report["warnings"]]
     for name in figures:
@@ -224,9 +261,15 @@ def _arrays(run) -> dict:
         out["scatterer_normals"] = sim.scatterers.normals
     if g.los_m.shape[0] * inputs.offsets_m.shape[0] <= VISIBLE_AMPLITUDES_MAX:
         out["visible_amplitudes"] = np.asarray(inputs.effective_amplitudes(g.los_m, g.rotations))
+    if sim.motion is not None:
+        out.update(sim.motion.arrays())
     for name, m in run.methods.items():
         out[f"image_{name}"] = m.result.image
         out[f"reference_{name}"] = m.reference.image
+        if m.result.phase_estimate_rad is not None:
+            out[f"phase_estimate_{name}"] = m.result.phase_estimate_rad
+        if m.result.range_estimate_m is not None:
+            out[f"range_estimate_{name}"] = m.result.range_estimate_m
     return out
 
 
@@ -339,6 +382,23 @@ def _figures(run) -> dict:
     fig.suptitle("convergence: ‖X_k − X_ref‖² / ‖X_ref‖²", fontsize=10)
     out["convergence.png"] = png_bytes(fig)
 
+    estimated = [(n, m) for n, m in run.methods.items() if m.result.phase_estimate_rad is not None]
+    if sim.motion is not None and estimated:
+        from .pipeline import phase_difference, residual_phase_truth
+
+        fig, ax = plt.subplots(figsize=(6.5, 3.6), layout="constrained")
+        t = sim.geometry.slow_time_s
+        truth = residual_phase_truth(estimated[0][1].result, sim)
+        ax.plot(t, truth, "k-", lw=2.5, alpha=0.5, label="truth")
+        for n, m in estimated:  # the estimate on the truth's branch and frame (constant, linear term)
+            ax.plot(t, truth + phase_difference(m.result.phase_estimate_rad, truth), ".", ms=3,
+                    label=f"{n} ({m.result.autofocus})")
+        ax.set_xlabel("slow time (s)")
+        ax.set_ylabel("residual phase (rad), constant and linear terms removed")
+        ax.legend(fontsize=7)
+        ax.set_title("estimated against true phase history", fontsize=10)
+        out["phase_history.png"] = png_bytes(fig)
+
     g = sim.geometry
     if g.azimuth_deg is not None:
         fig = plt.figure(figsize=(4.5, 4.5))
@@ -372,7 +432,8 @@ def output_files(run, *, device_description: str = "", figures: bool = True) -> 
         "report.json": (json.dumps(report, indent=2) + "\n").encode(),
     }
     figs = _figures(run) if figures and plotting.available() else {}
-    files["report.md"] = report_markdown(report, [n for n in ("comparison.png", "sky_track.png", "convergence.png") if n in figs]).encode()
+    files["report.md"] = report_markdown(report, [n for n in ("comparison.png", "sky_track.png", "convergence.png", "phase_history.png")
+                                                        if n in figs]).encode()
     files.update(figs)
     return files
 

@@ -162,6 +162,52 @@ class NoiseSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class MotionSpec:
+    """Imperfect motion knowledge (docs/numerics.md §8): the echo comes from the true motion, the
+    compensation from a predicted one; every model is off by default (0 / empty)."""
+
+    along_track_error_m: float = _f(0.0, "orbit prediction: position error of the predicted state at the CPI centre "
+                                    "along track, metres (a timing error of the pass)")
+    radial_error_m: float = _f(0.0, "orbit prediction: radial position error at the CPI centre, metres")
+    cross_track_error_m: float = _f(0.0, "orbit prediction: cross-track position error at the CPI centre, metres")
+    velocity_error_m_s: tuple = _f([0.0, 0.0, 0.0], "orbit prediction: velocity error at the CPI centre [along track, "
+                                   "radial, cross track], m/s")
+    predicted_tle: str = _f("", "orbit prediction: a second TLE of the same satellite (2 or 3 lines) for the "
+                            "compensation, instead of the state errors above; empty: none")
+    predicted_tle_file: str = _f("", "orbit prediction: a file holding that TLE (overrides predicted_tle)")
+    range_jitter_m: float = _f(0.0, "range tracking: standard deviation of the per-pulse range jitter, metres", lo=0)
+    range_jitter_correlation_s: float = _f(0.0, "range tracking: correlation time of the jitter (first-order "
+                                           "Gauss-Markov), seconds; 0: white", lo=0)
+    range_drift_m: tuple = _f([], "range tracking: polynomial drift [d1, d2, ...]: sum of d_k·τ^k metres, τ the slow "
+                              "time over half the CPI (±1 at its ends)")
+    phase_noise_rms_rad: float = _f(0.0, "phase: RMS of the per-pulse phase noise over the CPI, radians", lo=0)
+    phase_noise_exponent: float = _f(0.0, "phase: power-law spectrum f^-exponent of the phase noise (0 white, 2 a "
+                                     "random walk)", lo=0, hi=6)
+    quadratic_phase_rad: float = _f(0.0, "phase: quadratic term q·τ², radians at the CPI ends")
+    cubic_phase_rad: float = _f(0.0, "phase: cubic term c·τ³, radians at the CPI ends")
+
+    def errors(self):
+        """The :class:`clisar.motion.MotionErrors` of this table (the predicted TLE as text)."""
+        from .motion import MotionErrors
+
+        text = Path(self.predicted_tle_file).expanduser().read_text() if self.predicted_tle_file else self.predicted_tle
+        return MotionErrors(along_track_error_m=self.along_track_error_m, radial_error_m=self.radial_error_m,
+                            cross_track_error_m=self.cross_track_error_m,
+                            velocity_error_m_s=tuple(self.velocity_error_m_s), predicted_tle=text,
+                            range_jitter_m=self.range_jitter_m, range_jitter_correlation_s=self.range_jitter_correlation_s,
+                            range_drift_m=tuple(self.range_drift_m), phase_noise_rms_rad=self.phase_noise_rms_rad,
+                            phase_noise_exponent=self.phase_noise_exponent, quadratic_phase_rad=self.quadratic_phase_rad,
+                            cubic_phase_rad=self.cubic_phase_rad)
+
+    @property
+    def active(self) -> bool:
+        return bool(any((self.along_track_error_m, self.radial_error_m, self.cross_track_error_m,
+                         *self.velocity_error_m_s, self.range_jitter_m, *self.range_drift_m, self.phase_noise_rms_rad,
+                         self.quadratic_phase_rad, self.cubic_phase_rad))
+                    or self.predicted_tle.strip() or self.predicted_tle_file)
+
+
+@dataclasses.dataclass(frozen=True)
 class MethodSpec:
     """Per-method overrides of the imaging defaults; 0 / "" keep the default."""
 
@@ -210,6 +256,13 @@ class ImagingSpec:
                         "geometry, each pixel's true range), or auto (polar where the geometry predicts migration "
                         "beyond one cell and the method runs on the polar model, else rd); omp and the robust losses "
                         "need rd", choices=("rd", "polar", "backprojection", "auto"))
+    range_alignment: str = _f("none", "align the pulses' range profiles before imaging: envelope correlation per pulse "
+                              "(follows jitter), or the linear walk of minimum entropy of the average profile (robust)",
+                              choices=("none", "correlation", "entropy"))
+    autofocus: str = _f("none", "estimate and remove a per-pulse phase before imaging: phase gradient autofocus, "
+                        "minimum-entropy autofocus, or joint (admm, iadmm, fista on the range-Doppler model alternate "
+                        "with a per-pulse phase update; the other methods take the minimum-entropy estimate)",
+                        choices=("none", "pga", "entropy", "joint"))
     fft: str = _f("auto", "FFT provider: auto (mkl when installed, else host, on CPU devices; vkfft on GPUs), vkfft, "
                   "host (pocketfft) or mkl (the optional extra clisar[mkl])", choices=("auto", "vkfft", "host", "mkl"))
     rd: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for rd"))
@@ -226,6 +279,11 @@ class ImagingSpec:
         out = {"method": method, "fft": self.fft}
         if self.formation != "rd":
             out["formation"] = self.formation
+        if self.range_alignment != "none":
+            out["range_alignment"] = self.range_alignment
+        if self.autofocus != "none":
+            joint_ok = method in ("admm", "iadmm", "fista") and self.formation in ("rd", "auto")
+            out["autofocus"] = self.autofocus if (self.autofocus != "joint" or joint_ok) else "entropy"
         if method != "rd":
             lam = over.lam if over.lam not in (0, 0.0, "") else self.lam
             out["lam"] = lam
@@ -271,6 +329,7 @@ class Scene:
     interval: IntervalSpec = dataclasses.field(default_factory=IntervalSpec, metadata=dict(doc=IntervalSpec.__doc__))
     aperture: ApertureSpec = dataclasses.field(default_factory=ApertureSpec, metadata=dict(doc=ApertureSpec.__doc__))
     noise: NoiseSpec = dataclasses.field(default_factory=NoiseSpec, metadata=dict(doc=NoiseSpec.__doc__))
+    motion: MotionSpec = dataclasses.field(default_factory=MotionSpec, metadata=dict(doc=MotionSpec.__doc__))
     imaging: ImagingSpec = dataclasses.field(default_factory=ImagingSpec, metadata=dict(doc=ImagingSpec.__doc__))
 
     def replace(self, **changes) -> "Scene":
@@ -465,6 +524,7 @@ def _cross_checks(scene: Scene) -> None:
         raise SceneError(f"target.spin_axis: expected a non-zero body axis to spin about, got {t.spin_axis!r}")
     if t.orbit == "tle":
         _check_tle(scene)
+    _check_motion(scene)
     if t.model != "builtin" and not Path(t.model).expanduser().is_file():
         raise SceneError(f"target.model: {t.model!r} is neither \"builtin\" nor an existing mesh file")
     if t.model_sha256:
@@ -540,7 +600,7 @@ def _sha256_cached(path: str, size: int, mtime_ns: int) -> str:
 def portable_scene(scene: Scene) -> tuple[Scene, dict]:
     """The scene as a run's output folder stores it, so that a copy of the folder re-runs
     anywhere: a TLE read from ``target.tle_file`` (the satellite ``target.tle_name`` picks) is
-    written as ``target.tle`` text, and a mesh file is copied beside the scene file under its
+    written as ``target.tle`` text (and ``motion.predicted_tle_file`` as ``motion.predicted_tle``), and a mesh file is copied beside the scene file under its
     own name (``target.model`` then names the copy, which :func:`load_scene` reads relative to
     the scene file) with its SHA-256 in ``target.model_sha256``. A ``.gltf`` (whose buffers are
     other files) is not copied; it is named by its absolute path.
@@ -562,9 +622,15 @@ def portable_scene(scene: Scene) -> tuple[Scene, dict]:
         else:
             files[path.name] = data = path.read_bytes()
             changes.update(model=path.name, model_sha256=hashlib.sha256(data).hexdigest())
-    if not changes:
+    mo = scene.motion
+    motion_changes = {}
+    if mo.predicted_tle_file:
+        motion_changes = dict(predicted_tle=Path(mo.predicted_tle_file).expanduser().read_text().strip(),
+                              predicted_tle_file="")
+    if not changes and not motion_changes:
         return scene, files
-    return dataclasses.replace(scene, target=dataclasses.replace(t, **changes)), files
+    return dataclasses.replace(scene, target=dataclasses.replace(t, **changes),
+                               motion=dataclasses.replace(mo, **motion_changes)), files
 
 
 def _check_tle(scene: Scene) -> None:
@@ -594,6 +660,41 @@ def _check_tle(scene: Scene) -> None:
         raise SceneError(f"{key}: {when!r} is {days:.1f} days from the epoch {sat.epoch_utc} of the {sat.name} TLE "
                          f"(at most {sat.max_epoch_days:g}: SGP4 errors grow by 1-3 km per day); use a TLE from closer to "
                          f"that time (target.tle / target.tle_file) or a time near its epoch")
+
+
+def _check_motion(scene: Scene) -> None:
+    """The [motion] table: shapes, the orbit-prediction models a scene can use, and a predicted
+    TLE of the same satellite (the window check needs the geometry: the simulation does it)."""
+    mo, t = scene.motion, scene.target
+    if len(mo.velocity_error_m_s) != 3:
+        raise SceneError(f"motion.velocity_error_m_s: expected 3 values [along track, radial, cross track] in m/s, "
+                         f"got {list(mo.velocity_error_m_s)!r}")
+    state = any((mo.along_track_error_m, mo.radial_error_m, mo.cross_track_error_m, *mo.velocity_error_m_s))
+    tle_key = "motion.predicted_tle_file" if mo.predicted_tle_file else "motion.predicted_tle"
+    predicted = bool(mo.predicted_tle.strip() or mo.predicted_tle_file)
+    if (state or predicted) and t.orbit != "tle":
+        key = tle_key if predicted else "motion.along_track_error_m"
+        raise SceneError(f"{key}: orbit-prediction errors need an orbit (target.orbit = \"tle\"), got target.orbit = "
+                         f"{t.orbit!r}; the range and phase errors apply to any scene")
+    if state and predicted:
+        raise SceneError(f"{tle_key}: the predicted orbit is either a second TLE or state errors "
+                         "(motion.along_track_error_m, radial_error_m, cross_track_error_m, velocity_error_m_s), not both")
+    if mo.predicted_tle_file and not Path(mo.predicted_tle_file).expanduser().is_file():
+        raise SceneError(f"motion.predicted_tle_file: {mo.predicted_tle_file!r} is not a readable file")
+    if predicted:
+        from .errors import ClisarError
+        from .orbit import Satellite
+
+        text = Path(mo.predicted_tle_file).expanduser().read_text() if mo.predicted_tle_file else mo.predicted_tle
+        try:
+            pred = Satellite.from_tle(text, warn_epoch_days=1e9)
+        except ClisarError as exc:
+            raise SceneError(f"{tle_key}: {exc}") from None
+        true = (Satellite.from_tle_file(t.tle_file, select=t.tle_name or None) if t.tle_file
+                else Satellite.from_tle(t.tle))
+        if pred.catalog_number != true.catalog_number:
+            raise SceneError(f"{tle_key}: a TLE of satellite {pred.catalog_number} ({pred.name}), but the target is "
+                             f"{true.catalog_number} ({true.name}); expected a predicted TLE of the same satellite")
 
 
 def scene_to_dict(scene: Scene) -> dict:

@@ -352,29 +352,30 @@ def _stop(procs, timeout=15.0):
 
 def test_cli_interrupted_then_killed_then_resumed_recomputes_nothing(tmp_path):
     (tmp_path / "s.toml").write_text(
-        '[sweep]\nname = "resume"\nseeds = 12\n[sweep.axes]\n"noise.snr_db" = [-10.0, 10.0]\n'
+        '[sweep]\nname = "resume"\nseeds = 40\n[sweep.axes]\n"noise.snr_db" = [-10.0, 10.0]\n'
         '[target]\norbit = "turntable"\n[radar]\nn_freqs = 32\nn_pulses = 32\nbandwidth_hz = 0.25e9\n'
         '[imaging]\nmethods = ["rd", "admm"]\n')
+    total = 80  # enough cases that a busy machine cannot run them all between two polls
     out = tmp_path / "out"
     args = ("sweep", str(tmp_path / "s.toml"), "--out", str(out), "--workers", "1")
     proc = _cli(*args)
     done = _stop_after(proc, out / "cases", 2, signal.SIGINT)
-    assert proc.returncode == 130 and 2 <= done < 24
+    assert proc.returncode == 130 and 2 <= done < total
     rows = _read_csv(out / "results.csv")
-    assert len(rows) == 24 and {r["status"] for r in rows} == {"ok", "pending"}
+    assert len(rows) == total and {r["status"] for r in rows} == {"ok", "pending"}
     proc = _cli(*args)
     killed_at = _stop_after(proc, out / "cases", done + 3, signal.SIGKILL)
-    assert proc.returncode == -signal.SIGKILL and killed_at < 24
+    assert proc.returncode == -signal.SIGKILL and killed_at < total
     before = {p.name: p.read_bytes() for p in (out / "cases").glob("*.json")}
     proc = _cli(*args)
     text, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, text
-    assert f"{len(before)} already finished, {24 - len(before)} to run" in text
+    assert f"{len(before)} already finished, {total - len(before)} to run" in text
     after = {p.name: p.read_bytes() for p in (out / "cases").glob("*.json")}
-    assert len(after) == 24 and all(after[k] == v for k, v in before.items())
+    assert len(after) == total and all(after[k] == v for k, v in before.items())
     assert not list(out.glob("**/.clisar-*.tmp"))  # what a kill left half-written is cleared, never read
     rows = _read_csv(out / "results.csv")
-    assert [r["status"] for r in rows] == ["ok"] * 24
+    assert [r["status"] for r in rows] == ["ok"] * total
     assert (out / "summary.md").is_file() and (out / "plots" / "noise.snr_db.png").is_file()
 
 

@@ -64,21 +64,29 @@ def pulse_mask(mask: Any, shape: tuple) -> np.ndarray:
     raise ClisarValueError(f"mask: expected shape ({m}, {n}) or ({n},) (per pulse), got {d.shape}")
 
 
-#: samples beyond this many times the median magnitude of the observed samples are treated as
-#: impulses (Class A noise) and left out of the estimates (not out of the corrected data)
-_SPIKE = 4.0
+#: a sample beyond this many times the median magnitude of its frequency over the neighbouring
+#: observed pulses is taken for an impulse (Class A noise) and left out of the estimates (not out
+#: of the corrected data); the target's own samples change slowly from pulse to pulse
+_SPIKE = 6.0
+_SPIKE_PULSES = 9
 
 
 def despiked(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
-    """Complex128 copy of the observed pulses with impulsive samples (|s| > 4·median|s|) and
-    missing pulses set to zero: the estimates then follow the target, not the impulses (a Class A
-    impulse in one sample spreads over every range bin of its pulse)."""
+    """Complex128 copy of the observed pulses with impulsive samples and missing pulses set to
+    zero: the estimates then follow the target, not the impulses (a Class A impulse in one sample
+    spreads over every range bin of its pulse). A sample is impulsive when its magnitude exceeds
+    6× the median of its frequency over the 9 nearest observed pulses."""
+    from scipy.ndimage import median_filter
+
     z = np.where(obs[None, :], data, 0).astype(np.complex128)
-    mag = np.abs(z[:, obs])
-    if mag.size:
-        med = float(np.median(mag))
-        if med > 0:
-            z[np.abs(z) > _SPIKE * med] = 0
+    idx = np.flatnonzero(obs)
+    if idx.size >= 3:
+        mag = np.abs(z[:, idx])
+        local = median_filter(mag, size=(1, min(_SPIKE_PULSES, idx.size)), mode="nearest")
+        floor = 1e-3 * float(np.median(mag))  # rows of zeros: no division into impulses
+        sub = z[:, idx]
+        sub[mag > _SPIKE * np.maximum(local, floor)] = 0
+        z[:, idx] = sub
     return z
 
 
