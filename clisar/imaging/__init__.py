@@ -452,12 +452,19 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, t_
     _autofocus.pulse_mask(mask, data.shape)  # checks the mask's shape up front
     call = dict(call, autofocus="none", range_alignment="none")
     a, shifts, phi, its = data, None, None, 0
+    if call["engine"] == "numpy":
+        align, pga, entropy = _autofocus.range_align_numpy, _autofocus.pga_numpy, _autofocus.entropy_autofocus_numpy
+        on = {}
+    else:
+        align, pga, entropy = _autofocus.range_align_device, _autofocus.pga_device, _autofocus.entropy_autofocus_device
+        prec = call["precision"] or ("double" if data.dtype == np.complex128 else "single")
+        on = dict(device=call["device"], precision=prec, fft=call["fft"])
     if range_alignment != "none":
-        a, shifts = _autofocus.range_align_numpy(a, mask, range_alignment)
+        a, shifts = align(a, mask, range_alignment, **on)
     if autofocus in ("pga", "entropy", "joint"):
-        a_pga, phi, its = _autofocus.pga_numpy(a, mask)
+        a_pga, phi, its = pga(a, mask, **on)
         if autofocus != "pga":
-            a_me, phi, k, _ = _autofocus.entropy_autofocus_numpy(a, mask, start=phi)
+            a_me, phi, k, _ = entropy(a, mask, start=phi, **on)
             its += k
     cost = time.perf_counter() - t_start
     if autofocus == "joint":

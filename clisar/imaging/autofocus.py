@@ -35,6 +35,7 @@ same iterations with its FFTs and reductions on the OpenCL device.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -43,11 +44,13 @@ from ..errors import ClisarTypeError, ClisarValueError
 
 __all__ = ["AUTOFOCUS", "RANGE_ALIGNMENT", "range_align_numpy", "pga_numpy", "entropy_autofocus_numpy",
            "apply_range_correction", "apply_phase_correction", "pulse_mask", "image_entropy", "model_data",
-           "pulse_phase_update", "joint", "register"]
+           "pulse_phase_update", "joint", "register", "entropy_autofocus_device", "pga_device", "range_align_device"]
 
 AUTOFOCUS = ("none", "pga", "entropy", "joint")
 RANGE_ALIGNMENT = ("none", "correlation", "entropy")
 _PGA_ITER = 12
+#: the phase estimates use the range bins holding this fraction of the profiles' energy
+_ROW_ENERGY = 0.95
 _ENTROPY_ITER = 200
 
 
@@ -187,9 +190,11 @@ def _unwrap(shifts: np.ndarray, m: int) -> np.ndarray:
     return out
 
 
-def _entropy_polynomial(data: np.ndarray, obs: np.ndarray, shifts: np.ndarray, degree: int = 1) -> np.ndarray:
+def _entropy_polynomial(data: np.ndarray, obs: np.ndarray, shifts: np.ndarray, degree: int = 1,
+                        objective=None) -> np.ndarray:
     """Shifts s(τ) = s_0 + Σ_k c_k·τ^k (τ the normalised pulse index) minimising the entropy of the
-    summed intensity profile (oversampled), from a least-squares fit to ``shifts``."""
+    summed intensity profile (oversampled), from a least-squares fit to ``shifts``. ``objective``:
+    that entropy as a function of the observed pulses' shifts (None: NumPy's)."""
     from scipy.optimize import minimize
 
     m, n = data.shape
@@ -201,6 +206,8 @@ def _entropy_polynomial(data: np.ndarray, obs: np.ndarray, shifts: np.ndarray, d
     sub = data[:, idx]
 
     def f(c):
+        if objective is not None:  # the device's: the entropy of the shifted observed profiles' sum
+            return objective(base + basis @ c)
         return image_entropy((_magnitudes(sub * _ramp(m, base + basis @ c)) ** 2).sum(axis=1))
 
     simplex = np.vstack([start, start + 0.25 * np.eye(degree)])
@@ -272,7 +279,8 @@ def pga_numpy(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_r
     a = _data(data)
     m, n = a.shape
     obs = pulse_mask(mask, a.shape)
-    g = np.fft.ifft(despiked(a, obs), axis=0)  # range profiles (M, N)
+    g = _profiles(a, obs)  # range profiles (rows holding the target, N)
+    m = g.shape[0]
     idx = np.flatnonzero(obs)
     total = np.zeros(n)
     width = n
@@ -306,7 +314,7 @@ def pga_numpy(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_r
 
 
 def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | None = None,
-                            iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-4
+                            iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3
                             ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """(corrected data, φ̂ (N,) detrended like :func:`pga_numpy`'s, iterations, entropy per
     iteration) by the fixed point of the module docstring, from ``start`` (φ̂, e.g. PGA's; None:
@@ -315,7 +323,7 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
     a = _data(data)
     m, n = a.shape
     obs = pulse_mask(mask, a.shape)
-    g = np.fft.ifft(despiked(a, obs), axis=0)
+    g = _profiles(a, obs)
     v = np.exp(-1j * np.nan_to_num(start)) if start is not None else np.ones(n, np.complex128)
     v[~obs] = 1.0
     power = (np.abs(g) ** 2).sum(axis=0)  # per-pulse energy: the scale of the damping term
@@ -361,11 +369,18 @@ def model_data(image: np.ndarray) -> np.ndarray:
     return np.fft.fft2(np.fft.ifftshift(np.asarray(image, np.complex128)), norm="ortho")
 
 
-def pulse_phase_update(data: np.ndarray, model: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """(N,) φ_n = arg Σ_m conj(model[m, n])·data[m, n] over the observed samples: the per-pulse
-    phase that best fits ``data`` = exp(jφ_n)·``model`` in least squares (NaN where a pulse has
-    no observed sample or no model energy)."""
-    z = (np.conj(model) * np.where(d, data, 0)).sum(axis=0)
+def pulse_phase_update(data: np.ndarray, model: np.ndarray, d: np.ndarray, *, robust_from: np.ndarray | None = None
+                       ) -> np.ndarray:
+    """(N,) φ_n = arg Σ_m w·conj(model[m, n])·data[m, n] over the observed samples: the per-pulse
+    phase that best fits ``data`` = exp(jφ_n)·``model`` in least squares (w = 1), or, given the
+    current phase ``robust_from``, one reweighted step of least absolute deviations (w = 1/|r|,
+    r the residual there) for the robust losses (NaN where a pulse has no observed sample or no
+    model energy)."""
+    w = 1.0
+    if robust_from is not None:
+        r = np.abs(data - np.exp(1j * np.nan_to_num(robust_from))[None, :] * model)
+        w = 1.0 / np.maximum(r, 1e-6 * max(float(np.median(r[d])) if d.any() else 1.0, 1e-300))
+    z = (w * np.conj(model) * np.where(d, data, 0)).sum(axis=0)
     out = np.angle(z)
     out[np.abs(z) == 0] = np.nan
     return out
@@ -376,7 +391,8 @@ def joint(data: np.ndarray, mask: Any, solve, *, start: np.ndarray | None = None
     """Sparse imaging alternating with the per-pulse phase: ``solve(corrected data)`` returns an
     :class:`~clisar.imaging.ImagingResult` on the range-Doppler model; each round corrects the data
     with the current φ̂, solves, and sets φ̂ to :func:`pulse_phase_update` of the data against the
-    solution's model data. Returns (last result, φ̂ (N,) raw, rounds)."""
+    solution's model data, while the solve's objective decreases. Returns (the best round's
+    result, its φ̂ (N,) raw, rounds)."""
     a = _data(data)
     m, n = a.shape
     from ..aperture import bool_mask
@@ -386,20 +402,26 @@ def joint(data: np.ndarray, mask: Any, solve, *, start: np.ndarray | None = None
     obs = d.any(axis=0)
     phi = np.zeros(n) if start is None else np.nan_to_num(np.asarray(start, np.float64)).copy()
     clean = despiked(a, obs)  # the fit follows the target, not the impulses
-    res, k = None, 0
+    best, best_phi, k = None, phi, 0
     for k in range(1, rounds + 1):
         res = solve(apply_phase_correction(a, phi))
+        # the objective is comparable across rounds (the correction is unitary per pulse): a round
+        # that does not lower it ends the alternation, keeping the best one
+        if best is not None and not res.objective < best.objective:
+            break
+        best, best_phi = res, phi
         if not np.any(res.image):
             break
-        new = pulse_phase_update(clean, model_data(res.image), d & (clean != 0))
+        new = pulse_phase_update(clean, model_data(res.image), d & (clean != 0),
+                                 robust_from=(phi if getattr(res, "loss", "l2") != "l2" else None))
         new = np.where(np.isfinite(new), new, phi)
         change = float(np.sqrt(np.mean(np.angle(np.exp(1j * (new - phi)))[obs] ** 2))) if obs.any() else 0.0
         phi = new
         if change < tol_rad:
             break
-    phi = phi.copy()
+    phi = np.asarray(best_phi, np.float64).copy()
     phi[~obs] = np.nan
-    return res, phi, k
+    return best, phi, k
 
 
 def register(image: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -414,3 +436,228 @@ def register(image: np.ndarray, reference: np.ndarray) -> np.ndarray:
     fi = np.fft.fftfreq(a.shape[0])[:, None]
     fj = np.fft.fftfreq(a.shape[1])[None, :]
     return np.fft.ifft2(np.fft.fft2(a) * np.exp(-2j * np.pi * (fi * di + fj * dj)))
+
+
+# ---------------------------------------------------------------------------------------------
+# device engine: the same iterations, FFTs through the provider, reductions in kernels
+# ---------------------------------------------------------------------------------------------
+class _Engine:
+    """Buffers, a 1-D (along rows) FFT plan and the kernels of ``kernels/autofocus.cl`` for one
+    (rows, columns) shape on one device."""
+
+    def __init__(self, device: Any, shape: tuple, precision: str, fft: str):
+        from ..device import get_device
+        from ..fft import fft_plan
+
+        if precision not in ("single", "double"):
+            raise ClisarValueError(f"precision: expected 'single' or 'double', got {precision!r}")
+        self.dev = get_device(device)
+        self.q = self.dev.queue
+        self.double = precision == "double"
+        self.real = np.float64 if self.double else np.float32
+        self.cplx = np.complex128 if self.double else np.complex64
+        self.shape = tuple(int(v) for v in shape)
+        self.plan = fft_plan(self.dev, self.shape, self.cplx, fft, ndim=1)
+        names = ("af_scale_columns", "af_intensity_sums", "af_entropy_weight", "af_column_dot", "af_row_peak",
+                 "af_center_window", "af_column_power", "af_column_lag", "af_ramp_rows")
+        self.k = {nm: self.dev.kernel("autofocus.cl", nm, {"REAL_DOUBLE": int(self.double)}) for nm in names}
+
+    def array(self, host=None, shape=None, dtype=None):
+        import pyopencl.array as cla
+
+        if host is not None:
+            return cla.to_device(self.q, np.ascontiguousarray(host))
+        return cla.empty(self.q, shape, dtype)
+
+    @staticmethod
+    def _g1(n: int, local: int = 64) -> tuple:
+        return (max(-(-n // local), 1) * local,)
+
+    @staticmethod
+    def _g2(a: int, b: int) -> tuple:
+        return (-(-a // 16) * 16, -(-b // 4) * 4)
+
+    def scale_columns(self, g, v, out):
+        r, n = self.shape
+        self.k["af_scale_columns"](self.q, self._g2(n, r), (16, 4), np.int32(r), np.int32(n), g.data, v.data, out.data)
+
+    def entropy(self, x) -> tuple[float, float]:
+        """(S = Σ|x|², entropy of |x|²/S), the per-row sums on the device."""
+        r, n = self.shape
+        sums = self.array(shape=(2 * r,), dtype=self.real)
+        self.k["af_intensity_sums"](self.q, self._g1(r), (64,), np.int32(r), np.int32(n), x.data, sums.data)
+        h = sums.get(queue=self.q).astype(np.float64).reshape(r, 2).sum(axis=0)
+        s = float(h[0])
+        return s, (math.log(s) - float(h[1]) / s) if s > 0 else 0.0
+
+    def column_dot(self, g, b, z):
+        r, n = self.shape
+        self.k["af_column_dot"](self.q, self._g1(n), (64,), np.int32(r), np.int32(n), g.data, b.data, z.data)
+
+
+def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """The range profiles of the despiked observed pulses (the input of the phase estimates), in
+    the range bins that hold the target: the strongest, which together hold _ROW_ENERGY of the
+    energy (at least 8 bins). Bins of noise alone carry no phase information and only cost time."""
+    g = np.fft.ifft(despiked(data, obs), axis=0)
+    e = (np.abs(g) ** 2).sum(axis=1)
+    order = np.argsort(e)[::-1]
+    c = np.cumsum(e[order])
+    count = int(np.searchsorted(c, _ROW_ENERGY * c[-1]) + 1) if c[-1] > 0 else e.size
+    rows = np.sort(order[:min(max(count, 8), e.size)])
+    return np.ascontiguousarray(g[rows])
+
+
+def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray | None = None,
+                             iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, device: Any = None,
+                             precision: str = "single", fft: str = "auto"
+                             ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """:func:`entropy_autofocus_numpy` on the device: the images, their entropy, the weighted
+    back-transform and the per-pulse sums z_n there; the N-vector steps on the host."""
+    a = _data(data)
+    m, n = a.shape
+    obs = pulse_mask(mask, a.shape)
+    g = _profiles(a, obs)
+    m = g.shape[0]
+    eng = _Engine(device, (m, n), precision, fft)
+    G = eng.array(g.astype(eng.cplx))
+    X = eng.array(shape=(m, n), dtype=eng.cplx)
+    B = eng.array(shape=(m, n), dtype=eng.cplx)
+    V = eng.array(shape=(n,), dtype=eng.cplx)
+    Z = eng.array(shape=(n,), dtype=eng.cplx)
+    power = (np.abs(g) ** 2).sum(axis=0)
+    v = np.exp(-1j * np.nan_to_num(start)) if start is not None else np.ones(n, np.complex128)
+    v[~obs] = 1.0
+
+    def image(v):
+        V.set(v.astype(eng.cplx), queue=eng.q)
+        eng.scale_columns(G, V, X)
+        eng.plan.inverse(X)
+        return eng.entropy(X)
+
+    s, ent = image(v)
+    hist = [ent]
+    damp = 0.0
+    k = 0
+    total = m * n
+    for k in range(1, iterations + 1):
+        import pyopencl as cl
+
+        cl.enqueue_copy(eng.q, B.data, X.data)
+        eng.k["af_entropy_weight"](eng.q, eng._g1(total), (64,), np.int32(total), eng.real(1.0 / s), B.data)
+        eng.plan.forward(B)
+        eng.column_dot(G, B, Z)
+        z = Z.get(queue=eng.q).astype(np.complex128)
+        for _ in range(30):
+            w = z + damp * power * v
+            v_new = np.where(obs & (np.abs(w) > 0), np.exp(1j * np.angle(w)), v)
+            s_new, ent_new = image(v_new)
+            if ent_new <= ent:
+                break
+            damp = max(2.0 * damp, 1.0)
+        else:
+            break
+        change = float(np.sqrt(np.mean(np.angle(v_new[obs] * np.conj(v[obs])) ** 2))) if obs.any() else 0.0
+        v, s, ent = v_new, s_new, ent_new
+        hist.append(ent)
+        damp *= 0.5
+        if change < tol_rad:
+            break
+    raw = -np.angle(v)
+    raw[~obs] = np.nan
+    return apply_phase_correction(a, raw), _detrend(np.unwrap(np.nan_to_num(raw)), obs), k, np.asarray(hist)
+
+
+def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_rad: float = 1e-3,
+               device: Any = None, precision: str = "single", fft: str = "auto") -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`pga_numpy` on the device: images, row peaks, centring and windowing, the transform
+    back and the phase differences there; the window width and the integration on the host."""
+    a = _data(data)
+    m, n = a.shape
+    obs = pulse_mask(mask, a.shape)
+    idx = np.flatnonzero(obs)
+    g = _profiles(a, obs)
+    m = g.shape[0]
+    eng = _Engine(device, (m, n), precision, fft)
+    G = eng.array(g.astype(eng.cplx))
+    X = eng.array(shape=(m, n), dtype=eng.cplx)
+    Y = eng.array(shape=(m, n), dtype=eng.cplx)
+    V = eng.array(shape=(n,), dtype=eng.cplx)
+    peak = eng.array(shape=(m,), dtype=np.int32)
+    strength = eng.array(shape=(m,), dtype=eng.real)
+    keep = eng.array(shape=(m,), dtype=np.int32)
+    col = eng.array(shape=(n,), dtype=eng.real)
+    IDX = eng.array(idx.astype(np.int32)) if idx.size > 1 else None
+    lag = eng.array(shape=(max(idx.size - 1, 1),), dtype=eng.cplx)
+    g1r, g2 = eng._g1(m), eng._g2(n, m)
+    total = np.zeros(n)
+    width = n
+    k = 0
+    for k in range(1, iterations + 1):
+        if IDX is None:
+            break
+        V.set(np.exp(-1j * total).astype(eng.cplx), queue=eng.q)
+        eng.scale_columns(G, V, X)
+        eng.plan.inverse(X)
+        eng.k["af_row_peak"](eng.q, g1r, (64,), np.int32(m), np.int32(n), X.data, peak.data, strength.data)
+        st = strength.get(queue=eng.q)
+        keep.set((st >= np.quantile(st, 0.8)).astype(np.int32), queue=eng.q)
+        eng.k["af_center_window"](eng.q, g2, (16, 4), np.int32(m), np.int32(n), np.int32(n), X.data, peak.data,
+                                  keep.data, Y.data)
+        eng.k["af_column_power"](eng.q, eng._g1(n), (64,), np.int32(m), np.int32(n), Y.data, col.data)
+        avg = col.get(queue=eng.q).astype(np.float64)
+        above = np.flatnonzero(avg >= avg.max() * 10 ** (-1.0))
+        est = int(2 * max(abs(above - n // 2).max(), 2) + 1)
+        width = max(min(width, est), 5)
+        eng.k["af_center_window"](eng.q, g2, (16, 4), np.int32(m), np.int32(n), np.int32(width // 2), X.data,
+                                  peak.data, keep.data, Y.data)
+        eng.plan.forward(Y)
+        eng.k["af_column_lag"](eng.q, eng._g1(idx.size - 1), (64,), np.int32(m), np.int32(n), np.int32(idx.size - 1),
+                               IDX.data, Y.data, lag.data)
+        dphi = np.angle(lag.get(queue=eng.q).astype(np.complex128))
+        inc = np.zeros(n)
+        inc[idx[1:]] = np.cumsum(dphi)
+        inc = np.nan_to_num(_detrend(inc, obs))
+        total += inc
+        width = max(width // 2, 5)
+        if float(np.sqrt(np.mean(inc[idx] ** 2))) < tol_rad:
+            break
+    total[~obs] = np.nan
+    return apply_phase_correction(a, total), _detrend(total, obs), k
+
+
+def range_align_device(data: np.ndarray, mask: Any, method: str = "correlation", *, device: Any = None,
+                       precision: str = "single", fft: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+    """:func:`range_align_numpy` with the minimum-entropy objective (every pulse's oversampled
+    profile, shifted, summed) on the device; the envelope correlation, serial along the pulses, on
+    the host."""
+    a = _data(data)
+    if method not in RANGE_ALIGNMENT or method == "none":
+        raise ClisarValueError(f"range_alignment: expected 'correlation' or 'entropy', got {method!r}")
+    m, n = a.shape
+    obs = pulse_mask(mask, a.shape)
+    z = despiked(a, obs)
+    shifts = _correlation_shifts(z, obs)
+    if method == "entropy":
+        idx = np.flatnonzero(obs)
+        big = _OVERSAMPLE * m
+        eng = _Engine(device, (idx.size, big), precision, fft)
+        D = eng.array(np.ascontiguousarray(z[:, idx].T).astype(eng.cplx))
+        T = eng.array(shape=(idx.size, big), dtype=eng.cplx)
+        S = eng.array(shape=(idx.size,), dtype=eng.real)
+        prof = eng.array(shape=(big,), dtype=eng.real)
+
+        def profile_entropy(s_bins):
+            S.set(np.asarray(s_bins, eng.real), queue=eng.q)
+            eng.k["af_ramp_rows"](eng.q, eng._g2(big, idx.size), (16, 4), np.int32(idx.size), np.int32(m),
+                                  np.int32(big), D.data, S.data, T.data)
+            eng.plan.inverse(T)
+            eng.k["af_column_power"](eng.q, eng._g1(big), (64,), np.int32(idx.size), np.int32(big), T.data, prof.data)
+            return image_entropy(prof.get(queue=eng.q).astype(np.float64))
+
+        shifts = _entropy_polynomial(z, obs, shifts, objective=profile_entropy)
+    ok = np.isfinite(shifts)
+    if ok.any():
+        ii = np.flatnonzero(ok)
+        shifts = shifts - shifts[ii[np.argmin(np.abs(ii - (n - 1) / 2))]]
+    return apply_range_correction(a, shifts), shifts
