@@ -14,9 +14,9 @@ frequency) and its carrier phase 4π·f_c·Δr/c; φ is the same at every freque
 * **orbit prediction**: the echo comes from the true orbit; the compensation from a predicted one,
   either a second TLE (``predicted_tle``) propagated with SGP4 over the same pulses, or the true
   state perturbed at the CPI centre by position errors along track, radially and across track
-  (metres, in the orbit's RIC frame there) and velocity errors (m/s, same axes), carried over the
-  CPI as Δ(t) = Δr₀ + Δv·t (the curvature of the relative motion, (n·t)² ~ 1e-5 over a CPI, is
-  dropped). The range gate is set on the tracked target at the reference time, so the residual is
+  (metres, in the orbit's RIC frame) and velocity errors (m/s, same axes), carried over the CPI as
+  Δ(t) = Δr₀ + Δv·t in the RIC frame turning with the orbit (the relative dynamics beyond that,
+  of order (n·t)² ~ 1e-6 over a CPI with n the orbit rate, are dropped). The range gate is set on the tracked target at the reference time, so the residual is
   counted from there: Δr(t) − Δr(0). A 1 km along-track error is a ~0.13 s timing error of the
   pass: near culmination it walks the target ~40 m in range over a 2.5 s CPI at 440 km.
 * **range tracking**: per-pulse jitter, a first-order Gauss–Markov process of standard deviation
@@ -155,23 +155,25 @@ def phase_noise_rad(n: int, rms_rad: float, exponent: float, rng: np.random.Gene
 
 
 def _ric_axes(position_m: np.ndarray, velocity_m_s: np.ndarray) -> np.ndarray:
-    """(3, 3) rows: along track, radial, cross track unit vectors of an orbit state."""
-    r = position_m / np.linalg.norm(position_m)
+    """(..., 3, 3) rows: along track, radial, cross track unit vectors of orbit states (..., 3)."""
+    r = position_m / np.linalg.norm(position_m, axis=-1, keepdims=True)
     h = np.cross(position_m, velocity_m_s)
-    c = h / np.linalg.norm(h)
-    return np.stack([np.cross(c, r), r, c])
+    c = h / np.linalg.norm(h, axis=-1, keepdims=True)
+    return np.stack([np.cross(c, r), r, c], axis=-2)
 
 
 def state_perturbation_los_m(geometry: CPIGeometry, position_m: np.ndarray, velocity_m_s: np.ndarray,
                              errors: MotionErrors) -> np.ndarray:
     """(N, 3) predicted lines of sight: the true ones plus the state error Δr₀ + Δv·t of the CPI
-    centre, in the RIC axes of the true state there (position_m, velocity_m_s: (N, 3), frame of
-    ``geometry.los_m``)."""
-    c = int(np.argmin(np.abs(geometry.slow_time_s)))
-    axes = _ric_axes(position_m[c], velocity_m_s[c])
-    dr = np.array([errors.along_track_error_m, errors.radial_error_m, errors.cross_track_error_m]) @ axes
-    dv = np.asarray(errors.velocity_error_m_s, np.float64) @ axes
-    return geometry.los_m + dr[None, :] + np.asarray(geometry.slow_time_s)[:, None] * dv[None, :]
+    centre, given in the orbit's along-track / radial / cross-track frame, which turns with the
+    orbit (the frame of each pulse's true state): a position error along track is then a timing
+    error of the pass to first order in the orbit rate (position_m, velocity_m_s: (N, 3), frame
+    of ``geometry.los_m``)."""
+    axes = _ric_axes(position_m, velocity_m_s)  # (N, 3, 3)
+    t = np.asarray(geometry.slow_time_s, np.float64)
+    ric = (np.array([errors.along_track_error_m, errors.radial_error_m, errors.cross_track_error_m])[None, :]
+           + t[:, None] * np.asarray(errors.velocity_error_m_s, np.float64)[None, :])
+    return geometry.los_m + np.einsum("nk,nkj->nj", ric, axes)
 
 
 def predicted_tle_los_m(geometry: CPIGeometry, position_m: np.ndarray, predicted: Any) -> np.ndarray:

@@ -806,6 +806,6 @@ def scene_to_toml(scene: Scene, *, comments: bool = True) -> str:
             lines.append(f"# {f.metadata['doc']}")
         lines.append(f"{key} = {_toml_value(getattr(scene, key))}")
     lines.append("")
-    for section in ("site", "radar", "target", "interval", "aperture", "noise", "imaging"):
+    for section in ("site", "radar", "target", "interval", "aperture", "noise", "motion", "imaging"):
         emit(getattr(scene, section), section)
     return "\n".join(lines).rstrip() + "\n"
