@@ -1,0 +1,158 @@
+"""Range alignment and phase autofocus: the device against the NumPy twins, recovery of known
+errors, focus regained on the built-in satellite, joint sparse estimation on a sparse aperture,
+the result's fields and the argument checks."""
+
+import numpy as np
+import pytest
+
+import clisar
+from clisar import motion as M
+from clisar.errors import ClisarValueError
+from clisar.imaging import autofocus as AF
+
+POINTS = np.array([[0.0, 0.0, 0.0], [3.0, 1.5, 0.0], [-2.1, -2.7, 0.0], [4.2, -3.3, 0.0], [-3.6, 2.4, 0.0],
+                   [1.2, -4.5, 0.0]])
+
+
+def _points(err):
+    m = n = 64
+    freqs = 10e9 - 0.2e9 + 0.4e9 * np.arange(m) / m
+    geom = clisar.turntable_poses(freqs, prf_hz=20.0, n_pulses=n, rotation_rate_rad_s=np.deg2rad(1.0),
+                                  offsets_m=POINTS, warn_migration=False)
+    echo = clisar.echo_from_poses(POINTS, np.ones(len(POINTS)), freqs, geom.los_m, geom.rotations, precision="double")
+    hist = M.motion_history(geom, err, seed=5)
+    bad = M.apply_motion_errors(echo, freqs, hist.residual_range_m, hist.phase_rad)
+    return geom, echo, bad, hist
+
+
+@pytest.fixture(scope="module")
+def points():
+    """Point targets on a slow turntable (no migration), with 1 rad of white phase noise plus a
+    2π quadratic phase."""
+    return _points(M.MotionErrors(phase_noise_rms_rad=1.0, quadratic_phase_rad=2 * np.pi))
+
+
+@pytest.fixture(scope="module")
+def walking():
+    """The same with a 12 m linear walk (32 cells, wrapping round the 23 m window) and 2 cm of
+    range jitter."""
+    return _points(M.MotionErrors(phase_noise_rms_rad=1.0, quadratic_phase_rad=2 * np.pi, range_drift_m=(6.0,),
+                                  range_jitter_m=0.02))
+
+
+def _detrended_error(estimate, truth, obs):
+    from clisar.pipeline import phase_difference
+
+    e = phase_difference(estimate, truth)
+    return float(np.sqrt(np.mean(e[obs] ** 2)))
+
+
+@pytest.mark.parametrize("precision, bound", [("single", 1e-4), ("double", 1e-9)])
+def test_device_matches_the_numpy_twins(walking, device, precision, bound):
+    geom, _, bad, _ = walking
+    mask = np.random.default_rng(2).random(bad.shape[1]) > 0.3
+    for method in ("correlation", "entropy"):
+        a1, s1 = AF.range_align_numpy(bad, mask, method)
+        a2, s2 = AF.range_align_device(bad, mask, method, device=device, precision=precision)
+        ok = np.isfinite(s1)
+        assert np.array_equal(ok, np.isfinite(s2)) and np.abs(s1[ok] - s2[ok]).max() < 1e-3
+    aligned = a1
+    _, p1, k1 = AF.pga_numpy(aligned, mask)
+    _, p2, k2 = AF.pga_device(aligned, mask, device=device, precision=precision)
+    ok = np.isfinite(p1)
+    assert k1 == k2 and np.abs(np.angle(np.exp(1j * (p1[ok] - p2[ok])))).max() < 100 * bound
+    _, q1, _, h1 = AF.entropy_autofocus_numpy(aligned, mask, start=p1, iterations=20, tol_rad=0.0)
+    _, q2, _, h2 = AF.entropy_autofocus_device(aligned, mask, start=p1, iterations=20, tol_rad=0.0, device=device,
+                                               precision=precision)
+    assert abs(h1[-1] - h2[-1]) <= bound * 10 * h1[-1]
+    if precision == "double":  # the same steps: in single, rounding may accept or retry a step differently
+        assert np.abs(np.angle(np.exp(1j * (q1[ok] - q2[ok])))).max() < 1e-6
+
+
+def test_range_alignment_recovers_a_walk_that_wraps_round_the_window(walking):
+    """The 6 m·τ drift (a 12 m walk, 32 cells in a 64-cell window) plus 2 cm of jitter: per-pulse
+    correlation follows it to 0.15 cell RMS, the entropy method (a linear walk) to 0.1 cell plus
+    the jitter it does not model."""
+    geom, _, bad, hist = walking
+    truth = hist.residual_range_m / geom.range_pixel_m
+    cells = {}
+    for method in ("correlation", "entropy"):
+        _, s = AF.range_align_numpy(bad, np.ones(bad.shape[1], bool), method)
+        e = s - truth
+        cells[method] = float(np.std(e - e.mean()))
+    assert cells["correlation"] < 0.15 and cells["entropy"] < 0.1 + 0.02 / geom.range_pixel_m, cells
+
+
+def test_autofocus_recovers_the_phase_and_the_focus(points, device):
+    """PGA and minimum entropy (from PGA) recover the phase history up to a constant and a linear
+    term, and the entropy of the error-free image; each minimum-entropy step lowers the
+    entropy."""
+    geom, echo, bad, hist = points
+    full = np.ones(bad.shape[1], bool)
+    e0 = clisar.entropy(clisar.reconstruct(echo, full, method="rd", geometry=geom, device=device).image)
+    raw = clisar.entropy(clisar.reconstruct(bad, full, method="rd", geometry=geom, device=device).image)
+    assert raw > 1.2 * e0
+    out = {}
+    for af in ("pga", "entropy"):
+        res = clisar.reconstruct(bad, full, method="rd", geometry=geom, device=device, autofocus=af)
+        out[af] = (clisar.entropy(res.image) / e0 - 1, _detrended_error(res.phase_estimate_rad, hist.phase_rad, full))
+        assert res.autofocus == af and res.range_alignment == "none" and res.autofocus_s > 0
+        assert res.phase_estimate_rad.shape == (bad.shape[1],) and res.range_estimate_m is None
+    # (measured: minimum entropy 3.5 % below the error-free entropy — it trades the points' sidelobes
+    # for focus — at 0.05 rad; PGA 5 % above at 0.15 rad)
+    assert abs(out["entropy"][0]) < 0.05 and out["entropy"][1] < 0.1, out
+    assert out["pga"][0] < 0.08 and out["pga"][1] < 0.3, out
+    _, _, _, hist_e = AF.entropy_autofocus_numpy(bad, full, iterations=30)
+    assert np.all(np.diff(hist_e) <= 1e-12)
+
+
+def test_missing_pulses_are_not_estimated(walking, device):
+    geom, _, bad, _ = walking
+    mask = np.random.default_rng(3).random(bad.shape[1]) > 0.5
+    res = clisar.reconstruct(bad, mask, method="rd", geometry=geom, device=device, autofocus="entropy",
+                             range_alignment="entropy")
+    assert np.all(np.isnan(res.phase_estimate_rad[~mask])) and np.all(np.isfinite(res.phase_estimate_rad[mask]))
+    assert np.all(np.isnan(res.range_estimate_m[~mask])) and np.all(np.isfinite(res.range_estimate_m[mask]))
+
+
+def test_joint_estimation_on_a_sparse_aperture_with_impulsive_noise(device):
+    """The default scene (60 % of pulses missing, Class A at −10 dB) with 1 rad of phase noise and
+    a 2π quadratic: iadmm with joint phase estimation comes within 2 dB (NMSE against the
+    full-aperture error-free image) of iadmm on error-free data, and at least 1 dB better than
+    iadmm without it."""
+    from clisar.pipeline import run
+    from clisar.scene import DEFAULT_SCENE
+
+    base = DEFAULT_SCENE.replace(**{"imaging.methods": ["iadmm"]})
+    free = run(base, device=device).methods["iadmm"].metrics["nmse_db"]
+    scene = base.replace(**{"motion.phase_noise_rms_rad": 1.0, "motion.quadratic_phase_rad": 2 * np.pi,
+                            "imaging.autofocus": "joint"})
+    m = run(scene, device=device).methods["iadmm"]
+    assert m.result.autofocus == "joint" and m.result.autofocus_iterations >= 1
+    assert m.metrics["nmse_db"] <= free + 2.0, (m.metrics, free)
+    assert m.metrics["nmse_db_uncorrected"] > m.metrics["nmse_db"] + 1.0, (m.metrics, free)
+
+
+def test_registration_undoes_a_linear_phase(points):
+    geom, echo, _, _ = points
+    full = np.ones(echo.shape[1], bool)
+    ref = clisar.reconstruct(echo, full, method="rd", geometry=geom).image
+    shifted = clisar.reconstruct(echo * np.exp(1j * 2 * np.pi * 5.3 * np.arange(echo.shape[1]) / echo.shape[1])[None, :],
+                                 full, method="rd", geometry=geom).image
+    assert clisar.nmse(shifted, ref) > 0.5
+    assert clisar.nmse(AF.register(shifted, ref), ref) < 1e-3
+
+
+def test_bad_autofocus_arguments(points):
+    geom, echo, _, _ = points
+    full = np.ones(echo.shape[1], bool)
+    with pytest.raises(ClisarValueError, match="autofocus: expected one of 'none', 'pga', 'entropy', 'joint', got 'pgaa'"):
+        clisar.reconstruct(echo, full, autofocus="pgaa")
+    with pytest.raises(ClisarValueError, match="range_alignment: expected one of 'none', 'correlation', 'entropy'"):
+        clisar.reconstruct(echo, full, range_alignment="xcorr")
+    with pytest.raises(ClisarValueError, match="autofocus: 'joint' estimates the phase with a sparse solver"):
+        clisar.reconstruct(echo, full, method="rd", autofocus="joint")
+    with pytest.raises(ClisarValueError, match="autofocus: 'joint' runs on the range-Doppler model"):
+        clisar.reconstruct(echo, full, method="iadmm", autofocus="joint", formation="polar", geometry=geom)
+    with pytest.raises(ClisarValueError, match=r"mask: expected shape \(64, 64\) or \(64,\)"):
+        clisar.reconstruct(echo, full[:10], autofocus="pga")
