@@ -12,6 +12,8 @@ program caches, threads and memory never colour another's timings):
   min / median of the repeats), single against double precision.
 * ``backprojection``: back-projection terms per second, device against its NumPy twin
   (``bench/backprojection.py``).
+* ``autofocus``: orbit-prediction and phase errors on the ISS pass, what range alignment, PGA,
+  minimum-entropy and joint sparse estimation recover, and their cost (``bench/autofocus.py``).
 * ``polar``: error against run time of range-Doppler, polar format and back-projection on a
   wide-angle turntable and the radar presets, sparse imaging on each model, and the crossover
   (``bench/polar.py``).
@@ -53,7 +55,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 import _common  # noqa: E402
 
-SUITES = ("echo", "noise", "imaging", "backprojection", "polar", "geometry", "target", "optics", "e2e", "sweep", "startup",
+SUITES = ("echo", "noise", "imaging", "backprojection", "polar", "autofocus", "geometry", "target", "optics", "e2e", "sweep", "startup",
           "paper")
 
 
@@ -86,6 +88,7 @@ CASES = {
     "backprojection": [Case("backprojection", "backprojection", "backprojection", full=(),
                             quick=("--size", "32", "--repeats", "1"))],
     "polar": [Case("polar", "polar", "polar", full=(), quick=("--quick",))],
+    "autofocus": [Case("autofocus", "autofocus", "autofocus", full=(), quick=("--quick",))],
     "geometry": [Case("geometry", "geometry", "geometry", full=(), quick=("--repeats", "1", "--pulses", "512"))],
     "target": [Case("target", "target", "target", full=(), quick=("--quick", "--repeats", "1"), device=False)],
     "optics": [Case("optics", "optics", "optics", full=(), quick=("--quick", "--repeats", "1"))],
@@ -291,6 +294,14 @@ def headline(suite: str, rows: list) -> list:
                 if r["engine"] == "opencl":
                     out.append(f"back-projection {r['precision']}: {r['terms_per_s']:.3g} terms/s, {r['x_numpy']:.1f}× the "
                                f"NumPy twin, error {r['error']:.2g}")
+        elif suite == "autofocus":
+            for r in rows:
+                if r["case"] == "full" and r["autofocus"] == "entropy" and r["seed"] == 1:
+                    out.append(f"{r['errors']} errors, full aperture: entropy {r['entropy_uncorrected']:.3f} → "
+                               f"{r['entropy']:.3f} (error-free {r['entropy_free']:.3f}), NMSE {r['nmse_db']:.2f} dB "
+                               f"(error-free {r['nmse_free_db']:.2f})")
+                elif r["case"] == "cost":
+                    out.append(f"{r['size']} {r['what']}: {r['s']:.3g} s, {r['x_iadmm']:.2f}× one iadmm solve")
         elif suite == "polar":
             for r in rows:
                 if r["case"] == "preset" and r["formation"] != "backprojection":

@@ -53,6 +53,7 @@ from .link import LinkBudget, antenna_gain_db, noise_equivalent_rcs_m2, radar_sn
 from .optics import facet_amplitudes, physical_optics_rcs
 from .imaging import History, ImagingResult, reconstruct
 from .metrics import contrast, entropy, nmse, target_mask, tbr
+from .motion import MotionErrors, MotionHistory, apply_motion_errors, motion_history
 from .models import export_model, satellite_mesh, satellite_parts, satellite_scene
 from .orbit import (
     EarthOrientation,
@@ -116,6 +117,10 @@ def __getattr__(name):
 
 __all__ = [
     "__version__",
+    "MotionErrors",
+    "MotionHistory",
+    "apply_motion_errors",
+    "motion_history",
     "LinkBudget",
     "antenna_gain_db",
     "noise_equivalent_rcs_m2",

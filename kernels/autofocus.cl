@@ -37,13 +37,13 @@ __kernel void af_intensity_sums(const int R, const int N, __global const real2 *
     sums[2 * r + 1] = t;
 }
 
-/* x <- (1 + ln(|x|^2 / S)) x: the weighted image of the minimum-entropy step (1 where x = 0) */
-__kernel void af_entropy_weight(const int total, const real inv_s, __global real2 *x) {
+/* w = (1 + ln(|x|^2 / S)) x: the weighted image of the minimum-entropy step (x where x = 0) */
+__kernel void af_entropy_weight(const int total, const real inv_s, __global const real2 *x, __global real2 *w) {
     const int i = get_global_id(0);
     if (i >= total) return;
     const real2 a = x[i];
     const real p = (a.x * a.x + a.y * a.y) * inv_s;
-    x[i] = p > 0 ? a * ((real)1 + log(p)) : a;
+    w[i] = p > 0 ? a * ((real)1 + log(p)) : a;
 }
 
 /* per column n: z[n] = sum_r conj(g[r, n]) b[r, n] */

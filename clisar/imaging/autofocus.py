@@ -574,10 +574,7 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
     k = 0
     total = m * n
     for k in range(1, iterations + 1):
-        import pyopencl as cl
-
-        cl.enqueue_copy(eng.q, B.data, X.data)
-        eng.k["af_entropy_weight"](eng.q, eng._g1(total), (64,), np.int32(total), eng.real(1.0 / s), B.data)
+        eng.k["af_entropy_weight"](eng.q, eng._g1(total), (64,), np.int32(total), eng.real(1.0 / s), X.data, B.data)
         eng.plan.forward(B)
         eng.column_dot(G, B, Z)
         z = Z.get(queue=eng.q).astype(np.complex128)

@@ -1,0 +1,194 @@
+"""Motion-error benchmark: what orbit-prediction and phase errors do to the images of the default
+ISS pass, and what range alignment, autofocus and joint sparse estimation recover, against
+their cost.
+
+    python bench/autofocus.py [--device SEL] [--seeds S] [--quick]
+
+Errors (the [motion] table): ``orbit`` a predicted state 1 km along track (a ~42 m range walk over
+the CPI), ``phase`` 1 rad RMS of white phase noise plus a 2π quadratic term, ``both``.
+
+* ``full``: full aperture, Class A noise at +10 dB; rd uncorrected, with range alignment (entropy;
+  for the errors that have a range part) + PGA, and + minimum-entropy autofocus: entropy and NMSE
+  (against the full-aperture noise-free image, registered) next to the error-free run's, the phase
+  error against the truth, the estimation's time.
+* ``sparse``: 60 % of pulses missing, Class A at −10 dB; iadmm (l2 and LAD) error-free,
+  uncorrected, autofocus (minimum entropy) then iadmm, and iadmm with joint phase estimation.
+* ``cost``: the estimation's time against one iadmm solve of the same data on the same device,
+  at 128² (default scene) and 256² (the Ku preset), with the phase errors (the Ku preset's 8 s CPI
+  would walk a 1 km along-track error out of its 18 m window, which is refused).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common  # noqa: E402
+
+import clisar  # noqa: E402
+from clisar.pipeline import run  # noqa: E402
+from clisar.scene import DEFAULT_SCENE, preset_scene  # noqa: E402
+
+ERRORS = {
+    "orbit": {"motion.along_track_error_m": 1000.0},
+    "phase": {"motion.phase_noise_rms_rad": 1.0, "motion.quadratic_phase_rad": 2 * math.pi},
+    "both": {"motion.along_track_error_m": 1000.0, "motion.phase_noise_rms_rad": 1.0,
+             "motion.quadratic_phase_rad": 2 * math.pi},
+}
+
+
+def _run(scene, dev):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return run(scene, device=dev)
+
+
+def _registered_nmse(m) -> float:
+    """An error-free run's NMSE read like a corrected one's: after the same registration (its
+    fractional-cell search also nudges an image that is already in place)."""
+    from clisar.imaging.autofocus import register
+
+    ref = m.reference.image
+    return float(clisar.nmse(register(m.result.image, ref), ref, db=True, magnitude=True, gain_correct=True))
+
+
+def full_aperture(dev, seeds) -> list:
+    rows = []
+    base = DEFAULT_SCENE.replace(**{"aperture.pattern": "none", "noise.snr_db": 10.0, "imaging.methods": ["rd"]})
+    for seed in seeds:
+        free_run = _run(base.replace(seed=seed), dev).methods["rd"]
+        free = dict(free_run.metrics, nmse_db=_registered_nmse(free_run))
+        for err, changes in ERRORS.items():
+            align = "entropy" if "motion.along_track_error_m" in changes else "none"
+            for af in ("pga", "entropy"):
+                m = _run(base.replace(seed=seed, **changes, **{"imaging.autofocus": af,
+                                                               "imaging.range_alignment": align}), dev).methods["rd"]
+                x = m.metrics
+                rows.append({"case": "full", "seed": seed, "errors": err, "range_alignment": align, "autofocus": af,
+                             "entropy_free": free["entropy"], "entropy_uncorrected": x["entropy_uncorrected"],
+                             "entropy": x["entropy"], "nmse_free_db": free["nmse_db"],
+                             "nmse_uncorrected_db": x["nmse_db_uncorrected"], "nmse_db": x["nmse_db"],
+                             "nmse_truth_free_db": free["nmse_truth_db"], "nmse_truth_db": x["nmse_truth_db"],
+                             "phase_error_rms_rad": x["phase_error_rms_rad"], "estimation_s": m.result.autofocus_s})
+                print(f"  full seed {seed} {err:<6} {align:>7} + {af:<7} entropy {x['entropy_uncorrected']:.3f} → "
+                      f"{x['entropy']:.3f} (error-free {free['entropy']:.3f}), NMSE {x['nmse_db']:.2f} dB "
+                      f"(error-free {free['nmse_db']:.2f}), phase error {x['phase_error_rms_rad']:.3f} rad, "
+                      f"{m.result.autofocus_s:.3f} s", flush=True)
+    return rows
+
+
+def sparse(dev, seeds) -> list:
+    rows = []
+    base = DEFAULT_SCENE.replace(**{"imaging.methods": ["iadmm", "iadmm_lad"]})
+    for seed in seeds:
+        free = _run(base.replace(seed=seed), dev).methods
+        for err, changes in ERRORS.items():
+            align = "entropy" if "motion.along_track_error_m" in changes else "none"
+            for af in ("entropy", "joint"):
+                res = _run(base.replace(seed=seed, **changes, **{"imaging.autofocus": af,
+                                                                  "imaging.range_alignment": align}), dev).methods
+                for name, m in res.items():
+                    x = m.metrics
+                    rows.append({"case": "sparse", "seed": seed, "errors": err, "method": name, "autofocus": af,
+                                 "range_alignment": align, "nmse_free_db": _registered_nmse(free[name]),
+                                 "nmse_uncorrected_db": x["nmse_db_uncorrected"], "nmse_db": x["nmse_db"],
+                                 "runtime_s": m.result.runtime_s, "estimation_s": m.result.autofocus_s,
+                                 "rounds_or_iterations": m.result.autofocus_iterations})
+                    print(f"  sparse seed {seed} {err:<6} {name:<9} {af:<7} NMSE {x['nmse_db_uncorrected']:.2f} → "
+                          f"{x['nmse_db']:.2f} dB (error-free {_registered_nmse(free[name]):.2f}), "
+                          f"{m.result.runtime_s:.2f} s", flush=True)
+    return rows
+
+
+def cost(dev) -> list:
+    """The estimation's time against one iadmm solve on the same (error-carrying) data."""
+    from clisar.pipeline import simulate
+
+    rows = []
+    # phase errors: the Ku preset's 8 s CPI would walk 1 km of along-track error out of its 18 m window
+    # (refused), and the alignment is timed on the same data (its cost hardly depends on the walk)
+    for label, scene in (("default 128²", DEFAULT_SCENE), ("ku preset 256²", preset_scene("ku"))):
+        sc = scene.replace(**ERRORS["phase"], **{"aperture.pattern": "none", "noise.snr_db": 10.0})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sim = simulate(sc, device=dev)
+        full = np.ones(sim.mask.shape, bool)
+        out = {}
+        for what, kw in (("iadmm", {}), ("alignment (entropy)", {"method": "rd", "range_alignment": "entropy"}),
+                         ("pga", {"method": "rd", "autofocus": "pga"}),
+                         ("entropy (from pga)", {"method": "rd", "autofocus": "entropy"})):
+            kw = {"method": "iadmm", **kw}
+            times = []
+            for _ in range(4):  # the first call builds kernels and plans
+                r = clisar.reconstruct(sim.noisy, full, geometry=sim.geometry, device=dev, **kw)
+                times.append(r.runtime_s if what == "iadmm" else r.autofocus_s)
+            out[what] = statistics.median(times[1:])
+        for what, t in out.items():
+            rows.append({"case": "cost", "size": label, "what": what, "s": t, "x_iadmm": t / out["iadmm"]})
+            print(f"  cost {label:<15} {what:<20} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve", flush=True)
+    return rows
+
+
+def _mean(rows, key):
+    v = [r[key] for r in rows if r[key] is not None and math.isfinite(r[key])]
+    return statistics.fmean(v) if v else math.nan
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="one seed, no cost table")
+    args = ap.parse_args(argv)
+    dev = clisar.get_device(args.device)
+    meta = _common.provenance(dev)
+    seeds = list(range(1, 2 if args.quick else args.seeds + 1))
+    t0 = time.perf_counter()
+    rows = full_aperture(dev, seeds) + sparse(dev, seeds) + ([] if args.quick else cost(dev))
+    meta["wall_s"] = time.perf_counter() - t0
+    md = ["# Motion errors: range alignment, autofocus and joint sparse estimation\n",
+          *_common.provenance_lines(meta),
+          f"- the default ISS pass (128 × 128 samples, X band); means over seeds {seeds}; NMSE: gain-corrected "
+          "magnitudes against the full-aperture noise-free image of the same method, after registering the image (a "
+          "phase known up to a linear term only shifts it; the error-free images are registered the same way); phase error: RMS of estimate − truth, constant and linear "
+          "terms removed. Shared, noisy machine.\n",
+          "## Full aperture, Class A +10 dB, rd\n",
+          "| errors | alignment | autofocus | entropy uncorrected | entropy | error-free | Δ entropy | NMSE uncorrected dB "
+          "| NMSE dB | error-free dB | phase error rad | estimation s |",
+          "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    keys = sorted({(r["errors"], r["range_alignment"], r["autofocus"]) for r in rows if r["case"] == "full"},
+                  key=lambda k: (list(ERRORS).index(k[0]), k[2]))
+    for k in keys:
+        sel = [r for r in rows if r["case"] == "full" and (r["errors"], r["range_alignment"], r["autofocus"]) == k]
+        e, ef = _mean(sel, "entropy"), _mean(sel, "entropy_free")
+        md.append(f"| {k[0]} | {k[1]} | {k[2]} | {_mean(sel, 'entropy_uncorrected'):.3f} | {e:.3f} | {ef:.3f} | "
+                  f"{100 * (e / ef - 1):+.1f} % | {_mean(sel, 'nmse_uncorrected_db'):.2f} | {_mean(sel, 'nmse_db'):.2f} | "
+                  f"{_mean(sel, 'nmse_free_db'):.2f} | {_mean(sel, 'phase_error_rms_rad'):.3f} | "
+                  f"{_mean(sel, 'estimation_s'):.3f} |")
+    md += ["\n## 60 % of pulses missing, Class A −10 dB\n",
+           "| errors | method | autofocus | NMSE uncorrected dB | NMSE dB | error-free dB | gap dB | run time s |",
+           "|---|---|---|---:|---:|---:|---:|---:|"]
+    keys = sorted({(r["errors"], r["method"], r["autofocus"]) for r in rows if r["case"] == "sparse"},
+                  key=lambda k: (list(ERRORS).index(k[0]), k[1], k[2]))
+    for k in keys:
+        sel = [r for r in rows if r["case"] == "sparse" and (r["errors"], r["method"], r["autofocus"]) == k]
+        nm, nf = _mean(sel, "nmse_db"), _mean(sel, "nmse_free_db")
+        md.append(f"| {k[0]} | {k[1]} | {k[2]} | {_mean(sel, 'nmse_uncorrected_db'):.2f} | {nm:.2f} | {nf:.2f} | "
+                  f"{nm - nf:+.2f} | {_mean(sel, 'runtime_s'):.2f} |")
+    if any(r["case"] == "cost" for r in rows):
+        md += ["\n## Cost against one iadmm solve (median of 3 after a first call)\n",
+               "| data | what | s | × iadmm |", "|---|---|---:|---:|"]
+        md += [f"| {r['size']} | {r['what']} | {r['s']:.4f} | {r['x_iadmm']:.2f} |" for r in rows if r["case"] == "cost"]
+    return _common.publish("autofocus", dev, _common.jsonable(meta), _common.jsonable(rows), "\n".join(md) + "\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
