@@ -20,8 +20,9 @@ Phase autofocus (estimates φ_n up to a constant and a linear term, which only s
 and returns data multiplied by exp(−jφ̂_n)):
 
 * ``"pga"``: phase gradient autofocus (Wahl, Eichel, Ghiglia & Jakowatz, 1994): per range bin the
-  brightest cross-range cell is circularly shifted to the centre, a window (from the averaged
-  intensity, halved every iteration) keeps its blur, and the maximum-likelihood phase difference
+  brightest cross-range cell is circularly shifted to the centre, a window (none at the first
+  iteration, then the −10 dB extent of the averaged intensity, halved every iteration) keeps its
+  blur, and the maximum-likelihood phase difference
   between consecutive observed pulses, arg Σ_r G[r, n]·conj(G[r, n']), is integrated.
 * ``"entropy"``: minimum-entropy autofocus by a fixed point that lowers the image entropy at every
   step (Kragh's majorisation: −x·ln x is concave, so the entropy is bounded by a weighted image
@@ -296,7 +297,7 @@ def pga_numpy(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_r
         avg = (np.abs(xs) ** 2).sum(axis=0)
         above = np.flatnonzero(avg >= avg.max() * 10 ** (-1.0))  # −10 dB extent of the blur
         est = int(2 * max(abs(above - n // 2).max(), 2) + 1)
-        width = max(min(width, est), 5)
+        width = n if k == 1 else max(min(width, est), 5)
         win = np.zeros(n)
         win[n // 2 - width // 2:n // 2 + width // 2 + 1] = 1.0
         gg = np.fft.fft(xs * win[None, :], axis=1)  # back to pulses
@@ -638,7 +639,7 @@ def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_
         avg = col.get(queue=eng.q).astype(np.float64)
         above = np.flatnonzero(avg >= avg.max() * 10 ** (-1.0))
         est = int(2 * max(abs(above - n // 2).max(), 2) + 1)
-        width = max(min(width, est), 5)
+        width = n if k == 1 else max(min(width, est), 5)
         eng.k["af_center_window"](eng.q, g2, (16, 4), np.int32(m), np.int32(n), np.int32(width // 2), X.data,
                                   peak.data, keep.data, Y.data)
         eng.plan.forward(Y)
