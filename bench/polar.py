@@ -36,7 +36,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: E402
 
 import clisar  # noqa: E402
-from clisar.imaging.backprojection import backproject_device  # noqa: E402
 
 
 def _nmse_db(img, ref) -> float:
