@@ -369,7 +369,7 @@ def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes
         SPECULAR=int(delay_mode == 1 and job.specular is not None),
     )
     if method == "nufft":
-        engine = _NufftLauncher(dev, job, defines, step, _nufft_plan(eps, precision, m_len))
+        engine = _NufftLauncher(dev, job, defines, step, nufft_plan(eps, precision, m_len))
     else:
         engine = _Launcher(dev, job, defines, step if step is not None else 0.0)
 
@@ -569,7 +569,7 @@ class _NufftPlan:
     deconv: np.ndarray  # (M,) 1 / phi_hat at the modes m - M//2
 
 
-def _nufft_plan(eps, precision: str, m_len: int, lanes: int = 16) -> _NufftPlan:
+def nufft_plan(eps, precision: str, m_len: int, lanes: int = 16) -> _NufftPlan:
     """Kernel width, shape and polynomial for a requested relative error ``eps``.
 
     Width w = ceil(log10(1/eps)) + 1 cells and beta = 2.30 w (the exponential of semicircle at

@@ -550,7 +550,7 @@ def residual_phase_truth(res: ImagingResult, sim: Simulation) -> np.ndarray | No
     """(N,) the per-pulse phase the autofocus of ``res`` had to find: the phase errors plus the
     carrier phase −4π·f_0·(Δr − δ̂)/c of the residual range its alignment left (f_0 the lowest
     frequency, the reference of the envelope correction), without constant and linear terms."""
-    from .imaging.autofocus import _detrend
+    from .imaging.autofocus import detrend_phase
 
     if sim.motion is None or res.phase_estimate_rad is None:
         return None
@@ -558,7 +558,7 @@ def residual_phase_truth(res: ImagingResult, sim: Simulation) -> np.ndarray | No
     if res.range_estimate_m is not None and res.axis_unit == "m":
         dr = dr - np.nan_to_num(res.range_estimate_m)
     truth = sim.motion.phase_rad - 4 * np.pi * sim.freqs_hz[0] * np.nan_to_num(dr) / C_M_S
-    return _detrend(np.unwrap(truth), np.ones(truth.size, bool))
+    return detrend_phase(np.unwrap(truth), np.ones(truth.size, bool))
 
 
 def _phase_error(res: ImagingResult, sim: Simulation) -> float:
@@ -566,20 +566,11 @@ def _phase_error(res: ImagingResult, sim: Simulation) -> float:
     truth = residual_phase_truth(res, sim)
     if truth is None:
         return float("nan")
+    from .imaging.autofocus import phase_difference
+
     e = phase_difference(res.phase_estimate_rad, truth)
     ok = np.isfinite(e)
     return float(np.sqrt(np.mean(e[ok] ** 2))) if ok.any() else float("nan")
-
-
-def phase_difference(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """(N,) estimate − truth over the estimated pulses (NaN elsewhere), unwrapped along them and
-    without its constant and linear terms: the error of a phase known up to those."""
-    from .imaging.autofocus import _detrend
-
-    ok = np.isfinite(estimate)
-    d = np.full(estimate.size, np.nan)
-    d[ok] = np.unwrap(np.angle(np.exp(1j * (estimate[ok] - truth[ok]))))
-    return _detrend(np.nan_to_num(d), ok)
 
 
 def run(scene: Scene, *, device: Any = None, progress: Callable[[str], None] | None = None,

@@ -384,7 +384,8 @@ def _figures(run) -> dict:
 
     estimated = [(n, m) for n, m in run.methods.items() if m.result.phase_estimate_rad is not None]
     if sim.motion is not None and estimated:
-        from .pipeline import phase_difference, residual_phase_truth
+        from .imaging.autofocus import phase_difference
+        from .pipeline import residual_phase_truth
 
         fig, ax = plt.subplots(figsize=(6.5, 3.6), layout="constrained")
         t = sim.geometry.slow_time_s

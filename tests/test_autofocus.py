@@ -41,9 +41,7 @@ def walking():
 
 
 def _detrended_error(estimate, truth, obs):
-    from clisar.pipeline import phase_difference
-
-    e = phase_difference(estimate, truth)
+    e = AF.phase_difference(estimate, truth)
     return float(np.sqrt(np.mean(e[obs] ** 2)))
 
 

@@ -10,20 +10,14 @@ import clisar
 from clisar.errors import ClisarValueError
 from clisar.imaging.backprojection import backproject_device, backproject_numpy
 
+from synthetic import migrating_scene, turntable
+
 POINTS = np.array([[0.0, 0.0, 0.0], [3.0, 1.5, 0.0], [-2.1, -2.7, 0.0], [4.2, -3.3, 0.5]])
-
-
-def _turntable(m, n, points, *, f0_hz, bandwidth_hz, prf_hz, rate_rad_s):
-    freqs = f0_hz - 0.5 * bandwidth_hz + bandwidth_hz * np.arange(m) / m
-    geom = clisar.turntable_poses(freqs, prf_hz=prf_hz, n_pulses=n, rotation_rate_rad_s=rate_rad_s, offsets_m=points,
-                                  warn_migration=False)
-    echo = clisar.echo_from_poses(points, np.ones(len(points)), freqs, geom.los_m, geom.rotations, precision="double")
-    return geom, echo
 
 
 @pytest.fixture(scope="module")
 def small():
-    return _turntable(48, 40, POINTS, f0_hz=10e9, bandwidth_hz=0.4e9, prf_hz=20.0, rate_rad_s=np.deg2rad(2.0))
+    return turntable(48, 40, POINTS, f0_hz=10e9, bandwidth_hz=0.4e9, prf_hz=20.0, rate_rad_s=np.deg2rad(2.0))
 
 
 # single: float32 phasors after a float64 phase reduction; both: phasor steps between exact
@@ -67,7 +61,7 @@ def test_wide_angle_corners_focus_where_range_doppler_smears(device):
     pts = np.array([[0.0, 0.0, 0.0], [12.0, 12.0, 0.0], [-12.0, 12.0, 0.0], [12.0, -12.0, 0.0], [-12.0, -12.0, 0.0]])
     m = n = 384
     prf = 100.0
-    geom, echo = _turntable(m, n, pts, f0_hz=10e9, bandwidth_hz=2e9, prf_hz=prf, rate_rad_s=0.2 / (n / prf))
+    geom, echo = turntable(m, n, pts, f0_hz=10e9, bandwidth_hz=2e9, prf_hz=prf, rate_rad_s=0.2 / (n / prf))
     rd = clisar.reconstruct(echo, np.ones(n, bool), method="rd", geometry=geom, device=device)
     rd_abs = np.abs(rd.image)
     cell_r, cell_x = geom.range_pixel_m, geom.cross_range_pixel_m
@@ -113,21 +107,6 @@ def test_bad_backprojection_arguments(small):
         clisar.reconstruct(echo[:, :39], full[:39], method="rd", formation="backprojection", geometry=geom)
 
 
-def _migrating_scene():
-    """1 GHz, 0.1 rad: points 7 m from the centre migrate through ~4 range cells; half the
-    pulses dropped, complex Gaussian noise."""
-    pts = np.array([[0, 0, 0], [5.5, 5.0, 0], [-5.0, 5.5, 0], [5.0, -5.5, 0], [-5.5, -5.0, 0], [2.0, -1.0, 0]], float)
-    m = n = 96
-    geom, echo = _turntable(m, n, pts, f0_hz=10e9, bandwidth_hz=1e9, prf_hz=50.0, rate_rad_s=0.1 / (n / 50.0))
-    mask = clisar.pulse_dropout_mask((m, n), 0.5, seed=2)[0]
-    rng = np.random.default_rng(1)
-    noisy = np.where(mask, echo + 0.3 * (rng.standard_normal(echo.shape) + 1j * rng.standard_normal(echo.shape)), 0)
-    truth = np.zeros((m, n))
-    for r0, x0 in zip(geom.scatterer_range_m, geom.scatterer_cross_range_m):
-        truth[np.argmin(abs(geom.range_axis_m - r0)), np.argmin(abs(geom.cross_range_axis_m - x0))] += 1
-    return geom, noisy, mask, truth
-
-
 def test_the_exact_operator_against_its_explicit_matrix(small, device):
     """The echo engine as A and back-projection as Aᴴ, against A written out from the formula
     (every pixel's exact range history): A·x, <A x, s> = <x, Aᴴ s>, and the step's ‖A‖² against
@@ -160,7 +139,7 @@ def test_sparse_imaging_on_the_exact_model_beats_the_range_doppler_model(device)
     """FISTA with the echo engine and back-projection as its operator focuses the migrating
     corners that FISTA on the range-Doppler model smears: ≥ 2 dB better NMSE against the truth
     map, and the corners ≥ 4 dB stronger (relative to the centre)."""
-    geom, noisy, mask, truth = _migrating_scene()
+    geom, noisy, mask, truth = migrating_scene()
     out = {}
     for formation in ("rd", "backprojection"):
         res = clisar.reconstruct(noisy, mask, method="fista", formation=formation, geometry=geom, device=device)

@@ -12,21 +12,15 @@ from clisar.errors import ClisarValueError
 from clisar.imaging.backprojection import backproject_device
 from clisar.imaging.polar import Nufft2D, PolarOperator, kspace_cycles_per_m, polar_device, polar_numpy
 
+from synthetic import migrating_scene, turntable
+
 POINTS = np.array([[0.0, 0.0, 0.0], [3.0, 1.5, 0.0], [-2.1, -2.7, 0.0], [4.2, -3.3, 0.5]])
 CORNERS = np.array([[0.0, 0.0, 0.0], [12.0, 12.0, 0.0], [-12.0, 12.0, 0.0], [12.0, -12.0, 0.0], [-12.0, -12.0, 0.0]])
 
 
-def _turntable(m, n, points, *, f0_hz, bandwidth_hz, prf_hz, rate_rad_s, range_m=1e6):
-    freqs = f0_hz - 0.5 * bandwidth_hz + bandwidth_hz * np.arange(m) / m
-    geom = clisar.turntable_poses(freqs, prf_hz=prf_hz, n_pulses=n, rotation_rate_rad_s=rate_rad_s, offsets_m=points,
-                                  warn_migration=False, range_m=range_m)
-    echo = clisar.echo_from_poses(points, np.ones(len(points)), freqs, geom.los_m, geom.rotations, precision="double")
-    return geom, echo
-
-
 @pytest.fixture(scope="module")
 def small():
-    return _turntable(48, 40, POINTS, f0_hz=10e9, bandwidth_hz=0.4e9, prf_hz=20.0, rate_rad_s=np.deg2rad(2.0))
+    return turntable(48, 40, POINTS, f0_hz=10e9, bandwidth_hz=0.4e9, prf_hz=20.0, rate_rad_s=np.deg2rad(2.0))
 
 
 @pytest.mark.parametrize("precision, bound", [("single", 3e-6), ("double", 1e-9)])
@@ -91,7 +85,7 @@ def test_the_polar_operator_against_its_explicit_matrix(small, device):
 def _corner_scene(range_m=1e6):
     m = n = 384
     prf = 100.0
-    return _turntable(m, n, CORNERS, f0_hz=10e9, bandwidth_hz=2e9, prf_hz=prf, rate_rad_s=0.2 / (n / prf),
+    return turntable(m, n, CORNERS, f0_hz=10e9, bandwidth_hz=2e9, prf_hz=prf, rate_rad_s=0.2 / (n / prf),
                       range_m=range_m)
 
 
@@ -144,27 +138,12 @@ def test_polar_agrees_with_back_projection_in_the_far_field(device):
     assert 1e-3 < rel[1e6] < 0.2, rel
 
 
-def _migrating_scene():
-    """1 GHz, 0.1 rad: points 7 m from the centre migrate through ~4 range cells; half the
-    pulses dropped, complex Gaussian noise."""
-    pts = np.array([[0, 0, 0], [5.5, 5.0, 0], [-5.0, 5.5, 0], [5.0, -5.5, 0], [-5.5, -5.0, 0], [2.0, -1.0, 0]], float)
-    m = n = 96
-    geom, echo = _turntable(m, n, pts, f0_hz=10e9, bandwidth_hz=1e9, prf_hz=50.0, rate_rad_s=0.1 / (n / 50.0))
-    mask = clisar.pulse_dropout_mask((m, n), 0.5, seed=2)[0]
-    rng = np.random.default_rng(1)
-    noisy = np.where(mask, echo + 0.3 * (rng.standard_normal(echo.shape) + 1j * rng.standard_normal(echo.shape)), 0)
-    truth = np.zeros((m, n))
-    for r0, x0 in zip(geom.scatterer_range_m, geom.scatterer_cross_range_m):
-        truth[np.argmin(abs(geom.range_axis_m - r0)), np.argmin(abs(geom.cross_range_axis_m - x0))] += 1
-    return geom, noisy, mask, truth
-
-
 @pytest.mark.parametrize("method", ["iadmm", "admm", "fista"])
 def test_sparse_imaging_on_the_polar_model_beats_the_range_doppler_model(device, method):
     """Each sparse solver on the polar model focuses the migrating points that the same solver
     on the range-Doppler model smears: ≥ 2 dB better NMSE against the truth map; the solve
     converges and records its history."""
-    geom, noisy, mask, truth = _migrating_scene()
+    geom, noisy, mask, truth = migrating_scene()
     nm = {}
     for formation in ("rd", "polar"):
         res = clisar.reconstruct(noisy, mask, method=method, formation=formation, geometry=geom, device=device)
@@ -176,7 +155,7 @@ def test_sparse_imaging_on_the_polar_model_beats_the_range_doppler_model(device,
 
 
 def test_auto_picks_polar_where_the_geometry_predicts_migration(device):
-    geom, noisy, mask, _ = _migrating_scene()
+    geom, noisy, mask, _ = migrating_scene()
     mig = clisar.turntable_poses(geom.freqs_hz, prf_hz=50.0, n_pulses=96, rotation_rate_rad_s=0.1 / (96 / 50.0),
                                  offsets_m=np.array([[5.5, 5.0, 0.0]]), warn_migration=False)
     assert mig.migration.exceeds_one_cell

@@ -472,7 +472,7 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, t_
             return reconstruct(**dict(call, data=corrected))
 
         res, raw, rounds = _autofocus.joint(a, mask, solve, start=phi)
-        phi = _autofocus._detrend(np.unwrap(np.nan_to_num(raw)), _autofocus.pulse_mask(mask, data.shape))
+        phi = _autofocus.detrend_phase(np.unwrap(np.nan_to_num(raw)), _autofocus.pulse_mask(mask, data.shape))
         its = rounds
         cost = time.perf_counter() - t_start - res.runtime_s
     else:

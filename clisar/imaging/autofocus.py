@@ -45,7 +45,8 @@ from ..errors import ClisarTypeError, ClisarValueError
 
 __all__ = ["AUTOFOCUS", "RANGE_ALIGNMENT", "range_align_numpy", "pga_numpy", "entropy_autofocus_numpy",
            "apply_range_correction", "apply_phase_correction", "pulse_mask", "image_entropy", "model_data",
-           "pulse_phase_update", "joint", "register", "entropy_autofocus_device", "pga_device", "range_align_device"]
+           "pulse_phase_update", "joint", "register", "entropy_autofocus_device", "pga_device", "range_align_device",
+           "detrend_phase", "phase_difference"]
 
 AUTOFOCUS = ("none", "pga", "entropy", "joint")
 RANGE_ALIGNMENT = ("none", "correlation", "entropy")
@@ -233,11 +234,17 @@ def range_align_numpy(data: np.ndarray, mask: Any, method: str = "correlation") 
     shifts = _correlation_shifts(z, obs)
     if method == "entropy":
         shifts = _entropy_polynomial(z, obs, shifts)
+    return _aligned(a, shifts)
+
+
+def _aligned(data: np.ndarray, shifts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(data aligned by ``shifts`` counted from the observed pulse nearest the CPI centre, those
+    shifts)."""
     ok = np.isfinite(shifts)
     if ok.any():
         idx = np.flatnonzero(ok)
-        shifts = shifts - shifts[idx[np.argmin(np.abs(idx - (n - 1) / 2))]]
-    return apply_range_correction(a, shifts), shifts
+        shifts = shifts - shifts[idx[np.argmin(np.abs(idx - (shifts.size - 1) / 2))]]
+    return apply_range_correction(data, shifts), shifts
 
 
 def apply_range_correction(data: np.ndarray, shift_bins: np.ndarray) -> np.ndarray:
@@ -251,6 +258,47 @@ def apply_range_correction(data: np.ndarray, shift_bins: np.ndarray) -> np.ndarr
 # ---------------------------------------------------------------------------------------------
 # phase autofocus
 # ---------------------------------------------------------------------------------------------
+def phase_difference(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(N,) estimate − truth over the estimated pulses (NaN elsewhere), unwrapped along them and
+    without its constant and linear terms: the error of a phase known up to those."""
+    ok = np.isfinite(estimate)
+    d = np.full(estimate.size, np.nan)
+    d[ok] = np.unwrap(np.angle(np.exp(1j * (estimate[ok] - truth[ok]))))
+    return detrend_phase(np.nan_to_num(d), ok)
+
+
+def _raw_and_detrended(v: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the phase −arg v that corrects the data, NaN where missing; it without constant and
+    linear terms)."""
+    raw = -np.angle(v)
+    raw[~obs] = np.nan
+    return raw, detrend_phase(np.unwrap(np.nan_to_num(raw)), obs)
+
+
+def _rms_change(new: np.ndarray, old: np.ndarray, obs: np.ndarray) -> float:
+    """RMS over the observed pulses of the phase change between two phasor vectors."""
+    return float(np.sqrt(np.mean(np.angle(new[obs] * np.conj(old[obs])) ** 2))) if obs.any() else 0.0
+
+
+def _pga_width(avg: np.ndarray, width: int, k: int) -> int:
+    """PGA's window for iteration k: the whole aperture first, then the −10 dB extent of the
+    averaged centred intensity ``avg`` (N,), at most the previous ``width``, at least 5 cells."""
+    n = avg.size
+    if k == 1:
+        return n
+    above = np.flatnonzero(avg >= avg.max() * 10 ** (-1.0))
+    est = int(2 * max(abs(above - n // 2).max(), 2) + 1)
+    return max(min(width, est), 5)
+
+
+def _pga_increment(dphi: np.ndarray, idx: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """(N,) the integrated phase differences between consecutive observed pulses ``idx``,
+    without constant and linear terms (0 at missing pulses)."""
+    inc = np.zeros(obs.size)
+    inc[idx[1:]] = np.cumsum(dphi)
+    return np.nan_to_num(detrend_phase(inc, obs))
+
+
 def apply_phase_correction(data: np.ndarray, phase_rad: np.ndarray) -> np.ndarray:
     """``data`` times exp(−jφ_n) (NaN: left alone)."""
     a = np.asarray(data)
@@ -258,8 +306,9 @@ def apply_phase_correction(data: np.ndarray, phase_rad: np.ndarray) -> np.ndarra
     return (a * np.exp(-1j * p)[None, :]).astype(a.dtype)
 
 
-def _detrend(phase: np.ndarray, obs: np.ndarray) -> np.ndarray:
-    """Remove the constant and linear terms (least squares over the observed pulses)."""
+def detrend_phase(phase: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """(N,) ``phase`` without its constant and linear terms (least squares over the observed
+    pulses ``obs``; NaN elsewhere): the part of a phase history that focuses."""
     out = np.full(phase.size, np.nan)
     idx = np.flatnonzero(obs)
     if idx.size == 0:
@@ -294,24 +343,17 @@ def pga_numpy(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_r
         keep = strength >= np.quantile(strength, 0.8)  # the brightest fifth of the range bins
         rows = np.flatnonzero(keep)
         xs = np.stack([np.roll(x[r], n // 2 - peak[r]) for r in rows])
-        avg = (np.abs(xs) ** 2).sum(axis=0)
-        above = np.flatnonzero(avg >= avg.max() * 10 ** (-1.0))  # −10 dB extent of the blur
-        est = int(2 * max(abs(above - n // 2).max(), 2) + 1)
-        width = n if k == 1 else max(min(width, est), 5)
+        width = _pga_width((np.abs(xs) ** 2).sum(axis=0), width, k)
         win = np.zeros(n)
         win[n // 2 - width // 2:n // 2 + width // 2 + 1] = 1.0
         gg = np.fft.fft(xs * win[None, :], axis=1)  # back to pulses
-        prod = (gg[:, idx[1:]] * np.conj(gg[:, idx[:-1]])).sum(axis=0)
-        dphi = np.angle(prod)
-        inc = np.zeros(n)
-        inc[idx[1:]] = np.cumsum(dphi)
-        inc = np.nan_to_num(_detrend(inc, obs))
+        inc = _pga_increment(np.angle((gg[:, idx[1:]] * np.conj(gg[:, idx[:-1]])).sum(axis=0)), idx, obs)
         total += inc
         width = max(width // 2, 5)
         if float(np.sqrt(np.mean(inc[idx] ** 2))) < tol_rad:
             break
     total[~obs] = np.nan
-    return apply_phase_correction(a, total), _detrend(total, obs), k
+    return apply_phase_correction(a, total), detrend_phase(total, obs), k
 
 
 class _MeStep:
@@ -384,14 +426,13 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
         if found is None:
             break
         v_new, (x, inten, ent) = found
-        change = float(np.sqrt(np.mean(np.angle(v_new[obs] * np.conj(v[obs])) ** 2))) if obs.any() else 0.0
+        change = _rms_change(v_new, v, obs)
         v = v_new
         hist.append(ent)
         if change < tol_rad:
             break
-    raw = -np.angle(v)
-    raw[~obs] = np.nan
-    return apply_phase_correction(a, raw), _detrend(np.unwrap(np.nan_to_num(raw)), obs), k, np.asarray(hist)
+    raw, phase = _raw_and_detrended(v, obs)
+    return apply_phase_correction(a, raw), phase, k, np.asarray(hist)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -627,14 +668,13 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
         if found is None:
             break
         v_new, (cur, s, ent) = found
-        change = float(np.sqrt(np.mean(np.angle(v_new[obs] * np.conj(v[obs])) ** 2))) if obs.any() else 0.0
+        change = _rms_change(v_new, v, obs)
         v = v_new
         hist.append(ent)
         if change < tol_rad:
             break
-    raw = -np.angle(v)
-    raw[~obs] = np.nan
-    return apply_phase_correction(a, raw), _detrend(np.unwrap(np.nan_to_num(raw)), obs), k, np.asarray(hist)
+    raw, phase = _raw_and_detrended(v, obs)
+    return apply_phase_correction(a, raw), phase, k, np.asarray(hist)
 
 
 def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_rad: float = 1e-3,
@@ -674,25 +714,19 @@ def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_
         eng.k["af_center_window"](eng.q, g2, (16, 4), np.int32(m), np.int32(n), np.int32(n), X.data, peak.data,
                                   keep.data, Y.data)
         eng.k["af_column_power"](eng.q, eng._g1(n), (64,), np.int32(m), np.int32(n), Y.data, col.data)
-        avg = col.get(queue=eng.q).astype(np.float64)
-        above = np.flatnonzero(avg >= avg.max() * 10 ** (-1.0))
-        est = int(2 * max(abs(above - n // 2).max(), 2) + 1)
-        width = n if k == 1 else max(min(width, est), 5)
+        width = _pga_width(col.get(queue=eng.q).astype(np.float64), width, k)
         eng.k["af_center_window"](eng.q, g2, (16, 4), np.int32(m), np.int32(n), np.int32(width // 2), X.data,
                                   peak.data, keep.data, Y.data)
         eng.plan.forward(Y)
         eng.k["af_column_lag"](eng.q, eng._g1(idx.size - 1), (64,), np.int32(m), np.int32(n), np.int32(idx.size - 1),
                                IDX.data, Y.data, lag.data)
-        dphi = np.angle(lag.get(queue=eng.q).astype(np.complex128))
-        inc = np.zeros(n)
-        inc[idx[1:]] = np.cumsum(dphi)
-        inc = np.nan_to_num(_detrend(inc, obs))
+        inc = _pga_increment(np.angle(lag.get(queue=eng.q).astype(np.complex128)), idx, obs)
         total += inc
         width = max(width // 2, 5)
         if float(np.sqrt(np.mean(inc[idx] ** 2))) < tol_rad:
             break
     total[~obs] = np.nan
-    return apply_phase_correction(a, total), _detrend(total, obs), k
+    return apply_phase_correction(a, total), detrend_phase(total, obs), k
 
 
 def range_align_device(data: np.ndarray, mask: Any, method: str = "correlation", *, device: Any = None,
@@ -725,8 +759,4 @@ def range_align_device(data: np.ndarray, mask: Any, method: str = "correlation",
             return image_entropy(prof.get(queue=eng.q).astype(np.float64))
 
         shifts = _entropy_polynomial(z, obs, shifts, objective=profile_entropy)
-    ok = np.isfinite(shifts)
-    if ok.any():
-        ii = np.flatnonzero(ok)
-        shifts = shifts - shifts[ii[np.argmin(np.abs(ii - (n - 1) / 2))]]
-    return apply_range_correction(a, shifts), shifts
+    return _aligned(a, shifts)

@@ -70,14 +70,7 @@ class ExactOperator:
         return self.adjoint(self.forward(x))
 
     def norm2(self, iterations: int = 20, seed: int = 0) -> float:
-        """An upper estimate of ‖A‖²: power iteration on AᴴA from a random start, plus 10 %
-        (the iteration approaches the top eigenvalue from below; FISTA needs a step ≤ 1/‖A‖²)."""
-        rng = np.random.default_rng(seed)
-        v = rng.standard_normal(self.image_shape) + 1j * rng.standard_normal(self.image_shape)
-        lam = 0.0
-        for _ in range(iterations):
-            v /= np.linalg.norm(v)
-            w = self.adjoint(self.forward(v))
-            lam = float(np.vdot(v, w).real)
-            v = w
-        return 1.1 * max(lam, 1e-30)
+        """An upper estimate of ‖A‖² (:func:`~.linear.power_norm2` on AᴴA)."""
+        from .linear import power_norm2
+
+        return power_norm2(self.normal, self.image_shape, iterations, seed)

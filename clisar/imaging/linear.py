@@ -30,10 +30,25 @@ import numpy as np
 from . import rules as _rules
 from .admm import AdmmOptions
 
-__all__ = ["lam_for", "fista", "admm", "admm_options"]
+__all__ = ["lam_for", "fista", "admm", "admm_options", "power_norm2"]
 
 #: conjugate-gradient iterations per ADMM X-update, at most
 CG_MAX = 10
+
+
+def power_norm2(normal, shape: tuple, iterations: int = 20, seed: int = 0) -> float:
+    """An upper estimate of ‖A‖² from ``normal`` (x ↦ AᴴA·x on (shape) complex arrays): power
+    iteration from a random start, plus 10 % (the iteration approaches the top eigenvalue from
+    below; FISTA needs a step ≤ 1/‖A‖²)."""
+    rng = np.random.default_rng(seed)
+    v = rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
+    lam = 0.0
+    for _ in range(iterations):
+        v /= np.linalg.norm(v)
+        w = normal(v)
+        lam = float(np.vdot(v, w).real)
+        v = w
+    return 1.1 * max(lam, 1e-30)
 
 
 def lam_for(aty: np.ndarray, lam: float | str) -> tuple[float, float]:

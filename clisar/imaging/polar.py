@@ -151,7 +151,7 @@ class Nufft2D:
         import pyopencl.array as cla
 
         from ..device import get_device
-        from ..echo import _nufft_plan
+        from ..echo import nufft_plan
         from ..fft import fft_plan
 
         self.dev = dev = get_device(device)
@@ -160,7 +160,7 @@ class Nufft2D:
         self.cplx = np.complex128 if self.double else np.complex64
         self.modes = (int(modes[0]), int(modes[1]))
         eps = DEFAULT_EPS[precision] if eps is None else eps
-        pr, pc = (_nufft_plan(eps, precision, m) for m in self.modes)
+        pr, pc = (nufft_plan(eps, precision, m) for m in self.modes)
         self.eps, self.width, self.beta = pr.eps, pr.width, pr.beta
         self.grid = (pr.grid, pc.grid)
         self.k = int(np.size(theta_r))
@@ -317,15 +317,9 @@ class PolarOperator:
         largest eigenvalue (a strict bound, but several times loose: 9.1 against 2.1 on a 2°
         turntable); computed once."""
         if self._norm2 is None:
-            rng = np.random.default_rng(seed)
-            v = rng.standard_normal(self.image_shape) + 1j * rng.standard_normal(self.image_shape)
-            lam = 0.0
-            for _ in range(iterations):
-                v /= np.linalg.norm(v)
-                w = self.normal(v)
-                lam = float(np.vdot(v, w).real)
-                v = w
-            self._norm2 = min(1.1 * max(lam, 1e-30), self._circulant_bound)
+            from .linear import power_norm2
+
+            self._norm2 = min(power_norm2(self.normal, self.image_shape, iterations, seed), self._circulant_bound)
         return self._norm2
 
     def forward(self, x: np.ndarray) -> np.ndarray:
