@@ -320,20 +320,21 @@ def _cli(*args, **kw):
                             stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)
 
 
-def _stop_after(proc, cases_dir: Path, n: int, sig) -> int:
+def _stop_after(proc, cases_dir: Path, n: int, sig) -> tuple[int, str]:
     """Send ``sig`` to the CLI's whole process group (as a terminal or a batch system would)
-    once ``n`` case records exist; returns how many existed at that moment."""
+    once ``n`` case records exist; returns how many existed at that moment and what the CLI
+    printed."""
     t0 = time.time()
     while len(list(cases_dir.glob("*.json"))) < n and proc.poll() is None and time.time() - t0 < 120:
         time.sleep(0.01)
     done = len(list(cases_dir.glob("*.json")))
     os.killpg(proc.pid, sig)
     try:
-        proc.communicate(timeout=120)
+        text, _ = proc.communicate(timeout=120)
     except subprocess.TimeoutExpired:  # never leave a process group behind: escalate, bounded
         os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate(timeout=30)
-    return done
+        text, _ = proc.communicate(timeout=30)
+    return done, text or ""
 
 
 def _stop(procs, timeout=15.0):
@@ -359,13 +360,13 @@ def test_cli_interrupted_then_killed_then_resumed_recomputes_nothing(tmp_path):
     out = tmp_path / "out"
     args = ("sweep", str(tmp_path / "s.toml"), "--out", str(out), "--workers", "1")
     proc = _cli(*args)
-    done = _stop_after(proc, out / "cases", 2, signal.SIGINT)
-    assert proc.returncode == 130 and 2 <= done < total
+    done, text = _stop_after(proc, out / "cases", 2, signal.SIGINT)
+    assert proc.returncode == 130 and 2 <= done < total, (proc.returncode, done, text[-3000:])
     rows = _read_csv(out / "results.csv")
     assert len(rows) == total and {r["status"] for r in rows} == {"ok", "pending"}
     proc = _cli(*args)
-    killed_at = _stop_after(proc, out / "cases", done + 3, signal.SIGKILL)
-    assert proc.returncode == -signal.SIGKILL and killed_at < total
+    killed_at, text = _stop_after(proc, out / "cases", done + 3, signal.SIGKILL)
+    assert proc.returncode == -signal.SIGKILL and killed_at < total, (proc.returncode, killed_at, text[-3000:])
     before = {p.name: p.read_bytes() for p in (out / "cases").glob("*.json")}
     proc = _cli(*args)
     text, _ = proc.communicate(timeout=300)
@@ -703,3 +704,21 @@ def test_a_local_cluster_listens_on_this_machine_only():
             assert http and all(host == "127.0.0.1" for host in http), http
         finally:
             client.close()
+
+
+def test_a_ctrl_c_that_something_swallowed_still_stops_the_sweep():
+    """Python drops an exception raised in a destructor: a Ctrl-C landing there would be lost.
+    The sweep's latch remembers the signal and raises again after the next finished case, and
+    puts the previous handler back."""
+    from clisar.sweeps.runner import _InterruptLatch
+
+    before = signal.getsignal(signal.SIGINT)
+    with _InterruptLatch() as latch:
+        latch.check()  # nothing pressed: no effect
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            pass  # swallowed, as in a destructor
+        with pytest.raises(KeyboardInterrupt):
+            latch.check()
+    assert signal.getsignal(signal.SIGINT) is before

@@ -16,6 +16,8 @@ import functools
 import hashlib
 import importlib.util
 import os
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -152,6 +154,8 @@ def sweep(spec: SweepSpec | os.PathLike | str | dict, out: os.PathLike | str | N
     arrays_kept = {}
     last_table = [time.perf_counter()]
 
+    latch = _InterruptLatch()
+
     def finish(case: Case, record: dict, arrays: dict):
         if store is not None:
             record = store.write(case, record, arrays, save_for[case.case_id])
@@ -164,12 +168,13 @@ def sweep(spec: SweepSpec | os.PathLike | str | dict, out: os.PathLike | str | N
                 arrays_kept[case.case_id] = arrays
         records[case.case_id] = record
         notify({"kind": "case", "done": len(records), "total": len(cases), "case": case, "record": record})
+        latch.check()  # a Ctrl-C whose KeyboardInterrupt was swallowed stops the sweep here
 
     contents = _file_contents(todo)
     tasks = [CaseTask(case_id=c.case_id, index=c.index, scene=scene_to_dict(c.scene), save=save_for[c.case_id],
                       device=device, files=_files_of(c, contents)) for c in todo]
     files = []
-    with _executor(todo, client, workers, device, dashboard) as (run_all, where):
+    with latch, _executor(todo, client, workers, device, dashboard) as (run_all, where):
         if store is not None:
             store.open(spec, cases)
         try:
@@ -192,6 +197,40 @@ def sweep(spec: SweepSpec | os.PathLike | str | dict, out: os.PathLike | str | N
             if store is not None:
                 store.close()
     return result
+
+
+class _InterruptLatch:
+    """Remembers a Ctrl-C (SIGINT) while a sweep runs. Python's handler raises KeyboardInterrupt
+    wherever the main thread is, and an exception raised in a destructor or a weakref callback
+    (a released Dask future, a collected buffer) is printed and dropped: the sweep then ran to
+    the end as if nothing was pressed. The handler here records the signal before raising, and
+    :meth:`check`, called after every finished case, raises again if it was lost."""
+
+    def __init__(self):
+        self.hit = False
+        self._previous = None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.getsignal(signal.SIGINT)
+            if callable(previous):  # an ignored or default-action SIGINT is left as it is
+                def handler(signum, frame):
+                    self.hit = True
+                    previous(signum, frame)
+
+                self._previous = previous
+                signal.signal(signal.SIGINT, handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+        return False
+
+    def check(self):
+        if self.hit:
+            raise KeyboardInterrupt
 
 
 def _as_spec(spec) -> SweepSpec:
