@@ -1,7 +1,9 @@
-/* Range alignment and phase autofocus on (R rows, N columns) complex arrays: rows are range bins
- * (or, for alignment, pulses), columns pulses (or profile bins); the FFTs between these kernels
- * are the provider's 1-D transforms along rows (clisar/imaging/autofocus.py). Reductions are
- * written per row or per column, one work-item each, so no atomics are needed; sums run in the
+/* Range alignment and phase autofocus on (R rows, N columns) complex arrays: rows are range bins,
+ * columns pulses; the FFTs between these kernels are the provider's 1-D transforms along rows
+ * (clisar/imaging/autofocus.py). Every kernel loops over its items (elements, rows or columns)
+ * with a grid stride, so the host picks the launch size that suits the device: a few long-running
+ * work-items on a CPU, where each work-item has a fixed cost, one item each on a GPU. Reductions
+ * run per row or per column inside one work-item, so no atomics are needed; sums run in the
  * working precision per row / column and in double on the host across them.
  *
  * Defines: REAL_DOUBLE (1: double, 0: float).
@@ -11,118 +13,198 @@
 #endif
 #include "real.h"
 
+/* the entropy's logarithm: the native one in single precision (on PoCL as accurate as log, 0.57 ulp,
+ * at half the cost; a GPU's errs by a few ulps, far below what the sums resolve), log in double */
+#if REAL_DOUBLE
+#define AF_LOG log
+#else
+#define AF_LOG native_log
+#endif
+
+#define ITEMS(i, count) for (int i = get_global_id(0); i < (count); i += get_global_size(0))
+
 inline real2 cmul(const real2 a, const real2 b) { return (real2)(a.x * b.x - a.y * b.y, a.x * b.y + a.y * b.x); }
 inline real2 cmulc(const real2 a, const real2 b) { return (real2)(a.x * b.x + a.y * b.y, a.y * b.x - a.x * b.y); } /* a conj(b) */
 
-/* out[r, n] = g[r, n] * v[n] */
-__kernel void af_scale_columns(const int R, const int N, __global const real2 *g, __global const real2 *v,
-                               __global real2 *out) {
-    const int n = get_global_id(0), r = get_global_id(1);
-    if (n >= N || r >= R) return;
-    out[r * N + n] = cmul(g[r * N + n], v[n]);
-}
-
-/* per row r: sums[2r] = sum |x|^2, sums[2r+1] = sum |x|^2 ln |x|^2 (zero where |x| = 0) */
-__kernel void af_intensity_sums(const int R, const int N, __global const real2 *x, __global real *sums) {
-    const int r = get_global_id(0);
-    if (r >= R) return;
-    real s = 0, t = 0;
-    for (int n = 0; n < N; ++n) {
-        const real2 a = x[r * N + n];
-        const real i = a.x * a.x + a.y * a.y;
-        s += i;
-        if (i > 0) t += i * log(i);
+/* out[k, r, n] = g[r, n] * v[k, n] for K phasor vectors v (K images in one batch), a row each */
+__kernel void af_scale_columns(const int R, const int N, const int K, __global const real2 *g,
+                               __global const real2 *v, __global real2 *out) {
+    ITEMS(row, K * R) {
+        __global const real2 *gr = g + (row % R) * N, *vk = v + (row / R) * N;
+        __global real2 *o = out + row * N;
+        for (int n = 0; n < N; ++n) o[n] = cmul(gr[n], vk[n]);
     }
-    sums[2 * r] = s;
-    sums[2 * r + 1] = t;
 }
 
-/* w = (1 + ln(|x|^2 / S)) x: the weighted image of the minimum-entropy step (x where x = 0) */
-__kernel void af_entropy_weight(const int total, const real inv_s, __global const real2 *x, __global real2 *w) {
-    const int i = get_global_id(0);
-    if (i >= total) return;
-    const real2 a = x[i];
-    const real p = (a.x * a.x + a.y * a.y) * inv_s;
-    w[i] = p > 0 ? a * ((real)1 + log(p)) : a;
+/* The minimum-entropy pass over a batch of images (R rows of x), per row r: sums[2r] = sum |x|^2,
+ * sums[2r+1] = sum |x|^2 ln |x|^2 (zero where |x| = 0), and the weighted image
+ * w = (1 + ln |x|^2) x of the step (x where x = 0): with the data scaled to unit energy, |x|^2 is
+ * already the normalised intensity (a unit-modulus phase correction keeps every image's energy) */
+__kernel void af_entropy_pass(const int R, const int N, __global const real2 *x, __global real *sums,
+                              __global real2 *w) {
+    ITEMS(r, R) {
+        real s = 0, t = 0;
+        for (int n = 0; n < N; ++n) {
+            const real2 a = x[r * N + n];
+            const real i = a.x * a.x + a.y * a.y;
+            const real l = i > 0 ? AF_LOG(i) : (real)0;
+            s += i;
+            t += i * l;
+            w[r * N + n] = i > 0 ? a * ((real)1 + l) : a;
+        }
+        sums[2 * r] = s;
+        sums[2 * r + 1] = t;
+    }
 }
 
-/* per column n: z[n] = sum_r conj(g[r, n]) b[r, n] */
-__kernel void af_column_dot(const int R, const int N, __global const real2 *g, __global const real2 *b,
-                            __global real2 *z) {
-    const int n = get_global_id(0);
-    if (n >= N) return;
-    real2 acc = (real2)(0, 0);
-    for (int r = 0; r < R; ++r) acc += cmulc(b[r * N + n], g[r * N + n]);
-    z[n] = acc;
+/* The minimum-entropy step's two candidates, per column n: z = sum_r conj(g[r, n]) b[r, n] (b the
+ * transformed weighted image at element offset `first` of its batch), the damped majorisation
+ * step v_new = w/|w| with w = z + damp power[n] v[n] (v where w = 0 or the pulse is missing) and
+ * its extrapolation v[n] exp(j beta arg(v_new conj(v))); written to cand[n] and cand[N + n] */
+__kernel void af_me_candidates(const int R, const int N, const int first, const real damp, const real beta,
+                               __global const real2 *g, __global const real2 *b, __global const real2 *v,
+                               __global const real *power, __global const int *obs, __global real2 *cand) {
+    ITEMS(n, N) {
+        real2 z = (real2)(0, 0);
+        for (int r = 0; r < R; ++r) z += cmulc(b[first + r * N + n], g[r * N + n]);
+        const real2 vn = v[n];
+        const real2 w = z + damp * power[n] * vn;
+        const real aw = hypot(w.x, w.y);
+        real2 step = vn, ext = vn;
+        if (obs[n] && aw > 0) {
+            step = w / aw;
+            const real2 dv = cmulc(step, vn);
+            real c;
+            const real s = sincos(beta * atan2(dv.y, dv.x), &c);
+            ext = cmul(vn, (real2)(c, s));
+        }
+        cand[n] = step;
+        cand[N + n] = ext;
+    }
 }
 
 /* per row r: the column of its largest |x|^2 and that value */
 __kernel void af_row_peak(const int R, const int N, __global const real2 *x, __global int *peak,
                           __global real *strength) {
-    const int r = get_global_id(0);
-    if (r >= R) return;
-    int best = 0;
-    real top = -1;
-    for (int n = 0; n < N; ++n) {
-        const real2 a = x[r * N + n];
-        const real i = a.x * a.x + a.y * a.y;
-        if (i > top) { top = i; best = n; }
+    ITEMS(r, R) {
+        int best = 0;
+        real top = -1;
+        for (int n = 0; n < N; ++n) {
+            const real2 a = x[r * N + n];
+            const real i = a.x * a.x + a.y * a.y;
+            if (i > top) { top = i; best = n; }
+        }
+        peak[r] = best;
+        strength[r] = top;
     }
-    peak[r] = best;
-    strength[r] = top;
+}
+
+/* PGA's rows: keep[r] = 1 for the K rows of largest strength (ties: the lower row first) */
+__kernel void af_pga_keep(const int R, const int K, __global const real *strength, __global int *keep) {
+    ITEMS(r, R) {
+        const real s = strength[r];
+        int rank = 0;
+        for (int q = 0; q < R; ++q) {
+            const real t = strength[q];
+            rank += (t > s) || (t == s && q < r);
+        }
+        keep[r] = rank < K;
+    }
+}
+
+/* PGA's averaged intensity of the kept rows, each circularly shifted to put its peak at N/2:
+ * out[k] = sum_r keep[r] |x[r, (k + peak[r] - N/2) mod N]|^2 */
+__kernel void af_centred_power(const int R, const int N, __global const real2 *x, __global const int *peak,
+                               __global const int *keep, __global real *out) {
+    ITEMS(k, N) {
+        real s = 0;
+        for (int r = 0; r < R; ++r) {
+            if (!keep[r]) continue;
+            int src = (k + peak[r] - N / 2) % N;
+            if (src < 0) src += N;
+            const real2 a = x[r * N + src];
+            s += a.x * a.x + a.y * a.y;
+        }
+        out[k] = s;
+    }
+}
+
+/* PGA's window (one work-item): width[0] = N at iteration 1, else the -10 dB extent of avg
+ * (2 max(d, 2) + 1, d the farthest such column from N/2), at most width[1] and at least 5;
+ * width[1] = max(width[0] / 2, 5), the next iteration's bound */
+__kernel void af_pga_width(const int N, const int it, __global const real *avg, __global int *width) {
+    if (get_global_id(0) != 0) return;
+    int w = N;
+    if (it > 1) {
+        real top = 0;
+        for (int k = 0; k < N; ++k) top = fmax(top, avg[k]);
+        int d = 2;
+        for (int k = 0; k < N; ++k) {
+            const int e = k - N / 2;
+            if (avg[k] >= top * (real)0.1) d = max(d, e < 0 ? -e : e);
+        }
+        w = max(min(width[1], 2 * d + 1), 5);
+    }
+    width[0] = w;
+    width[1] = max(w / 2, 5);
 }
 
 /* PGA's centring: y[r, k] = x[r, (k + peak[r] - N/2) mod N] for the kept rows, inside the window
- * |k - N/2| <= halfw; zero elsewhere and on the other rows */
-__kernel void af_center_window(const int R, const int N, const int halfw, __global const real2 *x,
+ * |k - N/2| <= width[0] / 2; zero elsewhere and on the other rows (a row each) */
+__kernel void af_center_window(const int R, const int N, __global const int *width, __global const real2 *x,
                                __global const int *peak, __global const int *keep, __global real2 *y) {
-    const int k = get_global_id(0), r = get_global_id(1);
-    if (k >= N || r >= R) return;
-    real2 v = (real2)(0, 0);
-    if (keep[r] && abs(k - N / 2) <= halfw) {
-        int src = (k + peak[r] - N / 2) % N;
+    const int halfw = width[0] / 2;
+    ITEMS(r, R) {
+        int src = (peak[r] - N / 2) % N;  /* the source of column 0 */
         if (src < 0) src += N;
-        v = x[r * N + src];
+        for (int k = 0; k < N; ++k, src = src + 1 == N ? 0 : src + 1)
+            y[r * N + k] = keep[r] && abs(k - N / 2) <= halfw ? x[r * N + src] : (real2)(0, 0);
     }
-    y[r * N + k] = v;
-}
-
-/* per column k: out[k] = sum_r |y[r, k]|^2 */
-__kernel void af_column_power(const int R, const int N, __global const real2 *y, __global real *out) {
-    const int k = get_global_id(0);
-    if (k >= N) return;
-    real s = 0;
-    for (int r = 0; r < R; ++r) {
-        const real2 a = y[r * N + k];
-        s += a.x * a.x + a.y * a.y;
-    }
-    out[k] = s;
 }
 
 /* PGA's phase differences between consecutive observed pulses: out[j] = sum_r y[r, idx[j+1]] conj(y[r, idx[j]]) */
 __kernel void af_column_lag(const int R, const int N, const int J, __global const int *idx, __global const real2 *y,
                             __global real2 *out) {
-    const int j = get_global_id(0);
-    if (j >= J) return;
-    const int a = idx[j + 1], b = idx[j];
-    real2 acc = (real2)(0, 0);
-    for (int r = 0; r < R; ++r) acc += cmulc(y[r * N + a], y[r * N + b]);
-    out[j] = acc;
+    ITEMS(j, J) {
+        const int a = idx[j + 1], b = idx[j];
+        real2 acc = (real2)(0, 0);
+        for (int r = 0; r < R; ++r) acc += cmulc(y[r * N + a], y[r * N + b]);
+        out[j] = acc;
+    }
 }
 
-/* Range alignment: row p (a pulse, M frequencies) times exp(+j 2 pi m s[p] / M), zero-padded to
- * L >= M columns (the oversampled profile's spectrum) */
-__kernel void af_ramp_rows(const int P, const int M, const int L, __global const real2 *d, __global const real *s,
-                           __global real2 *out) {
-    const int m = get_global_id(0), p = get_global_id(1);
-    if (m >= L || p >= P) return;
-    real2 v = (real2)(0, 0);
-    if (m < M) {
-        real cyc = (real)m * s[p] / (real)M;  /* |cyc| < M: a few ulps of a cycle in float */
-        cyc -= rint(cyc);
-        real c;
-        const real sn = sincos((real)(2 * M_PI_F) * cyc, &c);
-        v = cmul(d[p * M + m], (real2)(c, sn));
+/* Range alignment: the spectrum of the summed intensity profile of P pulses, each moved s[p] bins,
+ * from the pulses' intensity autocorrelations lags[p, nu] (nu = 0..M-1, the only non-zero lags of
+ * a profile with M frequencies): out[nu] = sum_p lags[p, nu] exp(+j 2 pi nu s[p] / M), out[L - nu]
+ * its conjugate (the profile is real), zero elsewhere; an inverse FFT of length L gives the
+ * profile oversampled L / M times. An item is a run of AF_RUN lags: along it the exponential
+ * advances by one complex product, from an exact value at the run's start (so the recurrence's
+ * rounding never grows past AF_RUN steps). */
+#define AF_RUN 32
+__kernel void af_profile_spectrum(const int M, const int P, const int L, __global const real2 *lags,
+                                  __global const real *s, __global real2 *out) {
+    ITEMS(c, (M + AF_RUN - 1) / AF_RUN) {
+        const int nu0 = c * AF_RUN, len = min(AF_RUN, M - nu0);
+        real2 acc[AF_RUN];
+        for (int j = 0; j < AF_RUN; ++j) acc[j] = (real2)(0, 0);
+        for (int p = 0; p < P; ++p) {
+            real step_cyc = s[p] / (real)M, cyc = (real)nu0 * step_cyc;  /* |cyc| < M: a few ulps of a cycle */
+            step_cyc -= rint(step_cyc);
+            cyc -= rint(cyc);
+            real c0, c1;
+            const real s0 = sincos((real)(2 * M_PI_F) * cyc, &c0), s1 = sincos((real)(2 * M_PI_F) * step_cyc, &c1);
+            real2 e = (real2)(c0, s0);
+            const real2 turn = (real2)(c1, s1);
+            __global const real2 *lp = lags + p * M + nu0;
+            for (int j = 0; j < len; ++j) {
+                acc[j] += cmul(lp[j], e);
+                e = cmul(e, turn);
+            }
+        }
+        for (int j = 0; j < len; ++j) {
+            out[nu0 + j] = acc[j];
+            if (nu0 + j > 0) out[L - nu0 - j] = (real2)(acc[j].x, -acc[j].y);
+        }
     }
-    out[p * L + m] = v;
+    ITEMS(k, L - 2 * M + 1) out[M + k] = (real2)(0, 0);
 }

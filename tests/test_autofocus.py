@@ -154,3 +154,67 @@ def test_bad_autofocus_arguments(points):
         clisar.reconstruct(echo, full, method="iadmm", autofocus="joint", formation="polar", geometry=geom)
     with pytest.raises(ClisarValueError, match=r"mask: expected shape \(64, 64\) or \(64,\)"):
         clisar.reconstruct(echo, full[:10], autofocus="pga")
+
+
+def _shift_cells(image, ref):
+    """The whole-cell circular shift that best maps |ref| onto |image| (magnitude correlation)."""
+    c = np.fft.ifft2(np.fft.fft2(np.abs(image)) * np.conj(np.fft.fft2(np.abs(ref)))).real
+    i, j = np.unravel_index(int(np.argmax(c)), c.shape)
+    return (i + c.shape[0] // 2) % c.shape[0] - c.shape[0] // 2, (j + c.shape[1] // 2) % c.shape[1] - c.shape[1] // 2
+
+
+@pytest.mark.parametrize("engine", ["numpy", "device"])
+def test_a_correction_focuses_without_moving_the_image(points, device, engine):
+    """Entropy does not see a circular shift, so a minimum-entropy estimate may drift a linear
+    phase (here it starts with 40 cells of one): the correction drops it and the focused image
+    lands where the error-free one is instead of wrapped round the window."""
+    geom, echo, bad, hist = points
+    n = bad.shape[1]
+    full = np.ones(n, bool)
+    ref = clisar.reconstruct(echo, full, method="rd", geometry=geom).image
+    start = AF.pga_numpy(bad, full)[1] + 2 * np.pi * 40 * np.arange(n) / n
+    if engine == "numpy":
+        corrected, phase, _, _ = AF.entropy_autofocus_numpy(bad, full, start=start)
+    else:
+        corrected, phase, _, _ = AF.entropy_autofocus_device(bad, full, start=start, device=device)
+    image = clisar.reconstruct(corrected, full, method="rd", geometry=geom).image
+    di, dj = _shift_cells(image, ref)
+    assert di == 0 and abs(dj) <= 1, (di, dj)
+    assert _detrended_error(phase, hist.phase_rad, full) < 0.1
+
+
+def test_the_phase_error_survives_a_steep_linear_term():
+    """An estimate off by a linear phase of nearly π per pulse (a 60-cell shift of 128) and 0.05
+    rad of noise: its error is the noise, not the unwrapping's slips."""
+    rng = np.random.default_rng(4)
+    n = 128
+    truth = rng.standard_normal(n)
+    noise = 0.05 * rng.standard_normal(n)
+    estimate = truth + 2 * np.pi * 60 * np.arange(n) / n + 0.3 + noise
+    e = AF.phase_difference(estimate, truth)
+    assert np.sqrt(np.mean(e ** 2)) < 1.2 * np.std(noise)
+
+
+def test_the_robust_phase_fit_resists_impulses():
+    """Per pulse, the least-absolute-deviations fit (reweighted steps) of a known phase through
+    samples with a tenth replaced by large impulses: within 0.02 rad where least squares is off by
+    more, and more steps lower the sum of absolute residuals."""
+    rng = np.random.default_rng(5)
+    m, n = 64, 32
+    model = rng.standard_normal((m, n)) + 1j * rng.standard_normal((m, n))
+    phi = rng.uniform(-np.pi, np.pi, n)
+    data = np.exp(1j * phi)[None, :] * model + 0.05 * (rng.standard_normal((m, n)) + 1j * rng.standard_normal((m, n)))
+    hit = rng.random((m, n)) < 0.1
+    data[hit] += 30 * np.exp(2j * np.pi * rng.random(hit.sum()))
+    d = np.ones((m, n), bool)
+    l2 = AF.pulse_phase_update(data, model, d)
+    fits = {k: AF.pulse_phase_update(data, model, d, robust_from=l2, iterations=k) for k in (1, 5)}
+
+    def err(p):
+        return float(np.sqrt(np.mean(np.angle(np.exp(1j * (p - phi))) ** 2)))
+
+    def l1(p):
+        return float(np.abs(data - np.exp(1j * p)[None, :] * model).sum())
+
+    assert err(fits[5]) < 0.02 < err(l2), (err(fits[5]), err(l2))
+    assert l1(fits[5]) < l1(fits[1]) < l1(l2)

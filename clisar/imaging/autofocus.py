@@ -154,7 +154,9 @@ def _lag(c: np.ndarray, k: int) -> float:
 
 def _correlation_shifts(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
     """(N,) bins: each observed profile's shift against the running sum of the aligned ones
-    (from the CPI centre outwards), then against the sum of all of them (two passes: no drift)."""
+    (from the CPI centre outwards), then against the sum of all of them (two passes: no drift).
+    The correlations run on the real spectra of the magnitudes; the running sum is kept there
+    (a whole-sample roll is a linear phase)."""
     m, n = data.shape
     u = _OVERSAMPLE
     shifts = np.full(n, np.nan)
@@ -162,20 +164,21 @@ def _correlation_shifts(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
     if order.size == 0:
         return shifts
     mag = _magnitudes(data[:, order])
-    spec = np.fft.fft(mag, axis=0)
-    ref = mag[:, 0].copy()
+    big = mag.shape[0]
+    spec = np.fft.rfft(mag, axis=0)
+    turn = np.exp(2j * np.pi * np.arange(spec.shape[0]) / big)  # roll by −1 sample
+    ref = spec[:, 0].copy()
     est = np.zeros(order.size)
     for col in range(1, order.size):
-        c = np.fft.ifft(spec[:, col] * np.conj(np.fft.fft(ref))).real
+        c = np.fft.irfft(spec[:, col] * np.conj(ref), n=big)
         est[col] = _lag(c, int(np.argmax(c))) / u
-        ref += np.roll(mag[:, col], -int(round(est[col] * u)))
+        ref += spec[:, col] * turn ** int(round(est[col] * u))
     shifts[order] = est
     shifts = _unwrap(shifts, m)
     idx = np.flatnonzero(obs)
     for _ in range(2):
-        aligned = _magnitudes(data[:, idx] * _ramp(m, shifts[idx]))
-        ref_spec = np.conj(np.fft.fft(aligned.sum(axis=1)))
-        c = np.fft.ifft(np.fft.fft(aligned, axis=0) * ref_spec[:, None], axis=0).real
+        aligned = np.fft.rfft(_magnitudes(data[:, idx] * _ramp(m, shifts[idx])), axis=0)
+        c = np.fft.irfft(aligned * np.conj(aligned.sum(axis=1))[:, None], n=big, axis=0)
         for col, j in enumerate(idx):
             shifts[j] += _lag(c[:, col], int(np.argmax(c[:, col]))) / u
         shifts[idx] -= np.median(shifts[idx])
@@ -192,31 +195,29 @@ def _unwrap(shifts: np.ndarray, m: int) -> np.ndarray:
     return out
 
 
-def _entropy_polynomial(data: np.ndarray, obs: np.ndarray, shifts: np.ndarray, degree: int = 1,
-                        objective=None) -> np.ndarray:
-    """Shifts s(τ) = s_0 + Σ_k c_k·τ^k (τ the normalised pulse index) minimising the entropy of the
-    summed intensity profile (oversampled), from a least-squares fit to ``shifts``. ``objective``:
-    that entropy as a function of the observed pulses' shifts (None: NumPy's)."""
-    from scipy.optimize import minimize
+def _entropy_walk(data: np.ndarray, obs: np.ndarray, shifts: np.ndarray, objective=None) -> np.ndarray:
+    """Shifts s(τ) = s_0 + c·τ (τ the pulse index normalised to [−1, 1]) minimising the entropy
+    of the summed intensity profile (oversampled): the linear range walk, from a least-squares fit
+    to ``shifts``, by Brent's method on c. ``objective``: that entropy as a function of the
+    observed pulses' shifts (None: NumPy's)."""
+    from scipy.optimize import minimize_scalar
 
     m, n = data.shape
     idx = np.flatnonzero(obs)
     tau = (idx - (n - 1) / 2) / max((n - 1) / 2, 1)
-    basis = np.stack([tau ** k for k in range(1, degree + 1)], axis=1)
     base = np.median(shifts[idx])
-    start = np.linalg.lstsq(basis, shifts[idx] - base, rcond=None)[0]
+    start = float(np.polyfit(tau, shifts[idx] - base, 1)[0]) if idx.size > 1 else 0.0
     sub = data[:, idx]
 
     def f(c):
         if objective is not None:  # the device's: the entropy of the shifted observed profiles' sum
-            return objective(base + basis @ c)
-        return image_entropy((_magnitudes(sub * _ramp(m, base + basis @ c)) ** 2).sum(axis=1))
+            return objective(base + c * tau)
+        return image_entropy((_magnitudes(sub * _ramp(m, base + c * tau)) ** 2).sum(axis=1))
 
-    simplex = np.vstack([start, start + 0.25 * np.eye(degree)])
-    res = minimize(f, start, method="Nelder-Mead",
-                   options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-10, "maxiter": 600})
+    res = minimize_scalar(f, bracket=(start - 0.25, start + 0.25), method="brent", options={"xtol": 1e-5})
+    c = float(res.x) if res.success and res.fun <= f(start) else start
     out = np.full(n, np.nan)
-    out[idx] = base + basis @ (res.x if res.fun <= f(start) else start)
+    out[idx] = base + c * tau
     return out
 
 
@@ -233,7 +234,7 @@ def range_align_numpy(data: np.ndarray, mask: Any, method: str = "correlation") 
     z = despiked(a, obs)
     shifts = _correlation_shifts(z, obs)
     if method == "entropy":
-        shifts = _entropy_polynomial(z, obs, shifts)
+        shifts = _entropy_walk(z, obs, shifts)
     return _aligned(a, shifts)
 
 
@@ -258,12 +259,40 @@ def apply_range_correction(data: np.ndarray, shift_bins: np.ndarray) -> np.ndarr
 # ---------------------------------------------------------------------------------------------
 # phase autofocus
 # ---------------------------------------------------------------------------------------------
+def _mean_slope(v: np.ndarray) -> float:
+    """The linear phase (rad per pulse) that best matches the phasors ``v`` (N,), zero where
+    missing: the peak of their DFT, oversampled 8 times and refined by a parabola — the image
+    shift a phase history carries, however wrapped its samples are."""
+    n = v.size
+    big = 8 * max(n, 1)
+    c = np.abs(np.fft.fft(v, n=big)) ** 2
+    return 2 * np.pi * _lag(c, int(np.argmax(c))) / big
+
+
+def _without_shift(v: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """Phasors ``v`` (N,) without their linear phase and constant (:func:`_mean_slope`): a
+    correction that focuses without moving the image. Entropy and sharpness do not see a shift,
+    so an estimate's linear term is arbitrary; left in, it can wrap the target across the
+    image's edge."""
+    w = np.where(obs, v, 0)
+    b = _mean_slope(w)
+    ramp = np.exp(-1j * b * np.arange(v.size))
+    c = np.sum(w * ramp)
+    return np.where(obs, v * ramp * (np.conj(c) / abs(c) if abs(c) > 0 else 1.0), v)
+
+
 def phase_difference(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """(N,) estimate − truth over the estimated pulses (NaN elsewhere), unwrapped along them and
-    without its constant and linear terms: the error of a phase known up to those."""
+    """(N,) estimate − truth over the estimated pulses (NaN elsewhere), without its constant and
+    linear terms: the error of a phase known up to those. The difference is taken per pulse
+    modulo 2π, its linear phase (:func:`_mean_slope`) removed, then unwrapped along the pulses
+    and detrended (least squares), so a steep linear term cannot defeat the unwrapping."""
     ok = np.isfinite(estimate)
     d = np.full(estimate.size, np.nan)
-    d[ok] = np.unwrap(np.angle(np.exp(1j * (estimate[ok] - truth[ok]))))
+    if not ok.any():
+        return d
+    e = np.where(ok, np.exp(1j * (np.nan_to_num(estimate) - np.nan_to_num(truth))), 0)
+    e = e * np.exp(-1j * _mean_slope(e) * np.arange(e.size))
+    d[ok] = np.unwrap(np.angle(e[ok]))
     return detrend_phase(np.nan_to_num(d), ok)
 
 
@@ -289,6 +318,12 @@ def _pga_width(avg: np.ndarray, width: int, k: int) -> int:
     above = np.flatnonzero(avg >= avg.max() * 10 ** (-1.0))
     est = int(2 * max(abs(above - n // 2).max(), 2) + 1)
     return max(min(width, est), 5)
+
+
+def _pga_rows(m: int) -> int:
+    """How many of m range bins PGA keeps: those at or above the 80th percentile of the bins'
+    peak intensities (as many as ``np.quantile(·, 0.8)`` keeps of distinct values)."""
+    return max(m - math.ceil(0.8 * (m - 1)), 1)
 
 
 def _pga_increment(dphi: np.ndarray, idx: np.ndarray, obs: np.ndarray) -> np.ndarray:
@@ -340,8 +375,7 @@ def pga_numpy(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_r
         power = np.abs(x) ** 2
         peak = np.argmax(power, axis=1)
         strength = power[np.arange(m), peak]
-        keep = strength >= np.quantile(strength, 0.8)  # the brightest fifth of the range bins
-        rows = np.flatnonzero(keep)
+        rows = np.sort(np.argsort(-strength, kind="stable")[:_pga_rows(m)])  # the brightest fifth of the range bins
         xs = np.stack([np.roll(x[r], n // 2 - peak[r]) for r in rows])
         width = _pga_width((np.abs(xs) ** 2).sum(axis=0), width, k)
         win = np.zeros(n)
@@ -352,45 +386,57 @@ def pga_numpy(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_r
         width = max(width // 2, 5)
         if float(np.sqrt(np.mean(inc[idx] ** 2))) < tol_rad:
             break
-    total[~obs] = np.nan
-    return apply_phase_correction(a, total), detrend_phase(total, obs), k
+    raw, phase = _raw_and_detrended(_without_shift(np.exp(-1j * total), obs), obs)
+    return apply_phase_correction(a, raw), phase, k
 
 
 class _MeStep:
-    """One minimum-entropy step from z = B'·v (module docstring), shared by both engines.
+    """The minimum-entropy step's schedule, shared by both engines.
 
-    The damped majorisation step v ← exp(j·arg(z + λ·P·v)) (P the pulses' energy) is retried with
-    λ doubled until it lowers the entropy (then λ decays by 0.8 per step: a faster decay cost twice
-    the images in retries); an accepted step is then tried once more extrapolated, its phase change
-    times β = 2, 4, 8 while that keeps lowering the entropy (β back to 1 and two steps without
-    after a failure): 2–4× fewer images on sparse apertures, where the plain step crawls.
-    ``image(v)`` returns (image, intensities, entropy) — whatever the engine's image is."""
+    From z = B'·v (module docstring) each attempt proposes two candidates
+    (:func:`_me_candidates`): the damped majorisation step v ← exp(j·arg(z + λ·P·v)) (P the
+    pulses' energy) and its extrapolation, the phase change times β' = min(2β, 8). The engine
+    images both at once; :meth:`decide` keeps the step if it lowers the entropy (else λ doubles
+    and the attempt is repeated; λ then decays by 0.8 per step: a faster decay cost twice the
+    images in retries), and the extrapolation instead when that lowers it further (β ← β'; after
+    a failure β is back to 1 and two steps go without): 2–4× fewer images on sparse apertures,
+    where the plain step crawls."""
+
+    RETRIES = 30
 
     def __init__(self):
-        self.damp, self.beta, self.cool = 0.0, 1.0, 0
+        self.damp, self.beta, self.cool, self.tries = 0.0, 1.0, 0, 0
 
-    def take(self, z, power, v, obs, ent, image):
-        for _ in range(30):
-            w = z + self.damp * power * v
-            v_new = np.where(obs & (np.abs(w) > 0), np.exp(1j * np.angle(w)), v)
-            out = image(v_new)
-            if out[2] <= ent:
-                break
+    def proposal(self) -> tuple[float, float]:
+        """(λ, β') of the next attempt."""
+        return self.damp, min(2.0 * self.beta, 8.0)
+
+    def decide(self, ent: float, e_step: float, e_ext: float) -> int | str | None:
+        """The candidate to keep (0: the step, 1: the extrapolation), "retry" (λ raised) or None
+        (no step lowers the entropy)."""
+        if not e_step <= ent:
+            self.tries += 1
             self.damp = max(2.0 * self.damp, 1.0)
-        else:
-            return None
+            return "retry" if self.tries < self.RETRIES else None
+        self.tries = 0
         self.damp *= 0.8
         if self.cool:
             self.cool -= 1
-            return v_new, out
-        b = min(2.0 * self.beta, 8.0)
-        v_ext = np.where(obs, v * np.exp(1j * b * np.angle(v_new * np.conj(v))), v)
-        ext = image(v_ext)
-        if ext[2] < out[2]:
-            self.beta = b
-            return v_ext, ext
+            return 0
+        if e_ext < e_step:
+            self.beta = min(2.0 * self.beta, 8.0)
+            return 1
         self.beta, self.cool = 1.0, 2
-        return v_new, out
+        return 0
+
+
+def _me_candidates(z, power, v, obs, damp, beta) -> np.ndarray:
+    """(2, N): the step and its extrapolation (:class:`_MeStep`; ``kernels/autofocus.cl``
+    ``af_me_candidates`` on the device)."""
+    w = z + damp * power * v
+    ok = obs & (np.abs(w) > 0)
+    step = np.where(ok, w / np.where(ok, np.abs(w), 1.0), v)
+    return np.stack([step, np.where(ok, v * np.exp(1j * beta * np.angle(step * np.conj(v))), v)])
 
 
 def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | None = None,
@@ -399,7 +445,7 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
     """(corrected data, φ̂ (N,) detrended like :func:`pga_numpy`'s, iterations, entropy per
     iteration) by the fixed point of the module docstring, from ``start`` (φ̂, e.g. PGA's; None:
     zero). Each accepted step lowers the entropy: a step that does not is retried with a larger
-    damping (B' + λ·diag(pulse energy)), which makes the majorisation hold."""
+    damping (B' + λ·diag(pulse energy)), which makes the majorisation hold (:class:`_MeStep`)."""
     a = _data(data)
     m, n = a.shape
     obs = pulse_mask(mask, a.shape)
@@ -408,12 +454,13 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
     v[~obs] = 1.0
     power = (np.abs(g) ** 2).sum(axis=0)  # per-pulse energy: the scale of the damping term
 
-    def image(v):
-        x = np.fft.ifft(g * v[None, :], axis=1, norm="ortho")
+    def images(vs):  # (K, rows, N) images and their entropies
+        x = np.fft.ifft(g[None] * vs[:, None, :], axis=2, norm="ortho")
         inten = np.abs(x) ** 2
-        return x, inten, image_entropy(inten)
+        return x, inten, [image_entropy(i) for i in inten]
 
-    x, inten, ent = image(v)
+    x, inten, (ent,) = images(v[None])
+    x, inten = x[0], inten[0]
     hist = [ent]
     step = _MeStep()
     k = 0
@@ -422,16 +469,20 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
         with np.errstate(divide="ignore"):
             w = 1.0 + np.log(np.where(inten > 0, inten / s, 1.0))
         z = (np.conj(g) * np.fft.fft(w * x, axis=1, norm="ortho")).sum(axis=0)  # B'·v (module docstring)
-        found = step.take(z, power, v, obs, ent, image)
-        if found is None:
+        while True:
+            cand = _me_candidates(z, power, v, obs, *step.proposal())
+            xs, its, ents = images(cand)
+            pick = step.decide(ent, *ents)
+            if pick != "retry":
+                break
+        if pick is None:
             break
-        v_new, (x, inten, ent) = found
-        change = _rms_change(v_new, v, obs)
-        v = v_new
+        change = _rms_change(cand[pick], v, obs)
+        v, x, inten, ent = cand[pick], xs[pick], its[pick], ents[pick]
         hist.append(ent)
         if change < tol_rad:
             break
-    raw, phase = _raw_and_detrended(v, obs)
+    raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k, np.asarray(hist)
 
 
@@ -443,24 +494,29 @@ def model_data(image: np.ndarray) -> np.ndarray:
     return np.fft.fft2(np.fft.ifftshift(np.asarray(image, np.complex128)), norm="ortho")
 
 
-def pulse_phase_update(data: np.ndarray, model: np.ndarray, d: np.ndarray, *, robust_from: np.ndarray | None = None
-                       ) -> np.ndarray:
+def pulse_phase_update(data: np.ndarray, model: np.ndarray, d: np.ndarray, *, robust_from: np.ndarray | None = None,
+                       iterations: int = 5) -> np.ndarray:
     """(N,) φ_n = arg Σ_m w·conj(model[m, n])·data[m, n] over the observed samples: the per-pulse
-    phase that best fits ``data`` = exp(jφ_n)·``model`` in least squares (w = 1), or, given the
-    current phase ``robust_from``, one reweighted step of least absolute deviations (w = 1/|r|,
-    r the residual there) for the robust losses (NaN where a pulse has no observed sample or no
-    model energy)."""
-    w = 1.0
-    if robust_from is not None:
-        r = np.abs(data - np.exp(1j * np.nan_to_num(robust_from))[None, :] * model)
-        w = 1.0 / np.maximum(r, 1e-6 * max(float(np.median(r[d])) if d.any() else 1.0, 1e-300))
-    z = (w * np.conj(model) * np.where(d, data, 0)).sum(axis=0)
+    phase that best fits ``data`` = exp(jφ_n)·``model`` in least squares (w = 1), or, from the
+    current phase ``robust_from``, the least-absolute-deviations fit of the robust losses by
+    ``iterations`` reweighted steps (w = 1/|r|, r the residual at the previous step; each lowers
+    Σ|r|) (NaN where a pulse has no observed sample or no model energy)."""
+    y = np.where(d, data, 0)
+    if robust_from is None:
+        z = (np.conj(model) * y).sum(axis=0)
+    else:
+        phi = np.nan_to_num(robust_from)
+        for _ in range(max(int(iterations), 1)):
+            r = np.abs(data - np.exp(1j * phi)[None, :] * model)
+            w = 1.0 / np.maximum(r, 1e-6 * max(float(np.median(r[d])) if d.any() else 1.0, 1e-300))
+            z = (w * np.conj(model) * y).sum(axis=0)
+            phi = np.where(np.abs(z) > 0, np.angle(z), phi)
     out = np.angle(z)
     out[np.abs(z) == 0] = np.nan
     return out
 
 
-def joint(data: np.ndarray, mask: Any, solve, *, start: np.ndarray | None = None, rounds: int = 15,
+def joint(data: np.ndarray, mask: Any, solve, *, start: np.ndarray | None = None, rounds: int = 30,
           tol_rad: float = 1e-3) -> tuple[Any, np.ndarray, int]:
     """Sparse imaging alternating with the per-pulse phase: ``solve(corrected data)`` returns an
     :class:`~clisar.imaging.ImagingResult` on the range-Doppler model; each round corrects the data
@@ -565,8 +621,8 @@ class _Engine:
         self.cplx = np.complex128 if self.double else np.complex64
         self.shape = tuple(int(v) for v in shape)
         self.plan = fft_plan(self.dev, self.shape, self.cplx, fft, ndim=1)
-        names = ("af_scale_columns", "af_intensity_sums", "af_entropy_weight", "af_column_dot", "af_row_peak",
-                 "af_center_window", "af_column_power", "af_column_lag", "af_ramp_rows")
+        names = ("af_scale_columns", "af_entropy_pass", "af_me_candidates", "af_row_peak", "af_pga_keep",
+                 "af_centred_power", "af_pga_width", "af_center_window", "af_column_lag", "af_profile_spectrum")
         self.k = {nm: self.dev.kernel("autofocus.cl", nm, {"REAL_DOUBLE": int(self.double)}) for nm in names}
 
     def array(self, host=None, shape=None, dtype=None):
@@ -576,30 +632,37 @@ class _Engine:
             return cla.to_device(self.q, np.ascontiguousarray(host))
         return cla.empty(self.q, shape, dtype)
 
-    @staticmethod
-    def _g1(n: int, local: int = 64) -> tuple:
-        return (max(-(-n // local), 1) * local,)
+    def run(self, name: str, items: int, *args) -> None:
+        """Launch kernel ``name`` over ``items`` independent items (its grid-stride loop): on a
+        CPU a few work-items, one per core's share (each work-item has a fixed cost there), on
+        other devices one item per work-item."""
+        if self.dev.is_cpu:
+            size = max(1, min(int(items), 8 * max(1, self.dev.info.compute_units)))
+            self.k[name](self.q, (size,), (1,), *args)
+        else:
+            self.k[name](self.q, (max(-(-int(items) // 64), 1) * 64,), (64,), *args)
 
-    @staticmethod
-    def _g2(a: int, b: int) -> tuple:
-        return (-(-a // 16) * 16, -(-b // 4) * 4)
-
-    def scale_columns(self, g, v, out):
+    def scale_columns(self, g, v, out, k: int = 1):
+        """out[j] = g·v[j] column-wise, for the k phasor vectors of v (k, N)."""
         r, n = self.shape
-        self.k["af_scale_columns"](self.q, self._g2(n, r), (16, 4), np.int32(r), np.int32(n), g.data, v.data, out.data)
+        self.run("af_scale_columns", k * r, np.int32(r), np.int32(n), np.int32(k), g.data, v.data, out.data)
 
-    def entropy(self, x) -> tuple[float, float]:
-        """(S = Σ|x|², entropy of |x|²/S), the per-row sums on the device."""
-        r, n = self.shape
-        sums = self.array(shape=(2 * r,), dtype=self.real)
-        self.k["af_intensity_sums"](self.q, self._g1(r), (64,), np.int32(r), np.int32(n), x.data, sums.data)
-        h = sums.get(queue=self.q).astype(np.float64).reshape(r, 2).sum(axis=0)
-        s = float(h[0])
-        return s, (math.log(s) - float(h[1]) / s) if s > 0 else 0.0
+    def read(self, *arrays) -> list:
+        """Host copies of device arrays, with one wait for all."""
+        import pyopencl as cl
 
-    def column_dot(self, g, b, z):
-        r, n = self.shape
-        self.k["af_column_dot"](self.q, self._g1(n), (64,), np.int32(r), np.int32(n), g.data, b.data, z.data)
+        hosts = [np.empty(a.shape, a.dtype) for a in arrays]
+        events = [cl.enqueue_copy(self.q, h, a.data, is_blocking=False) for h, a in zip(hosts, arrays)]
+        events[-1].wait()
+        return hosts
+
+
+def _entropies(sums: np.ndarray, k: int) -> tuple[list, list]:
+    """(S = Σ|x|², entropy of |x|²/S) of each of k images from their per-row sums
+    (``af_intensity_sums``: Σ|x|², Σ|x|²·ln|x|² per row, the k images' rows in turn)."""
+    h = sums.astype(np.float64).reshape(k, -1, 2).sum(axis=1)
+    s = [float(v) for v in h[:, 0]]
+    return s, [(math.log(v) - float(t) / v) if v > 0 else 0.0 for v, t in zip(s, h[:, 1])]
 
 
 def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
@@ -619,68 +682,80 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
                              iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, device: Any = None,
                              precision: str = "single", fft: str = "auto"
                              ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
-    """:func:`entropy_autofocus_numpy` on the device: the images, their entropy, the weighted
-    back-transform and the per-pulse sums z_n there; the N-vector steps on the host."""
+    """:func:`entropy_autofocus_numpy` on the device. An attempt images both candidates of
+    :class:`_MeStep` in one batch and readies each one's next step before the host decides:
+    ``af_me_candidates`` (from the kept image's transformed weights), the images (one batched
+    FFT), ``af_entropy_pass`` (their entropy sums and weighted images), the weighted images'
+    transform back; then one read of the sums and candidates. The profiles are scaled to unit
+    energy, which every image keeps (the correction is unitary), so the weights need no sum."""
+    import pyopencl as cl
+
+    from ..fft import fft_plan
+
     a = _data(data)
     m, n = a.shape
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
-    m = g.shape[0]
-    eng = _Engine(device, (m, n), precision, fft)
-    G = eng.array(g.astype(eng.cplx))
-    X = eng.array(shape=(m, n), dtype=eng.cplx)
-    B = eng.array(shape=(m, n), dtype=eng.cplx)
-    V = eng.array(shape=(n,), dtype=eng.cplx)
-    Z = eng.array(shape=(n,), dtype=eng.cplx)
-    power = (np.abs(g) ** 2).sum(axis=0)
+    energy = float((np.abs(g) ** 2).sum())
     v = np.exp(-1j * np.nan_to_num(start)) if start is not None else np.ones(n, np.complex128)
     v[~obs] = 1.0
+    if not energy > 0:
+        raw, phase = _raw_and_detrended(v, obs)
+        return apply_phase_correction(a, raw), phase, 0, np.zeros(1)
+    g = g / math.sqrt(energy)
+    m = g.shape[0]
+    eng = _Engine(device, (m, n), precision, fft)
+    batch = fft_plan(eng.dev, (2 * m, n), eng.cplx, fft, ndim=1)  # both candidates' images at once
+    G = eng.array(g.astype(eng.cplx))
+    XS = eng.array(shape=(2 * m, n), dtype=eng.cplx)
+    W = [eng.array(shape=(2 * m, n), dtype=eng.cplx) for _ in range(2)]  # the kept weights, the attempt's
+    V = eng.array(v.astype(eng.cplx))
+    CAND = eng.array(np.stack([v] * 2).astype(eng.cplx))
+    SUMS = eng.array(shape=(4 * m,), dtype=eng.real)
+    P = eng.array((np.abs(g) ** 2).sum(axis=0).astype(eng.real))
+    OBS = eng.array(obs.astype(np.int32))
 
-    X2 = eng.array(shape=(m, n), dtype=eng.cplx)
-    bufs = [X, X2]  # the current image and a trial's: a rejected trial leaves the current one
+    def attempt():  # the rows of CAND imaged and weighted into W[1]; their entropies, CAND on the host
+        eng.scale_columns(G, CAND, XS, 2)
+        batch.inverse(XS)
+        eng.run("af_entropy_pass", 2 * m, np.int32(2 * m), np.int32(n), XS.data, SUMS.data, W[1].data)
+        batch.forward(W[1])
+        sums, cand = eng.read(SUMS, CAND)
+        return _entropies(sums, 2)[1], cand.astype(np.complex128)
 
-    def image(v):
-        out = bufs[1]
-        V.set(v.astype(eng.cplx), queue=eng.q)
-        eng.scale_columns(G, V, out)
-        eng.plan.inverse(out)
-        s_, e_ = eng.entropy(out)
-        return out, s_, e_
-
-    cur, s, ent = image(v)
-    bufs.reverse()
+    es, _ = attempt()
+    W.reverse()
+    ent, cur = es[0], 0  # cur: the block of W[0] holding the kept image's weights
     hist = [ent]
     step = _MeStep()
-    total = m * n
     k = 0
-
-    def trial(v):
-        out = image(v)
-        bufs.reverse()  # keep it: the next trial writes the other buffer
-        return out
-
     for k in range(1, iterations + 1):
-        eng.k["af_entropy_weight"](eng.q, eng._g1(total), (64,), np.int32(total), eng.real(1.0 / s), cur.data, B.data)
-        eng.plan.forward(B)
-        eng.column_dot(G, B, Z)
-        z = Z.get(queue=eng.q).astype(np.complex128)
-        found = step.take(z, power, v, obs, ent, trial)
-        if found is None:
+        while True:
+            damp, beta = step.proposal()
+            eng.run("af_me_candidates", n, np.int32(m), np.int32(n), np.int32(cur * m * n), eng.real(damp),
+                    eng.real(beta), G.data, W[0].data, V.data, P.data, OBS.data, CAND.data)
+            ents, cand = attempt()
+            pick = step.decide(ent, *ents)
+            if pick != "retry":
+                break
+        if pick is None:
             break
-        v_new, (cur, s, ent) = found
-        change = _rms_change(v_new, v, obs)
-        v = v_new
+        change = _rms_change(cand[pick], v, obs)
+        v, ent, cur = cand[pick], ents[pick], pick
+        cl.enqueue_copy(eng.q, V.data, CAND.data, byte_count=V.nbytes, src_offset=pick * V.nbytes)
+        W.reverse()
         hist.append(ent)
         if change < tol_rad:
             break
-    raw, phase = _raw_and_detrended(v, obs)
+    raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k, np.asarray(hist)
 
 
 def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_rad: float = 1e-3,
                device: Any = None, precision: str = "single", fft: str = "auto") -> tuple[np.ndarray, np.ndarray, int]:
-    """:func:`pga_numpy` on the device: images, row peaks, centring and windowing, the transform
-    back and the phase differences there; the window width and the integration on the host."""
+    """:func:`pga_numpy` on the device: images, row peaks, the rows kept, the window, centring
+    and windowing, the transform back and the phase differences there (one read an iteration);
+    the integration on the host."""
     a = _data(data)
     m, n = a.shape
     obs = pulse_mask(mask, a.shape)
@@ -696,44 +771,42 @@ def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_
     strength = eng.array(shape=(m,), dtype=eng.real)
     keep = eng.array(shape=(m,), dtype=np.int32)
     col = eng.array(shape=(n,), dtype=eng.real)
+    width = eng.array(np.array([n, n], np.int32))
     IDX = eng.array(idx.astype(np.int32)) if idx.size > 1 else None
     lag = eng.array(shape=(max(idx.size - 1, 1),), dtype=eng.cplx)
-    g1r, g2 = eng._g1(m), eng._g2(n, m)
     total = np.zeros(n)
-    width = n
     k = 0
     for k in range(1, iterations + 1):
         if IDX is None:
             break
-        V.set(np.exp(-1j * total).astype(eng.cplx), queue=eng.q)
+        vh = np.exp(-1j * total).astype(eng.cplx)  # kept alive until the read below
+        V.set(vh, queue=eng.q, async_=True)
         eng.scale_columns(G, V, X)
         eng.plan.inverse(X)
-        eng.k["af_row_peak"](eng.q, g1r, (64,), np.int32(m), np.int32(n), X.data, peak.data, strength.data)
-        st = strength.get(queue=eng.q)
-        keep.set((st >= np.quantile(st, 0.8)).astype(np.int32), queue=eng.q)
-        eng.k["af_center_window"](eng.q, g2, (16, 4), np.int32(m), np.int32(n), np.int32(n), X.data, peak.data,
-                                  keep.data, Y.data)
-        eng.k["af_column_power"](eng.q, eng._g1(n), (64,), np.int32(m), np.int32(n), Y.data, col.data)
-        width = _pga_width(col.get(queue=eng.q).astype(np.float64), width, k)
-        eng.k["af_center_window"](eng.q, g2, (16, 4), np.int32(m), np.int32(n), np.int32(width // 2), X.data,
-                                  peak.data, keep.data, Y.data)
+        eng.run("af_row_peak", m, np.int32(m), np.int32(n), X.data, peak.data, strength.data)
+        eng.run("af_pga_keep", m, np.int32(m), np.int32(_pga_rows(m)), strength.data, keep.data)
+        eng.run("af_centred_power", n, np.int32(m), np.int32(n), X.data, peak.data, keep.data, col.data)
+        eng.k["af_pga_width"](eng.q, (1,), (1,), np.int32(n), np.int32(k), col.data, width.data)
+        eng.run("af_center_window", m, np.int32(m), np.int32(n), width.data, X.data, peak.data, keep.data, Y.data)
         eng.plan.forward(Y)
-        eng.k["af_column_lag"](eng.q, eng._g1(idx.size - 1), (64,), np.int32(m), np.int32(n), np.int32(idx.size - 1),
-                               IDX.data, Y.data, lag.data)
-        inc = _pga_increment(np.angle(lag.get(queue=eng.q).astype(np.complex128)), idx, obs)
+        eng.run("af_column_lag", idx.size - 1, np.int32(m), np.int32(n), np.int32(idx.size - 1), IDX.data, Y.data,
+                lag.data)
+        (lags,) = eng.read(lag)
+        inc = _pga_increment(np.angle(lags.astype(np.complex128)), idx, obs)
         total += inc
-        width = max(width // 2, 5)
         if float(np.sqrt(np.mean(inc[idx] ** 2))) < tol_rad:
             break
-    total[~obs] = np.nan
-    return apply_phase_correction(a, total), detrend_phase(total, obs), k
+    raw, phase = _raw_and_detrended(_without_shift(np.exp(-1j * total), obs), obs)
+    return apply_phase_correction(a, raw), phase, k
 
 
 def range_align_device(data: np.ndarray, mask: Any, method: str = "correlation", *, device: Any = None,
                        precision: str = "single", fft: str = "auto") -> tuple[np.ndarray, np.ndarray]:
-    """:func:`range_align_numpy` with the minimum-entropy objective (every pulse's oversampled
-    profile, shifted, summed) on the device; the envelope correlation, serial along the pulses, on
-    the host."""
+    """:func:`range_align_numpy` with the minimum-entropy objective on the device; the envelope
+    correlation, serial along the pulses, on the host. The objective needs no transform of every
+    pulse: a shift multiplies the spectrum of a pulse's intensity profile by a linear phase, so
+    the summed profile is one inverse FFT of Σ_p A_p(ν)·exp(+j2πν·s_p/M), A_p the pulses'
+    intensity autocorrelations (lags |ν| < M, computed once)."""
     a = _data(data)
     if method not in RANGE_ALIGNMENT or method == "none":
         raise ClisarValueError(f"range_alignment: expected 'correlation' or 'entropy', got {method!r}")
@@ -744,19 +817,19 @@ def range_align_device(data: np.ndarray, mask: Any, method: str = "correlation",
     if method == "entropy":
         idx = np.flatnonzero(obs)
         big = _OVERSAMPLE * m
-        eng = _Engine(device, (idx.size, big), precision, fft)
-        D = eng.array(np.ascontiguousarray(z[:, idx].T).astype(eng.cplx))
-        T = eng.array(shape=(idx.size, big), dtype=eng.cplx)
+        eng = _Engine(device, (1, big), precision, fft)
+        lags = np.fft.fft(_magnitudes(z[:, idx]) ** 2, axis=0)[:m].T  # (P, M lags)
+        LAGS = eng.array(lags.astype(eng.cplx))
         S = eng.array(shape=(idx.size,), dtype=eng.real)
-        prof = eng.array(shape=(big,), dtype=eng.real)
+        SPEC = eng.array(shape=(1, big), dtype=eng.cplx)
 
         def profile_entropy(s_bins):
             S.set(np.asarray(s_bins, eng.real), queue=eng.q)
-            eng.k["af_ramp_rows"](eng.q, eng._g2(big, idx.size), (16, 4), np.int32(idx.size), np.int32(m),
-                                  np.int32(big), D.data, S.data, T.data)
-            eng.plan.inverse(T)
-            eng.k["af_column_power"](eng.q, eng._g1(big), (64,), np.int32(idx.size), np.int32(big), T.data, prof.data)
-            return image_entropy(prof.get(queue=eng.q).astype(np.float64))
+            eng.run("af_profile_spectrum", max(-(-m // 32), big - 2 * m + 1), np.int32(m), np.int32(idx.size),
+                    np.int32(big), LAGS.data, S.data, SPEC.data)
+            eng.plan.inverse(SPEC)
+            (prof,) = eng.read(SPEC)
+            return image_entropy(np.maximum(prof.real.astype(np.float64), 0.0))
 
-        shifts = _entropy_polynomial(z, obs, shifts, objective=profile_entropy)
+        shifts = _entropy_walk(z, obs, shifts, objective=profile_entropy)
     return _aligned(a, shifts)
