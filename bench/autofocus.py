@@ -13,6 +13,10 @@ the CPI), ``phase`` 1 rad RMS of white phase noise plus a 2π quadratic term, ``
   error against the truth, the estimation's time.
 * ``sparse``: 60 % of pulses missing, Class A at −10 dB; iadmm (l2 and LAD) error-free,
   uncorrected, autofocus (minimum entropy) then iadmm, and iadmm with joint phase estimation.
+* ``points``: the same phase errors on isotropic point targets (a turntable, 128 × 128, X band,
+  Class A at +10 dB): the phase estimate's accuracy where the scene is what minimum entropy
+  assumes; and the criterion's own offset on the ISS — minimum entropy on the error-free,
+  noise-free pass returns a phase that is not zero (its glints focus better with one).
 * ``cost``: the estimation's time against one iadmm solve of the same data on the same device,
   at 128² (default scene) and 256² (the Ku preset), with the phase errors (the Ku preset's 8 s CPI
   would walk a 1 km along-track error out of its 18 m window, which is refused).
@@ -108,6 +112,41 @@ def sparse(dev, seeds) -> list:
     return rows
 
 
+def points(dev, seeds) -> list:
+    """Phase accuracy of minimum entropy (from PGA) on isotropic point targets with the phase
+    errors, and the offset of the criterion on the error-free ISS pass."""
+    from clisar.imaging.autofocus import detrend_phase, phase_difference
+    from clisar.motion import phase_noise_rad
+    from clisar.pipeline import simulate
+
+    rows = []
+    m = n = 128
+    freqs = 10e9 - 0.5e9 + 1e9 * np.arange(m) / m
+    tau = (np.arange(n) - (n - 1) / 2) / ((n - 1) / 2)
+    full = np.ones(n, bool)
+    for seed in seeds:
+        rng = np.random.default_rng([seed, 7])
+        pts = np.column_stack([rng.uniform(-5, 5, 16), rng.uniform(-5, 5, 16), np.zeros(16)])
+        geom = clisar.turntable_poses(freqs, prf_hz=100.0, n_pulses=n, rotation_rate_rad_s=0.03 / (n / 100.0),
+                                      offsets_m=pts, warn_migration=False)
+        echo = clisar.echo_from_poses(pts, rng.uniform(0.5, 1.5, 16), freqs, geom.los_m, geom.rotations)
+        phase = phase_noise_rad(n, 1.0, 0.0, rng) + 2 * math.pi * tau ** 2
+        noisy = clisar.add_noise(echo * np.exp(1j * phase)[None, :].astype(echo.dtype), 10.0, model="class_a",
+                                 A=0.1, gamma=0.01, seed=seed, device=dev).echo
+        r = clisar.reconstruct(noisy, full, method="rd", autofocus="entropy", device=dev)
+        e = phase_difference(r.phase_estimate_rad, detrend_phase(phase, full))
+        rows.append({"case": "points", "seed": seed, "what": "16 point targets, phase errors, +10 dB",
+                     "phase_error_rms_rad": float(np.sqrt(np.mean(e ** 2))), "estimation_s": r.autofocus_s})
+        print(f"  points seed {seed}: phase error {rows[-1]['phase_error_rms_rad']:.3f} rad", flush=True)
+    sim = simulate(DEFAULT_SCENE.replace(**{"aperture.pattern": "none", "noise.model": "none"}), device=dev)
+    r = clisar.reconstruct(sim.clean, np.ones(sim.clean.shape[1], bool), method="rd", autofocus="entropy", device=dev)
+    e = phase_difference(r.phase_estimate_rad, np.zeros(sim.clean.shape[1]))
+    rows.append({"case": "points", "seed": None, "what": "ISS pass, no errors, no noise",
+                 "phase_error_rms_rad": float(np.sqrt(np.mean(e ** 2))), "estimation_s": r.autofocus_s})
+    print(f"  ISS error-free, noise-free: the criterion's phase {rows[-1]['phase_error_rms_rad']:.3f} rad", flush=True)
+    return rows
+
+
 def cost(dev) -> list:
     """The estimation's time against one iadmm solve on the same (error-carrying) data."""
     from clisar.pipeline import simulate
@@ -152,7 +191,7 @@ def main(argv=None) -> int:
     meta = _common.provenance(dev)
     seeds = list(range(1, 2 if args.quick else args.seeds + 1))
     t0 = time.perf_counter()
-    rows = full_aperture(dev, seeds) + sparse(dev, seeds) + ([] if args.quick else cost(dev))
+    rows = full_aperture(dev, seeds) + sparse(dev, seeds) + points(dev, seeds) + ([] if args.quick else cost(dev))
     meta["wall_s"] = time.perf_counter() - t0
     md = ["# Motion errors: range alignment, autofocus and joint sparse estimation\n",
           *_common.provenance_lines(meta),
@@ -183,6 +222,13 @@ def main(argv=None) -> int:
         nm, nf = _mean(sel, "nmse_db"), _mean(sel, "nmse_free_db")
         md.append(f"| {k[0]} | {k[1]} | {k[2]} | {_mean(sel, 'nmse_uncorrected_db'):.2f} | {nm:.2f} | {nf:.2f} | "
                   f"{nm - nf:+.2f} | {_mean(sel, 'runtime_s'):.2f} |")
+    pts = [r for r in rows if r["case"] == "points" and r["seed"] is not None]
+    floor = [r for r in rows if r["case"] == "points" and r["seed"] is None]
+    md += ["\n## Phase accuracy: point targets, and the criterion's offset on the ISS\n",
+           "| data | phase error rad (RMS, constant and linear removed) |", "|---|---:|",
+           f"| 16 isotropic point targets (turntable), 1 rad white + 2π quadratic, Class A +10 dB | "
+           f"{_mean(pts, 'phase_error_rms_rad'):.3f} |",
+           f"| ISS pass without errors or noise: the phase minimum entropy returns | {floor[0]['phase_error_rms_rad']:.3f} |"]
     if any(r["case"] == "cost" for r in rows):
         md += ["\n## Cost against one iadmm solve (median of 3 after a first call)\n",
                "| data | what | s | × iadmm |", "|---|---|---:|---:|"]
