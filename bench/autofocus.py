@@ -41,6 +41,9 @@ import clisar  # noqa: E402
 from clisar.pipeline import run  # noqa: E402
 from clisar.scene import DEFAULT_SCENE, preset_scene  # noqa: E402
 
+#: timed rounds of the cost table (after one that builds kernels and plans)
+REPEATS = 9
+
 ERRORS = {
     "orbit": {"motion.along_track_error_m": 1000.0},
     "phase": {"motion.phase_noise_rms_rad": 1.0, "motion.quadratic_phase_rad": 2 * math.pi},
@@ -160,16 +163,15 @@ def cost(dev) -> list:
             warnings.simplefilter("ignore")
             sim = simulate(sc, device=dev)
         full = np.ones(sim.mask.shape, bool)
-        out = {}
-        for what, kw in (("iadmm", {}), ("alignment (entropy)", {"method": "rd", "range_alignment": "entropy"}),
-                         ("pga", {"method": "rd", "autofocus": "pga"}),
-                         ("entropy (from pga)", {"method": "rd", "autofocus": "entropy"})):
-            kw = {"method": "iadmm", **kw}
-            times = []
-            for _ in range(4):  # the first call builds kernels and plans
-                r = clisar.reconstruct(sim.noisy, full, geometry=sim.geometry, device=dev, **kw)
-                times.append(r.runtime_s if what == "iadmm" else r.autofocus_s)
-            out[what] = statistics.median(times[1:])
+        calls = {"iadmm": {}, "alignment (entropy)": {"method": "rd", "range_alignment": "entropy"},
+                 "pga": {"method": "rd", "autofocus": "pga"},
+                 "entropy (from pga)": {"method": "rd", "autofocus": "entropy"}}
+        times = {what: [] for what in calls}
+        for _ in range(REPEATS + 1):  # the first round builds kernels and plans; rounds interleave
+            for what, kw in calls.items():  # the calls, so a busy spell hits them all alike
+                r = clisar.reconstruct(sim.noisy, full, geometry=sim.geometry, device=dev, **{"method": "iadmm", **kw})
+                times[what].append(r.runtime_s if what == "iadmm" else r.autofocus_s)
+        out = {what: statistics.median(t[1:]) for what, t in times.items()}
         for what, t in out.items():
             rows.append({"case": "cost", "size": label, "what": what, "s": t, "x_iadmm": t / out["iadmm"]})
             print(f"  cost {label:<15} {what:<20} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve", flush=True)
@@ -230,7 +232,7 @@ def main(argv=None) -> int:
            f"{_mean(pts, 'phase_error_rms_rad'):.3f} |",
            f"| ISS pass without errors or noise: the phase minimum entropy returns | {floor[0]['phase_error_rms_rad']:.3f} |"]
     if any(r["case"] == "cost" for r in rows):
-        md += ["\n## Cost against one iadmm solve (median of 3 after a first call)\n",
+        md += [f"\n## Cost against one iadmm solve (median of {REPEATS} interleaved rounds after a first)\n",
                "| data | what | s | × iadmm |", "|---|---|---:|---:|"]
         md += [f"| {r['size']} | {r['what']} | {r['s']:.4f} | {r['x_iadmm']:.2f} |" for r in rows if r["case"] == "cost"]
     return _common.publish("autofocus", dev, _common.jsonable(meta), _common.jsonable(rows), "\n".join(md) + "\n")
