@@ -57,6 +57,62 @@ __kernel void af_entropy_pass(const int R, const int N, __global const real2 *x,
     }
 }
 
+/* A row's unitary DFT in place, radix 2 (N a power of two, at most AF_MAX_ROW): tw[k] =
+ * exp(-2 pi j k / N) for k < N/2 (formed in double on the host); inverse: the conjugate kernel */
+#define AF_MAX_ROW 2048
+inline void af_row_fft(real2 *a, const int N, __global const real2 *tw, const int inverse) {
+    for (int i = 1, j = 0; i < N; ++i) {
+        int bit = N >> 1;
+        for (; j & bit; bit >>= 1) j ^= bit;
+        j ^= bit;
+        if (i < j) {
+            const real2 t = a[i];
+            a[i] = a[j];
+            a[j] = t;
+        }
+    }
+    for (int len = 2; len <= N; len <<= 1) {
+        const int hl = len >> 1, stride = N / len;
+        for (int i = 0; i < N; i += len)
+            for (int k = 0; k < hl; ++k) {
+                real2 w = tw[k * stride];
+                if (inverse) w.y = -w.y;
+                const real2 u = a[i + k], v = cmul(a[i + k + hl], w);
+                a[i + k] = u + v;
+                a[i + k + hl] = u - v;
+            }
+    }
+    const real scale = rsqrt((real)N);
+    for (int n = 0; n < N; ++n) a[n] *= scale;
+}
+
+/* A minimum-entropy attempt in one pass over the rows of both candidates' images (for a CPU,
+ * where a launch costs more than these transforms): row k R + r images profile r with candidate
+ * k, x = F^H(g[r] cand[k]), sums its entropy terms (as af_entropy_pass) and transforms the
+ * weighted row (1 + ln |x|^2) x back into b: what af_scale_columns, an inverse FFT, af_entropy_pass
+ * and a forward FFT do in four launches */
+__kernel void af_me_rows(const int R, const int N, __global const real2 *g, __global const real2 *cand,
+                         __global const real2 *tw, __global real *sums, __global real2 *b) {
+    real2 a[AF_MAX_ROW];
+    ITEMS(row, 2 * R) {
+        __global const real2 *gr = g + (row % R) * N, *vk = cand + (row / R) * N;
+        for (int n = 0; n < N; ++n) a[n] = cmul(gr[n], vk[n]);
+        af_row_fft(a, N, tw, 1);
+        real s = 0, t = 0;
+        for (int n = 0; n < N; ++n) {
+            const real i = a[n].x * a[n].x + a[n].y * a[n].y;
+            const real l = i > 0 ? AF_LOG(i) : (real)0;
+            s += i;
+            t += i * l;
+            if (i > 0) a[n] *= (real)1 + l;
+        }
+        sums[2 * row] = s;
+        sums[2 * row + 1] = t;
+        af_row_fft(a, N, tw, 0);
+        for (int n = 0; n < N; ++n) b[row * N + n] = a[n];
+    }
+}
+
 /* The minimum-entropy step's two candidates, per column n: z = sum_r conj(g[r, n]) b[r, n] (b the
  * transformed weighted image at element offset `first` of its batch), the damped majorisation
  * step v_new = w/|w| with w = z + damp power[n] v[n] (v where w = 0 or the pulse is missing) and
@@ -159,6 +215,45 @@ __kernel void af_center_window(const int R, const int N, __global const int *wid
         if (src < 0) src += N;
         for (int k = 0; k < N; ++k, src = src + 1 == N ? 0 : src + 1)
             y[r * N + k] = keep[r] && abs(k - N / 2) <= halfw ? x[r * N + src] : (real2)(0, 0);
+    }
+}
+
+/* PGA in one pass over the rows (a CPU's path, N a power of two up to AF_MAX_ROW): the image row
+ * x[r] = F^H(g[r] v) with its peak column and intensity (af_scale_columns, an inverse FFT and
+ * af_row_peak in one launch) */
+__kernel void af_pga_image_rows(const int R, const int N, __global const real2 *g, __global const real2 *v,
+                                __global const real2 *tw, __global real2 *x, __global int *peak,
+                                __global real *strength) {
+    real2 a[AF_MAX_ROW];
+    ITEMS(r, R) {
+        for (int n = 0; n < N; ++n) a[n] = cmul(g[r * N + n], v[n]);
+        af_row_fft(a, N, tw, 1);
+        int best = 0;
+        real top = -1;
+        for (int n = 0; n < N; ++n) {
+            const real i = a[n].x * a[n].x + a[n].y * a[n].y;
+            if (i > top) { top = i; best = n; }
+            x[r * N + n] = a[n];
+        }
+        peak[r] = best;
+        strength[r] = top;
+    }
+}
+
+/* ... and the kept rows centred, windowed (af_center_window) and transformed back (a forward FFT)
+ * into y, in one launch */
+__kernel void af_pga_back_rows(const int R, const int N, __global const int *width, __global const real2 *x,
+                               __global const int *peak, __global const int *keep, __global const real2 *tw,
+                               __global real2 *y) {
+    real2 a[AF_MAX_ROW];
+    const int halfw = width[0] / 2;
+    ITEMS(r, R) {
+        int src = (peak[r] - N / 2) % N;
+        if (src < 0) src += N;
+        for (int k = 0; k < N; ++k, src = src + 1 == N ? 0 : src + 1)
+            a[k] = keep[r] && abs(k - N / 2) <= halfw ? x[r * N + src] : (real2)(0, 0);
+        af_row_fft(a, N, tw, 0);
+        for (int k = 0; k < N; ++k) y[r * N + k] = a[k];
     }
 }
 

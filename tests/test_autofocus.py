@@ -56,15 +56,17 @@ def test_device_matches_the_numpy_twins(walking, device, precision, bound):
         assert np.array_equal(ok, np.isfinite(s2)) and np.abs(s1[ok] - s2[ok]).max() < 1e-3
     aligned = a1
     _, p1, k1 = AF.pga_numpy(aligned, mask)
-    _, p2, k2 = AF.pga_device(aligned, mask, device=device, precision=precision)
     ok = np.isfinite(p1)
-    assert k1 == k2 and np.abs(np.angle(np.exp(1j * (p1[ok] - p2[ok])))).max() < 100 * bound
+    for fused in (True, False):
+        _, p2, k2 = AF.pga_device(aligned, mask, device=device, precision=precision, fused=fused)
+        assert k1 == k2 and np.abs(np.angle(np.exp(1j * (p1[ok] - p2[ok])))).max() < 100 * bound, fused
     _, q1, _, h1 = AF.entropy_autofocus_numpy(aligned, mask, start=p1, iterations=20, tol_rad=0.0)
-    _, q2, _, h2 = AF.entropy_autofocus_device(aligned, mask, start=p1, iterations=20, tol_rad=0.0, device=device,
-                                               precision=precision)
-    assert abs(h1[-1] - h2[-1]) <= bound * 10 * h1[-1]
-    if precision == "double":  # the same steps: in single, rounding may accept or retry a step differently
-        assert np.abs(np.angle(np.exp(1j * (q1[ok] - q2[ok])))).max() < 1e-6
+    for fused in (True, False):  # the attempt in one kernel (CPU), or through the FFT provider
+        _, q2, _, h2 = AF.entropy_autofocus_device(aligned, mask, start=p1, iterations=20, tol_rad=0.0,
+                                                   device=device, precision=precision, fused=fused)
+        assert abs(h1[-1] - h2[-1]) <= bound * 10 * h1[-1], fused
+        if precision == "double":  # the same steps: in single, rounding may accept or retry a step differently
+            assert np.abs(np.angle(np.exp(1j * (q1[ok] - q2[ok])))).max() < 1e-6, fused
 
 
 def test_range_alignment_recovers_a_walk_that_wraps_round_the_window(walking):
@@ -154,6 +156,8 @@ def test_bad_autofocus_arguments(points):
         clisar.reconstruct(echo, full, method="iadmm", autofocus="joint", formation="polar", geometry=geom)
     with pytest.raises(ClisarValueError, match=r"mask: expected shape \(64, 64\) or \(64,\)"):
         clisar.reconstruct(echo, full[:10], autofocus="pga")
+    with pytest.raises(ClisarValueError, match="fused: transforms inside the kernels need a power-of-two pulse count"):
+        AF.entropy_autofocus_device(echo[:, :48], full[:48], fused=True)
 
 
 def _shift_cells(image, ref):

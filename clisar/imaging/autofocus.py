@@ -621,8 +621,9 @@ class _Engine:
         self.cplx = np.complex128 if self.double else np.complex64
         self.shape = tuple(int(v) for v in shape)
         self.plan = fft_plan(self.dev, self.shape, self.cplx, fft, ndim=1)
-        names = ("af_scale_columns", "af_entropy_pass", "af_me_candidates", "af_row_peak", "af_pga_keep",
-                 "af_centred_power", "af_pga_width", "af_center_window", "af_column_lag", "af_profile_spectrum")
+        names = ("af_scale_columns", "af_entropy_pass", "af_me_rows", "af_me_candidates", "af_row_peak", "af_pga_keep",
+                 "af_centred_power", "af_pga_width", "af_center_window", "af_pga_image_rows", "af_pga_back_rows",
+                 "af_column_lag", "af_profile_spectrum")
         self.k = {nm: self.dev.kernel("autofocus.cl", nm, {"REAL_DOUBLE": int(self.double)}) for nm in names}
 
     def array(self, host=None, shape=None, dtype=None):
@@ -678,16 +679,37 @@ def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(g[rows])
 
 
+#: a CPU device runs the transforms along pulses inside the autofocus kernels up to this many
+#: pulses (a power of two): there a launch or a mapped host FFT costs more than the arithmetic
+_FUSED_MAX_PULSES = 2048
+
+
+def _fused_rows(eng: _Engine, n: int, fused: bool | None):
+    """(whether the kernels transform the rows themselves, their twiddles exp(−2πjk/n), k < n/2,
+    formed in float64, or None). ``fused`` None: on a CPU device when n allows it."""
+    ok = n >= 2 and n & (n - 1) == 0 and n <= _FUSED_MAX_PULSES
+    if fused is None:
+        fused = eng.dev.is_cpu and ok
+    elif fused and not ok:
+        raise ClisarValueError(f"fused: transforms inside the kernels need a power-of-two pulse count up to "
+                               f"{_FUSED_MAX_PULSES}, got {n}")
+    return bool(fused), (eng.array(np.exp(-2j * np.pi * np.arange(n // 2) / n).astype(eng.cplx)) if fused else None)
+
+
 def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray | None = None,
                              iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, device: Any = None,
-                             precision: str = "single", fft: str = "auto"
+                             precision: str = "single", fft: str = "auto", fused: bool | None = None
                              ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """:func:`entropy_autofocus_numpy` on the device. An attempt images both candidates of
     :class:`_MeStep` in one batch and readies each one's next step before the host decides:
     ``af_me_candidates`` (from the kept image's transformed weights), the images (one batched
     FFT), ``af_entropy_pass`` (their entropy sums and weighted images), the weighted images'
     transform back; then one read of the sums and candidates. The profiles are scaled to unit
-    energy, which every image keeps (the correction is unitary), so the weights need no sum."""
+    energy, which every image keeps (the correction is unitary), so the weights need no sum.
+    ``fused`` (None: on a CPU device when the pulse count is a power of two up to 2048): the
+    images, sums and weights of an attempt in one kernel (``af_me_rows``, its own radix-2
+    transforms per row) instead of three launches and two provider FFTs, which cost more there
+    than these small transforms."""
     import pyopencl as cl
 
     from ..fft import fft_plan
@@ -705,9 +727,10 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
     g = g / math.sqrt(energy)
     m = g.shape[0]
     eng = _Engine(device, (m, n), precision, fft)
-    batch = fft_plan(eng.dev, (2 * m, n), eng.cplx, fft, ndim=1)  # both candidates' images at once
+    fused, TW = _fused_rows(eng, n, fused)
+    batch = None if fused else fft_plan(eng.dev, (2 * m, n), eng.cplx, fft, ndim=1)  # both images at once
     G = eng.array(g.astype(eng.cplx))
-    XS = eng.array(shape=(2 * m, n), dtype=eng.cplx)
+    XS = None if fused else eng.array(shape=(2 * m, n), dtype=eng.cplx)
     W = [eng.array(shape=(2 * m, n), dtype=eng.cplx) for _ in range(2)]  # the kept weights, the attempt's
     V = eng.array(v.astype(eng.cplx))
     CAND = eng.array(np.stack([v] * 2).astype(eng.cplx))
@@ -716,10 +739,13 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
     OBS = eng.array(obs.astype(np.int32))
 
     def attempt():  # the rows of CAND imaged and weighted into W[1]; their entropies, CAND on the host
-        eng.scale_columns(G, CAND, XS, 2)
-        batch.inverse(XS)
-        eng.run("af_entropy_pass", 2 * m, np.int32(2 * m), np.int32(n), XS.data, SUMS.data, W[1].data)
-        batch.forward(W[1])
+        if fused:
+            eng.run("af_me_rows", 2 * m, np.int32(m), np.int32(n), G.data, CAND.data, TW.data, SUMS.data, W[1].data)
+        else:
+            eng.scale_columns(G, CAND, XS, 2)
+            batch.inverse(XS)
+            eng.run("af_entropy_pass", 2 * m, np.int32(2 * m), np.int32(n), XS.data, SUMS.data, W[1].data)
+            batch.forward(W[1])
         sums, cand = eng.read(SUMS, CAND)
         return _entropies(sums, 2)[1], cand.astype(np.complex128)
 
@@ -752,10 +778,12 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
 
 
 def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_rad: float = 1e-3,
-               device: Any = None, precision: str = "single", fft: str = "auto") -> tuple[np.ndarray, np.ndarray, int]:
+               device: Any = None, precision: str = "single", fft: str = "auto", fused: bool | None = None
+               ) -> tuple[np.ndarray, np.ndarray, int]:
     """:func:`pga_numpy` on the device: images, row peaks, the rows kept, the window, centring
     and windowing, the transform back and the phase differences there (one read an iteration);
-    the integration on the host."""
+    the integration on the host. ``fused`` as in :func:`entropy_autofocus_device`: imaging and
+    peak finding in one kernel, centring, windowing and the transform back in another."""
     a = _data(data)
     m, n = a.shape
     obs = pulse_mask(mask, a.shape)
@@ -763,6 +791,7 @@ def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_
     g = _profiles(a, obs)
     m = g.shape[0]
     eng = _Engine(device, (m, n), precision, fft)
+    fused, TW = _fused_rows(eng, n, fused)
     G = eng.array(g.astype(eng.cplx))
     X = eng.array(shape=(m, n), dtype=eng.cplx)
     Y = eng.array(shape=(m, n), dtype=eng.cplx)
@@ -781,14 +810,22 @@ def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_
             break
         vh = np.exp(-1j * total).astype(eng.cplx)  # kept alive until the read below
         V.set(vh, queue=eng.q, async_=True)
-        eng.scale_columns(G, V, X)
-        eng.plan.inverse(X)
-        eng.run("af_row_peak", m, np.int32(m), np.int32(n), X.data, peak.data, strength.data)
+        if fused:
+            eng.run("af_pga_image_rows", m, np.int32(m), np.int32(n), G.data, V.data, TW.data, X.data, peak.data,
+                    strength.data)
+        else:
+            eng.scale_columns(G, V, X)
+            eng.plan.inverse(X)
+            eng.run("af_row_peak", m, np.int32(m), np.int32(n), X.data, peak.data, strength.data)
         eng.run("af_pga_keep", m, np.int32(m), np.int32(_pga_rows(m)), strength.data, keep.data)
         eng.run("af_centred_power", n, np.int32(m), np.int32(n), X.data, peak.data, keep.data, col.data)
         eng.k["af_pga_width"](eng.q, (1,), (1,), np.int32(n), np.int32(k), col.data, width.data)
-        eng.run("af_center_window", m, np.int32(m), np.int32(n), width.data, X.data, peak.data, keep.data, Y.data)
-        eng.plan.forward(Y)
+        if fused:
+            eng.run("af_pga_back_rows", m, np.int32(m), np.int32(n), width.data, X.data, peak.data, keep.data,
+                    TW.data, Y.data)
+        else:
+            eng.run("af_center_window", m, np.int32(m), np.int32(n), width.data, X.data, peak.data, keep.data, Y.data)
+            eng.plan.forward(Y)
         eng.run("af_column_lag", idx.size - 1, np.int32(m), np.int32(n), np.int32(idx.size - 1), IDX.data, Y.data,
                 lag.data)
         (lags,) = eng.read(lag)
