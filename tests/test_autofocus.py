@@ -222,3 +222,19 @@ def test_the_robust_phase_fit_resists_impulses():
 
     assert err(fits[5]) < 0.02 < err(l2), (err(fits[5]), err(l2))
     assert l1(fits[5]) < l1(fits[1]) < l1(l2)
+
+
+def test_minimum_entropy_started_by_pga_in_one_call(walking, device):
+    """start="pga" is PGA then minimum entropy on the same profiles: the same estimate as the two
+    calls, the iterations of both counted."""
+    _, _, bad, _ = walking
+    mask = np.random.default_rng(2).random(bad.shape[1]) > 0.3
+    _, p, kp = AF.pga_numpy(bad, mask)
+    _, q1, k1, _ = AF.entropy_autofocus_numpy(bad, mask, start=p)
+    _, q2, k2, _ = AF.entropy_autofocus_numpy(bad, mask, start="pga")
+    ok = np.isfinite(q1)
+    assert k2 == kp + k1 and np.abs(q1[ok] - q2[ok]).max() < 1e-12
+    _, q3, k3, _ = AF.entropy_autofocus_device(bad, mask, start="pga", device=device, precision="double")
+    assert k3 >= kp and np.abs(np.angle(np.exp(1j * (q1[ok] - q3[ok])))).max() < 1e-6
+    with pytest.raises(ClisarValueError, match="start: expected a phase"):
+        AF.entropy_autofocus_numpy(bad, mask, start="pgaa")

@@ -461,11 +461,10 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, t_
         on = dict(device=call["device"], precision=prec, fft=call["fft"])
     if range_alignment != "none":
         a, shifts = align(a, mask, range_alignment, **on)
-    if autofocus in ("pga", "entropy", "joint"):
+    if autofocus == "pga":
         a_pga, phi, its = pga(a, mask, **on)
-        if autofocus != "pga":
-            a_me, phi, k, _ = entropy(a, mask, start=phi, **on)
-            its += k
+    elif autofocus in ("entropy", "joint"):  # from PGA's estimate on the same profiles
+        a_me, phi, its, _ = entropy(a, mask, start="pga", **on)
     cost = time.perf_counter() - t_start
     if autofocus == "joint":
         def solve(corrected):

@@ -362,10 +362,13 @@ def pga_numpy(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_r
     with the estimate itself; φ̂ is returned without its constant and linear terms (least squares
     over the observed pulses), the part that focuses."""
     a = _data(data)
-    m, n = a.shape
     obs = pulse_mask(mask, a.shape)
-    g = _profiles(a, obs)  # range profiles (rows holding the target, N)
-    m = g.shape[0]
+    return _pga_numpy(a, obs, _profiles(a, obs), iterations, tol_rad)
+
+
+def _pga_numpy(a: np.ndarray, obs: np.ndarray, g: np.ndarray, iterations: int, tol_rad: float):
+    """:func:`pga_numpy` on the range profiles g (rows holding the target, N) of ``a``."""
+    m, n = g.shape
     idx = np.flatnonzero(obs)
     total = np.zeros(n)
     width = n
@@ -439,17 +442,23 @@ def _me_candidates(z, power, v, obs, damp, beta) -> np.ndarray:
     return np.stack([step, np.where(ok, v * np.exp(1j * beta * np.angle(step * np.conj(v))), v)])
 
 
-def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | None = None,
+def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
                             iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3
                             ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """(corrected data, φ̂ (N,) detrended like :func:`pga_numpy`'s, iterations, entropy per
-    iteration) by the fixed point of the module docstring, from ``start`` (φ̂, e.g. PGA's; None:
-    zero). Each accepted step lowers the entropy: a step that does not is retried with a larger
-    damping (B' + λ·diag(pulse energy)), which makes the majorisation hold (:class:`_MeStep`)."""
+    iteration) by the fixed point of the module docstring, from ``start`` (φ̂; None: zero;
+    "pga": PGA's estimate on the same profiles, its iterations counted in the total). Each
+    accepted step lowers the entropy: a step that does not is retried with a larger damping
+    (B' + λ·diag(pulse energy)), which makes the majorisation hold (:class:`_MeStep`)."""
     a = _data(data)
     m, n = a.shape
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
+    k0 = 0
+    if isinstance(start, str):
+        if start != "pga":
+            raise ClisarValueError(f"start: expected a phase (N,), None or 'pga', got {start!r}")
+        _, start, k0 = _pga_numpy(a, obs, g, _PGA_ITER, 1e-3)
     v = np.exp(-1j * np.nan_to_num(start)) if start is not None else np.ones(n, np.complex128)
     v[~obs] = 1.0
     power = (np.abs(g) ** 2).sum(axis=0)  # per-pulse energy: the scale of the damping term
@@ -483,7 +492,7 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
         if change < tol_rad:
             break
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
-    return apply_phase_correction(a, raw), phase, k, np.asarray(hist)
+    return apply_phase_correction(a, raw), phase, k0 + k, np.asarray(hist)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -696,7 +705,7 @@ def _fused_rows(eng: _Engine, n: int, fused: bool | None):
     return bool(fused), (eng.array(np.exp(-2j * np.pi * np.arange(n // 2) / n).astype(eng.cplx)) if fused else None)
 
 
-def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray | None = None,
+def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
                              iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, device: Any = None,
                              precision: str = "single", fft: str = "auto", fused: bool | None = None
                              ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
@@ -718,12 +727,17 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
     m, n = a.shape
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
+    k0 = 0
+    if isinstance(start, str):
+        if start != "pga":
+            raise ClisarValueError(f"start: expected a phase (N,), None or 'pga', got {start!r}")
+        _, start, k0 = _pga_device(a, obs, g, _PGA_ITER, 1e-3, device, precision, fft, fused)
     energy = float((np.abs(g) ** 2).sum())
     v = np.exp(-1j * np.nan_to_num(start)) if start is not None else np.ones(n, np.complex128)
     v[~obs] = 1.0
     if not energy > 0:
         raw, phase = _raw_and_detrended(v, obs)
-        return apply_phase_correction(a, raw), phase, 0, np.zeros(1)
+        return apply_phase_correction(a, raw), phase, k0, np.zeros(1)
     g = g / math.sqrt(energy)
     m = g.shape[0]
     eng = _Engine(device, (m, n), precision, fft)
@@ -774,7 +788,7 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
         if change < tol_rad:
             break
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
-    return apply_phase_correction(a, raw), phase, k, np.asarray(hist)
+    return apply_phase_correction(a, raw), phase, k0 + k, np.asarray(hist)
 
 
 def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_rad: float = 1e-3,
@@ -785,11 +799,15 @@ def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_
     the integration on the host. ``fused`` as in :func:`entropy_autofocus_device`: imaging and
     peak finding in one kernel, centring, windowing and the transform back in another."""
     a = _data(data)
-    m, n = a.shape
     obs = pulse_mask(mask, a.shape)
+    return _pga_device(a, obs, _profiles(a, obs), iterations, tol_rad, device, precision, fft, fused)
+
+
+def _pga_device(a: np.ndarray, obs: np.ndarray, g: np.ndarray, iterations: int, tol_rad: float, device: Any,
+                precision: str, fft: str, fused: bool | None):
+    """:func:`pga_device` on the range profiles g of ``a``."""
+    m, n = g.shape
     idx = np.flatnonzero(obs)
-    g = _profiles(a, obs)
-    m = g.shape[0]
     eng = _Engine(device, (m, n), precision, fft)
     fused, TW = _fused_rows(eng, n, fused)
     G = eng.array(g.astype(eng.cplx))
