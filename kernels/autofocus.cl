@@ -6,7 +6,8 @@
  * run per row or per column inside one work-item, so no atomics are needed; sums run in the
  * working precision per row / column and in double on the host across them.
  *
- * Defines: REAL_DOUBLE (1: double, 0: float).
+ * Defines: REAL_DOUBLE (1: double, 0: float); AF_FUSED (1: also the kernels that run their own
+ * transforms along the rows, af_row_fft's users).
  */
 #if REAL_DOUBLE
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
@@ -57,6 +58,7 @@ __kernel void af_entropy_pass(const int R, const int N, __global const real2 *x,
     }
 }
 
+#if AF_FUSED  /* the kernels that transform their rows themselves (a CPU's path) */
 /* A row's unitary DFT in place, radix 2 (N a power of two, at most AF_MAX_ROW): tw[k] =
  * exp(-2 pi j k / N) for k < N/2 (formed in double on the host); inverse: the conjugate kernel */
 #define AF_MAX_ROW 2048
@@ -112,6 +114,8 @@ __kernel void af_me_rows(const int R, const int N, __global const real2 *g, __gl
         for (int n = 0; n < N; ++n) b[row * N + n] = a[n];
     }
 }
+
+#endif
 
 /* The minimum-entropy step's two candidates, per column n: z = sum_r conj(g[r, n]) b[r, n] (b the
  * transformed weighted image at element offset `first` of its batch), the damped majorisation
@@ -218,6 +222,7 @@ __kernel void af_center_window(const int R, const int N, __global const int *wid
     }
 }
 
+#if AF_FUSED
 /* PGA in one pass over the rows (a CPU's path, N a power of two up to AF_MAX_ROW): the image row
  * x[r] = F^H(g[r] v) with its peak column and intensity (af_scale_columns, an inverse FFT and
  * af_row_peak in one launch) */
@@ -256,6 +261,8 @@ __kernel void af_pga_back_rows(const int R, const int N, __global const int *wid
         for (int k = 0; k < N; ++k) y[r * N + k] = a[k];
     }
 }
+
+#endif
 
 /* PGA's phase differences between consecutive observed pulses: out[j] = sum_r y[r, idx[j+1]] conj(y[r, idx[j]]) */
 __kernel void af_column_lag(const int R, const int N, const int J, __global const int *idx, __global const real2 *y,

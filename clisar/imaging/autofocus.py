@@ -613,11 +613,16 @@ def register(image: np.ndarray, reference: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # device engine: the same iterations, FFTs through the provider, reductions in kernels
 # ---------------------------------------------------------------------------------------------
+#: a CPU device runs the transforms along pulses inside the autofocus kernels up to this many
+#: pulses (a power of two): there a launch or a mapped host FFT costs more than the arithmetic
+_FUSED_MAX_PULSES = 2048
+
+
 class _Engine:
     """Buffers, a 1-D (along rows) FFT plan and the kernels of ``kernels/autofocus.cl`` for one
     (rows, columns) shape on one device."""
 
-    def __init__(self, device: Any, shape: tuple, precision: str, fft: str):
+    def __init__(self, device: Any, shape: tuple, precision: str, fft: str, fused: bool | None = False):
         from ..device import get_device
         from ..fft import fft_plan
 
@@ -629,11 +634,22 @@ class _Engine:
         self.real = np.float64 if self.double else np.float32
         self.cplx = np.complex128 if self.double else np.complex64
         self.shape = tuple(int(v) for v in shape)
+        n = self.shape[1]
+        ok = n >= 2 and n & (n - 1) == 0 and n <= _FUSED_MAX_PULSES
+        if fused and not ok:
+            raise ClisarValueError(f"fused: transforms inside the kernels need a power-of-two pulse count up to "
+                                   f"{_FUSED_MAX_PULSES}, got {n}")
+        #: whether the kernels transform the rows themselves (None: on a CPU device when n allows it)
+        self.fused = bool(self.dev.is_cpu and ok) if fused is None else bool(fused)
         self.plan = fft_plan(self.dev, self.shape, self.cplx, fft, ndim=1)
-        names = ("af_scale_columns", "af_entropy_pass", "af_me_rows", "af_me_candidates", "af_row_peak", "af_pga_keep",
-                 "af_centred_power", "af_pga_width", "af_center_window", "af_pga_image_rows", "af_pga_back_rows",
-                 "af_column_lag", "af_profile_spectrum")
-        self.k = {nm: self.dev.kernel("autofocus.cl", nm, {"REAL_DOUBLE": int(self.double)}) for nm in names}
+        names = ["af_scale_columns", "af_entropy_pass", "af_me_candidates", "af_row_peak", "af_pga_keep",
+                 "af_centred_power", "af_pga_width", "af_center_window", "af_column_lag", "af_profile_spectrum"]
+        if self.fused:  # built only where used: their private rows are large for a GPU
+            names += ["af_me_rows", "af_pga_image_rows", "af_pga_back_rows"]
+        defines = {"REAL_DOUBLE": int(self.double), "AF_FUSED": int(self.fused)}
+        self.k = {nm: self.dev.kernel("autofocus.cl", nm, defines) for nm in names}
+        # the rows' twiddles exp(−2πjk/n), k < n/2, formed in float64
+        self.tw = self.array(np.exp(-2j * np.pi * np.arange(n // 2) / n).astype(self.cplx)) if self.fused else None
 
     def array(self, host=None, shape=None, dtype=None):
         import pyopencl.array as cla
@@ -688,23 +704,6 @@ def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(g[rows])
 
 
-#: a CPU device runs the transforms along pulses inside the autofocus kernels up to this many
-#: pulses (a power of two): there a launch or a mapped host FFT costs more than the arithmetic
-_FUSED_MAX_PULSES = 2048
-
-
-def _fused_rows(eng: _Engine, n: int, fused: bool | None):
-    """(whether the kernels transform the rows themselves, their twiddles exp(−2πjk/n), k < n/2,
-    formed in float64, or None). ``fused`` None: on a CPU device when n allows it."""
-    ok = n >= 2 and n & (n - 1) == 0 and n <= _FUSED_MAX_PULSES
-    if fused is None:
-        fused = eng.dev.is_cpu and ok
-    elif fused and not ok:
-        raise ClisarValueError(f"fused: transforms inside the kernels need a power-of-two pulse count up to "
-                               f"{_FUSED_MAX_PULSES}, got {n}")
-    return bool(fused), (eng.array(np.exp(-2j * np.pi * np.arange(n // 2) / n).astype(eng.cplx)) if fused else None)
-
-
 def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
                              iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, device: Any = None,
                              precision: str = "single", fft: str = "auto", fused: bool | None = None
@@ -740,8 +739,8 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
         return apply_phase_correction(a, raw), phase, k0, np.zeros(1)
     g = g / math.sqrt(energy)
     m = g.shape[0]
-    eng = _Engine(device, (m, n), precision, fft)
-    fused, TW = _fused_rows(eng, n, fused)
+    eng = _Engine(device, (m, n), precision, fft, fused)
+    fused, TW = eng.fused, eng.tw
     batch = None if fused else fft_plan(eng.dev, (2 * m, n), eng.cplx, fft, ndim=1)  # both images at once
     G = eng.array(g.astype(eng.cplx))
     XS = None if fused else eng.array(shape=(2 * m, n), dtype=eng.cplx)
@@ -808,8 +807,8 @@ def _pga_device(a: np.ndarray, obs: np.ndarray, g: np.ndarray, iterations: int, 
     """:func:`pga_device` on the range profiles g of ``a``."""
     m, n = g.shape
     idx = np.flatnonzero(obs)
-    eng = _Engine(device, (m, n), precision, fft)
-    fused, TW = _fused_rows(eng, n, fused)
+    eng = _Engine(device, (m, n), precision, fft, fused)
+    fused, TW = eng.fused, eng.tw
     G = eng.array(g.astype(eng.cplx))
     X = eng.array(shape=(m, n), dtype=eng.cplx)
     Y = eng.array(shape=(m, n), dtype=eng.cplx)
