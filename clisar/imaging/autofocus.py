@@ -12,12 +12,13 @@ Range alignment (estimates δ_n, then re-compensates with exp(+j4π·f_m·δ_n/c
   FFT) with the average of the profiles aligned so far, taken from the centre of the CPI outwards;
   the peak is refined to a fraction of a bin by a parabola through its three samples, and the
   cyclic estimates are unwrapped along the pulses.
-* ``"entropy"``: the same start, then sweeps over the pulses that move each one to the shift
-  (searched around its current one, refined by golden section) minimising the entropy of the
-  summed intensity profile, the contrast measure of a well-aligned profile stack.
+* ``"entropy"``: the same start, then the linear walk s_n = s_0 + c·τ_n (Brent's method on c)
+  minimising the entropy of the summed intensity profile, the contrast measure of a well-aligned
+  profile stack.
 
 Phase autofocus (estimates φ_n up to a constant and a linear term, which only shift the image,
-and returns data multiplied by exp(−jφ̂_n)):
+and returns data multiplied by exp(−jφ̂_n), the estimate less its own linear phase: a correction
+that focuses without moving the image):
 
 * ``"pga"``: phase gradient autofocus (Wahl, Eichel, Ghiglia & Jakowatz, 1994): per range bin the
   brightest cross-range cell is circularly shifted to the centre, a window (none at the first
@@ -30,8 +31,9 @@ and returns data multiplied by exp(−jφ̂_n)):
   minimised by v_n ← exp(j·arg z_n), z_n = Σ_r conj(g[r, n])·[Fᴴ((1 + ln(|X|²/S))·X)]_r[n]),
   from the PGA estimate.
 
-``numpy`` functions are the references; the device engine (:func:`autofocus_device`) runs the
-same iterations with its FFTs and reductions on the OpenCL device.
+``numpy`` functions are the references; the ``device`` functions run the same iterations on the
+OpenCL device (``kernels/autofocus.cl``): the FFTs through the provider or, on a CPU device, inside
+the kernels; the reductions in kernels; the decisions on the host.
 """
 
 from __future__ import annotations
