@@ -1,6 +1,6 @@
 /* Range alignment and phase autofocus on (R rows, N columns) complex arrays: rows are range bins,
  * columns pulses; the FFTs between these kernels are the provider's 1-D transforms along rows
- * (clisar/imaging/autofocus.py). Every kernel loops over its items (elements, rows or columns)
+ * (clisar/imaging/autofocus.py), or on a CPU the kernels' own (AF_FUSED). Every kernel loops over its items (elements, rows or columns)
  * with a grid stride, so the host picks the launch size that suits the device: a few long-running
  * work-items on a CPU, where each work-item has a fixed cost, one item each on a GPU. Reductions
  * run per row or per column inside one work-item, so no atomics are needed; sums run in the
@@ -15,7 +15,8 @@
 #include "real.h"
 
 /* the entropy's logarithm: the native one in single precision (on PoCL as accurate as log, 0.57 ulp,
- * at half the cost; a GPU's errs by a few ulps, far below what the sums resolve), log in double */
+ * at half the cost; elsewhere its accuracy is the driver's, checked against the NumPy twin where
+ * the tests run), log in double */
 #if REAL_DOUBLE
 #define AF_LOG log
 #else
