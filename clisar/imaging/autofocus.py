@@ -641,6 +641,9 @@ class _Engine:
         if fused and not ok:
             raise ClisarValueError(f"fused: transforms inside the kernels need a power-of-two pulse count up to "
                                    f"{_FUSED_MAX_PULSES}, got {n}")
+        if fused and not self.dev.is_cpu:  # each work-item holds a whole row in private memory
+            raise ClisarValueError(f"fused: transforms inside the kernels are a CPU device's path; "
+                                   f"{self.dev.info.describe()} uses the FFT provider (fused=None or False)")
         #: whether the kernels transform the rows themselves (None: on a CPU device when n allows it)
         self.fused = bool(self.dev.is_cpu and ok) if fused is None else bool(fused)
         self.plan = fft_plan(self.dev, self.shape, self.cplx, fft, ndim=1)
