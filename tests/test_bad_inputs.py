@@ -6,7 +6,6 @@ these tests are fast."""
 import errno
 import json
 import os
-import time
 
 import numpy as np
 import pytest
@@ -97,13 +96,22 @@ def test_device_errors_say_where_the_selection_came_from(tmp_path, capsys, monke
 # ---------------------------------------------------------------------------------------------
 # output folders: checked before any work
 # ---------------------------------------------------------------------------------------------
-def test_out_that_is_a_file_or_under_a_file(tmp_path, capsys):
+def _no_simulation(monkeypatch):
+    """Make any simulation fail loudly: a refusal must come before one starts."""
+    import clisar.pipeline
+
+    def simulate(*args, **kwargs):
+        raise AssertionError("the simulation started before the input was refused")
+
+    monkeypatch.setattr(clisar.pipeline, "simulate", simulate)
+
+
+def test_out_that_is_a_file_or_under_a_file(tmp_path, capsys, monkeypatch):
     scene = _scene(tmp_path, SMALL)
     (tmp_path / "afile").write_text("x")
+    _no_simulation(monkeypatch)  # refused up front, not after the run
     for out in (tmp_path / "afile", tmp_path / "afile" / "sub"):
-        t0 = time.perf_counter()
         _refused(capsys, "run", str(scene), "--out", str(out), key="out:")
-        assert time.perf_counter() - t0 < 10  # refused up front, not after the run
     assert (tmp_path / "afile").read_text() == "x"
 
 
@@ -201,15 +209,14 @@ def test_scene_init_into_a_missing_folder(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------------------------------
-# memory: refused in a second
+# memory: refused before any work
 # ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("text", ["[radar]\nn_pulses = 1000000\n",
                                   '[radar]\nn_pulses = 1000000\nn_freqs = 65536\n[target]\norbit = "turntable"\n'])
-def test_a_scene_too_large_for_this_machine(tmp_path, capsys, text):
+def test_a_scene_too_large_for_this_machine(tmp_path, capsys, monkeypatch, text):
     scene = _scene(tmp_path, text)
-    t0 = time.perf_counter()
+    _no_simulation(monkeypatch)  # refused by the plan, before any array is made
     err = _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key="radar.n_pulses")
-    assert time.perf_counter() - t0 < 2.0
     assert "GiB" in err and "CLISAR_MEMORY_FRACTION" in err
     _nothing_written(tmp_path)
 
