@@ -713,9 +713,9 @@ class _NufftLauncher(_Launcher):
         return args, kp
 
     def launch(self, p0, p1, k0, k1, kc):
-        cl, job, queue, plan = self.cl, self.job, self.dev.queue, self.plan
+        cl, queue, plan = self.cl, self.dev.queue, self.plan
         np_ = p1 - p0
-        g, lanes, m = plan.grid, self.vw, job.freqs.size
+        g, m = plan.grid, self.job.freqs.size
         inputs, kp = self._inputs(p0, p1, k0, k1)
         n_chunks = -(-kp // kc)
         out_buf = cl.Buffer(self.dev.context, cl.mem_flags.READ_WRITE,

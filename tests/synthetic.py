@@ -56,3 +56,24 @@ def migrating_scene():
     for r0, x0 in zip(geom.scatterer_range_m, geom.scatterer_cross_range_m):
         truth[np.argmin(abs(geom.range_axis_m - r0)), np.argmin(abs(geom.cross_range_axis_m - x0))] += 1
     return geom, noisy, mask, truth
+
+
+def formation_scene_runs(device, formation, methods):
+    """A small turntable scene imaged by the pipeline with ``imaging.formation = formation``:
+    every method in ``methods`` reports that formation, images on the geometry's grid and axes
+    and scores a finite NMSE against the truth. Returns the scene (for the refusals a caller
+    checks next)."""
+    from clisar.pipeline import run
+    from clisar.scene import DEFAULT_SCENE
+
+    scene = DEFAULT_SCENE.replace(**{
+        "target.orbit": "turntable", "radar.n_freqs": 32, "radar.n_pulses": 32, "radar.bandwidth_hz": 0.25e9,
+        "radar.prf_hz": 10.0, "imaging.methods": list(methods), "imaging.formation": formation})
+    result = run(scene, device=device)
+    geom = result.simulation.geometry
+    for name in methods:
+        res = result.methods[name].result
+        assert res.formation == formation and res.image.shape == (32, 32)
+        np.testing.assert_array_equal(res.range_axis_m, geom.range_axis_m)
+        assert np.isfinite(result.methods[name].metrics["nmse_truth_db"])
+    return scene

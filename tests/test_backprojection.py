@@ -10,7 +10,7 @@ import clisar
 from clisar.errors import ClisarValueError
 from clisar.imaging.backprojection import backproject_device, backproject_numpy
 
-from synthetic import migrating_scene, turntable
+from synthetic import formation_scene_runs, migrating_scene, turntable
 
 POINTS = np.array([[0.0, 0.0, 0.0], [3.0, 1.5, 0.0], [-2.1, -2.7, 0.0], [4.2, -3.3, 0.5]])
 
@@ -159,18 +159,8 @@ def test_a_scene_images_by_back_projection(device):
     """imaging.formation = "backprojection" reaches the pipeline: rd back-projects and fista
     solves on the exact model, on the geometry's grid and axes; a method without an exact-model
     form is refused by the key."""
-    from clisar.pipeline import run
-    from clisar.scene import DEFAULT_SCENE, SceneError
+    from clisar.scene import SceneError
 
-    scene = DEFAULT_SCENE.replace(**{
-        "target.orbit": "turntable", "radar.n_freqs": 32, "radar.n_pulses": 32, "radar.bandwidth_hz": 0.25e9,
-        "radar.prf_hz": 10.0, "imaging.methods": ["rd", "fista"], "imaging.formation": "backprojection"})
-    result = run(scene, device=device)
-    geom = result.simulation.geometry
-    for name in ("rd", "fista"):
-        res = result.methods[name].result
-        assert res.formation == "backprojection" and res.image.shape == (32, 32)
-        np.testing.assert_array_equal(res.range_axis_m, geom.range_axis_m)
-        assert np.isfinite(result.methods[name].metrics["nmse_truth_db"])
+    scene = formation_scene_runs(device, "backprojection", ["rd", "fista"])
     with pytest.raises(SceneError, match=r"imaging.formation: 'backprojection' images with rd .* has 'omp'"):
         scene.replace(**{"imaging.methods": ["rd", "omp"]})

@@ -12,7 +12,7 @@ from clisar.errors import ClisarValueError
 from clisar.imaging.backprojection import backproject_device
 from clisar.imaging.polar import Nufft2D, PolarOperator, kspace_cycles_per_m, polar_device, polar_numpy
 
-from synthetic import migrating_scene, turntable
+from synthetic import formation_scene_runs, migrating_scene, turntable
 
 POINTS = np.array([[0.0, 0.0, 0.0], [3.0, 1.5, 0.0], [-2.1, -2.7, 0.0], [4.2, -3.3, 0.5]])
 CORNERS = np.array([[0.0, 0.0, 0.0], [12.0, 12.0, 0.0], [-12.0, 12.0, 0.0], [12.0, -12.0, 0.0], [-12.0, -12.0, 0.0]])
@@ -193,19 +193,10 @@ def test_a_scene_images_in_polar_format(device):
     robust loss are refused by their keys."""
     import warnings
 
-    from clisar.pipeline import image, run, simulate
-    from clisar.scene import DEFAULT_SCENE, SceneError, preset_scene
+    from clisar.pipeline import image, simulate
+    from clisar.scene import SceneError, preset_scene
 
-    scene = DEFAULT_SCENE.replace(**{
-        "target.orbit": "turntable", "radar.n_freqs": 32, "radar.n_pulses": 32, "radar.bandwidth_hz": 0.25e9,
-        "radar.prf_hz": 10.0, "imaging.methods": ["rd", "iadmm"], "imaging.formation": "polar"})
-    result = run(scene, device=device)
-    geom = result.simulation.geometry
-    for name in ("rd", "iadmm"):
-        res = result.methods[name].result
-        assert res.formation == "polar" and res.image.shape == (32, 32)
-        np.testing.assert_array_equal(res.range_axis_m, geom.range_axis_m)
-        assert np.isfinite(result.methods[name].metrics["nmse_truth_db"])
+    scene = formation_scene_runs(device, "polar", ["rd", "iadmm"])
     with pytest.raises(SceneError, match=r"imaging.formation: 'polar' images with rd and the sparse solvers .* 'omp'"):
         scene.replace(**{"imaging.methods": ["rd", "omp"]})
     with pytest.raises(SceneError, match=r"imaging.formation: iadmm on the polar model takes the l2 loss"):

@@ -325,7 +325,7 @@ def test_pulses_subset_equals_columns():
 
 def test_amplitude_shapes_and_types():
     rng = np.random.default_rng(22)
-    M, N, K = 3, 4, 7
+    N, K = 4, 7
     R = 3e5 + rng.uniform(-350, 350, (N, K))
     f = np.array([1e9, 2.5e10, 1.1e11])
     a = rng.standard_normal(K)

@@ -154,18 +154,19 @@ def _lag(c: np.ndarray, k: int) -> float:
     return (s + c.size / 2) % c.size - c.size / 2
 
 
-def _correlation_shifts(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
+def _correlation_shifts(data: np.ndarray, obs: np.ndarray, mag: np.ndarray) -> np.ndarray:
     """(N,) bins: each observed profile's shift against the running sum of the aligned ones
     (from the CPI centre outwards), then against the sum of all of them (two passes: no drift).
-    The correlations run on the real spectra of the magnitudes; the running sum is kept there
-    (a whole-sample roll is a linear phase)."""
+    ``mag``: :func:`_magnitudes` of the observed pulses, in pulse order. The correlations run on
+    the real spectra of the magnitudes; the running sum is kept there (a whole-sample roll is a
+    linear phase)."""
     m, n = data.shape
     u = _OVERSAMPLE
     shifts = np.full(n, np.nan)
     order = _order(obs)
     if order.size == 0:
         return shifts
-    mag = _magnitudes(data[:, order])
+    mag = mag[:, np.searchsorted(np.flatnonzero(obs), order)]  # from the CPI centre outwards
     big = mag.shape[0]
     spec = np.fft.rfft(mag, axis=0)
     turn = np.exp(2j * np.pi * np.arange(spec.shape[0]) / big)  # roll by −1 sample
@@ -228,15 +229,22 @@ def range_align_numpy(data: np.ndarray, mask: Any, method: str = "correlation") 
     relative to the observed pulse nearest the CPI centre). The correction moves each profile
     back by its shift, exp(+j2π·m·s_n/M): the envelope only (the carrier phase a residual range
     also carries is the phase autofocus's to estimate)."""
+    return _range_align(data, mask, method)
+
+
+def _range_align(data, mask, method: str, objective=None) -> tuple[np.ndarray, np.ndarray]:
+    """Both engines' range alignment: the checks, the impulses left out, the envelope
+    correlation, and for "entropy" the linear walk minimising ``objective(z, obs, mag)`` (a
+    factory of the entropy as a function of the observed pulses' shifts; None: NumPy's)."""
     a = _data(data)
     if method not in RANGE_ALIGNMENT or method == "none":
         raise ClisarValueError(f"range_alignment: expected 'correlation' or 'entropy', got {method!r}")
-    m, n = a.shape
     obs = pulse_mask(mask, a.shape)
     z = despiked(a, obs)
-    shifts = _correlation_shifts(z, obs)
+    mag = _magnitudes(z[:, obs])  # the observed pulses' oversampled profiles, computed once
+    shifts = _correlation_shifts(z, obs, mag)
     if method == "entropy":
-        shifts = _entropy_walk(z, obs, shifts)
+        shifts = _entropy_walk(z, obs, shifts, objective=None if objective is None else objective(z, obs, mag))
     return _aligned(a, shifts)
 
 
@@ -866,29 +874,23 @@ def range_align_device(data: np.ndarray, mask: Any, method: str = "correlation",
     pulse: a shift multiplies the spectrum of a pulse's intensity profile by a linear phase, so
     the summed profile is one inverse FFT of Σ_p A_p(ν)·exp(+j2πν·s_p/M), A_p the pulses'
     intensity autocorrelations (lags |ν| < M, computed once)."""
-    a = _data(data)
-    if method not in RANGE_ALIGNMENT or method == "none":
-        raise ClisarValueError(f"range_alignment: expected 'correlation' or 'entropy', got {method!r}")
-    m, n = a.shape
-    obs = pulse_mask(mask, a.shape)
-    z = despiked(a, obs)
-    shifts = _correlation_shifts(z, obs)
-    if method == "entropy":
-        idx = np.flatnonzero(obs)
-        big = _OVERSAMPLE * m
+
+    def objective(z, obs, mag):
+        m = z.shape[0]
+        p, big = int(obs.sum()), mag.shape[0]
         eng = _Engine(device, (1, big), precision, fft)
-        lags = np.fft.fft(_magnitudes(z[:, idx]) ** 2, axis=0)[:m].T  # (P, M lags)
-        LAGS = eng.array(lags.astype(eng.cplx))
-        S = eng.array(shape=(idx.size,), dtype=eng.real)
+        LAGS = eng.array(np.fft.fft(mag ** 2, axis=0)[:m].T.astype(eng.cplx))  # (P, M lags)
+        S = eng.array(shape=(p,), dtype=eng.real)
         SPEC = eng.array(shape=(1, big), dtype=eng.cplx)
 
         def profile_entropy(s_bins):
             S.set(np.asarray(s_bins, eng.real), queue=eng.q)
-            eng.run("af_profile_spectrum", max(-(-m // 32), big - 2 * m + 1), np.int32(m), np.int32(idx.size),
+            eng.run("af_profile_spectrum", max(-(-m // 32), big - 2 * m + 1), np.int32(m), np.int32(p),
                     np.int32(big), LAGS.data, S.data, SPEC.data)
             eng.plan.inverse(SPEC)
             (prof,) = eng.read(SPEC)
             return image_entropy(np.maximum(prof.real.astype(np.float64), 0.0))
 
-        shifts = _entropy_walk(z, obs, shifts, objective=profile_entropy)
-    return _aligned(a, shifts)
+        return profile_entropy
+
+    return _range_align(data, mask, method, objective)
