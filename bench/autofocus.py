@@ -8,11 +8,13 @@ Errors (the [motion] table): ``orbit`` a predicted state 1 km along track (a ~42
 the CPI), ``phase`` 1 rad RMS of white phase noise plus a 2π quadratic term, ``both``.
 
 * ``full``: full aperture, Class A noise at +10 dB; rd uncorrected, with range alignment (entropy;
-  for the errors that have a range part) + PGA, and + minimum-entropy autofocus: entropy and NMSE
+  for the errors that have a range part) + PGA, and + minimum-entropy autofocus (the Shannon
+  entropy, and the Rényi entropy of order 0.75, ``imaging.entropy_order``): entropy and NMSE
   (against the full-aperture noise-free image, registered) next to the error-free run's, the phase
   error against the truth, the estimation's time.
 * ``sparse``: 60 % of pulses missing, Class A at −10 dB; iadmm (l2 and LAD) error-free,
-  uncorrected, autofocus (minimum entropy) then iadmm, and iadmm with joint phase estimation.
+  uncorrected, autofocus (minimum entropy, both orders) then iadmm, and iadmm with joint phase
+  estimation (started from either).
 * ``points``: the same phase errors on isotropic point targets (a turntable, 128 × 128, X band,
   Class A at +10 dB): the phase estimate's accuracy where the scene is what minimum entropy
   assumes; and the criterion's own offset on the ISS — minimum entropy on the error-free,
@@ -43,6 +45,8 @@ from clisar.scene import DEFAULT_SCENE, preset_scene  # noqa: E402
 
 #: timed rounds of the cost table (after one that builds kernels and plans)
 REPEATS = 9
+#: the entropy orders compared: Shannon's, and the Rényi order that is less biased by glints
+ORDERS = (1.0, 0.75)
 
 ERRORS = {
     "orbit": {"motion.along_track_error_m": 1000.0},
@@ -56,6 +60,10 @@ def _run(scene, dev):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return run(scene, device=dev)
+
+
+def _label(autofocus: str, order: float) -> str:
+    return autofocus if autofocus == "pga" or order == 1.0 else f"{autofocus} α={order:g}"
 
 
 def _registered_nmse(m) -> float:
@@ -75,10 +83,11 @@ def full_aperture(dev, seeds) -> list:
         free = dict(free_run.metrics, nmse_db=_registered_nmse(free_run))
         for err, changes in ERRORS.items():
             align = "entropy" if "motion.along_track_error_m" in changes else "none"
-            for af in ("pga", "entropy"):
-                m = _run(base.replace(seed=seed, **changes, **{"imaging.autofocus": af,
+            for af, order in [("pga", 1.0)] + [("entropy", o) for o in ORDERS]:
+                m = _run(base.replace(seed=seed, **changes, **{"imaging.autofocus": af, "imaging.entropy_order": order,
                                                                "imaging.range_alignment": align}), dev).methods["rd"]
                 x = m.metrics
+                af = _label(af, order)
                 rows.append({"case": "full", "seed": seed, "errors": err, "range_alignment": align, "autofocus": af,
                              "entropy_free": free["entropy"], "entropy_uncorrected": x["entropy_uncorrected"],
                              "entropy": x["entropy"], "nmse_free_db": free["nmse_db"],
@@ -99,9 +108,10 @@ def sparse(dev, seeds) -> list:
         free = _run(base.replace(seed=seed), dev).methods
         for err, changes in ERRORS.items():
             align = "entropy" if "motion.along_track_error_m" in changes else "none"
-            for af in ("entropy", "joint"):
-                res = _run(base.replace(seed=seed, **changes, **{"imaging.autofocus": af,
+            for af, order in [(a, o) for o in ORDERS for a in ("entropy", "joint")]:
+                res = _run(base.replace(seed=seed, **changes, **{"imaging.autofocus": af, "imaging.entropy_order": order,
                                                                   "imaging.range_alignment": align}), dev).methods
+                af = _label(af, order)
                 for name, m in res.items():
                     x = m.metrics
                     rows.append({"case": "sparse", "seed": seed, "errors": err, "method": name, "autofocus": af,
@@ -142,11 +152,14 @@ def points(dev, seeds) -> list:
                      "phase_error_rms_rad": float(np.sqrt(np.mean(e ** 2))), "estimation_s": r.autofocus_s})
         print(f"  points seed {seed}: phase error {rows[-1]['phase_error_rms_rad']:.3f} rad", flush=True)
     sim = simulate(DEFAULT_SCENE.replace(**{"aperture.pattern": "none", "noise.model": "none"}), device=dev)
-    r = clisar.reconstruct(sim.clean, np.ones(sim.clean.shape[1], bool), method="rd", autofocus="entropy", device=dev)
-    e = phase_difference(r.phase_estimate_rad, np.zeros(sim.clean.shape[1]))
-    rows.append({"case": "points", "seed": None, "what": "ISS pass, no errors, no noise",
-                 "phase_error_rms_rad": float(np.sqrt(np.mean(e ** 2))), "estimation_s": r.autofocus_s})
-    print(f"  ISS error-free, noise-free: the criterion's phase {rows[-1]['phase_error_rms_rad']:.3f} rad", flush=True)
+    for order in ORDERS:
+        r = clisar.reconstruct(sim.clean, np.ones(sim.clean.shape[1], bool), method="rd", autofocus="entropy",
+                               entropy_order=order, device=dev)
+        e = phase_difference(r.phase_estimate_rad, np.zeros(sim.clean.shape[1]))
+        rows.append({"case": "points", "seed": None, "what": "ISS pass, no errors, no noise", "order": order,
+                     "phase_error_rms_rad": float(np.sqrt(np.mean(e ** 2))), "estimation_s": r.autofocus_s})
+        print(f"  ISS error-free, noise-free, order {order:g}: the criterion's phase "
+              f"{rows[-1]['phase_error_rms_rad']:.3f} rad", flush=True)
     return rows
 
 
@@ -165,7 +178,8 @@ def cost(dev) -> list:
         full = np.ones(sim.mask.shape, bool)
         calls = {"iadmm": {}, "alignment (entropy)": {"method": "rd", "range_alignment": "entropy"},
                  "pga": {"method": "rd", "autofocus": "pga"},
-                 "entropy (from pga)": {"method": "rd", "autofocus": "entropy"}}
+                 **{f"{_label('entropy', o)} (from pga)": {"method": "rd", "autofocus": "entropy", "entropy_order": o}
+                    for o in ORDERS}}
         times = {what: [] for what in calls}
         for _ in range(REPEATS + 1):  # the first round builds kernels and plans; rounds interleave
             for what, kw in calls.items():  # the calls, so a busy spell hits them all alike
@@ -174,7 +188,7 @@ def cost(dev) -> list:
         out = {what: statistics.median(t[1:]) for what, t in times.items()}
         for what, t in out.items():
             rows.append({"case": "cost", "size": label, "what": what, "s": t, "x_iadmm": t / out["iadmm"]})
-            print(f"  cost {label:<15} {what:<20} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve", flush=True)
+            print(f"  cost {label:<15} {what:<26} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve", flush=True)
     return rows
 
 
@@ -230,7 +244,8 @@ def main(argv=None) -> int:
            "| data | phase error rad (RMS, constant and linear removed) |", "|---|---:|",
            f"| 16 isotropic point targets (turntable), 1 rad white + 2π quadratic, Class A +10 dB | "
            f"{_mean(pts, 'phase_error_rms_rad'):.3f} |",
-           f"| ISS pass without errors or noise: the phase minimum entropy returns | {floor[0]['phase_error_rms_rad']:.3f} |"]
+           *[f"| ISS pass without errors or noise: the phase minimum entropy (order {r['order']:g}) returns | "
+             f"{r['phase_error_rms_rad']:.3f} |" for r in floor]]
     if any(r["case"] == "cost" for r in rows):
         md += [f"\n## Cost against one iadmm solve (median of {REPEATS} interleaved rounds after a first)\n",
                "| data | what | s | × iadmm |", "|---|---|---:|---:|"]

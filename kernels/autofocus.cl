@@ -19,14 +19,30 @@
  * the tests run), log in double */
 #if REAL_DOUBLE
 #define AF_LOG log
+#define AF_POWR powr
 #else
 #define AF_LOG native_log
+#define AF_POWR(x, y) native_exp2((y) * native_log2(x))
 #endif
 
 #define ITEMS(i, count) for (int i = get_global_id(0); i < (count); i += get_global_size(0))
 
 inline real2 cmul(const real2 a, const real2 b) { return (real2)(a.x * b.x - a.y * b.y, a.x * b.y + a.y * b.x); }
 inline real2 cmulc(const real2 a, const real2 b) { return (real2)(a.x * b.x + a.y * b.y, a.y * b.x - a.x * b.y); } /* a conj(b) */
+
+/* The entropy terms of a normalised intensity i > 0 under the entropy of order `order`: returns the
+ * term of the sum (i ln i for the Shannon entropy, order 1; i^order for the Renyi entropy) and sets
+ * *w to the weight of the gradient (dH/di = -s w: 1 + ln i; -i^(order - 1) / (1 - order)) */
+inline real af_entropy_term(const real i, const real order, real *w) {
+    if (order == (real)1) {
+        const real l = AF_LOG(i);
+        *w = (real)1 + l;
+        return i * l;
+    }
+    const real q = AF_POWR(i, order - (real)1);
+    *w = -q / ((real)1 - order);
+    return i * q;
+}
 
 /* out[k, r, n] = g[r, n] * v[k, n] for K phasor vectors v (K images in one batch), a row each */
 __kernel void af_scale_columns(const int R, const int N, const int K, __global const real2 *g,
@@ -39,20 +55,20 @@ __kernel void af_scale_columns(const int R, const int N, const int K, __global c
 }
 
 /* The minimum-entropy pass over a batch of images (R rows of x), per row r: sums[2r] = sum |x|^2,
- * sums[2r+1] = sum |x|^2 ln |x|^2 (zero where |x| = 0), and the weighted image
- * w = (1 + ln |x|^2) x of the step (x where x = 0): with the data scaled to unit energy, |x|^2 is
- * already the normalised intensity (a unit-modulus phase correction keeps every image's energy) */
-__kernel void af_entropy_pass(const int R, const int N, __global const real2 *x, __global real *sums,
-                              __global real2 *w) {
+ * sums[2r+1] = the sum of af_entropy_term (zero where |x| = 0), and the weighted image w x of the
+ * step (x where x = 0): with the data scaled to unit energy, |x|^2 is already the normalised
+ * intensity (a unit-modulus phase correction keeps every image's energy) */
+__kernel void af_entropy_pass(const int R, const int N, const real order, __global const real2 *x,
+                              __global real *sums, __global real2 *w) {
     ITEMS(r, R) {
         real s = 0, t = 0;
         for (int n = 0; n < N; ++n) {
             const real2 a = x[r * N + n];
             const real i = a.x * a.x + a.y * a.y;
-            const real l = i > 0 ? AF_LOG(i) : (real)0;
+            real wi = 1;
+            if (i > 0) t += af_entropy_term(i, order, &wi);
             s += i;
-            t += i * l;
-            w[r * N + n] = i > 0 ? a * ((real)1 + l) : a;
+            w[r * N + n] = a * wi;
         }
         sums[2 * r] = s;
         sums[2 * r + 1] = t;
@@ -89,58 +105,43 @@ inline void af_row_fft(real2 *a, const int N, __global const real2 *tw, const in
     for (int n = 0; n < N; ++n) a[n] *= scale;
 }
 
-/* A minimum-entropy attempt in one pass over the rows of both candidates' images (for a CPU,
- * where a launch costs more than these transforms): row k R + r images profile r with candidate
- * k, x = F^H(g[r] cand[k]), sums its entropy terms (as af_entropy_pass) and transforms the
- * weighted row (1 + ln |x|^2) x back into b: what af_scale_columns, an inverse FFT, af_entropy_pass
- * and a forward FFT do in four launches */
-__kernel void af_me_rows(const int R, const int N, __global const real2 *g, __global const real2 *cand,
-                         __global const real2 *tw, __global real *sums, __global real2 *b) {
+/* A minimum-entropy evaluation in one pass over the rows (for a CPU, where a launch costs more
+ * than these transforms): row r images profile r with the phasors v, x = F^H(g[r] v), sums its
+ * entropy terms (as af_entropy_pass) and transforms the weighted row w x back into b: what
+ * af_scale_columns, an inverse FFT, af_entropy_pass and a forward FFT do in four launches */
+__kernel void af_me_rows(const int R, const int N, const real order, __global const real2 *g,
+                         __global const real2 *v, __global const real2 *tw, __global real *sums,
+                         __global real2 *b) {
     real2 a[AF_MAX_ROW];
-    ITEMS(row, 2 * R) {
-        __global const real2 *gr = g + (row % R) * N, *vk = cand + (row / R) * N;
-        for (int n = 0; n < N; ++n) a[n] = cmul(gr[n], vk[n]);
+    ITEMS(r, R) {
+        __global const real2 *gr = g + r * N;
+        for (int n = 0; n < N; ++n) a[n] = cmul(gr[n], v[n]);
         af_row_fft(a, N, tw, 1);
         real s = 0, t = 0;
         for (int n = 0; n < N; ++n) {
             const real i = a[n].x * a[n].x + a[n].y * a[n].y;
-            const real l = i > 0 ? AF_LOG(i) : (real)0;
+            real wi = 1;
+            if (i > 0) t += af_entropy_term(i, order, &wi);
             s += i;
-            t += i * l;
-            if (i > 0) a[n] *= (real)1 + l;
+            a[n] *= wi;
         }
-        sums[2 * row] = s;
-        sums[2 * row + 1] = t;
+        sums[2 * r] = s;
+        sums[2 * r + 1] = t;
         af_row_fft(a, N, tw, 0);
-        for (int n = 0; n < N; ++n) b[row * N + n] = a[n];
+        for (int n = 0; n < N; ++n) b[r * N + n] = a[n];
     }
 }
 
 #endif
 
-/* The minimum-entropy step's two candidates, per column n: z = sum_r conj(g[r, n]) b[r, n] (b the
- * transformed weighted image at element offset `first` of its batch), the damped majorisation
- * step v_new = w/|w| with w = z + damp power[n] v[n] (v where w = 0 or the pulse is missing) and
- * its extrapolation v[n] exp(j beta arg(v_new conj(v))); written to cand[n] and cand[N + n] */
-__kernel void af_me_candidates(const int R, const int N, const int first, const real damp, const real beta,
-                               __global const real2 *g, __global const real2 *b, __global const real2 *v,
-                               __global const real *power, __global const int *obs, __global real2 *cand) {
+/* per column n: z[n] = sum_r b[r, n] conj(g[r, n]), b the transformed weighted image: the
+ * entropy's gradient along the phases is -2 s Im(v[n] conj(z[n])) (clisar/imaging/autofocus.py) */
+__kernel void af_me_z(const int R, const int N, __global const real2 *g, __global const real2 *b,
+                      __global real2 *z) {
     ITEMS(n, N) {
-        real2 z = (real2)(0, 0);
-        for (int r = 0; r < R; ++r) z += cmulc(b[first + r * N + n], g[r * N + n]);
-        const real2 vn = v[n];
-        const real2 w = z + damp * power[n] * vn;
-        const real aw = hypot(w.x, w.y);
-        real2 step = vn, ext = vn;
-        if (obs[n] && aw > 0) {
-            step = w / aw;
-            const real2 dv = cmulc(step, vn);
-            real c;
-            const real s = sincos(beta * atan2(dv.y, dv.x), &c);
-            ext = cmul(vn, (real2)(c, s));
-        }
-        cand[n] = step;
-        cand[N + n] = ext;
+        real2 acc = (real2)(0, 0);
+        for (int r = 0; r < R; ++r) acc += cmulc(b[r * N + n], g[r * N + n]);
+        z[n] = acc;
     }
 }
 

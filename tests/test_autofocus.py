@@ -60,13 +60,14 @@ def test_device_matches_the_numpy_twins(walking, device, precision, bound):
     for fused in (True, False):
         _, p2, k2 = AF.pga_device(aligned, mask, device=device, precision=precision, fused=fused)
         assert k1 == k2 and np.abs(np.angle(np.exp(1j * (p1[ok] - p2[ok])))).max() < 100 * bound, fused
-    _, q1, _, h1 = AF.entropy_autofocus_numpy(aligned, mask, start=p1, iterations=20, tol_rad=0.0)
-    for fused in (True, False):  # the attempt in one kernel (CPU), or through the FFT provider
-        _, q2, _, h2 = AF.entropy_autofocus_device(aligned, mask, start=p1, iterations=20, tol_rad=0.0,
-                                                   device=device, precision=precision, fused=fused)
-        assert abs(h1[-1] - h2[-1]) <= bound * 10 * h1[-1], fused
-        if precision == "double":  # the same steps: in single, rounding may accept or retry a step differently
-            assert np.abs(np.angle(np.exp(1j * (q1[ok] - q2[ok])))).max() < 1e-6, fused
+    for order in (1.0, 0.75):  # the Shannon and a Rényi entropy
+        _, q1, _, h1 = AF.entropy_autofocus_numpy(aligned, mask, start=p1, iterations=20, tol_rad=0.0, order=order)
+        for fused in (True, False):  # an evaluation in one kernel (CPU), or through the FFT provider
+            _, q2, _, h2 = AF.entropy_autofocus_device(aligned, mask, start=p1, iterations=20, tol_rad=0.0,
+                                                       order=order, device=device, precision=precision, fused=fused)
+            assert abs(h1[-1] - h2[-1]) <= bound * 10 * h1[-1], (order, fused)
+            if precision == "double":  # the same steps: in single, rounding may take a line search elsewhere
+                assert np.abs(np.angle(np.exp(1j * (q1[ok] - q2[ok])))).max() < 1e-6, (order, fused)
 
 
 def test_range_alignment_recovers_a_walk_that_wraps_round_the_window(walking):
@@ -104,6 +105,48 @@ def test_autofocus_recovers_the_phase_and_the_focus(points, device):
     assert out["pga"][0] < 0.08 and out["pga"][1] < 0.3, out
     _, _, _, hist_e = AF.entropy_autofocus_numpy(bad, full, iterations=30)
     assert np.all(np.diff(hist_e) <= 1e-12)
+
+
+@pytest.mark.parametrize("order", [1.0, 0.75, 2.0])
+def test_the_entropy_gradient_matches_finite_differences(points, order):
+    """The search's gradient −2·s·Im(v·conj z) is the derivative of the entropy it reports (of
+    renyi_entropy on the image, image_entropy at order 1), pulse by pulse."""
+    _, _, bad, _ = points
+    full = np.ones(bad.shape[1], bool)
+    g = AF._profiles(bad, full)
+    g = g / np.sqrt((np.abs(g) ** 2).sum())
+    phi = np.random.default_rng(3).uniform(-1, 1, bad.shape[1])
+    h, scale, z = AF._evaluate_numpy(g, np.exp(-1j * phi), order)
+    image = np.abs(np.fft.ifft(g * np.exp(-1j * phi)[None, :], axis=1, norm="ortho")) ** 2
+    assert h == pytest.approx(AF.renyi_entropy(image, order), rel=1e-12)
+    grad = AF._entropy_gradient(np.exp(-1j * phi), scale, z)
+    eps = 1e-6
+    for n in (0, 7, 31, 63):
+        d = np.zeros_like(phi)
+        d[n] = eps
+        num = (AF._evaluate_numpy(g, np.exp(-1j * (phi + d)), order)[0]
+               - AF._evaluate_numpy(g, np.exp(-1j * (phi - d)), order)[0]) / (2 * eps)
+        assert num == pytest.approx(grad[n], rel=1e-5, abs=1e-9), (n, num, grad[n])
+
+
+def test_renyi_entropy_tends_to_the_shannon_entropy(points):
+    image = np.abs(clisar.reconstruct(points[2], np.ones(64, bool), method="rd").image) ** 2
+    e1 = AF.image_entropy(image)
+    assert AF.renyi_entropy(image, 1.0) == e1
+    assert abs(AF.renyi_entropy(image, 1 - 1e-6) - e1) < 1e-4 and abs(AF.renyi_entropy(image, 1 + 1e-6) - e1) < 1e-4
+    assert AF.renyi_entropy(image, 0.75) > e1 > AF.renyi_entropy(image, 2.0)  # non-increasing in the order
+
+
+def test_a_renyi_order_recovers_the_phase(points, device):
+    """entropy_order below 1 reaches the phase as the Shannon entropy does on point targets, every
+    iteration lowering the entropy it minimises."""
+    geom, echo, bad, hist = points
+    full = np.ones(bad.shape[1], bool)
+    res = clisar.reconstruct(bad, full, method="rd", geometry=geom, device=device, autofocus="entropy",
+                             entropy_order=0.75)
+    assert _detrended_error(res.phase_estimate_rad, hist.phase_rad, full) < 0.1
+    _, _, _, h = AF.entropy_autofocus_numpy(bad, full, start="pga", order=0.75)
+    assert h.size > 2 and np.all(np.diff(h) <= 1e-12)
 
 
 def test_missing_pulses_are_not_estimated(walking, device):
@@ -156,6 +199,9 @@ def test_bad_autofocus_arguments(points):
         clisar.reconstruct(echo, full, method="iadmm", autofocus="joint", formation="polar", geometry=geom)
     with pytest.raises(ClisarValueError, match=r"mask: expected shape \(64, 64\) or \(64,\)"):
         clisar.reconstruct(echo, full[:10], autofocus="pga")
+    for bad_order in (0, -0.5, float("nan"), "0.75", True):
+        with pytest.raises(ClisarValueError, match="entropy_order: expected a finite number > 0"):
+            clisar.reconstruct(echo, full, method="rd", autofocus="entropy", entropy_order=bad_order)
     with pytest.raises(ClisarValueError, match="fused: transforms inside the kernels need a power-of-two pulse count"):
         AF.entropy_autofocus_device(echo[:, :48], full[:48], fused=True)
 

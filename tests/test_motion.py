@@ -162,3 +162,9 @@ def test_the_motion_table_round_trips_and_the_errors_match(tmp_path):
     assert back.imaging.settings("iadmm")["autofocus"] == "entropy"
     joint = s.replace(**{"imaging.autofocus": "joint"}).imaging
     assert joint.settings("iadmm")["autofocus"] == "joint" and joint.settings("rd")["autofocus"] == "entropy"
+    assert "entropy_order" not in joint.settings("iadmm")  # the Shannon default is reconstruct's own
+    renyi = s.replace(**{"imaging.entropy_order": 0.75}).imaging
+    assert renyi.settings("rd")["entropy_order"] == 0.75
+    assert "entropy_order" not in s.replace(**{"imaging.entropy_order": 0.75, "imaging.autofocus": "pga"}).imaging.settings("rd")
+    with pytest.raises(SceneError, match="imaging.entropy_order"):
+        s.replace(**{"imaging.entropy_order": 0.0})

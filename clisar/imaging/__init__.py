@@ -99,7 +99,8 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
                 precision: str | None = None, range_axis_m: npt.ArrayLike | None = None,
                 cross_range_axis_m: npt.ArrayLike | None = None, geometry: CPIGeometry | None = None,
                 separable: bool | None = None, formation: str = "rd",
-                grid_m: tuple | None = None, autofocus: str = "none", range_alignment: str = "none") -> ImagingResult:
+                grid_m: tuple | None = None, autofocus: str = "none", range_alignment: str = "none",
+                entropy_order: float = 1.0) -> ImagingResult:
     """Image a sparse aperture.
 
     Parameters
@@ -195,6 +196,13 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         imaging alternating with a closed-form per-pulse phase update (started from the
         minimum-entropy estimate). Missing pulses are not estimated. The estimate is
         ``phase_estimate_rad``.
+    entropy_order : float > 0
+        The order α of the entropy that minimum-entropy autofocus minimises (also the start of
+        "joint"): 1 the Shannon entropy; otherwise the Rényi entropy ln(Σp^α)/(1 − α). Below 1
+        it weighs an extended target's many cells more against its glints and is less biased
+        there (the ISS at +10 dB: 0.08 rad RMS at 0.75 against 0.11 at 1), but it also weighs
+        the noise floor more and needs more iterations: with sparse apertures in heavy noise
+        keep 1.
     range_alignment : "none" | "correlation" | "entropy"
         Align the pulses' range profiles first (envelope correlation per pulse, or the linear walk
         of minimum entropy of the average profile); the estimate is ``range_estimate_m``.
@@ -212,6 +220,7 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     t_start = time.perf_counter()
     autofocus = _check_choice("autofocus", autofocus, _autofocus.AUTOFOCUS)
     range_alignment = _check_choice("range_alignment", range_alignment, _autofocus.RANGE_ALIGNMENT)
+    entropy_order = _finite("entropy_order", entropy_order, positive=True)
     if autofocus == "joint" and method not in _LASSO:
         raise ClisarValueError(f"autofocus: 'joint' estimates the phase with a sparse solver (admm, iadmm, fista); "
                                f"method {method!r} takes 'pga' or 'entropy'")
@@ -219,7 +228,7 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         raise ClisarValueError(f"autofocus: 'joint' runs on the range-Doppler model (formation='rd'), got "
                                f"formation={formation!r}; use 'pga' or 'entropy' with it")
     if autofocus != "none" or range_alignment != "none":
-        return _with_motion_estimation(call, autofocus, range_alignment, t_start)
+        return _with_motion_estimation(call, autofocus, range_alignment, entropy_order, t_start)
     method = _check_choice("method", method, METHODS)
     engine = _check_choice("engine", engine, ENGINES)
     lam_scale = _check_choice("lam_scale", lam_scale, LAM_SCALES)
@@ -441,7 +450,8 @@ def _penalty_options(method, loss, penalty, prob: Problem, lam_rel, delta_u, ove
                              rho_max=max(1e9, rho_u * 1e9), **base)
 
 
-def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, t_start: float) -> ImagingResult:
+def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, order: float,
+                            t_start: float) -> ImagingResult:
     """``reconstruct`` with range alignment and/or autofocus: estimate, correct, image."""
     import dataclasses
 
@@ -450,7 +460,7 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, t_
         raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {data.dtype} {data.shape}")
     mask = call["mask"]
     _autofocus.pulse_mask(mask, data.shape)  # checks the mask's shape up front
-    call = dict(call, autofocus="none", range_alignment="none")
+    call = dict(call, autofocus="none", range_alignment="none", entropy_order=1.0)
     a, shifts, phi, its = data, None, None, 0
     if call["engine"] == "numpy":
         align, pga, entropy = _autofocus.range_align_numpy, _autofocus.pga_numpy, _autofocus.entropy_autofocus_numpy
@@ -464,7 +474,7 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, t_
     if autofocus == "pga":
         a_pga, phi, its = pga(a, mask, **on)
     elif autofocus in ("entropy", "joint"):  # from PGA's estimate on the same profiles
-        a_me, phi, its, _ = entropy(a, mask, start="pga", **on)
+        a_me, phi, its, _ = entropy(a, mask, start="pga", order=order, **on)
     cost = time.perf_counter() - t_start
     if autofocus == "joint":
         def solve(corrected):

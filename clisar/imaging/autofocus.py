@@ -25,11 +25,12 @@ that focuses without moving the image):
   iteration, then the −10 dB extent of the averaged intensity, halved every iteration) keeps its
   blur, and the maximum-likelihood phase difference
   between consecutive observed pulses, arg Σ_r G[r, n]·conj(G[r, n']), is integrated.
-* ``"entropy"``: minimum-entropy autofocus by a fixed point that lowers the image entropy at every
-  step (Kragh's majorisation: −x·ln x is concave, so the entropy is bounded by a weighted image
-  energy Σ w·|X|² with w = −ln(|X|²/S) − 1; that quadratic in the unit-modulus phasors is
-  minimised by v_n ← exp(j·arg z_n), z_n = Σ_r conj(g[r, n])·[Fᴴ((1 + ln(|X|²/S))·X)]_r[n]),
-  from the PGA estimate.
+* ``"entropy"``: minimum-entropy autofocus, from the PGA estimate: L-BFGS on the phases of the
+  observed pulses, minimising the entropy H of the image X = F(g·v) (v_n = exp(−jφ̂_n), F the
+  unitary DFT over pulses, p = |X|² with the profiles scaled to unit energy): the Shannon
+  entropy −Σ p·ln p (``order`` 1) or the Rényi entropy ln(Σ p^α)/(1 − α) of order α. With
+  ∂H/∂p = −s·w (:func:`_entropy_weight`), its gradient is ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n),
+  z_n = Σ_r conj(g[r, n])·F(w·X)[r, n]: one image and one transform back an evaluation.
 
 ``numpy`` functions are the references; the ``device`` functions run the same iterations on the
 OpenCL device (``kernels/autofocus.cl``): the FFTs through the provider or, on a CPU device, inside
@@ -111,6 +112,26 @@ def image_entropy(intensity: np.ndarray) -> float:
         return 0.0
     p = intensity[intensity > 0] / s
     return float(-(p * np.log(p)).sum())
+
+
+def renyi_entropy(intensity: np.ndarray, order: float = 1.0) -> float:
+    """Rényi entropy ln(Σ p^α)/(1 − α) of order α = ``order`` of an intensity map normalised to
+    sum 1; order 1 is :func:`image_entropy` (its limit)."""
+    if order == 1.0:
+        return image_entropy(intensity)
+    s = float(intensity.sum())
+    if not s > 0:
+        return 0.0
+    p = intensity[intensity > 0] / s
+    return float(np.log((p ** order).sum()) / (1.0 - order))
+
+
+def _entropy_weight(p: np.ndarray, order: float) -> np.ndarray:
+    """w(p) at normalised intensities p > 0 with ∂H/∂p = −s·w: 1 + ln p for the Shannon entropy
+    (s = 1), −p^(α−1)/(1 − α) for the Rényi entropy of order α (s = α/Σp^α)."""
+    if order == 1.0:
+        return 1.0 + np.log(p)
+    return -(p ** (order - 1.0)) / (1.0 - order)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -314,11 +335,6 @@ def _raw_and_detrended(v: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, np.n
     return raw, detrend_phase(np.unwrap(np.nan_to_num(raw)), obs)
 
 
-def _rms_change(new: np.ndarray, old: np.ndarray, obs: np.ndarray) -> float:
-    """RMS over the observed pulses of the phase change between two phasor vectors."""
-    return float(np.sqrt(np.mean(np.angle(new[obs] * np.conj(old[obs])) ** 2))) if obs.any() else 0.0
-
-
 def _pga_width(avg: np.ndarray, width: int, k: int) -> int:
     """PGA's window for iteration k: the whole aperture first, then the −10 dB extent of the
     averaged centred intensity ``avg`` (N,), at most the previous ``width``, at least 5 cells."""
@@ -403,106 +419,102 @@ def _pga_numpy(a: np.ndarray, obs: np.ndarray, g: np.ndarray, iterations: int, t
     return apply_phase_correction(a, raw), phase, k
 
 
-class _MeStep:
-    """The minimum-entropy step's schedule, shared by both engines.
-
-    From z = B'·v (module docstring) each attempt proposes two candidates
-    (:func:`_me_candidates`): the damped majorisation step v ← exp(j·arg(z + λ·P·v)) (P the
-    pulses' energy) and its extrapolation, the phase change times β' = min(2β, 8). The engine
-    images both at once; :meth:`decide` keeps the step if it lowers the entropy (else λ doubles
-    and the attempt is repeated; λ then decays by 0.8 per step: a faster decay cost twice the
-    images in retries), and the extrapolation instead when that lowers it further (β ← β'; after
-    a failure β is back to 1 and two steps go without): 2–4× fewer images on sparse apertures,
-    where the plain step crawls."""
-
-    RETRIES = 30
-
-    def __init__(self):
-        self.damp, self.beta, self.cool, self.tries = 0.0, 1.0, 0, 0
-
-    def proposal(self) -> tuple[float, float]:
-        """(λ, β') of the next attempt."""
-        return self.damp, min(2.0 * self.beta, 8.0)
-
-    def decide(self, ent: float, e_step: float, e_ext: float) -> int | str | None:
-        """The candidate to keep (0: the step, 1: the extrapolation), "retry" (λ raised) or None
-        (no step lowers the entropy)."""
-        if not e_step <= ent:
-            self.tries += 1
-            self.damp = max(2.0 * self.damp, 1.0)
-            return "retry" if self.tries < self.RETRIES else None
-        self.tries = 0
-        self.damp *= 0.8
-        if self.cool:
-            self.cool -= 1
-            return 0
-        if e_ext < e_step:
-            self.beta = min(2.0 * self.beta, 8.0)
-            return 1
-        self.beta, self.cool = 1.0, 2
-        return 0
-
-
-def _me_candidates(z, power, v, obs, damp, beta) -> np.ndarray:
-    """(2, N): the step and its extrapolation (:class:`_MeStep`; ``kernels/autofocus.cl``
-    ``af_me_candidates`` on the device)."""
-    w = z + damp * power * v
-    ok = obs & (np.abs(w) > 0)
-    step = np.where(ok, w / np.where(ok, np.abs(w), 1.0), v)
-    return np.stack([step, np.where(ok, v * np.exp(1j * beta * np.angle(step * np.conj(v))), v)])
-
-
-def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
-                            iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3
-                            ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
-    """(corrected data, φ̂ (N,) detrended like :func:`pga_numpy`'s, iterations, entropy per
-    iteration) by the fixed point of the module docstring, from ``start`` (φ̂; None: zero;
-    "pga": PGA's estimate on the same profiles, its iterations counted in the total). Each
-    accepted step lowers the entropy: a step that does not is retried with a larger damping
-    (B' + λ·diag(pulse energy)), which makes the majorisation hold (:class:`_MeStep`)."""
-    a = _data(data)
-    m, n = a.shape
-    obs = pulse_mask(mask, a.shape)
-    g = _profiles(a, obs)
-    k0 = 0
+def _entropy_start(a, obs, g, start, pga):
+    """(φ̂ start (N,), its iterations): ``start`` as given, or "pga": ``pga(a, obs, g)``."""
     if isinstance(start, str):
         if start != "pga":
             raise ClisarValueError(f"start: expected a phase (N,), None or 'pga', got {start!r}")
-        _, start, k0 = _pga_numpy(a, obs, g, _PGA_ITER, 1e-3)
-    v = np.exp(-1j * np.nan_to_num(start)) if start is not None else np.ones(n, np.complex128)
-    v[~obs] = 1.0
-    power = (np.abs(g) ** 2).sum(axis=0)  # per-pulse energy: the scale of the damping term
+        _, phi, k0 = pga(a, obs, g)
+        return np.nan_to_num(phi), k0
+    n = a.shape[1]
+    return (np.zeros(n) if start is None else np.nan_to_num(np.asarray(start, np.float64))), 0
 
-    def images(vs):  # (K, rows, N) images and their entropies
-        x = np.fft.ifft(g[None] * vs[:, None, :], axis=2, norm="ortho")
-        inten = np.abs(x) ** 2
-        return x, inten, [image_entropy(i) for i in inten]
 
-    x, inten, (ent,) = images(v[None])
-    x, inten = x[0], inten[0]
-    hist = [ent]
-    step = _MeStep()
-    k = 0
-    for k in range(1, iterations + 1):
-        s = float(inten.sum())
-        with np.errstate(divide="ignore"):
-            w = 1.0 + np.log(np.where(inten > 0, inten / s, 1.0))
-        z = (np.conj(g) * np.fft.fft(w * x, axis=1, norm="ortho")).sum(axis=0)  # B'·v (module docstring)
-        while True:
-            cand = _me_candidates(z, power, v, obs, *step.proposal())
-            xs, its, ents = images(cand)
-            pick = step.decide(ent, *ents)
-            if pick != "retry":
-                break
-        if pick is None:
-            break
-        change = _rms_change(cand[pick], v, obs)
-        v, x, inten, ent = cand[pick], xs[pick], its[pick], ents[pick]
-        hist.append(ent)
+def _entropy_terms(inten: np.ndarray, order: float) -> tuple[float, float, np.ndarray]:
+    """(H, the gradient's scale s, the weights w) of a unit-energy image's intensities (the NumPy
+    twin of ``af_entropy_pass``)."""
+    pos = inten > 0
+    p = np.where(pos, inten, 1.0)
+    w = np.where(pos, _entropy_weight(p, order), 1.0)
+    if order == 1.0:
+        return float(-(inten * np.log(p)).sum()), 1.0, w
+    t = float((inten * p ** (order - 1.0)).sum())
+    return math.log(t) / (1.0 - order), order / t, w
+
+
+def _evaluate_numpy(g: np.ndarray, v: np.ndarray, order: float) -> tuple[float, float, np.ndarray]:
+    """(H, s, z) of :func:`_minimise_entropy` for unit-energy profiles g (R, N) and phasors v (N,)."""
+    x = np.fft.ifft(g * v[None, :], axis=1, norm="ortho")
+    h, scale, w = _entropy_terms(np.abs(x) ** 2, order)
+    return h, scale, (np.conj(g) * np.fft.fft(w * x, axis=1, norm="ortho")).sum(axis=0)
+
+
+def _entropy_gradient(v: np.ndarray, scale: float, z: np.ndarray) -> np.ndarray:
+    """∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n) (N,) from an evaluation's (s, z) (:func:`_minimise_entropy`)."""
+    return -2.0 * scale * np.imag(v * np.conj(z))
+
+
+def _minimise_entropy(evaluate, phi0: np.ndarray, obs: np.ndarray, iterations: int,
+                      tol_rad: float) -> tuple[np.ndarray, int, np.ndarray]:
+    """The search both engines share: L-BFGS (scipy's L-BFGS-B) on the observed pulses' phases,
+    from φ̂ = ``phi0``, until an iteration changes them by less than ``tol_rad`` RMS. ``evaluate(v)``
+    images the unit-energy profiles corrected by the phasors v = exp(−jφ̂) (N,) and returns the
+    entropy H, the gradient's scale s and z (N,), z_n = Σ_r conj(g[r, n])·F(w·X)[r, n] with w the
+    weights of :func:`_entropy_weight`: ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n) (s = 1 for the Shannon entropy,
+    α/Σp^α for the Rényi entropy of order α). Returns (v, iterations, entropy per iteration)."""
+    from scipy.optimize import minimize
+
+    idx = np.flatnonzero(obs)
+
+    def phasors(p):
+        phi = phi0.copy()
+        phi[idx] = p
+        v = np.exp(-1j * phi)
+        v[~obs] = 1.0
+        return v
+
+    def f(p):
+        v = phasors(p)
+        h, scale, z = evaluate(v)
+        return h, _entropy_gradient(v, scale, z)[idx]
+
+    hist = [f(phi0[idx])[0]] if idx.size else [0.0]
+    last = [phi0[idx].copy()]
+
+    def step(intermediate_result):
+        x = intermediate_result.x
+        hist.append(float(intermediate_result.fun))
+        change = float(np.sqrt(np.mean((x - last[0]) ** 2)))
+        last[0] = x.copy()
         if change < tol_rad:
-            break
+            raise StopIteration
+
+    if idx.size and iterations > 0:
+        minimize(f, phi0[idx], jac=True, method="L-BFGS-B", callback=step,
+                 options={"maxiter": iterations, "gtol": 0.0, "ftol": 0.0, "maxcor": 20})
+    return phasors(last[0]), len(hist) - 1, np.asarray(hist)
+
+
+def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
+                            iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, order: float = 1.0
+                            ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """(corrected data, φ̂ (N,) detrended like :func:`pga_numpy`'s, iterations, entropy per
+    iteration): the phases that minimise the entropy of order ``order`` (1: Shannon; the Rényi
+    entropy otherwise, :func:`renyi_entropy`) of the image of the target's range bins, by
+    L-BFGS with its analytic gradient (module docstring), from ``start`` (φ̂; None: zero; "pga":
+    PGA's estimate on the same profiles, its iterations counted in the total). Every iteration
+    lowers the entropy (the line search's sufficient decrease)."""
+    a = _data(data)
+    obs = pulse_mask(mask, a.shape)
+    g = _profiles(a, obs)
+    phi0, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_numpy(a, obs, g, _PGA_ITER, 1e-3))
+    energy = float((np.abs(g) ** 2).sum())
+    g = g / math.sqrt(energy) if energy > 0 else g
+
+    v, k, hist = _minimise_entropy(lambda v: _evaluate_numpy(g, v, order), phi0,
+                                   obs if energy > 0 else np.zeros_like(obs), iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
-    return apply_phase_correction(a, raw), phase, k0 + k, np.asarray(hist)
+    return apply_phase_correction(a, raw), phase, k0 + k, hist
 
 
 # ---------------------------------------------------------------------------------------------
@@ -655,7 +667,7 @@ class _Engine:
         #: whether the kernels transform the rows themselves (None: on a CPU device when n allows it)
         self.fused = bool(self.dev.is_cpu and ok) if fused is None else bool(fused)
         self.plan = fft_plan(self.dev, self.shape, self.cplx, fft, ndim=1)
-        names = ["af_scale_columns", "af_entropy_pass", "af_me_candidates", "af_row_peak", "af_pga_keep",
+        names = ["af_scale_columns", "af_entropy_pass", "af_me_z", "af_row_peak", "af_pga_keep",
                  "af_centred_power", "af_pga_width", "af_center_window", "af_column_lag", "af_profile_spectrum"]
         if self.fused:  # built only where used: their private rows are large for a GPU
             names += ["af_me_rows", "af_pga_image_rows", "af_pga_back_rows"]
@@ -696,12 +708,13 @@ class _Engine:
         return hosts
 
 
-def _entropies(sums: np.ndarray, k: int) -> tuple[list, list]:
-    """(S = Σ|x|², entropy of |x|²/S) of each of k images from their per-row sums
-    (``af_intensity_sums``: Σ|x|², Σ|x|²·ln|x|² per row, the k images' rows in turn)."""
-    h = sums.astype(np.float64).reshape(k, -1, 2).sum(axis=1)
-    s = [float(v) for v in h[:, 0]]
-    return s, [(math.log(v) - float(t) / v) if v > 0 else 0.0 for v, t in zip(s, h[:, 1])]
+def _entropy_from_sums(sums: np.ndarray, order: float) -> tuple[float, float]:
+    """(H, the gradient's scale) of a unit-energy image from its per-row sums (``af_entropy_pass``:
+    Σ|x|² and Σ|x|²·ln|x|² (order 1) or Σ|x|^(2α) per row), added in double."""
+    t = float(sums.astype(np.float64).reshape(-1, 2)[:, 1].sum())
+    if order == 1.0:
+        return -t, 1.0
+    return (math.log(t) / (1.0 - order), order / t) if t > 0 else (0.0, 0.0)
 
 
 def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
@@ -718,89 +731,56 @@ def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
 
 
 def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
-                             iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, device: Any = None,
-                             precision: str = "single", fft: str = "auto", fused: bool | None = None
-                             ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
-    """:func:`entropy_autofocus_numpy` on the device. An attempt images both candidates of
-    :class:`_MeStep` in one batch and readies each one's next step before the host decides:
-    ``af_me_candidates`` (from the kept image's transformed weights), the images (one batched
-    FFT), ``af_entropy_pass`` (their entropy sums and weighted images), the weighted images'
-    transform back; then one read of the sums and candidates. The profiles are scaled to unit
-    energy, which every image keeps (the correction is unitary), so the weights need no sum.
-    ``fused`` (None: on a CPU device when the pulse count is a power of two up to 2048): the
-    images, sums and weights of an attempt in one kernel (``af_me_rows``, its own radix-2
-    transforms per row) instead of three launches and two provider FFTs, which cost more there
-    than these small transforms."""
-    import pyopencl as cl
-
-    from ..fft import fft_plan
-
+                             iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, order: float = 1.0,
+                             device: Any = None, precision: str = "single", fft: str = "auto",
+                             fused: bool | None = None) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """:func:`entropy_autofocus_numpy` on the device: the same search, each evaluation on the
+    device — the image (one FFT along the rows), ``af_entropy_pass`` (its entropy sums and weighted
+    image), the weighted image's transform back and ``af_me_z``, then one read of the sums and z.
+    The profiles are scaled to unit energy, which every image keeps (the correction is unitary), so
+    the weights need no sum. ``fused`` (None: on a CPU device when the pulse count is a power of two
+    up to 2048): image, sums and weights in one kernel (``af_me_rows``, its own radix-2 transforms
+    per row) instead of three launches and two provider FFTs, which cost more there than these
+    small transforms."""
     a = _data(data)
-    m, n = a.shape
+    n = a.shape[1]
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
-    k0 = 0
-    if isinstance(start, str):
-        if start != "pga":
-            raise ClisarValueError(f"start: expected a phase (N,), None or 'pga', got {start!r}")
-        _, start, k0 = _pga_device(a, obs, g, _PGA_ITER, 1e-3, device, precision, fft, fused)
+    phi0, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_device(
+        a, obs, g, _PGA_ITER, 1e-3, device, precision, fft, fused))
     energy = float((np.abs(g) ** 2).sum())
-    v = np.exp(-1j * np.nan_to_num(start)) if start is not None else np.ones(n, np.complex128)
-    v[~obs] = 1.0
     if not energy > 0:
+        v = np.ones(n, np.complex128)
         raw, phase = _raw_and_detrended(v, obs)
         return apply_phase_correction(a, raw), phase, k0, np.zeros(1)
     g = g / math.sqrt(energy)
     m = g.shape[0]
     eng = _Engine(device, (m, n), precision, fft, fused)
-    fused, TW = eng.fused, eng.tw
-    batch = None if fused else fft_plan(eng.dev, (2 * m, n), eng.cplx, fft, ndim=1)  # both images at once
     G = eng.array(g.astype(eng.cplx))
-    XS = None if fused else eng.array(shape=(2 * m, n), dtype=eng.cplx)
-    W = [eng.array(shape=(2 * m, n), dtype=eng.cplx) for _ in range(2)]  # the kept weights, the attempt's
-    V = eng.array(v.astype(eng.cplx))
-    CAND = eng.array(np.stack([v] * 2).astype(eng.cplx))
-    SUMS = eng.array(shape=(4 * m,), dtype=eng.real)
-    P = eng.array((np.abs(g) ** 2).sum(axis=0).astype(eng.real))
-    OBS = eng.array(obs.astype(np.int32))
+    X = None if eng.fused else eng.array(shape=(m, n), dtype=eng.cplx)
+    B = eng.array(shape=(m, n), dtype=eng.cplx)
+    V = eng.array(shape=(n,), dtype=eng.cplx)
+    Z = eng.array(shape=(n,), dtype=eng.cplx)
+    SUMS = eng.array(shape=(2 * m,), dtype=eng.real)
+    args = (np.int32(m), np.int32(n), eng.real(order))
 
-    def attempt():  # the rows of CAND imaged and weighted into W[1]; their entropies, CAND on the host
-        if fused:
-            eng.run("af_me_rows", 2 * m, np.int32(m), np.int32(n), G.data, CAND.data, TW.data, SUMS.data, W[1].data)
+    def evaluate(v):
+        V.set(v.astype(eng.cplx))
+        if eng.fused:
+            eng.run("af_me_rows", m, *args, G.data, V.data, eng.tw.data, SUMS.data, B.data)
         else:
-            eng.scale_columns(G, CAND, XS, 2)
-            batch.inverse(XS)
-            eng.run("af_entropy_pass", 2 * m, np.int32(2 * m), np.int32(n), XS.data, SUMS.data, W[1].data)
-            batch.forward(W[1])
-        sums, cand = eng.read(SUMS, CAND)
-        return _entropies(sums, 2)[1], cand.astype(np.complex128)
+            eng.scale_columns(G, V, X)
+            eng.plan.inverse(X)
+            eng.run("af_entropy_pass", m, *args, X.data, SUMS.data, B.data)
+            eng.plan.forward(B)
+        eng.run("af_me_z", n, np.int32(m), np.int32(n), G.data, B.data, Z.data)
+        sums, z = eng.read(SUMS, Z)
+        h, scale = _entropy_from_sums(sums, order)
+        return h, scale, z.astype(np.complex128)
 
-    es, _ = attempt()
-    W.reverse()
-    ent, cur = es[0], 0  # cur: the block of W[0] holding the kept image's weights
-    hist = [ent]
-    step = _MeStep()
-    k = 0
-    for k in range(1, iterations + 1):
-        while True:
-            damp, beta = step.proposal()
-            eng.run("af_me_candidates", n, np.int32(m), np.int32(n), np.int32(cur * m * n), eng.real(damp),
-                    eng.real(beta), G.data, W[0].data, V.data, P.data, OBS.data, CAND.data)
-            ents, cand = attempt()
-            pick = step.decide(ent, *ents)
-            if pick != "retry":
-                break
-        if pick is None:
-            break
-        change = _rms_change(cand[pick], v, obs)
-        v, ent, cur = cand[pick], ents[pick], pick
-        cl.enqueue_copy(eng.q, V.data, CAND.data, byte_count=V.nbytes, src_offset=pick * V.nbytes)
-        W.reverse()
-        hist.append(ent)
-        if change < tol_rad:
-            break
+    v, k, hist = _minimise_entropy(evaluate, phi0, obs, iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
-    return apply_phase_correction(a, raw), phase, k0 + k, np.asarray(hist)
+    return apply_phase_correction(a, raw), phase, k0 + k, hist
 
 
 def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_rad: float = 1e-3,
