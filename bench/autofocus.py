@@ -19,9 +19,12 @@ the CPI), ``phase`` 1 rad RMS of white phase noise plus a 2π quadratic term, ``
   Class A at +10 dB): the phase estimate's accuracy where the scene is what minimum entropy
   assumes; and the criterion's own offset on the ISS — minimum entropy on the error-free,
   noise-free pass returns a phase that is not zero (its glints focus better with one).
-* ``cost``: the estimation's time against one iadmm solve of the same data on the same device,
-  at 128² (default scene) and 256² (the Ku preset), with the phase errors (the Ku preset's 8 s CPI
-  would walk a 1 km along-track error out of its 18 m window, which is refused).
+* ``migrating``: the Ku preset (12 range cells of migration) with the phase errors: minimum
+  entropy on the range-Doppler image and on the polar-format image (``imaging.formation``).
+* ``cost``: the estimation's time against one iadmm solve of the same data on the same device and
+  model, at 128² (default scene) and 256² (the Ku preset, range-Doppler and polar models), with
+  the phase errors (the Ku preset's 8 s CPI would walk a 1 km along-track error out of its 18 m
+  window, which is refused).
 """
 
 from __future__ import annotations
@@ -43,8 +46,10 @@ import clisar  # noqa: E402
 from clisar.pipeline import run  # noqa: E402
 from clisar.scene import DEFAULT_SCENE, preset_scene  # noqa: E402
 
-#: timed rounds of the cost table (after one that builds kernels and plans)
+#: timed rounds of the cost table (after one that builds kernels and plans); fewer on the polar
+#: model, whose rounds take seconds
 REPEATS = 9
+REPEATS_POLAR = 4
 #: the entropy orders compared: Shannon's, and the Rényi order that is less biased by glints
 ORDERS = (1.0, 0.75)
 
@@ -170,25 +175,66 @@ def cost(dev) -> list:
     rows = []
     # phase errors: the Ku preset's 8 s CPI would walk 1 km of along-track error out of its 18 m window
     # (refused), and the alignment is timed on the same data (its cost hardly depends on the walk)
-    for label, scene in (("default 128²", DEFAULT_SCENE), ("ku preset 256²", preset_scene("ku"))):
+    rd_calls = {"iadmm": {}, "alignment (entropy)": {"method": "rd", "range_alignment": "entropy"},
+                "pga": {"method": "rd", "autofocus": "pga"},
+                **{f"{_label('entropy', o)} (from pga)": {"method": "rd", "autofocus": "entropy", "entropy_order": o}
+                   for o in ORDERS}}
+    polar_calls = {"iadmm": {"formation": "polar"},
+                   **{f"{_label('entropy', o)} on the polar image (from pga)": {
+                       "method": "rd", "formation": "polar", "autofocus": "entropy", "entropy_order": o} for o in ORDERS}}
+    for label, scene, calls, repeats in (("default 128²", DEFAULT_SCENE, rd_calls, REPEATS),
+                                         ("ku preset 256²", preset_scene("ku"), rd_calls, REPEATS),
+                                         ("ku preset 256², polar model", preset_scene("ku"), polar_calls, REPEATS_POLAR)):
         sc = scene.replace(**ERRORS["phase"], **{"aperture.pattern": "none", "noise.snr_db": 10.0})
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             sim = simulate(sc, device=dev)
         full = np.ones(sim.mask.shape, bool)
-        calls = {"iadmm": {}, "alignment (entropy)": {"method": "rd", "range_alignment": "entropy"},
-                 "pga": {"method": "rd", "autofocus": "pga"},
-                 **{f"{_label('entropy', o)} (from pga)": {"method": "rd", "autofocus": "entropy", "entropy_order": o}
-                    for o in ORDERS}}
         times = {what: [] for what in calls}
-        for _ in range(REPEATS + 1):  # the first round builds kernels and plans; rounds interleave
+        for _ in range(repeats + 1):  # the first round builds kernels and plans; rounds interleave
             for what, kw in calls.items():  # the calls, so a busy spell hits them all alike
                 r = clisar.reconstruct(sim.noisy, full, geometry=sim.geometry, device=dev, **{"method": "iadmm", **kw})
                 times[what].append(r.runtime_s if what == "iadmm" else r.autofocus_s)
         out = {what: statistics.median(t[1:]) for what, t in times.items()}
         for what, t in out.items():
-            rows.append({"case": "cost", "size": label, "what": what, "s": t, "x_iadmm": t / out["iadmm"]})
-            print(f"  cost {label:<15} {what:<26} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve", flush=True)
+            rows.append({"case": "cost", "size": label, "what": what, "s": t, "x_iadmm": t / out["iadmm"],
+                         "repeats": repeats})
+            print(f"  cost {label:<28} {what:<44} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve", flush=True)
+    return rows
+
+
+def migrating(dev, seeds) -> list:
+    """The Ku preset (12 range cells of migration over its 8 s CPI) with the phase errors, full
+    aperture, Class A +10 dB: minimum entropy on the range-Doppler image and on the polar-format
+    image (imaging.formation = "polar"), each image's entropy against the error-free image of the
+    same formation."""
+    from clisar.imaging.autofocus import detrend_phase, phase_difference
+    from clisar.pipeline import simulate
+
+    rows = []
+    for seed in seeds:
+        base = preset_scene("ku").replace(seed=seed, **{"aperture.pattern": "none", "noise.snr_db": 10.0})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sim = simulate(base.replace(**ERRORS["phase"]), device=dev)
+            error_free = simulate(base, device=dev).noisy  # the same noise
+        full = np.ones(sim.noisy.shape[1], bool)
+        truth = detrend_phase(np.unwrap(sim.motion.phase_rad), full)
+        for formation in ("rd", "polar"):
+            kw = dict(method="rd", formation=formation, geometry=sim.geometry, device=dev)
+            free = clisar.entropy(clisar.reconstruct(error_free, full, **kw).image)
+            raw = clisar.entropy(clisar.reconstruct(sim.noisy, full, **kw).image)
+            for order in ORDERS:
+                r = clisar.reconstruct(sim.noisy, full, autofocus="entropy", entropy_order=order, **kw)
+                e = phase_difference(r.phase_estimate_rad, truth)
+                rows.append({"case": "migrating", "seed": seed, "formation": formation,
+                             "autofocus": _label("entropy", order), "entropy_free": free, "entropy_uncorrected": raw,
+                             "entropy": clisar.entropy(r.image), "phase_error_rms_rad": float(np.sqrt(np.mean(e ** 2))),
+                             "estimation_s": r.autofocus_s})
+                x = rows[-1]
+                print(f"  ku seed {seed} {formation:<5} {x['autofocus']:<11} entropy {raw:.3f} → {x['entropy']:.3f} "
+                      f"(error-free {free:.3f}), phase error {x['phase_error_rms_rad']:.3f} rad, "
+                      f"{r.autofocus_s:.2f} s", flush=True)
     return rows
 
 
@@ -207,7 +253,8 @@ def main(argv=None) -> int:
     meta = _common.provenance(dev)
     seeds = list(range(1, 2 if args.quick else args.seeds + 1))
     t0 = time.perf_counter()
-    rows = full_aperture(dev, seeds) + sparse(dev, seeds) + points(dev, seeds) + ([] if args.quick else cost(dev))
+    rows = full_aperture(dev, seeds) + sparse(dev, seeds) + points(dev, seeds) + migrating(dev, seeds)
+    rows += [] if args.quick else cost(dev)
     meta["wall_s"] = time.perf_counter() - t0
     md = ["# Motion errors: range alignment, autofocus and joint sparse estimation\n",
           *_common.provenance_lines(meta),
@@ -246,8 +293,19 @@ def main(argv=None) -> int:
            f"{_mean(pts, 'phase_error_rms_rad'):.3f} |",
            *[f"| ISS pass without errors or noise: the phase minimum entropy (order {r['order']:g}) returns | "
              f"{r['phase_error_rms_rad']:.3f} |" for r in floor]]
+    md += ["\n## Migration: the Ku preset (12 range cells), phase errors, Class A +10 dB\n",
+           "| image | autofocus | entropy uncorrected | entropy | error-free | Δ entropy | phase error rad | estimation s |",
+           "|---|---|---:|---:|---:|---:|---:|---:|"]
+    keys = sorted({(r["formation"], r["autofocus"]) for r in rows if r["case"] == "migrating"})
+    for k in keys:
+        sel = [r for r in rows if r["case"] == "migrating" and (r["formation"], r["autofocus"]) == k]
+        e, ef = _mean(sel, "entropy"), _mean(sel, "entropy_free")
+        md.append(f"| {'range-Doppler' if k[0] == 'rd' else 'polar format'} | {k[1]} | "
+                  f"{_mean(sel, 'entropy_uncorrected'):.3f} | {e:.3f} | {ef:.3f} | {100 * (e / ef - 1):+.1f} % | "
+                  f"{_mean(sel, 'phase_error_rms_rad'):.3f} | {_mean(sel, 'estimation_s'):.2f} |")
     if any(r["case"] == "cost" for r in rows):
-        md += [f"\n## Cost against one iadmm solve (median of {REPEATS} interleaved rounds after a first)\n",
+        md += [f"\n## Cost against one iadmm solve on the same model (medians of {REPEATS} interleaved rounds after "
+               f"a first; {REPEATS_POLAR} on the polar model)\n",
                "| data | what | s | × iadmm |", "|---|---|---:|---:|"]
         md += [f"| {r['size']} | {r['what']} | {r['s']:.4f} | {r['x_iadmm']:.2f} |" for r in rows if r["case"] == "cost"]
     return _common.publish("autofocus", dev, _common.jsonable(meta), _common.jsonable(rows), "\n".join(md) + "\n")

@@ -139,7 +139,19 @@ def _rules_of(res) -> dict:
     return {"method": res.method, "loss": res.loss if res.method in ("admm", "iadmm", "fista") else "",
             "lam_rule": res.lam_rule if res.method != "rd" else "", "penalty": res.penalty, "dft": res.dft,
             "formation": res.formation, "range_alignment": res.range_alignment, "autofocus": res.autofocus,
-            "autofocus_s": json_number(res.autofocus_s), "autofocus_iterations": int(res.autofocus_iterations)}
+            "autofocus_s": json_number(res.autofocus_s), "autofocus_iterations": int(res.autofocus_iterations),
+            "entropy_order": json_number(res.entropy_order), "autofocus_image": res.autofocus_image}
+
+
+def _autofocus_cell(m: dict) -> str:
+    """The autofocus of a method's row: its name, with the entropy's order when not Shannon's and
+    the image it searched on when not the range-Doppler one."""
+    notes = []
+    if m.get("entropy_order", 1.0) not in (1.0, None):
+        notes.append(f"α = {m['entropy_order']:g}")
+    if m.get("autofocus_image") == "polar":
+        notes.append("on the polar image")
+    return m["autofocus"] + (f" ({', '.join(notes)})" if notes else "")
 
 
 def method_title(name: str, m: dict) -> str:
@@ -222,7 +234,7 @@ def report_markdown(report: dict, figures=()) -> str:
                       "| method | alignment | autofocus | entropy | entropy without | NMSE dB | NMSE without | "
                       "NMSE vs truth dB | vs truth without | phase error rad | estimation s |",
                       "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-            lines += [f"| {n} | {m['range_alignment']} | {m['autofocus']} | {f(m['entropy'], '.3f')} | "
+            lines += [f"| {n} | {m['range_alignment']} | {_autofocus_cell(m)} | {f(m['entropy'], '.3f')} | "
                       f"{f(m['entropy_uncorrected'], '.3f')} | {f(m['nmse_db'], '.2f')} | {f(m['nmse_db_uncorrected'], '.2f')} | "
                       f"{f(m['nmse_truth_db'], '.2f')} | {f(m['nmse_truth_db_uncorrected'], '.2f')} | "
                       f"{f(m['phase_error_rms_rad'], '.3f')} | {f(m['autofocus_s'], '.3f')} |" for n, m in rows]

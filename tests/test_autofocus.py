@@ -144,9 +144,67 @@ def test_a_renyi_order_recovers_the_phase(points, device):
     full = np.ones(bad.shape[1], bool)
     res = clisar.reconstruct(bad, full, method="rd", geometry=geom, device=device, autofocus="entropy",
                              entropy_order=0.75)
+    assert res.entropy_order == 0.75 and res.autofocus_image == "rd"
     assert _detrended_error(res.phase_estimate_rad, hist.phase_rad, full) < 0.1
     _, _, _, h = AF.entropy_autofocus_numpy(bad, full, start="pga", order=0.75)
     assert h.size > 2 and np.all(np.diff(h) <= 1e-12)
+
+
+def _dense_migrating_disc(n_points, radius_m, m, rotation_rad, bandwidth_hz):
+    """Many unit points on a disc on a turntable that migrates through range cells, with 1 rad
+    of white phase noise plus a 2π quadratic phase: (geometry, data, true phase)."""
+    from synthetic import turntable
+
+    rng = np.random.default_rng(4)
+    ang, rad = rng.uniform(0, 2 * np.pi, n_points), radius_m * np.sqrt(rng.uniform(0, 1, n_points))
+    pts = np.column_stack([rad * np.cos(ang), rad * np.sin(ang), np.zeros(n_points)])
+    geom, echo = turntable(m, m, pts, f0_hz=10e9, bandwidth_hz=bandwidth_hz, prf_hz=50.0,
+                           rate_rad_s=rotation_rad / (m / 50.0))
+    hist = M.motion_history(geom, M.MotionErrors(phase_noise_rms_rad=1.0, quadratic_phase_rad=2 * np.pi), seed=5)
+    return geom, M.apply_motion_errors(echo, geom.freqs_hz, hist.residual_range_m, hist.phase_rad), hist.phase_rad
+
+
+def test_minimum_entropy_on_the_polar_image_where_a_dense_target_migrates(device):
+    """150 points on an 8 m disc migrate through 12 range cells: the range-Doppler image's own
+    blur then takes the phase estimate (measured 4.7 rad RMS from the truth), the polar-format
+    image's does not (0.15 rad); formation='polar' runs the search there."""
+    geom, bad, phase = _dense_migrating_disc(150, 8.0, 64, 0.25, 1e9)
+    full = np.ones(bad.shape[1], bool)
+    errors = {}
+    for formation in ("rd", "polar"):
+        res = clisar.reconstruct(bad, full, method="rd", formation=formation, geometry=geom, device=device,
+                                 autofocus="entropy")
+        assert res.formation == res.autofocus_image == formation and res.entropy_order == 1.0
+        errors[formation] = _detrended_error(res.phase_estimate_rad, phase, full)
+    assert errors["polar"] < 0.3 and errors["rd"] > 1.0, errors
+
+
+def test_the_polar_search_matches_its_numpy_twin(device):
+    """The same iterations on the device's polar model (double) and on its direct-sum twin, and
+    the gradient the search follows is the derivative of the polar image's entropy."""
+    from clisar.imaging.polar import DirectPolarOperator, PolarOperator
+
+    geom, bad, _ = _dense_migrating_disc(40, 6.0, 32, 0.25, 1e9)
+    full = np.ones(bad.shape[1], bool)
+    start = AF.pga_numpy(bad, full)[1]
+    ops = [DirectPolarOperator(bad.shape, full, geom),
+           PolarOperator(bad.shape, full, geom, device=device, precision="double")]
+    for order in (1.0, 0.75):
+        (_, q1, k1, h1), (_, q2, k2, h2) = [AF.entropy_autofocus_model(bad, full, op, start=start, iterations=8,
+                                                                        tol_rad=0.0, order=order) for op in ops]
+        assert k1 == k2 == 8 and np.all(np.diff(h1) <= 1e-12)
+        assert np.abs(np.angle(np.exp(1j * (q1 - q2)))).max() < 1e-6 and h1[-1] == pytest.approx(h2[-1], rel=1e-9)
+        s = bad / np.linalg.norm(bad)
+        phi = np.nan_to_num(start)
+        h, scale, z = AF._evaluate_model(ops[0], s, np.exp(-1j * phi), order)
+        assert h == pytest.approx(AF.renyi_entropy(np.abs(ops[0].adjoint(s * np.exp(-1j * phi))) ** 2, order))
+        grad = AF._entropy_gradient(np.exp(-1j * phi), scale, z)
+        for n in (3, 17):
+            d = np.zeros_like(phi)
+            d[n] = 1e-6
+            num = (AF._evaluate_model(ops[0], s, np.exp(-1j * (phi + d)), order)[0]
+                   - AF._evaluate_model(ops[0], s, np.exp(-1j * (phi - d)), order)[0]) / 2e-6
+            assert num == pytest.approx(grad[n], rel=1e-5, abs=1e-9), (order, n)
 
 
 def test_missing_pulses_are_not_estimated(walking, device):

@@ -168,3 +168,29 @@ def test_the_motion_table_round_trips_and_the_errors_match(tmp_path):
     assert "entropy_order" not in s.replace(**{"imaging.entropy_order": 0.75, "imaging.autofocus": "pga"}).imaging.settings("rd")
     with pytest.raises(SceneError, match="imaging.entropy_order"):
         s.replace(**{"imaging.entropy_order": 0.0})
+
+
+def test_a_run_with_errors_and_autofocus_writes_the_estimates_and_their_scores(tmp_path, device):
+    """A scene with phase errors and minimum-entropy autofocus of a Rényi order: the outputs carry
+    the true residual and the estimate, the report scores both with and without the estimation and
+    names the order, and the phase-history figure is drawn."""
+    import json
+
+    from clisar.pipeline import run
+    from clisar.report import write_outputs
+
+    scene = DEFAULT_SCENE.replace(**{"radar.n_freqs": 64, "radar.n_pulses": 64, "radar.bandwidth_hz": 0.25e9,
+                                     "radar.prf_hz": 20.0, "aperture.pattern": "none", "noise.snr_db": 10.0,
+                                     "imaging.methods": ["rd"], "motion.phase_noise_rms_rad": 0.5,
+                                     "motion.quadratic_phase_rad": 3.0, "imaging.autofocus": "entropy",
+                                     "imaging.entropy_order": 0.75})
+    result = run(scene, device=device)
+    write_outputs(result, tmp_path / "out", figures=True)
+    out = tmp_path / "out"
+    m = json.loads((out / "report.json").read_text())["methods"]["rd"]
+    assert m["autofocus"] == "entropy" and m["entropy_order"] == 0.75 and m["autofocus_image"] == "rd"
+    assert m["entropy"] < m["entropy_uncorrected"] and m["phase_error_rms_rad"] < 0.3
+    assert "entropy (α = 0.75)" in (out / "report.md").read_text()
+    assert (out / "phase_history.png").stat().st_size > 0
+    with np.load(out / "data.npz", allow_pickle=False) as data:
+        assert data["motion_phase_rad"].shape == data["phase_estimate_rd"].shape == (64,)

@@ -10,7 +10,8 @@ import pytest
 import clisar
 from clisar.errors import ClisarValueError
 from clisar.imaging.backprojection import backproject_device
-from clisar.imaging.polar import Nufft2D, PolarOperator, kspace_cycles_per_m, polar_device, polar_numpy
+from clisar.imaging.polar import (DirectPolarOperator, Nufft2D, PolarOperator, kspace_cycles_per_m, polar_device,
+                                  polar_numpy)
 
 from synthetic import formation_scene_runs, migrating_scene, turntable
 
@@ -80,6 +81,9 @@ def test_the_polar_operator_against_its_explicit_matrix(small, device):
     assert np.linalg.norm(normal.ravel() - a.conj().T @ (a @ x.ravel())) <= 1e-9 * np.linalg.norm(normal)
     top = np.linalg.svd(a, compute_uv=False)[0] ** 2
     assert top <= op.norm2() <= 1.15 * top
+    direct = DirectPolarOperator((m, n), mask, geom)  # the NumPy twin the autofocus uses
+    assert np.linalg.norm(direct.forward(x).ravel() - a @ x.ravel()) <= 1e-12 * np.linalg.norm(y)
+    assert np.linalg.norm(direct.adjoint(s).ravel() - a.conj().T @ s.ravel()) <= 1e-12 * np.linalg.norm(back)
 
 
 def _corner_scene(range_m=1e6):

@@ -471,8 +471,14 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
         on = dict(device=call["device"], precision=prec, fft=call["fft"])
     if range_alignment != "none":
         a, shifts = align(a, mask, range_alignment, **on)
+    searched = "polar" if autofocus in ("entropy", "joint") and _autofocus_on_polar(call) else "rd"
     if autofocus == "pga":
         a_pga, phi, its = pga(a, mask, **on)
+    elif autofocus in ("entropy", "joint") and searched == "polar":  # from PGA's estimate
+        _, start, k0 = pga(a, mask, **on)
+        a_me, phi, its, _ = _autofocus.entropy_autofocus_model(a, mask, _autofocus_operator(call, data.shape),
+                                                               start=start, order=order)
+        its += k0
     elif autofocus in ("entropy", "joint"):  # from PGA's estimate on the same profiles
         a_me, phi, its, _ = entropy(a, mask, start="pga", order=order, **on)
     cost = time.perf_counter() - t_start
@@ -495,7 +501,35 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
     rng = None if shifts is None else (shifts * cell if cell is not None else shifts)
     return dataclasses.replace(res, runtime_s=time.perf_counter() - t_start, range_alignment=range_alignment,
                                autofocus=autofocus, range_estimate_m=rng, phase_estimate_rad=phi,
-                               autofocus_s=cost, autofocus_iterations=int(its))
+                               autofocus_s=cost, autofocus_iterations=int(its),
+                               entropy_order=(order if autofocus in ("entropy", "joint") else 1.0),
+                               autofocus_image=(searched if autofocus in ("entropy", "joint") else ""))
+
+
+#: the NUFFT accuracy of the polar model the minimum-entropy search images with: the search needs the
+#: image's intensities, not 1e-6 (at 1e-3 the Ku preset's estimate moved by 1e-4 rad, at 1.5× the speed)
+_AUTOFOCUS_EPS = 1e-3
+
+
+def _autofocus_on_polar(call: dict) -> bool:
+    """Whether minimum-entropy autofocus runs on the polar-format image: where the image is formed
+    on the polar or exact model (a formation that follows migration, which the range-Doppler
+    image would blur and the search then partly "focus")."""
+    formation = _resolve_formation(call["formation"], call["method"], call["loss"], call["geometry"],
+                                   lam=call["lam"], lam_scale=call["lam_scale"], dft=call["dft"],
+                                   engine=call["engine"], upsample=call["upsample"])
+    return formation in ("polar", "backprojection") and call["geometry"] is not None
+
+
+def _autofocus_operator(call: dict, shape: tuple):
+    """The polar model of the search on the geometry's grid: on the device, or its direct-sum twin
+    for engine="numpy"."""
+    mask = _autofocus.pulse_mask(call["mask"], shape)
+    if call["engine"] == "numpy":
+        return _polar.DirectPolarOperator(shape, mask, call["geometry"])
+    prec = call["precision"] or ("double" if np.asarray(call["data"]).dtype == np.complex128 else "single")
+    return _polar.PolarOperator(shape, mask, call["geometry"], device=call["device"], precision=prec,
+                                eps=_AUTOFOCUS_EPS, fft=call["fft"])
 
 
 #: methods each model formation runs (the others need the range-Doppler model)

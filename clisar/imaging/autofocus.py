@@ -29,7 +29,7 @@ that focuses without moving the image):
   observed pulses, minimising the entropy H of the image X = F(g·v) (v_n = exp(−jφ̂_n), F the
   unitary DFT over pulses, p = |X|² with the profiles scaled to unit energy): the Shannon
   entropy −Σ p·ln p (``order`` 1) or the Rényi entropy ln(Σ p^α)/(1 − α) of order α. With
-  ∂H/∂p = −s·w (:func:`_entropy_weight`), its gradient is ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n),
+  ∂H/∂p = −s·w (:func:`_entropy_terms`), its gradient is ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n),
   z_n = Σ_r conj(g[r, n])·F(w·X)[r, n]: one image and one transform back an evaluation.
 
 ``numpy`` functions are the references; the ``device`` functions run the same iterations on the
@@ -48,8 +48,8 @@ from ..errors import ClisarTypeError, ClisarValueError
 
 __all__ = ["AUTOFOCUS", "RANGE_ALIGNMENT", "range_align_numpy", "pga_numpy", "entropy_autofocus_numpy",
            "apply_range_correction", "apply_phase_correction", "pulse_mask", "image_entropy", "model_data",
-           "pulse_phase_update", "joint", "register", "entropy_autofocus_device", "pga_device", "range_align_device",
-           "detrend_phase", "phase_difference"]
+           "pulse_phase_update", "joint", "register", "entropy_autofocus_device", "entropy_autofocus_model",
+           "pga_device", "range_align_device", "detrend_phase", "phase_difference", "renyi_entropy"]
 
 AUTOFOCUS = ("none", "pga", "entropy", "joint")
 RANGE_ALIGNMENT = ("none", "correlation", "entropy")
@@ -57,6 +57,10 @@ _PGA_ITER = 12
 #: the phase estimates use the range bins holding this fraction of the profiles' energy
 _ROW_ENERGY = 0.95
 _ENTROPY_ITER = 200
+#: the minimum-entropy search stops when an iteration moves the phases by less than this RMS (rad):
+#: below 3 mrad the last iterations changed the estimate's error against the truth by at most 3 mrad
+#: (4 seeds of the default pass) at 10–20 % of the images
+_ENTROPY_TOL = 3e-3
 
 
 def pulse_mask(mask: Any, shape: tuple) -> np.ndarray:
@@ -124,14 +128,6 @@ def renyi_entropy(intensity: np.ndarray, order: float = 1.0) -> float:
         return 0.0
     p = intensity[intensity > 0] / s
     return float(np.log((p ** order).sum()) / (1.0 - order))
-
-
-def _entropy_weight(p: np.ndarray, order: float) -> np.ndarray:
-    """w(p) at normalised intensities p > 0 with ∂H/∂p = −s·w: 1 + ln p for the Shannon entropy
-    (s = 1), −p^(α−1)/(1 − α) for the Rényi entropy of order α (s = α/Σp^α)."""
-    if order == 1.0:
-        return 1.0 + np.log(p)
-    return -(p ** (order - 1.0)) / (1.0 - order)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -377,8 +373,9 @@ def detrend_phase(phase: np.ndarray, obs: np.ndarray) -> np.ndarray:
     if idx.size == 1:
         out[idx] = 0.0
         return out
-    coef = np.polyfit(idx.astype(np.float64), phase[idx], 1)
-    out[idx] = phase[idx] - np.polyval(coef, idx)
+    t = idx - idx.mean()  # the least-squares line in closed form (polyfit's lstsq costs 10× more here)
+    y = phase[idx]
+    out[idx] = y - y.mean() - t * (float(t @ y) / float(t @ t))
     return out
 
 
@@ -431,15 +428,23 @@ def _entropy_start(a, obs, g, start, pga):
 
 
 def _entropy_terms(inten: np.ndarray, order: float) -> tuple[float, float, np.ndarray]:
-    """(H, the gradient's scale s, the weights w) of a unit-energy image's intensities (the NumPy
-    twin of ``af_entropy_pass``)."""
+    """(H, s, w) of an image's intensities I: its entropy of order ``order`` (p = I/S, S = ΣI) and
+    the weights with ∂H/∂I = −s·w — for the Shannon entropy s = 1/S, w = ln p + H; for the Rényi
+    entropy s = α/T, w = (T/S − I^(α−1))/(1 − α), T = ΣI^α (w = 0 where I = 0, whose pixels carry
+    no amplitude to weight). Where S is the same for every correction (the range-Doppler image of
+    unit-energy profiles), a constant added to w changes no gradient: ``af_entropy_pass`` drops them."""
     pos = inten > 0
-    p = np.where(pos, inten, 1.0)
-    w = np.where(pos, _entropy_weight(p, order), 1.0)
+    total = float(inten.sum())
+    if not total > 0:
+        return 0.0, 0.0, np.zeros(inten.shape)
     if order == 1.0:
-        return float(-(inten * np.log(p)).sum()), 1.0, w
-    t = float((inten * p ** (order - 1.0)).sum())
-    return math.log(t) / (1.0 - order), order / t, w
+        lp = np.log(np.where(pos, inten / total, 1.0))
+        h = float(-(inten * lp).sum() / total)
+        return h, 1.0 / total, np.where(pos, lp + h, 0.0)
+    q = np.where(pos, inten, 1.0) ** (order - 1.0)
+    t = float((inten * q).sum())
+    h = (math.log(t) - order * math.log(total)) / (1.0 - order)
+    return h, order / t, np.where(pos, (t / total - q) / (1.0 - order), 0.0)
 
 
 def _evaluate_numpy(g: np.ndarray, v: np.ndarray, order: float) -> tuple[float, float, np.ndarray]:
@@ -460,7 +465,7 @@ def _minimise_entropy(evaluate, phi0: np.ndarray, obs: np.ndarray, iterations: i
     from φ̂ = ``phi0``, until an iteration changes them by less than ``tol_rad`` RMS. ``evaluate(v)``
     images the unit-energy profiles corrected by the phasors v = exp(−jφ̂) (N,) and returns the
     entropy H, the gradient's scale s and z (N,), z_n = Σ_r conj(g[r, n])·F(w·X)[r, n] with w the
-    weights of :func:`_entropy_weight`: ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n) (s = 1 for the Shannon entropy,
+    weights of :func:`_entropy_terms`: ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n) (s = 1 for the Shannon entropy,
     α/Σp^α for the Rényi entropy of order α). Returns (v, iterations, entropy per iteration)."""
     from scipy.optimize import minimize
 
@@ -496,7 +501,7 @@ def _minimise_entropy(evaluate, phi0: np.ndarray, obs: np.ndarray, iterations: i
 
 
 def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
-                            iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, order: float = 1.0
+                            iterations: int = _ENTROPY_ITER, tol_rad: float = _ENTROPY_TOL, order: float = 1.0
                             ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """(corrected data, φ̂ (N,) detrended like :func:`pga_numpy`'s, iterations, entropy per
     iteration): the phases that minimise the entropy of order ``order`` (1: Shannon; the Rényi
@@ -515,6 +520,38 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
                                    obs if energy > 0 else np.zeros_like(obs), iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k0 + k, hist
+
+
+def _evaluate_model(op: Any, s: np.ndarray, v: np.ndarray, order: float) -> tuple[float, float, np.ndarray]:
+    """(H, s, z) of :func:`_minimise_entropy` on the image op.adjoint(S·v) of data S (M, N)."""
+    x = op.adjoint(s * v[None, :])
+    h, scale, w = _entropy_terms(np.abs(x) ** 2, order)
+    return h, scale, (np.conj(s) * op.forward(w * x)).sum(axis=0)
+
+
+def entropy_autofocus_model(data: np.ndarray, mask: Any, op: Any, *, start: np.ndarray | None = None,
+                            iterations: int = _ENTROPY_ITER, tol_rad: float = _ENTROPY_TOL, order: float = 1.0
+                            ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """:func:`entropy_autofocus_numpy`'s search on the image of another imaging model: X =
+    ``op.adjoint`` of the corrected data (the polar-format image of
+    :class:`~clisar.imaging.polar.PolarOperator`, on the device, or of its NumPy twin
+    :class:`~clisar.imaging.polar.DirectPolarOperator`), its gradient through ``op.forward``,
+    z_n = Σ_m conj(S[m, n])·A(w·X)[m, n]. Where the target migrates through range cells the
+    range-Doppler image blurs by the migration itself, which a per-pulse phase then partly
+    "focuses"; the polar-format image does not. The image's energy is not the same for every
+    correction here, so the weights keep their constants (:func:`_entropy_terms`). ``start``: a
+    phase (N,) such as PGA's on the range-Doppler profiles, or None (zero)."""
+    a = _data(data)
+    obs = pulse_mask(mask, a.shape)
+    s = np.where(op.d, despiked(a, obs), 0).astype(np.complex128)
+    energy = float((np.abs(s) ** 2).sum())
+    s = s / math.sqrt(energy) if energy > 0 else s
+
+    phi0 = np.zeros(a.shape[1]) if start is None else np.nan_to_num(np.asarray(start, np.float64))
+    v, k, hist = _minimise_entropy(lambda v: _evaluate_model(op, s, v, order), phi0,
+                                   obs if energy > 0 else np.zeros_like(obs), iterations, tol_rad)
+    raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
+    return apply_phase_correction(a, raw), phase, k, hist
 
 
 # ---------------------------------------------------------------------------------------------
@@ -731,7 +768,7 @@ def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
 
 
 def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
-                             iterations: int = _ENTROPY_ITER, tol_rad: float = 1e-3, order: float = 1.0,
+                             iterations: int = _ENTROPY_ITER, tol_rad: float = _ENTROPY_TOL, order: float = 1.0,
                              device: Any = None, precision: str = "single", fft: str = "auto",
                              fused: bool | None = None) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """:func:`entropy_autofocus_numpy` on the device: the same search, each evaluation on the
@@ -765,7 +802,8 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
     args = (np.int32(m), np.int32(n), eng.real(order))
 
     def evaluate(v):
-        V.set(v.astype(eng.cplx))
+        vh = v.astype(eng.cplx)  # alive until the read below, which waits for the copy
+        V.set(vh, queue=eng.q, async_=True)
         if eng.fused:
             eng.run("af_me_rows", m, *args, G.data, V.data, eng.tw.data, SUMS.data, B.data)
         else:

@@ -50,7 +50,7 @@ if TYPE_CHECKING:
     from ..geometry import CPIGeometry
 
 __all__ = ["kspace_cycles_per_m", "polar_grid", "polar_numpy", "polar_device", "Nufft2D", "PolarOperator",
-           "DEFAULT_EPS"]
+           "DirectPolarOperator", "DEFAULT_EPS"]
 
 #: requested relative error of the NUFFT, per precision
 DEFAULT_EPS = {"single": 1e-6, "double": 1e-10}
@@ -58,6 +58,8 @@ DEFAULT_EPS = {"single": 1e-6, "double": 1e-10}
 _TILE = 16
 #: direct-sum chunk of the NumPy twin (pixels)
 _NUMPY_CHUNK = 2048
+#: direct-sum block of :class:`DirectPolarOperator` (pixels × samples)
+_DIRECT_BLOCK = 1 << 21
 
 
 def kspace_cycles_per_m(geometry: CPIGeometry) -> tuple[np.ndarray, np.ndarray]:
@@ -346,3 +348,46 @@ class PolarOperator:
         self._plan.inverse(self._big)
         self._k["toeplitz_crop"](q, _global2(r, c), (8, 8), np.int32(r), np.int32(c), self._big.data, self._x.data)
         return self._x.get(queue=q).astype(np.complex128)
+
+
+class DirectPolarOperator:
+    """The NumPy twin of :class:`PolarOperator`'s ``forward`` and ``adjoint``: the sums of the
+    module docstring over every pixel and observed sample, O(pixels·samples), the phases reduced
+    to a fraction of a cycle in float64."""
+
+    def __init__(self, shape: tuple, mask: Any, geometry: CPIGeometry, grid_m: tuple | None = None):
+        m, n = shape
+        self.d = _bp.observed(shape, mask, geometry)
+        self.rax, self.xax = polar_grid(geometry, grid_m)
+        self.image_shape = (self.rax.size, self.xax.size)
+        self.scale = 1.0 / math.sqrt(m * n)
+        kr, kx = kspace_cycles_per_m(geometry)
+        self._kr, self._kx = kr[self.d], kx[self.d]
+        rr, xx = np.meshgrid(self.rax, self.xax, indexing="ij")
+        self._rr, self._xx = rr.ravel(), xx.ravel()
+        self._chunk = max(1, _DIRECT_BLOCK // max(self._kr.size, 1))
+
+    def _waves(self, p0: int):
+        """exp(+j2π(κ_r r + κ_x x)) for pixels p0 … p0 + chunk (rows) and the observed samples."""
+        p1 = p0 + self._chunk
+        cyc = np.multiply.outer(self._rr[p0:p1], self._kr) + np.multiply.outer(self._xx[p0:p1], self._kx)
+        cyc -= np.rint(cyc)
+        return np.exp(2j * np.pi * cyc)
+
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        """(M, N) complex128: A·x for pixel amplitudes x (R, C), zero where unobserved."""
+        xs = np.asarray(x, np.complex128).ravel()
+        acc = np.zeros(self._kr.size, np.complex128)
+        for p0 in range(0, xs.size, self._chunk):
+            acc += xs[p0:p0 + self._chunk] @ np.conj(self._waves(p0))
+        out = np.zeros(self.d.shape, np.complex128)
+        out[self.d] = self.scale * acc
+        return out
+
+    def adjoint(self, s: np.ndarray) -> np.ndarray:
+        """(R, C) complex128: Aᴴ·s."""
+        c = np.asarray(s)[self.d].astype(np.complex128) * self.scale
+        out = np.empty(self._rr.size, np.complex128)
+        for p0 in range(0, out.size, self._chunk):
+            out[p0:p0 + self._chunk] = self._waves(p0) @ c
+        return out.reshape(self.image_shape)

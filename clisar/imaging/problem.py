@@ -290,7 +290,9 @@ class ImagingResult:
     pulse (metres when the axes are, else bins; relative to the CPI centre) and
     ``phase_estimate_rad`` (N,) the residual phase without its constant and linear terms (NaN for
     missing pulses; None when not estimated), ``autofocus_s`` their cost (within ``runtime_s``) and
-    ``autofocus_iterations`` (PGA + entropy iterations, or joint rounds). For OMP,
+    ``autofocus_iterations`` (PGA + entropy iterations, or joint rounds); for minimum entropy
+    (also joint's start) ``entropy_order`` (1: Shannon) and ``autofocus_image`` (the image it
+    searched on: "rd", or "polar" under a polar or back-projection formation). For OMP,
     ``lam`` is the noise threshold on max|A^H r| and ``lam_rel`` it relative to max|A^H y|.
     """
 
@@ -328,6 +330,8 @@ class ImagingResult:
     phase_estimate_rad: np.ndarray | None = None
     autofocus_s: float = 0.0
     autofocus_iterations: int = 0
+    entropy_order: float = 1.0
+    autofocus_image: str = ""
 
     def __repr__(self) -> str:
         nmse = f", NMSE {self.nmse:.3g}" if math.isfinite(self.nmse) else ""
