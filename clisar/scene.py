@@ -266,7 +266,7 @@ class ImagingSpec:
     entropy_order: float = _f(1.0, "autofocus = entropy (and joint's start): order α of the entropy minimised, 1 the "
                               "Shannon entropy, otherwise the Rényi entropy ln(Σp^α)/(1 − α); below 1 less biased by "
                               "an extended target's glints (the ISS at +10 dB: 0.08 rad RMS at 0.75, 0.11 at 1), "
-                              "weaker in heavy noise and slower", lo=0, hi=16, lo_open=True)
+                              "weaker in heavy noise and slower; in [0.5, 1]", lo=0.5, hi=1.0)
     fft: str = _f("auto", "FFT provider: auto (mkl when installed, else host, on CPU devices; vkfft on GPUs), vkfft, "
                   "host (pocketfft) or mkl (the optional extra clisar[mkl])", choices=("auto", "vkfft", "host", "mkl"))
     rd: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for rd"))

@@ -19,10 +19,8 @@
  * the tests run), log in double */
 #if REAL_DOUBLE
 #define AF_LOG log
-#define AF_POWR powr
 #else
 #define AF_LOG native_log
-#define AF_POWR(x, y) native_exp2((y) * native_log2(x))
 #endif
 
 #define ITEMS(i, count) for (int i = get_global_id(0); i < (count); i += get_global_size(0))
@@ -30,18 +28,21 @@
 inline real2 cmul(const real2 a, const real2 b) { return (real2)(a.x * b.x - a.y * b.y, a.x * b.y + a.y * b.x); }
 inline real2 cmulc(const real2 a, const real2 b) { return (real2)(a.x * b.x + a.y * b.y, a.y * b.x - a.x * b.y); } /* a conj(b) */
 
-/* The entropy terms of a normalised intensity i > 0 under the entropy of order `order`: returns the
- * term of the sum (i ln i for the Shannon entropy, order 1; i^order for the Renyi entropy) and sets
- * *w to the weight of the gradient (dH/di = -s w: 1 + ln i; -i^(order - 1) / (1 - order)) */
-inline real af_entropy_term(const real i, const real order, real *w) {
-    if (order == (real)1) {
-        const real l = AF_LOG(i);
+/* The entropy terms of a unit-energy image's intensity i > 0 (clisar/imaging/autofocus.py): returns
+ * the term of the row sum and sets *w to the weight of the gradient (dH/di = -s w up to a constant).
+ * Shannon (renyi 0): i ln i and 1 + ln i. Renyi of order a in [0.5, 1) (renyi 1): with
+ * e = expm1((a - 1) ln i) = i^(a - 1) - 1, the term i e (the sum of i^a less the energy, which keeps
+ * its precision as a -> 1, where the sum itself is 1 to within rounding) and e / (a - 1), which tends
+ * to ln i */
+inline real af_entropy_term(const real i, const int renyi, const real order, real *w) {
+    const real l = AF_LOG(i);
+    if (!renyi) {
         *w = (real)1 + l;
         return i * l;
     }
-    const real q = AF_POWR(i, order - (real)1);
-    *w = -q / ((real)1 - order);
-    return i * q;
+    const real e = expm1((order - (real)1) * l);
+    *w = e / (order - (real)1);
+    return i * e;
 }
 
 /* out[k, r, n] = g[r, n] * v[k, n] for K phasor vectors v (K images in one batch), a row each */
@@ -58,15 +59,15 @@ __kernel void af_scale_columns(const int R, const int N, const int K, __global c
  * sums[2r+1] = the sum of af_entropy_term (zero where |x| = 0), and the weighted image w x of the
  * step (x where x = 0): with the data scaled to unit energy, |x|^2 is already the normalised
  * intensity (a unit-modulus phase correction keeps every image's energy) */
-__kernel void af_entropy_pass(const int R, const int N, const real order, __global const real2 *x,
-                              __global real *sums, __global real2 *w) {
+__kernel void af_entropy_pass(const int R, const int N, const int renyi, const real order,
+                              __global const real2 *x, __global real *sums, __global real2 *w) {
     ITEMS(r, R) {
         real s = 0, t = 0;
         for (int n = 0; n < N; ++n) {
             const real2 a = x[r * N + n];
             const real i = a.x * a.x + a.y * a.y;
             real wi = 1;
-            if (i > 0) t += af_entropy_term(i, order, &wi);
+            if (i > 0) t += af_entropy_term(i, renyi, order, &wi);
             s += i;
             w[r * N + n] = a * wi;
         }
@@ -109,9 +110,9 @@ inline void af_row_fft(real2 *a, const int N, __global const real2 *tw, const in
  * than these transforms): row r images profile r with the phasors v, x = F^H(g[r] v), sums its
  * entropy terms (as af_entropy_pass) and transforms the weighted row w x back into b: what
  * af_scale_columns, an inverse FFT, af_entropy_pass and a forward FFT do in four launches */
-__kernel void af_me_rows(const int R, const int N, const real order, __global const real2 *g,
-                         __global const real2 *v, __global const real2 *tw, __global real *sums,
-                         __global real2 *b) {
+__kernel void af_me_rows(const int R, const int N, const int renyi, const real order,
+                         __global const real2 *g, __global const real2 *v, __global const real2 *tw,
+                         __global real *sums, __global real2 *b) {
     real2 a[AF_MAX_ROW];
     ITEMS(r, R) {
         __global const real2 *gr = g + r * N;
@@ -121,7 +122,7 @@ __kernel void af_me_rows(const int R, const int N, const real order, __global co
         for (int n = 0; n < N; ++n) {
             const real i = a[n].x * a[n].x + a[n].y * a[n].y;
             real wi = 1;
-            if (i > 0) t += af_entropy_term(i, order, &wi);
+            if (i > 0) t += af_entropy_term(i, renyi, order, &wi);
             s += i;
             a[n] *= wi;
         }

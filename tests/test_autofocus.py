@@ -107,7 +107,7 @@ def test_autofocus_recovers_the_phase_and_the_focus(points, device):
     assert np.all(np.diff(hist_e) <= 1e-12)
 
 
-@pytest.mark.parametrize("order", [1.0, 0.75, 2.0])
+@pytest.mark.parametrize("order", [1.0, 0.75, 0.5])
 def test_the_entropy_gradient_matches_finite_differences(points, order):
     """The search's gradient −2·s·Im(v·conj z) is the derivative of the entropy it reports (of
     renyi_entropy on the image, image_entropy at order 1), pulse by pulse."""
@@ -129,12 +129,32 @@ def test_the_entropy_gradient_matches_finite_differences(points, order):
         assert num == pytest.approx(grad[n], rel=1e-5, abs=1e-9), (n, num, grad[n])
 
 
+@pytest.mark.parametrize("precision, bound", [("single", 2e-4), ("double", 1e-10)])
+def test_the_device_evaluates_the_entropy_and_its_gradient_as_the_twin(walking, device, precision, bound):
+    """At a fixed correction, the device's entropy and gradient against _evaluate_numpy's, for
+    orders down to 0.5 and within rounding of 1 (where the Rényi sums keep their precision), fused
+    and through the FFT provider."""
+    _, _, bad, _ = walking
+    full = np.ones(bad.shape[1], bool)
+    g = AF._profiles(bad, full)
+    g = g / np.sqrt((np.abs(g) ** 2).sum())
+    v = np.exp(-1j * np.random.default_rng(8).uniform(-2, 2, bad.shape[1]))
+    for order in (1.0, 1 - 1e-7, 0.999, 0.75, 0.5):
+        h1, s1, z1 = AF._evaluate_numpy(g, v, order)
+        want = AF._entropy_gradient(v, s1, z1)
+        for fused in (True, False):
+            h2, s2, z2 = AF._DeviceEntropy(g, order, device, precision, "auto", fused)(v)
+            got = AF._entropy_gradient(v, s2, z2)
+            assert h2 == pytest.approx(h1, rel=bound), (order, fused)
+            assert np.linalg.norm(got - want) <= 10 * bound * np.linalg.norm(want), (order, fused)
+
+
 def test_renyi_entropy_tends_to_the_shannon_entropy(points):
     image = np.abs(clisar.reconstruct(points[2], np.ones(64, bool), method="rd").image) ** 2
     e1 = AF.image_entropy(image)
     assert AF.renyi_entropy(image, 1.0) == e1
     assert abs(AF.renyi_entropy(image, 1 - 1e-6) - e1) < 1e-4 and abs(AF.renyi_entropy(image, 1 + 1e-6) - e1) < 1e-4
-    assert AF.renyi_entropy(image, 0.75) > e1 > AF.renyi_entropy(image, 2.0)  # non-increasing in the order
+    assert AF.renyi_entropy(image, 0.5) > AF.renyi_entropy(image, 0.75) > e1  # non-increasing in the order
 
 
 def test_a_renyi_order_recovers_the_phase(points, device):
@@ -207,6 +227,24 @@ def test_the_polar_search_matches_its_numpy_twin(device):
             assert num == pytest.approx(grad[n], rel=1e-5, abs=1e-9), (order, n)
 
 
+def test_the_polar_search_in_reconstruct_follows_the_engine_and_the_sample_mask(device):
+    """engine="numpy" searches on the direct-sum twin and the device on its NUFFT at 1e-3 (the same
+    estimate to a few mrad), and samples a 2-D mask leaves out never enter the search, whatever
+    they hold."""
+    geom, bad, _ = _dense_migrating_disc(40, 6.0, 32, 0.25, 1e9)
+    full = np.ones(bad.shape[1], bool)
+    kw = dict(method="rd", formation="polar", geometry=geom, autofocus="entropy")
+    a = clisar.reconstruct(bad, full, engine="numpy", **kw)
+    b = clisar.reconstruct(bad, full, device=device, precision="double", **kw)
+    assert a.autofocus_image == b.autofocus_image == "polar"
+    assert np.abs(np.angle(np.exp(1j * (a.phase_estimate_rad - b.phase_estimate_rad)))).max() < 5e-3
+    mask = np.random.default_rng(9).random(bad.shape) > 0.2
+    junk = np.where(mask, bad, 1e3 * (1 + 1j))
+    c = clisar.reconstruct(junk, mask, device=device, **kw)
+    d = clisar.reconstruct(np.where(mask, bad, 0), mask, device=device, **kw)
+    assert np.abs(np.angle(np.exp(1j * (c.phase_estimate_rad - d.phase_estimate_rad)))).max() < 1e-6
+
+
 def test_missing_pulses_are_not_estimated(walking, device):
     geom, _, bad, _ = walking
     mask = np.random.default_rng(3).random(bad.shape[1]) > 0.5
@@ -260,6 +298,13 @@ def test_bad_autofocus_arguments(points):
     for bad_order in (0, -0.5, float("nan"), "0.75", True):
         with pytest.raises(ClisarValueError, match="entropy_order: expected a finite number > 0"):
             clisar.reconstruct(echo, full, method="rd", autofocus="entropy", entropy_order=bad_order)
+    for bad_order in (0.4, 1.5):
+        with pytest.raises(ClisarValueError, match=r"entropy_order: expected a number in \[0.5, 1\]"):
+            clisar.reconstruct(echo, full, method="rd", autofocus="entropy", entropy_order=bad_order)
+    holed = echo.copy()
+    holed[5, 3] = np.nan
+    with pytest.raises(ClisarValueError, match="data: expected finite samples, got 1 NaN or infinite"):
+        clisar.reconstruct(holed, full, method="rd", autofocus="pga")
     with pytest.raises(ClisarValueError, match="fused: transforms inside the kernels need a power-of-two pulse count"):
         AF.entropy_autofocus_device(echo[:, :48], full[:48], fused=True)
 
@@ -339,6 +384,8 @@ def test_minimum_entropy_started_by_pga_in_one_call(walking, device):
     ok = np.isfinite(q1)
     assert k2 == kp + k1 and np.abs(q1[ok] - q2[ok]).max() < 1e-12
     _, q3, k3, _ = AF.entropy_autofocus_device(bad, mask, start="pga", device=device, precision="double")
-    assert k3 >= kp and np.abs(np.angle(np.exp(1j * (q1[ok] - q3[ok])))).max() < 1e-6
+    # L-BFGS amplifies the engines' 1e-15 differences along this flat valley: 2e-12 rad after 20
+    # iterations, 1e-6 after the 84 this search takes
+    assert k3 >= kp and np.abs(np.angle(np.exp(1j * (q1[ok] - q3[ok])))).max() < 1e-5
     with pytest.raises(ClisarValueError, match="start: expected a phase"):
         AF.entropy_autofocus_numpy(bad, mask, start="pgaa")

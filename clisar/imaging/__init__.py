@@ -196,13 +196,13 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         imaging alternating with a closed-form per-pulse phase update (started from the
         minimum-entropy estimate). Missing pulses are not estimated. The estimate is
         ``phase_estimate_rad``.
-    entropy_order : float > 0
+    entropy_order : float in [0.5, 1]
         The order α of the entropy that minimum-entropy autofocus minimises (also the start of
-        "joint"): 1 the Shannon entropy; otherwise the Rényi entropy ln(Σp^α)/(1 − α). Below 1
-        it weighs an extended target's many cells more against its glints and is less biased
-        there (the ISS at +10 dB: 0.08 rad RMS at 0.75 against 0.11 at 1), but it also weighs
+        "joint"): 1 the Shannon entropy; below, the Rényi entropy ln(Σp^α)/(1 − α). Below 1 it
+        weighs an extended target's many cells more against its glints and is less biased there
+        (the ISS at +10 dB: 0.08–0.09 rad RMS at 0.75 against 0.11–0.12 at 1), but it also weighs
         the noise floor more and needs more iterations: with sparse apertures in heavy noise
-        keep 1.
+        keep 1. Below 0.5 the entropy's derivative is unbounded at dark pixels.
     range_alignment : "none" | "correlation" | "entropy"
         Align the pulses' range profiles first (envelope correlation per pulse, or the linear walk
         of minimum entropy of the average profile); the estimate is ``range_estimate_m``.
@@ -221,6 +221,9 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     autofocus = _check_choice("autofocus", autofocus, _autofocus.AUTOFOCUS)
     range_alignment = _check_choice("range_alignment", range_alignment, _autofocus.RANGE_ALIGNMENT)
     entropy_order = _finite("entropy_order", entropy_order, positive=True)
+    if not 0.5 <= entropy_order <= 1.0:  # below 0.5 the entropy's derivative is unbounded at dark pixels
+        raise ClisarValueError(f"entropy_order: expected a number in [0.5, 1] (1: the Shannon entropy; below, the "
+                               f"Rényi entropy of that order), got {entropy_order!r}")
     if autofocus == "joint" and method not in _LASSO:
         raise ClisarValueError(f"autofocus: 'joint' estimates the phase with a sparse solver (admm, iadmm, fista); "
                                f"method {method!r} takes 'pga' or 'entropy'")
@@ -228,6 +231,7 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         raise ClisarValueError(f"autofocus: 'joint' runs on the range-Doppler model (formation='rd'), got "
                                f"formation={formation!r}; use 'pga' or 'entropy' with it")
     if autofocus != "none" or range_alignment != "none":
+        _check_model_geometry(formation, geometry)  # before the estimation's work
         return _with_motion_estimation(call, autofocus, range_alignment, entropy_order, t_start)
     method = _check_choice("method", method, METHODS)
     engine = _check_choice("engine", engine, ENGINES)
@@ -460,7 +464,13 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
         raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {data.dtype} {data.shape}")
     mask = call["mask"]
     _autofocus.pulse_mask(mask, data.shape)  # checks the mask's shape up front
+    from ..aperture import bool_mask
+
+    seen = bool_mask(mask)  # the estimates see no sample the mask leaves out, whatever it holds
+    data = np.where(seen if seen.ndim == 2 else seen[None, :], data, 0).astype(data.dtype)
     call = dict(call, autofocus="none", range_alignment="none", entropy_order=1.0)
+    if autofocus == "joint":  # its phase fit is the range-Doppler model's: "auto" images there
+        call["formation"] = "rd"
     a, shifts, phi, its = data, None, None, 0
     if call["engine"] == "numpy":
         align, pga, entropy = _autofocus.range_align_numpy, _autofocus.pga_numpy, _autofocus.entropy_autofocus_numpy
@@ -522,13 +532,14 @@ def _autofocus_on_polar(call: dict) -> bool:
 
 
 def _autofocus_operator(call: dict, shape: tuple):
-    """The polar model of the search on the geometry's grid: on the device, or its direct-sum twin
-    for engine="numpy"."""
-    mask = _autofocus.pulse_mask(call["mask"], shape)
+    """The polar model of the search, on the samples of the mask and the image's grid (the
+    geometry's under back-projection, whose grids need not be uniform): on the device, or its
+    direct-sum twin for engine="numpy"."""
+    grid = call["grid_m"] if call["formation"] == "polar" else None
     if call["engine"] == "numpy":
-        return _polar.DirectPolarOperator(shape, mask, call["geometry"])
+        return _polar.DirectPolarOperator(shape, call["mask"], call["geometry"], grid)
     prec = call["precision"] or ("double" if np.asarray(call["data"]).dtype == np.complex128 else "single")
-    return _polar.PolarOperator(shape, mask, call["geometry"], device=call["device"], precision=prec,
+    return _polar.PolarOperator(shape, call["mask"], call["geometry"], grid, device=call["device"], precision=prec,
                                 eps=_AUTOFOCUS_EPS, fft=call["fft"])
 
 
@@ -550,6 +561,12 @@ def _resolve_formation(formation, method, loss, geometry, *, lam, lam_scale, dft
     return "polar"
 
 
+def _check_model_geometry(formation: str, geometry: Any) -> None:
+    if formation in ("polar", "backprojection") and geometry is None:
+        raise ClisarValueError(f"formation: {formation!r} needs geometry= (the CPIGeometry the data were simulated or "
+                               f"measured with: its poses give each sample's position in k-space)")
+
+
 def _model_formation(formation, data, mask, method, geometry, grid_m, engine, window, truth, precision, device,
                      upsample, fft, t_start, *, lam, lam_scale, loss, max_iter, tol, callback, dft,
                      overrides, penalty) -> ImagingResult:
@@ -564,9 +581,7 @@ def _model_formation(formation, data, mask, method, geometry, grid_m, engine, wi
         raise ClisarValueError(f"formation: {formation!r} images with method 'rd' or the sparse solvers admm, iadmm "
                                f"and fista (on {name}); method {method!r} uses the range-Doppler model, use "
                                f"formation='rd'")
-    if geometry is None:
-        raise ClisarValueError(f"formation: {formation!r} needs geometry= (the CPIGeometry the data were simulated or "
-                               f"measured with: its poses give each sample's position in k-space)")
+    _check_model_geometry(formation, geometry)
     if upsample != 1:
         raise ClisarValueError(f"upsample: refines the range-Doppler grid; formation {formation!r} takes its grid from "
                                f"grid_m, got upsample={upsample!r}")

@@ -58,9 +58,9 @@ _PGA_ITER = 12
 _ROW_ENERGY = 0.95
 _ENTROPY_ITER = 200
 #: the minimum-entropy search stops when an iteration moves the phases by less than this RMS (rad):
-#: below 3 mrad the last iterations changed the estimate's error against the truth by at most 3 mrad
-#: (4 seeds of the default pass) at 10–20 % of the images
-_ENTROPY_TOL = 3e-3
+#: at 3 mrad one search of 12 on the default pass stopped in a slow stretch 0.40 rad from the truth
+#: (0.12 at 1 mrad), for 10–20 % fewer images
+_ENTROPY_TOL = 1e-3
 
 
 def pulse_mask(mask: Any, shape: tuple) -> np.ndarray:
@@ -106,6 +106,8 @@ def _data(data) -> np.ndarray:
     a = np.asarray(data)
     if a.ndim != 2 or not np.iscomplexobj(a):
         raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {a.dtype} {a.shape}")
+    if not np.isfinite(a).all():
+        raise ClisarValueError(f"data: expected finite samples, got {int((~np.isfinite(a)).sum())} NaN or infinite")
     return a
 
 
@@ -427,30 +429,34 @@ def _entropy_start(a, obs, g, start, pga):
     return (np.zeros(n) if start is None else np.nan_to_num(np.asarray(start, np.float64))), 0
 
 
-def _entropy_terms(inten: np.ndarray, order: float) -> tuple[float, float, np.ndarray]:
+def _entropy_terms(inten: np.ndarray, order: float, fixed_energy: bool = False) -> tuple[float, float, np.ndarray]:
     """(H, s, w) of an image's intensities I: its entropy of order ``order`` (p = I/S, S = ΣI) and
-    the weights with ∂H/∂I = −s·w — for the Shannon entropy s = 1/S, w = ln p + H; for the Rényi
-    entropy s = α/T, w = (T/S − I^(α−1))/(1 − α), T = ΣI^α (w = 0 where I = 0, whose pixels carry
-    no amplitude to weight). Where S is the same for every correction (the range-Doppler image of
-    unit-energy profiles), a constant added to w changes no gradient: ``af_entropy_pass`` drops them."""
+    the weights with ∂H/∂I = −s·w. Shannon: s = 1/S, w = ln p + H. Rényi (order α in [0.5, 1)):
+    with e = I^(α−1) − 1 and E = ΣI·e (so ΣI^α = S + E, kept apart for its precision as α → 1),
+    H = ln S + ln(1 + E/S)/(1 − α), s = α/(S + E), w = (E/S − e)/(1 − α). w = 0 where I = 0
+    (no amplitude to weight). ``fixed_energy``: S is the same for every correction (the
+    range-Doppler image of unit-energy profiles), where a constant added to w changes no gradient:
+    then w = 1 + ln I or e/(α − 1), as ``af_entropy_pass`` computes them."""
     pos = inten > 0
     total = float(inten.sum())
     if not total > 0:
         return 0.0, 0.0, np.zeros(inten.shape)
+    ln_i = np.log(np.where(pos, inten, 1.0))
     if order == 1.0:
-        lp = np.log(np.where(pos, inten / total, 1.0))
-        h = float(-(inten * lp).sum() / total)
-        return h, 1.0 / total, np.where(pos, lp + h, 0.0)
-    q = np.where(pos, inten, 1.0) ** (order - 1.0)
-    t = float((inten * q).sum())
-    h = (math.log(t) - order * math.log(total)) / (1.0 - order)
-    return h, order / t, np.where(pos, (t / total - q) / (1.0 - order), 0.0)
+        h = math.log(total) - float((inten * ln_i).sum()) / total
+        w = 1.0 + ln_i if fixed_energy else ln_i - math.log(total) + h
+        return h, 1.0 / total, np.where(pos, w, 0.0)
+    e = np.expm1((order - 1.0) * ln_i)
+    dev = float((inten * e).sum())
+    h = math.log(total) + math.log1p(dev / total) / (1.0 - order)
+    w = e / (order - 1.0) if fixed_energy else (dev / total - e) / (1.0 - order)
+    return h, order / (total + dev), np.where(pos, w, 0.0)
 
 
 def _evaluate_numpy(g: np.ndarray, v: np.ndarray, order: float) -> tuple[float, float, np.ndarray]:
     """(H, s, z) of :func:`_minimise_entropy` for unit-energy profiles g (R, N) and phasors v (N,)."""
     x = np.fft.ifft(g * v[None, :], axis=1, norm="ortho")
-    h, scale, w = _entropy_terms(np.abs(x) ** 2, order)
+    h, scale, w = _entropy_terms(np.abs(x) ** 2, order, fixed_energy=True)
     return h, scale, (np.conj(g) * np.fft.fft(w * x, axis=1, norm="ortho")).sum(axis=0)
 
 
@@ -478,12 +484,18 @@ def _minimise_entropy(evaluate, phi0: np.ndarray, obs: np.ndarray, iterations: i
         v[~obs] = 1.0
         return v
 
-    def f(p):
-        v = phasors(p)
-        h, scale, z = evaluate(v)
-        return h, _entropy_gradient(v, scale, z)[idx]
+    cache = {}  # the start's evaluation, which the minimiser asks for again first
 
-    hist = [f(phi0[idx])[0]] if idx.size else [0.0]
+    def f(p):
+        key = p.tobytes()
+        if key not in cache:
+            v = phasors(p)
+            h, scale, z = evaluate(v)
+            cache.clear()
+            cache[key] = h, _entropy_gradient(v, scale, z)[idx]
+        return cache[key]
+
+    hist = [f(phi0[idx].copy())[0]] if idx.size else [0.0]
     last = [phi0[idx].copy()]
 
     def step(intermediate_result):
@@ -745,13 +757,16 @@ class _Engine:
         return hosts
 
 
-def _entropy_from_sums(sums: np.ndarray, order: float) -> tuple[float, float]:
-    """(H, the gradient's scale) of a unit-energy image from its per-row sums (``af_entropy_pass``:
-    Σ|x|² and Σ|x|²·ln|x|² (order 1) or Σ|x|^(2α) per row), added in double."""
-    t = float(sums.astype(np.float64).reshape(-1, 2)[:, 1].sum())
-    if order == 1.0:
-        return -t, 1.0
-    return (math.log(t) / (1.0 - order), order / t) if t > 0 else (0.0, 0.0)
+def _entropy_from_sums(sums: np.ndarray, renyi: bool, order: float) -> tuple[float, float]:
+    """(H, the gradient's scale s) of an image from its per-row sums (``af_entropy_pass``: Σ|x|² and
+    Σ|x|²·ln|x|² or, Rényi, ΣI·e per row; :func:`_entropy_terms`), added in double."""
+    h = sums.astype(np.float64).reshape(-1, 2).sum(axis=0)
+    total, t = float(h[0]), float(h[1])
+    if not total > 0:
+        return 0.0, 0.0
+    if not renyi:
+        return math.log(total) - t / total, 1.0 / total
+    return math.log(total) + math.log1p(t / total) / (1.0 - order), order / (total + t)
 
 
 def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
@@ -767,18 +782,55 @@ def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(g[rows])
 
 
+class _DeviceEntropy:
+    """The device twin of :func:`_evaluate_numpy` for unit-energy profiles g (R, N): calling it
+    with phasors v (N,) images them (one FFT along the rows), runs ``af_entropy_pass`` (the
+    entropy sums and the weighted image), transforms the weighted image back and reduces it with
+    ``af_me_z``, then reads the sums and z once. ``fused``: image, sums and weights in one kernel
+    (``af_me_rows``, its own radix-2 transforms per row; :class:`_Engine`)."""
+
+    def __init__(self, g: np.ndarray, order: float, device: Any, precision: str, fft: str, fused: bool | None):
+        m, n = g.shape
+        self.eng = eng = _Engine(device, (m, n), precision, fft, fused)
+        # the order as the kernels hold it (Shannon where it is 1 in the working precision): the
+        # host's sums must divide by the same 1 − α the kernels' terms were formed with
+        self.order = float(eng.real(order))
+        self.renyi = self.order != 1.0
+        self.shape = (m, n)
+        self.G = eng.array(g.astype(eng.cplx))
+        self.X = None if eng.fused else eng.array(shape=(m, n), dtype=eng.cplx)
+        self.B = eng.array(shape=(m, n), dtype=eng.cplx)
+        self.V = eng.array(shape=(n,), dtype=eng.cplx)
+        self.Z = eng.array(shape=(n,), dtype=eng.cplx)
+        self.SUMS = eng.array(shape=(2 * m,), dtype=eng.real)
+        self.args = (np.int32(m), np.int32(n), np.int32(self.renyi), eng.real(order))
+
+    def __call__(self, v: np.ndarray) -> tuple[float, float, np.ndarray]:
+        eng, (m, n) = self.eng, self.shape
+        vh = v.astype(eng.cplx)  # alive until the read below, which waits for the copy
+        self.V.set(vh, queue=eng.q, async_=True)
+        if eng.fused:
+            eng.run("af_me_rows", m, *self.args, self.G.data, self.V.data, eng.tw.data, self.SUMS.data, self.B.data)
+        else:
+            eng.scale_columns(self.G, self.V, self.X)
+            eng.plan.inverse(self.X)
+            eng.run("af_entropy_pass", m, *self.args, self.X.data, self.SUMS.data, self.B.data)
+            eng.plan.forward(self.B)
+        eng.run("af_me_z", n, np.int32(m), np.int32(n), self.G.data, self.B.data, self.Z.data)
+        sums, z = eng.read(self.SUMS, self.Z)
+        h, scale = _entropy_from_sums(sums, self.renyi, self.order)
+        return h, scale, z.astype(np.complex128)
+
+
 def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
                              iterations: int = _ENTROPY_ITER, tol_rad: float = _ENTROPY_TOL, order: float = 1.0,
                              device: Any = None, precision: str = "single", fft: str = "auto",
                              fused: bool | None = None) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """:func:`entropy_autofocus_numpy` on the device: the same search, each evaluation on the
-    device — the image (one FFT along the rows), ``af_entropy_pass`` (its entropy sums and weighted
-    image), the weighted image's transform back and ``af_me_z``, then one read of the sums and z.
-    The profiles are scaled to unit energy, which every image keeps (the correction is unitary), so
-    the weights need no sum. ``fused`` (None: on a CPU device when the pulse count is a power of two
-    up to 2048): image, sums and weights in one kernel (``af_me_rows``, its own radix-2 transforms
-    per row) instead of three launches and two provider FFTs, which cost more there than these
-    small transforms."""
+    device (:class:`_DeviceEntropy`). The profiles are scaled to unit energy, which every image
+    keeps (the correction is unitary), so the weights need no sum. ``fused`` (None: on a CPU device
+    when the pulse count is a power of two up to 2048): an evaluation in one kernel instead of
+    three launches and two provider FFTs, which cost more there than these small transforms."""
     a = _data(data)
     n = a.shape[1]
     obs = pulse_mask(mask, a.shape)
@@ -787,35 +839,9 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
         a, obs, g, _PGA_ITER, 1e-3, device, precision, fft, fused))
     energy = float((np.abs(g) ** 2).sum())
     if not energy > 0:
-        v = np.ones(n, np.complex128)
-        raw, phase = _raw_and_detrended(v, obs)
+        raw, phase = _raw_and_detrended(np.ones(n, np.complex128), obs)
         return apply_phase_correction(a, raw), phase, k0, np.zeros(1)
-    g = g / math.sqrt(energy)
-    m = g.shape[0]
-    eng = _Engine(device, (m, n), precision, fft, fused)
-    G = eng.array(g.astype(eng.cplx))
-    X = None if eng.fused else eng.array(shape=(m, n), dtype=eng.cplx)
-    B = eng.array(shape=(m, n), dtype=eng.cplx)
-    V = eng.array(shape=(n,), dtype=eng.cplx)
-    Z = eng.array(shape=(n,), dtype=eng.cplx)
-    SUMS = eng.array(shape=(2 * m,), dtype=eng.real)
-    args = (np.int32(m), np.int32(n), eng.real(order))
-
-    def evaluate(v):
-        vh = v.astype(eng.cplx)  # alive until the read below, which waits for the copy
-        V.set(vh, queue=eng.q, async_=True)
-        if eng.fused:
-            eng.run("af_me_rows", m, *args, G.data, V.data, eng.tw.data, SUMS.data, B.data)
-        else:
-            eng.scale_columns(G, V, X)
-            eng.plan.inverse(X)
-            eng.run("af_entropy_pass", m, *args, X.data, SUMS.data, B.data)
-            eng.plan.forward(B)
-        eng.run("af_me_z", n, np.int32(m), np.int32(n), G.data, B.data, Z.data)
-        sums, z = eng.read(SUMS, Z)
-        h, scale = _entropy_from_sums(sums, order)
-        return h, scale, z.astype(np.complex128)
-
+    evaluate = _DeviceEntropy(g / math.sqrt(energy), order, device, precision, fft, fused)
     v, k, hist = _minimise_entropy(evaluate, phi0, obs, iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k0 + k, hist

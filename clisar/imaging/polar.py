@@ -58,8 +58,6 @@ DEFAULT_EPS = {"single": 1e-6, "double": 1e-10}
 _TILE = 16
 #: direct-sum chunk of the NumPy twin (pixels)
 _NUMPY_CHUNK = 2048
-#: direct-sum block of :class:`DirectPolarOperator` (pixels × samples)
-_DIRECT_BLOCK = 1 << 21
 
 
 def kspace_cycles_per_m(geometry: CPIGeometry) -> tuple[np.ndarray, np.ndarray]:
@@ -352,8 +350,10 @@ class PolarOperator:
 
 class DirectPolarOperator:
     """The NumPy twin of :class:`PolarOperator`'s ``forward`` and ``adjoint``: the sums of the
-    module docstring over every pixel and observed sample, O(pixels·samples), the phases reduced
-    to a fraction of a cycle in float64."""
+    module docstring over every pixel and observed sample, each plane wave the product of its
+    range and cross-range factors exp(+j2πκ_r·r)·exp(+j2πκ_x·x) (so both directions are matrix
+    products, O(pixels·samples) with (R + C)·samples exponentials), the phases reduced to a
+    fraction of a cycle in float64."""
 
     def __init__(self, shape: tuple, mask: Any, geometry: CPIGeometry, grid_m: tuple | None = None):
         m, n = shape
@@ -362,32 +362,21 @@ class DirectPolarOperator:
         self.image_shape = (self.rax.size, self.xax.size)
         self.scale = 1.0 / math.sqrt(m * n)
         kr, kx = kspace_cycles_per_m(geometry)
-        self._kr, self._kx = kr[self.d], kx[self.d]
-        rr, xx = np.meshgrid(self.rax, self.xax, indexing="ij")
-        self._rr, self._xx = rr.ravel(), xx.ravel()
-        self._chunk = max(1, _DIRECT_BLOCK // max(self._kr.size, 1))
 
-    def _waves(self, p0: int):
-        """exp(+j2π(κ_r r + κ_x x)) for pixels p0 … p0 + chunk (rows) and the observed samples."""
-        p1 = p0 + self._chunk
-        cyc = np.multiply.outer(self._rr[p0:p1], self._kr) + np.multiply.outer(self._xx[p0:p1], self._kx)
-        cyc -= np.rint(cyc)
-        return np.exp(2j * np.pi * cyc)
+        def waves(axis, k):  # (axis, samples) exp(+j2π k·axis)
+            cyc = np.multiply.outer(axis, k[self.d])
+            return np.exp(2j * np.pi * (cyc - np.rint(cyc)))
+
+        self._wr, self._wx = waves(self.rax, kr), waves(self.xax, kx)
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """(M, N) complex128: A·x for pixel amplitudes x (R, C), zero where unobserved."""
-        xs = np.asarray(x, np.complex128).ravel()
-        acc = np.zeros(self._kr.size, np.complex128)
-        for p0 in range(0, xs.size, self._chunk):
-            acc += xs[p0:p0 + self._chunk] @ np.conj(self._waves(p0))
+        part = np.asarray(x, np.complex128) @ np.conj(self._wx)  # (R, samples)
         out = np.zeros(self.d.shape, np.complex128)
-        out[self.d] = self.scale * acc
+        out[self.d] = self.scale * np.einsum("rk,rk->k", np.conj(self._wr), part)
         return out
 
     def adjoint(self, s: np.ndarray) -> np.ndarray:
         """(R, C) complex128: Aᴴ·s."""
         c = np.asarray(s)[self.d].astype(np.complex128) * self.scale
-        out = np.empty(self._rr.size, np.complex128)
-        for p0 in range(0, out.size, self._chunk):
-            out[p0:p0 + self._chunk] = self._waves(p0) @ c
-        return out.reshape(self.image_shape)
+        return (self._wr * c[None, :]) @ self._wx.T
