@@ -196,10 +196,12 @@ def cost(dev) -> list:
                 r = clisar.reconstruct(sim.noisy, full, geometry=sim.geometry, device=dev, **{"method": "iadmm", **kw})
                 times[what].append(r.runtime_s if what == "iadmm" else r.autofocus_s)
         out = {what: statistics.median(t[1:]) for what, t in times.items()}
+        best = {what: min(t[1:]) for what, t in times.items()}  # the least disturbed round of each
         for what, t in out.items():
             rows.append({"case": "cost", "size": label, "what": what, "s": t, "x_iadmm": t / out["iadmm"],
-                         "repeats": repeats})
-            print(f"  cost {label:<28} {what:<44} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve", flush=True)
+                         "s_min": best[what], "x_iadmm_min": best[what] / best["iadmm"], "repeats": repeats})
+            print(f"  cost {label:<28} {what:<44} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve "
+                  f"(fastest rounds: {best[what] / best['iadmm']:.2f}×)", flush=True)
     return rows
 
 
@@ -306,8 +308,9 @@ def main(argv=None) -> int:
     if any(r["case"] == "cost" for r in rows):
         md += [f"\n## Cost against one iadmm solve on the same model (medians of {REPEATS} interleaved rounds after "
                f"a first; {REPEATS_POLAR} on the polar model)\n",
-               "| data | what | s | × iadmm |", "|---|---|---:|---:|"]
-        md += [f"| {r['size']} | {r['what']} | {r['s']:.4f} | {r['x_iadmm']:.2f} |" for r in rows if r["case"] == "cost"]
+               "| data | what | s | × iadmm | fastest round s | × iadmm, fastest rounds |", "|---|---|---:|---:|---:|---:|"]
+        md += [f"| {r['size']} | {r['what']} | {r['s']:.4f} | {r['x_iadmm']:.2f} | {r['s_min']:.4f} | "
+               f"{r['x_iadmm_min']:.2f} |" for r in rows if r["case"] == "cost"]
     return _common.publish("autofocus", dev, _common.jsonable(meta), _common.jsonable(rows), "\n".join(md) + "\n")
 
 

@@ -19,8 +19,12 @@
  * the tests run), log in double */
 #if REAL_DOUBLE
 #define AF_LOG log
+#define AF_EXPM1(x, near1) expm1(x)
 #else
 #define AF_LOG native_log
+/* exp(x) - 1 for the Renyi terms: native_exp (half the cost of the whole evaluation, measured) unless
+ * the order is near 1, where the term is small and only expm1 keeps its digits */
+#define AF_EXPM1(x, near1) ((near1) ? expm1(x) : native_exp(x) - (real)1)
 #endif
 
 #define ITEMS(i, count) for (int i = get_global_id(0); i < (count); i += get_global_size(0))
@@ -40,7 +44,7 @@ inline real af_entropy_term(const real i, const int renyi, const real order, rea
         *w = (real)1 + l;
         return i * l;
     }
-    const real e = expm1((order - (real)1) * l);
+    const real e = AF_EXPM1((order - (real)1) * l, fabs(order - (real)1) < (real)0.05);
     *w = e / (order - (real)1);
     return i * e;
 }
