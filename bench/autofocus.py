@@ -21,10 +21,10 @@ the CPI), ``phase`` 1 rad RMS of white phase noise plus a 2π quadratic term, ``
   noise-free pass returns a phase that is not zero (its glints focus better with one).
 * ``migrating``: the Ku preset (12 range cells of migration) with the phase errors: minimum
   entropy on the range-Doppler image and on the polar-format image (``imaging.formation``).
-* ``cost``: the estimation's time against one iadmm solve of the same data on the same device and
-  model, at 128² (default scene) and 256² (the Ku preset, range-Doppler and polar models), with
-  the phase errors (the Ku preset's 8 s CPI would walk a 1 km along-track error out of its 18 m
-  window, which is refused).
+* ``cost``: the estimation's time against one iadmm and one admm (fixed penalty) solve of the same
+  data on the same device and model, at 128² (default scene) and 256² (the Ku preset, range-Doppler
+  and polar models), with the phase errors (the Ku preset's 8 s CPI would walk a 1 km along-track
+  error out of its 18 m window, which is refused).
 """
 
 from __future__ import annotations
@@ -46,6 +46,8 @@ import clisar  # noqa: E402
 from clisar.pipeline import run  # noqa: E402
 from clisar.scene import DEFAULT_SCENE, preset_scene  # noqa: E402
 
+#: the solves the cost table times whole (the other calls: their estimation's time)
+SOLVES = ("iadmm", "admm")
 #: timed rounds of the cost table (after one that builds kernels and plans); fewer on the polar
 #: model, whose rounds take seconds
 REPEATS = 9
@@ -175,11 +177,12 @@ def cost(dev) -> list:
     rows = []
     # phase errors: the Ku preset's 8 s CPI would walk 1 km of along-track error out of its 18 m window
     # (refused), and the alignment is timed on the same data (its cost hardly depends on the walk)
-    rd_calls = {"iadmm": {}, "alignment (entropy)": {"method": "rd", "range_alignment": "entropy"},
+    rd_calls = {"iadmm": {}, "admm": {"method": "admm"},
+                "alignment (entropy)": {"method": "rd", "range_alignment": "entropy"},
                 "pga": {"method": "rd", "autofocus": "pga"},
                 **{f"{_label('entropy', o)} (from pga)": {"method": "rd", "autofocus": "entropy", "entropy_order": o}
                    for o in ORDERS}}
-    polar_calls = {"iadmm": {"formation": "polar"},
+    polar_calls = {"iadmm": {"formation": "polar"}, "admm": {"method": "admm", "formation": "polar"},
                    **{f"{_label('entropy', o)} on the polar image (from pga)": {
                        "method": "rd", "formation": "polar", "autofocus": "entropy", "entropy_order": o} for o in ORDERS}}
     for label, scene, calls, repeats in (("default 128²", DEFAULT_SCENE, rd_calls, REPEATS),
@@ -194,14 +197,16 @@ def cost(dev) -> list:
         for _ in range(repeats + 1):  # the first round builds kernels and plans; rounds interleave
             for what, kw in calls.items():  # the calls, so a busy spell hits them all alike
                 r = clisar.reconstruct(sim.noisy, full, geometry=sim.geometry, device=dev, **{"method": "iadmm", **kw})
-                times[what].append(r.runtime_s if what == "iadmm" else r.autofocus_s)
+                times[what].append(r.runtime_s if what in SOLVES else r.autofocus_s)
         out = {what: statistics.median(t[1:]) for what, t in times.items()}
         best = {what: min(t[1:]) for what, t in times.items()}  # the least disturbed round of each
         for what, t in out.items():
             rows.append({"case": "cost", "size": label, "what": what, "s": t, "x_iadmm": t / out["iadmm"],
-                         "s_min": best[what], "x_iadmm_min": best[what] / best["iadmm"], "repeats": repeats})
+                         "x_admm": t / out["admm"], "s_min": best[what], "x_iadmm_min": best[what] / best["iadmm"],
+                         "repeats": repeats})
             print(f"  cost {label:<28} {what:<44} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve "
-                  f"(fastest rounds: {best[what] / best['iadmm']:.2f}×)", flush=True)
+                  f"(fastest rounds: {best[what] / best['iadmm']:.2f}×), {t / out['admm']:.2f}× one admm solve",
+                  flush=True)
     return rows
 
 
@@ -306,11 +311,12 @@ def main(argv=None) -> int:
                   f"{_mean(sel, 'entropy_uncorrected'):.3f} | {e:.3f} | {ef:.3f} | {100 * (e / ef - 1):+.1f} % | "
                   f"{_mean(sel, 'phase_error_rms_rad'):.3f} | {_mean(sel, 'estimation_s'):.2f} |")
     if any(r["case"] == "cost" for r in rows):
-        md += [f"\n## Cost against one iadmm solve on the same model (medians of {REPEATS} interleaved rounds after "
-               f"a first; {REPEATS_POLAR} on the polar model)\n",
-               "| data | what | s | × iadmm | fastest round s | × iadmm, fastest rounds |", "|---|---|---:|---:|---:|---:|"]
-        md += [f"| {r['size']} | {r['what']} | {r['s']:.4f} | {r['x_iadmm']:.2f} | {r['s_min']:.4f} | "
-               f"{r['x_iadmm_min']:.2f} |" for r in rows if r["case"] == "cost"]
+        md += [f"\n## Cost against one iadmm and one admm solve on the same data and model (medians of {REPEATS} "
+               f"interleaved rounds after a first; {REPEATS_POLAR} on the polar model)\n",
+               "| data | what | s | × iadmm | × admm | fastest round s | × iadmm, fastest rounds |",
+               "|---|---|---:|---:|---:|---:|---:|"]
+        md += [f"| {r['size']} | {r['what']} | {r['s']:.4f} | {r['x_iadmm']:.2f} | {r['x_admm']:.2f} | "
+               f"{r['s_min']:.4f} | {r['x_iadmm_min']:.2f} |" for r in rows if r["case"] == "cost"]
     return _common.publish("autofocus", dev, _common.jsonable(meta), _common.jsonable(rows), "\n".join(md) + "\n")
 
 
