@@ -348,6 +348,14 @@ def test_the_phase_error_survives_a_steep_linear_term():
     assert np.sqrt(np.mean(e ** 2)) < 1.2 * np.std(noise)
 
 
+def test_the_running_median_is_scipys_median_filter():
+    from scipy.ndimage import median_filter
+
+    a = np.abs(np.random.default_rng(4).standard_normal((7, 30)))
+    for k in (3, 4, 8, 9, 30):
+        np.testing.assert_array_equal(AF._running_median(a, k), median_filter(a, size=(1, k), mode="nearest"))
+
+
 def test_the_robust_phase_fit_resists_impulses():
     """Per pulse, the least-absolute-deviations fit (reweighted steps) of a known phase through
     samples with a tenth replaced by large impulses: within 0.02 rad where least squares is off by

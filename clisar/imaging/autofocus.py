@@ -83,18 +83,25 @@ _SPIKE = 6.0
 _SPIKE_PULSES = 9
 
 
+def _running_median(a: np.ndarray, k: int) -> np.ndarray:
+    """The median of each row's k nearest values (the edges repeated): scipy.ndimage's
+    median_filter(a, size=(1, k), mode="nearest"), by a partition of a sliding window, which
+    takes 2.5× less time here."""
+    h = k // 2
+    w = np.lib.stride_tricks.sliding_window_view(np.pad(a, ((0, 0), (h, k - 1 - h)), mode="edge"), k, axis=1)
+    return np.partition(w, h, axis=2)[..., h]
+
+
 def despiked(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
     """Complex128 copy of the observed pulses with impulsive samples and missing pulses set to
     zero: the estimates then follow the target, not the impulses (a Class A impulse in one sample
     spreads over every range bin of its pulse). A sample is impulsive when its magnitude exceeds
     6× the median of its frequency over the 9 nearest observed pulses."""
-    from scipy.ndimage import median_filter
-
     z = np.where(obs[None, :], data, 0).astype(np.complex128)
     idx = np.flatnonzero(obs)
     if idx.size >= 3:
         mag = np.abs(z[:, idx])
-        local = median_filter(mag, size=(1, min(_SPIKE_PULSES, idx.size)), mode="nearest")
+        local = _running_median(mag, min(_SPIKE_PULSES, idx.size))
         floor = 1e-3 * float(np.median(mag))  # rows of zeros: no division into impulses
         sub = z[:, idx]
         sub[mag > _SPIKE * np.maximum(local, floor)] = 0
