@@ -49,13 +49,11 @@ inline real af_entropy_term(const real i, const int renyi, const real order, rea
     return i * e;
 }
 
-/* out[k, r, n] = g[r, n] * v[k, n] for K phasor vectors v (K images in one batch), a row each */
-__kernel void af_scale_columns(const int R, const int N, const int K, __global const real2 *g,
-                               __global const real2 *v, __global real2 *out) {
-    ITEMS(row, K * R) {
-        __global const real2 *gr = g + (row % R) * N, *vk = v + (row / R) * N;
-        __global real2 *o = out + row * N;
-        for (int n = 0; n < N; ++n) o[n] = cmul(gr[n], vk[n]);
+/* out[r, n] = g[r, n] * v[n], a row each */
+__kernel void af_scale_columns(const int R, const int N, __global const real2 *g, __global const real2 *v,
+                               __global real2 *out) {
+    ITEMS(r, R) {
+        for (int n = 0; n < N; ++n) out[r * N + n] = cmul(g[r * N + n], v[n]);
     }
 }
 

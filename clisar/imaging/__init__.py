@@ -481,15 +481,16 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
         on = dict(device=call["device"], precision=prec, fft=call["fft"])
     if range_alignment != "none":
         a, shifts = align(a, mask, range_alignment, **on)
-    searched = "polar" if autofocus in ("entropy", "joint") and _autofocus_on_polar(call) else "rd"
+    me = autofocus in ("entropy", "joint")  # minimum entropy, or joint's start
+    searched = ("polar" if _autofocus_on_polar(call) else "rd") if me else ""
     if autofocus == "pga":
         a_pga, phi, its = pga(a, mask, **on)
-    elif autofocus in ("entropy", "joint") and searched == "polar":  # from PGA's estimate
+    elif searched == "polar":  # from PGA's estimate
         _, start, k0 = pga(a, mask, **on)
-        a_me, phi, its, _ = _autofocus.entropy_autofocus_model(a, mask, _autofocus_operator(call, data.shape),
-                                                               start=start, order=order)
+        op = _autofocus_operator(call, data.shape, on.get("precision", "double"))
+        a_me, phi, its, _ = _autofocus.entropy_autofocus_model(a, mask, op, start=start, order=order)
         its += k0
-    elif autofocus in ("entropy", "joint"):  # from PGA's estimate on the same profiles
+    elif me:  # from PGA's estimate on the same profiles
         a_me, phi, its, _ = entropy(a, mask, start="pga", order=order, **on)
     cost = time.perf_counter() - t_start
     if autofocus == "joint":
@@ -512,8 +513,7 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
     return dataclasses.replace(res, runtime_s=time.perf_counter() - t_start, range_alignment=range_alignment,
                                autofocus=autofocus, range_estimate_m=rng, phase_estimate_rad=phi,
                                autofocus_s=cost, autofocus_iterations=int(its),
-                               entropy_order=(order if autofocus in ("entropy", "joint") else 1.0),
-                               autofocus_image=(searched if autofocus in ("entropy", "joint") else ""))
+                               entropy_order=(order if me else 1.0), autofocus_image=searched)
 
 
 #: the NUFFT accuracy of the polar model the minimum-entropy search images with: the search needs the
@@ -528,19 +528,18 @@ def _autofocus_on_polar(call: dict) -> bool:
     formation = _resolve_formation(call["formation"], call["method"], call["loss"], call["geometry"],
                                    lam=call["lam"], lam_scale=call["lam_scale"], dft=call["dft"],
                                    engine=call["engine"], upsample=call["upsample"])
-    return formation in ("polar", "backprojection") and call["geometry"] is not None
+    return formation in ("polar", "backprojection")
 
 
-def _autofocus_operator(call: dict, shape: tuple):
+def _autofocus_operator(call: dict, shape: tuple, precision: str):
     """The polar model of the search, on the samples of the mask and the image's grid (the
-    geometry's under back-projection, whose grids need not be uniform): on the device, or its
-    direct-sum twin for engine="numpy"."""
+    geometry's under back-projection, whose grids need not be uniform): on the device in
+    ``precision``, or its direct-sum twin for engine="numpy"."""
     grid = call["grid_m"] if call["formation"] == "polar" else None
     if call["engine"] == "numpy":
         return _polar.DirectPolarOperator(shape, call["mask"], call["geometry"], grid)
-    prec = call["precision"] or ("double" if np.asarray(call["data"]).dtype == np.complex128 else "single")
-    return _polar.PolarOperator(shape, call["mask"], call["geometry"], grid, device=call["device"], precision=prec,
-                                eps=_AUTOFOCUS_EPS, fft=call["fft"])
+    return _polar.PolarOperator(shape, call["mask"], call["geometry"], grid, device=call["device"],
+                                precision=precision, eps=_AUTOFOCUS_EPS, fft=call["fft"])
 
 
 #: methods each model formation runs (the others need the range-Doppler model)

@@ -432,8 +432,11 @@ def _entropy_start(a, obs, g, start, pga):
             raise ClisarValueError(f"start: expected a phase (N,), None or 'pga', got {start!r}")
         _, phi, k0 = pga(a, obs, g)
         return np.nan_to_num(phi), k0
-    n = a.shape[1]
-    return (np.zeros(n) if start is None else np.nan_to_num(np.asarray(start, np.float64))), 0
+    return _start_phase(start, a.shape[1]), 0
+
+
+def _start_phase(start, n: int) -> np.ndarray:
+    return np.zeros(n) if start is None else np.nan_to_num(np.asarray(start, np.float64))
 
 
 def _entropy_terms(inten: np.ndarray, order: float, fixed_energy: bool = False) -> tuple[float, float, np.ndarray]:
@@ -450,14 +453,14 @@ def _entropy_terms(inten: np.ndarray, order: float, fixed_energy: bool = False) 
         return 0.0, 0.0, np.zeros(inten.shape)
     ln_i = np.log(np.where(pos, inten, 1.0))
     if order == 1.0:
-        h = math.log(total) - float((inten * ln_i).sum()) / total
+        h, scale = _entropy_of_sums(total, float((inten * ln_i).sum()), order)
         w = 1.0 + ln_i if fixed_energy else ln_i - math.log(total) + h
-        return h, 1.0 / total, np.where(pos, w, 0.0)
-    e = np.expm1((order - 1.0) * ln_i)
-    dev = float((inten * e).sum())
-    h = math.log(total) + math.log1p(dev / total) / (1.0 - order)
-    w = e / (order - 1.0) if fixed_energy else (dev / total - e) / (1.0 - order)
-    return h, order / (total + dev), np.where(pos, w, 0.0)
+    else:
+        e = np.expm1((order - 1.0) * ln_i)
+        dev = float((inten * e).sum())
+        h, scale = _entropy_of_sums(total, dev, order)
+        w = e / (order - 1.0) if fixed_energy else (dev / total - e) / (1.0 - order)
+    return h, scale, np.where(pos, w, 0.0)
 
 
 def _evaluate_numpy(g: np.ndarray, v: np.ndarray, order: float) -> tuple[float, float, np.ndarray]:
@@ -477,9 +480,10 @@ def _minimise_entropy(evaluate, phi0: np.ndarray, obs: np.ndarray, iterations: i
     """The search both engines share: L-BFGS (scipy's L-BFGS-B) on the observed pulses' phases,
     from φ̂ = ``phi0``, until an iteration changes them by less than ``tol_rad`` RMS. ``evaluate(v)``
     images the unit-energy profiles corrected by the phasors v = exp(−jφ̂) (N,) and returns the
-    entropy H, the gradient's scale s and z (N,), z_n = Σ_r conj(g[r, n])·F(w·X)[r, n] with w the
-    weights of :func:`_entropy_terms`: ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n) (s = 1 for the Shannon entropy,
-    α/Σp^α for the Rényi entropy of order α). Returns (v, iterations, entropy per iteration)."""
+    entropy H, the gradient's scale s and z (N,), z_n = Σ_r conj(g[r, n])·Fᴴ(w·X)[r, n] with the
+    weights w and s of :func:`_entropy_terms` (the model's Aᴴ and A in place of F and Fᴴ for
+    :func:`entropy_autofocus_model`): ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n). Returns (v, iterations,
+    entropy per iteration)."""
     from scipy.optimize import minimize
 
     idx = np.flatnonzero(obs)
@@ -568,8 +572,7 @@ def entropy_autofocus_model(data: np.ndarray, mask: Any, op: Any, *, start: np.n
     energy = float((np.abs(s) ** 2).sum())
     s = s / math.sqrt(energy) if energy > 0 else s
 
-    phi0 = np.zeros(a.shape[1]) if start is None else np.nan_to_num(np.asarray(start, np.float64))
-    v, k, hist = _minimise_entropy(lambda v: _evaluate_model(op, s, v, order), phi0,
+    v, k, hist = _minimise_entropy(lambda v: _evaluate_model(op, s, v, order), _start_phase(start, a.shape[1]),
                                    obs if energy > 0 else np.zeros_like(obs), iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k, hist
@@ -751,10 +754,10 @@ class _Engine:
         else:
             self.k[name](self.q, (max(-(-int(items) // 64), 1) * 64,), (64,), *args)
 
-    def scale_columns(self, g, v, out, k: int = 1):
-        """out[j] = g·v[j] column-wise, for the k phasor vectors of v (k, N)."""
+    def scale_columns(self, g, v, out):
+        """out = g·v column-wise, v (N,) phasors."""
         r, n = self.shape
-        self.run("af_scale_columns", k * r, np.int32(r), np.int32(n), np.int32(k), g.data, v.data, out.data)
+        self.run("af_scale_columns", r, np.int32(r), np.int32(n), g.data, v.data, out.data)
 
     def read(self, *arrays) -> list:
         """Host copies of device arrays, with one wait for all."""
@@ -766,16 +769,20 @@ class _Engine:
         return hosts
 
 
-def _entropy_from_sums(sums: np.ndarray, renyi: bool, order: float) -> tuple[float, float]:
-    """(H, the gradient's scale s) of an image from its per-row sums (``af_entropy_pass``: Σ|x|² and
-    Σ|x|²·ln|x|² or, Rényi, ΣI·e per row; :func:`_entropy_terms`), added in double."""
-    h = sums.astype(np.float64).reshape(-1, 2).sum(axis=0)
-    total, t = float(h[0]), float(h[1])
+def _entropy_of_sums(total: float, t: float, order: float) -> tuple[float, float]:
+    """(H, the gradient's scale s) of an image from S = ΣI and t = ΣI·ln I (order 1) or, Rényi,
+    t = ΣI·(I^(α−1) − 1) (:func:`_entropy_terms`)."""
     if not total > 0:
         return 0.0, 0.0
-    if not renyi:
+    if order == 1.0:
         return math.log(total) - t / total, 1.0 / total
     return math.log(total) + math.log1p(t / total) / (1.0 - order), order / (total + t)
+
+
+def _entropy_from_sums(sums: np.ndarray, order: float) -> tuple[float, float]:
+    """(H, s) from the per-row sums of ``af_entropy_pass`` (S and t per row), added in double."""
+    total, t = sums.astype(np.float64).reshape(-1, 2).sum(axis=0)
+    return _entropy_of_sums(float(total), float(t), order)
 
 
 def _profiles(data: np.ndarray, obs: np.ndarray) -> np.ndarray:
@@ -804,7 +811,6 @@ class _DeviceEntropy:
         # the order as the kernels hold it (Shannon where it is 1 in the working precision): the
         # host's sums must divide by the same 1 − α the kernels' terms were formed with
         self.order = float(eng.real(order))
-        self.renyi = self.order != 1.0
         self.shape = (m, n)
         self.G = eng.array(g.astype(eng.cplx))
         self.X = None if eng.fused else eng.array(shape=(m, n), dtype=eng.cplx)
@@ -812,7 +818,7 @@ class _DeviceEntropy:
         self.V = eng.array(shape=(n,), dtype=eng.cplx)
         self.Z = eng.array(shape=(n,), dtype=eng.cplx)
         self.SUMS = eng.array(shape=(2 * m,), dtype=eng.real)
-        self.args = (np.int32(m), np.int32(n), np.int32(self.renyi), eng.real(order))
+        self.args = (np.int32(m), np.int32(n), np.int32(self.order != 1.0), eng.real(order))
 
     def __call__(self, v: np.ndarray) -> tuple[float, float, np.ndarray]:
         eng, (m, n) = self.eng, self.shape
@@ -827,7 +833,7 @@ class _DeviceEntropy:
             eng.plan.forward(self.B)
         eng.run("af_me_z", n, np.int32(m), np.int32(n), self.G.data, self.B.data, self.Z.data)
         sums, z = eng.read(self.SUMS, self.Z)
-        h, scale = _entropy_from_sums(sums, self.renyi, self.order)
+        h, scale = _entropy_from_sums(sums, self.order)
         return h, scale, z.astype(np.complex128)
 
 
