@@ -143,7 +143,7 @@ def test_the_device_evaluates_the_entropy_and_its_gradient_as_the_twin(walking, 
         h1, s1, z1 = AF._evaluate_numpy(g, v, order)
         want = AF._entropy_gradient(v, s1, z1)
         for fused in (True, False):
-            h2, s2, z2 = AF._DeviceEntropy(g, order, device, precision, "auto", fused)(v)
+            h2, s2, z2 = AF._DeviceEntropy(g, order, AF._Engine(device, g.shape, precision, "auto", fused))(v)
             got = AF._entropy_gradient(v, s2, z2)
             assert h2 == pytest.approx(h1, rel=bound), (order, fused)
             assert np.linalg.norm(got - want) <= 10 * bound * np.linalg.norm(want), (order, fused)
@@ -237,7 +237,9 @@ def test_the_polar_search_in_reconstruct_follows_the_engine_and_the_sample_mask(
     a = clisar.reconstruct(bad, full, engine="numpy", **kw)
     b = clisar.reconstruct(bad, full, device=device, precision="double", **kw)
     assert a.autofocus_image == b.autofocus_image == "polar"
-    assert np.abs(np.angle(np.exp(1j * (a.phase_estimate_rad - b.phase_estimate_rad)))).max() < 5e-3
+    # both stop where a step moves the phases by < 1 mrad RMS, a few mrad short of their minima
+    diff = np.angle(np.exp(1j * (a.phase_estimate_rad - b.phase_estimate_rad)))
+    assert np.sqrt(np.mean(diff ** 2)) < 5e-3 and np.abs(diff).max() < 1.5e-2
     mask = np.random.default_rng(9).random(bad.shape) > 0.2
     junk = np.where(mask, bad, 1e3 * (1 + 1j))
     c = clisar.reconstruct(junk, mask, device=device, **kw)
@@ -354,6 +356,32 @@ def test_the_running_median_is_scipys_median_filter():
     a = np.abs(np.random.default_rng(4).standard_normal((7, 30)))
     for k in (3, 4, 8, 9, 30):
         np.testing.assert_array_equal(AF._running_median(a, k), median_filter(a, size=(1, k), mode="nearest"))
+
+
+def test_the_searchs_lbfgs_finds_scipys_minima():
+    """The search's L-BFGS reaches the minima scipy's L-BFGS-B finds, on a badly scaled quadratic
+    (its solution known) and on Rosenbrock's valley, lowering f at every iteration."""
+    from scipy.optimize import minimize, rosen, rosen_der
+
+    rng = np.random.default_rng(5)
+    q, _ = np.linalg.qr(rng.standard_normal((20, 20)))
+    hess = q @ np.diag(np.logspace(0, 3, 20)) @ q.T
+    b = rng.standard_normal(20)
+
+    def quad(x):
+        return 0.5 * x @ hess @ x - b @ x, hess @ x - b
+
+    def rosenbrock(x):
+        return rosen(x), rosen_der(x)
+
+    for fg, x0 in ((quad, np.zeros(20)), (rosenbrock, np.full(8, -1.2))):
+        x, hist = AF._lbfgs(fg, x0, 2000, 1e-10)
+        ref = minimize(fg, x0, jac=True, method="L-BFGS-B", options={"gtol": 1e-12, "ftol": 0.0, "maxiter": 5000}).x
+        np.testing.assert_allclose(x, ref, atol=1e-5)
+        assert np.all(np.diff(hist) < 0) and len(hist) < 2000
+    np.testing.assert_allclose(AF._lbfgs(quad, np.zeros(20), 2000, 1e-10)[0], np.linalg.solve(hess, b), atol=1e-8)
+    x, hist = AF._lbfgs(quad, np.zeros(20), 3, 1e-10)  # the iteration cap
+    assert len(hist) == 4
 
 
 def test_the_robust_phase_fit_resists_impulses():

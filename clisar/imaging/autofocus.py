@@ -477,15 +477,13 @@ def _entropy_gradient(v: np.ndarray, scale: float, z: np.ndarray) -> np.ndarray:
 
 def _minimise_entropy(evaluate, phi0: np.ndarray, obs: np.ndarray, iterations: int,
                       tol_rad: float) -> tuple[np.ndarray, int, np.ndarray]:
-    """The search both engines share: L-BFGS (scipy's L-BFGS-B) on the observed pulses' phases,
+    """The search both engines share: L-BFGS (:func:`_lbfgs`) on the observed pulses' phases,
     from φ̂ = ``phi0``, until an iteration changes them by less than ``tol_rad`` RMS. ``evaluate(v)``
     images the unit-energy profiles corrected by the phasors v = exp(−jφ̂) (N,) and returns the
     entropy H, the gradient's scale s and z (N,), z_n = Σ_r conj(g[r, n])·Fᴴ(w·X)[r, n] with the
     weights w and s of :func:`_entropy_terms` (the model's Aᴴ and A in place of F and Fᴴ for
     :func:`entropy_autofocus_model`): ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n). Returns (v, iterations,
     entropy per iteration)."""
-    from scipy.optimize import minimize
-
     idx = np.flatnonzero(obs)
 
     def phasors(p):
@@ -495,34 +493,77 @@ def _minimise_entropy(evaluate, phi0: np.ndarray, obs: np.ndarray, iterations: i
         v[~obs] = 1.0
         return v
 
-    cache = {}  # the start's evaluation, which the minimiser asks for again first
-
     def f(p):
-        key = p.tobytes()
-        if key not in cache:
-            v = phasors(p)
-            h, scale, z = evaluate(v)
-            cache.clear()
-            cache[key] = h, _entropy_gradient(v, scale, z)[idx]
-        return cache[key]
+        v = phasors(p)
+        h, scale, z = evaluate(v)
+        return h, _entropy_gradient(v, scale, z)[idx]
 
-    hist = [f(phi0[idx].copy())[0]] if idx.size else [0.0]
-    last = [phi0[idx].copy()]
+    if not idx.size:
+        return phasors(idx.astype(np.float64)), 0, np.zeros(1)
+    p, hist = _lbfgs(f, phi0[idx].astype(np.float64), iterations, tol_rad)
+    return phasors(p), len(hist) - 1, np.asarray(hist)
 
-    def step(intermediate_result):
-        x = intermediate_result.x
-        hist.append(float(intermediate_result.fun))
-        change = float(np.sqrt(np.mean((x - last[0]) ** 2)))
-        last[0] = x.copy()
-        if change < tol_rad:
-            raise StopIteration
 
-    if idx.size and iterations > 0:
-        # 10 corrections: 20 saved 5–10 % of the evaluations but doubled the routine's own time
-        # (0.2 ms an iteration on the 2-core CPU, a third of a search at 128²)
-        minimize(f, phi0[idx], jac=True, method="L-BFGS-B", callback=step,
-                 options={"maxiter": iterations, "gtol": 0.0, "ftol": 0.0, "maxcor": 10})
-    return phasors(last[0]), len(hist) - 1, np.asarray(hist)
+#: the corrections L-BFGS keeps: 20 saved 5–10 % of the evaluations of a search, not their time
+_LBFGS_MEMORY = 10
+
+
+def _lbfgs(fg, x0: np.ndarray, iterations: int, tol: float) -> tuple[np.ndarray, list]:
+    """(x, f per iteration): L-BFGS (Nocedal & Wright, Algorithm 7.4, two-loop recursion with the
+    scaling γ = sᵀy/yᵀy) from x0 for f with gradient, ``fg(x) = (f, ∇f)``, until a step moves x
+    by less than ``tol`` RMS or after ``iterations``. The step length backtracks (halving at
+    worst, by the quadratic through f, f' and the rejected value) until it decreases f
+    sufficiently (Armijo, 1e-4): every iteration lowers f. A pair with sᵀy ≤ 0 (a non-convex
+    stretch) is not kept. The first step moves x by unit length, as scipy's L-BFGS-B does.
+    Written out because the searches here are a few dozen iterations of a 0.3 ms evaluation,
+    against which scipy's per-iteration bookkeeping (0.2 ms on the 2-core CPU) is not small."""
+    x = x0.copy()
+    f, g = fg(x)
+    hist = [float(f)]
+    pairs: list = []  # (s, y, 1/sᵀy), oldest first
+    for _ in range(iterations):
+        q = g.copy()
+        alphas = []
+        for s, y, rho in reversed(pairs):
+            a = rho * float(s @ q)
+            q -= a * y
+            alphas.append(a)
+        if pairs:
+            s, y, _ = pairs[-1]
+            q *= float(s @ y) / float(y @ y)
+        else:
+            gn = float(np.linalg.norm(g))
+            q *= 1.0 / gn if gn > 0 else 0.0
+        for (s, y, rho), a in zip(pairs, reversed(alphas)):
+            q += s * (a - rho * float(y @ q))
+        d = -q
+        slope = float(g @ d)
+        if not slope < 0 and pairs:  # not a descent direction: start the memory afresh
+            pairs.clear()
+            continue
+        if not slope < 0:  # a zero gradient
+            return x, hist
+        t = 1.0
+        while True:
+            x_new = x + t * d
+            f_new, g_new = fg(x_new)
+            if f_new <= f + 1e-4 * t * slope:
+                break
+            curv = f_new - f - slope * t
+            t = max(0.5 * t if not curv > 0 else -slope * t * t / (2.0 * curv), 0.1 * t)
+            if t * float(np.sqrt(np.mean(d * d))) < 1e-3 * tol:  # no decrease along d at any useful step
+                return x, hist
+        s, y = x_new - x, g_new - g
+        sy = float(s @ y)
+        if sy > 1e-12 * float(y @ y):
+            pairs.append((s, y, 1.0 / sy))
+            if len(pairs) > _LBFGS_MEMORY:
+                pairs.pop(0)
+        x, f, g = x_new, f_new, g_new
+        hist.append(float(f))
+        if float(np.sqrt(np.mean(s * s))) < tol:
+            break
+    return x, hist
 
 
 def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | str | None = None,
@@ -805,9 +846,9 @@ class _DeviceEntropy:
     ``af_me_z``, then reads the sums and z once. ``fused``: image, sums and weights in one kernel
     (``af_me_rows``, its own radix-2 transforms per row; :class:`_Engine`)."""
 
-    def __init__(self, g: np.ndarray, order: float, device: Any, precision: str, fft: str, fused: bool | None):
+    def __init__(self, g: np.ndarray, order: float, eng: _Engine):
         m, n = g.shape
-        self.eng = eng = _Engine(device, (m, n), precision, fft, fused)
+        self.eng = eng
         # the order as the kernels hold it (Shannon where it is 1 in the working precision): the
         # host's sums must divide by the same 1 − α the kernels' terms were formed with
         self.order = float(eng.real(order))
@@ -850,13 +891,13 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
     n = a.shape[1]
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
-    phi0, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_device(
-        a, obs, g, _PGA_ITER, 1e-3, device, precision, fft, fused))
+    eng = _Engine(device, g.shape, precision, fft, fused)  # PGA's and the search's
+    phi0, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_device(a, obs, g, _PGA_ITER, 1e-3, eng))
     energy = float((np.abs(g) ** 2).sum())
     if not energy > 0:
         raw, phase = _raw_and_detrended(np.ones(n, np.complex128), obs)
         return apply_phase_correction(a, raw), phase, k0, np.zeros(1)
-    evaluate = _DeviceEntropy(g / math.sqrt(energy), order, device, precision, fft, fused)
+    evaluate = _DeviceEntropy(g / math.sqrt(energy), order, eng)
     v, k, hist = _minimise_entropy(evaluate, phi0, obs, iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k0 + k, hist
@@ -871,15 +912,14 @@ def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_
     peak finding in one kernel, centring, windowing and the transform back in another."""
     a = _data(data)
     obs = pulse_mask(mask, a.shape)
-    return _pga_device(a, obs, _profiles(a, obs), iterations, tol_rad, device, precision, fft, fused)
+    g = _profiles(a, obs)
+    return _pga_device(a, obs, g, iterations, tol_rad, _Engine(device, g.shape, precision, fft, fused))
 
 
-def _pga_device(a: np.ndarray, obs: np.ndarray, g: np.ndarray, iterations: int, tol_rad: float, device: Any,
-                precision: str, fft: str, fused: bool | None):
-    """:func:`pga_device` on the range profiles g of ``a``."""
+def _pga_device(a: np.ndarray, obs: np.ndarray, g: np.ndarray, iterations: int, tol_rad: float, eng: _Engine):
+    """:func:`pga_device` on the range profiles g (R, N) of ``a``, with the engine of that shape."""
     m, n = g.shape
     idx = np.flatnonzero(obs)
-    eng = _Engine(device, (m, n), precision, fft, fused)
     fused, TW = eng.fused, eng.tw
     G = eng.array(g.astype(eng.cplx))
     X = eng.array(shape=(m, n), dtype=eng.cplx)
