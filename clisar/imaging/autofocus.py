@@ -185,31 +185,33 @@ def _correlation_shifts(data: np.ndarray, obs: np.ndarray, mag: np.ndarray) -> n
     (from the CPI centre outwards), then against the sum of all of them (two passes: no drift).
     ``mag``: :func:`_magnitudes` of the observed pulses, in pulse order. The correlations run on
     the real spectra of the magnitudes; the running sum is kept there (a whole-sample roll is a
-    linear phase)."""
+    linear phase). Pulses are rows here (contiguous transforms: the serial loop took 3× longer
+    on columns)."""
     m, n = data.shape
     u = _OVERSAMPLE
     shifts = np.full(n, np.nan)
     order = _order(obs)
     if order.size == 0:
         return shifts
-    mag = mag[:, np.searchsorted(np.flatnonzero(obs), order)]  # from the CPI centre outwards
     big = mag.shape[0]
-    spec = np.fft.rfft(mag, axis=0)
-    turn = np.exp(2j * np.pi * np.arange(spec.shape[0]) / big)  # roll by −1 sample
-    ref = spec[:, 0].copy()
+    spec = np.fft.rfft(mag.T[np.searchsorted(np.flatnonzero(obs), order)], axis=1)  # from the CPI centre outwards
+    roll = (2j * np.pi / big) * np.arange(spec.shape[1])  # a roll by −k samples: exp(k·roll)
+    ref = spec[0].copy()
     est = np.zeros(order.size)
     for col in range(1, order.size):
-        c = np.fft.irfft(spec[:, col] * np.conj(ref), n=big)
+        c = np.fft.irfft(spec[col] * np.conj(ref), n=big)
         est[col] = _lag(c, int(np.argmax(c))) / u
-        ref += spec[:, col] * turn ** int(round(est[col] * u))
+        ref += spec[col] * np.exp(roll * round(est[col] * u))
     shifts[order] = est
     shifts = _unwrap(shifts, m)
     idx = np.flatnonzero(obs)
+    rows = np.ascontiguousarray(data[:, idx].T)
     for _ in range(2):
-        aligned = np.fft.rfft(_magnitudes(data[:, idx] * _ramp(m, shifts[idx])), axis=0)
-        c = np.fft.irfft(aligned * np.conj(aligned.sum(axis=1))[:, None], n=big, axis=0)
+        aligned = np.fft.rfft(np.abs(np.fft.ifft(rows * _ramp(m, shifts[idx]).T, n=big, axis=1)), axis=1)
+        c = np.fft.irfft(aligned * np.conj(aligned.sum(axis=0)), n=big, axis=1)
+        peaks = np.argmax(c, axis=1)
         for col, j in enumerate(idx):
-            shifts[j] += _lag(c[:, col], int(np.argmax(c[:, col]))) / u
+            shifts[j] += _lag(c[col], int(peaks[col])) / u
         shifts[idx] -= np.median(shifts[idx])
     return shifts
 
@@ -243,7 +245,9 @@ def _entropy_walk(data: np.ndarray, obs: np.ndarray, shifts: np.ndarray, objecti
             return objective(base + c * tau)
         return image_entropy((_magnitudes(sub * _ramp(m, base + c * tau)) ** 2).sum(axis=1))
 
-    res = minimize_scalar(f, bracket=(start - 0.25, start + 0.25), method="brent", options={"xtol": 1e-5})
+    # a relative 1e-4 of the walk (5e-3 bins on the default pass's 50) leaves the estimate's error
+    # at its 0.07–0.09 bins RMS; 1e-5 cost 1–6 more evaluations
+    res = minimize_scalar(f, bracket=(start - 0.25, start + 0.25), method="brent", options={"xtol": 1e-4})
     c = float(res.x) if res.success and res.fun <= f(start) else start
     out = np.full(n, np.nan)
     out[idx] = base + c * tau
