@@ -19,6 +19,10 @@ the CPI), ``phase`` 1 rad RMS of white phase noise plus a 2π quadratic term, ``
   Class A at +10 dB): the phase estimate's accuracy where the scene is what minimum entropy
   assumes; and the criterion's own offset on the ISS — minimum entropy on the error-free,
   noise-free pass returns a phase that is not zero (its glints focus better with one).
+* ``orders``: which entropy order where (the default, ``"auto"``, takes 0.75 on a full aperture and
+  1 with missing pulses): iadmm with minimum-entropy autofocus and with joint estimation, both
+  orders, on a full aperture at 0 and −10 dB and with 60 % of the pulses missing at +10 and 0 dB
+  (the phase errors), against iadmm on error-free data.
 * ``migrating``: the Ku preset (12 range cells of migration) with the phase errors: minimum
   entropy on the range-Doppler image and on the polar-format image (``imaging.formation``).
 * ``cost``: the estimation's time against one iadmm and one admm (fixed penalty) solve of the same
@@ -210,6 +214,31 @@ def cost(dev) -> list:
     return rows
 
 
+#: the conditions of the ``orders`` case (the full and sparse cases cover +10 dB full and −10 dB sparse)
+ORDER_CONDITIONS = {"full aperture, 0 dB": {"aperture.pattern": "none", "noise.snr_db": 0.0},
+                    "full aperture, −10 dB": {"aperture.pattern": "none", "noise.snr_db": -10.0},
+                    "60 % missing, +10 dB": {"noise.snr_db": 10.0},
+                    "60 % missing, 0 dB": {"noise.snr_db": 0.0}}
+
+
+def orders(dev, seeds) -> list:
+    """iadmm after minimum-entropy autofocus and with joint estimation, at both orders, against
+    iadmm on error-free data, with and without missing pulses at other noise levels."""
+    rows = []
+    for cond, changes in ORDER_CONDITIONS.items():
+        base = DEFAULT_SCENE.replace(**{"imaging.methods": ["iadmm"]}, **changes)
+        for seed in seeds:
+            free = _registered_nmse(_run(base.replace(seed=seed), dev).methods["iadmm"])
+            for af, order in [(a, o) for o in ORDERS for a in ("entropy", "joint")]:
+                m = _run(base.replace(seed=seed, **ERRORS["phase"], **{"imaging.autofocus": af,
+                                                                       "imaging.entropy_order": order}), dev).methods["iadmm"]
+                rows.append({"case": "orders", "condition": cond, "seed": seed, "autofocus": af, "order": order,
+                             "gap_db": m.metrics["nmse_db"] - free, "phase_error_rms_rad": m.metrics["phase_error_rms_rad"]})
+                print(f"  orders {cond:<22} seed {seed} {af:<7} α={order:g}: gap {rows[-1]['gap_db']:+.2f} dB, phase "
+                      f"error {m.metrics['phase_error_rms_rad']:.3f} rad", flush=True)
+    return rows
+
+
 def migrating(dev, seeds) -> list:
     """The Ku preset (12 range cells of migration over its 8 s CPI) with the phase errors, full
     aperture, Class A +10 dB: minimum entropy on the range-Doppler image and on the polar-format
@@ -260,7 +289,8 @@ def main(argv=None) -> int:
     meta = _common.provenance(dev)
     seeds = list(range(1, 2 if args.quick else args.seeds + 1))
     t0 = time.perf_counter()
-    rows = full_aperture(dev, seeds) + sparse(dev, seeds) + points(dev, seeds) + migrating(dev, seeds)
+    rows = full_aperture(dev, seeds) + sparse(dev, seeds) + points(dev, seeds) + orders(dev, seeds)
+    rows += migrating(dev, seeds)
     rows += [] if args.quick else cost(dev)
     meta["wall_s"] = time.perf_counter() - t0
     md = ["# Motion errors: range alignment, autofocus and joint sparse estimation\n",
@@ -268,7 +298,8 @@ def main(argv=None) -> int:
           f"- the default ISS pass (128 × 128 samples, X band); means over seeds {seeds}; NMSE: gain-corrected "
           "magnitudes against the full-aperture noise-free image of the same method, after registering the image (a "
           "phase known up to a linear term only shifts it; the error-free images are registered the same way); phase error: RMS of estimate − truth, constant and linear "
-          "terms removed. Shared, noisy machine.\n",
+          "terms removed. The default order (\"auto\") is 0.75 in the full-aperture rows and 1 (Shannon) in the "
+          "sparse ones. Shared, noisy machine.\n",
           "## Full aperture, Class A +10 dB, rd\n",
           "| errors | alignment | autofocus | entropy uncorrected | entropy | error-free | Δ entropy | NMSE uncorrected dB "
           "| NMSE dB | error-free dB | phase error rad | estimation s |",
@@ -300,6 +331,16 @@ def main(argv=None) -> int:
            f"{_mean(pts, 'phase_error_rms_rad'):.3f} |",
            *[f"| ISS pass without errors or noise: the phase minimum entropy (order {r['order']:g}) returns | "
              f"{r['phase_error_rms_rad']:.3f} |" for r in floor]]
+    md += ["\n## Which order where: iadmm, phase errors (gap: NMSE against iadmm on error-free data)\n",
+           "| condition | autofocus | order | gap dB (seeds) | mean gap dB | phase error rad (seeds) |",
+           "|---|---|---:|---|---:|---|"]
+    for cond in ORDER_CONDITIONS:
+        for af, order in [(a, o) for a in ("entropy", "joint") for o in ORDERS]:
+            sel = [r for r in rows if r["case"] == "orders" and (r["condition"], r["autofocus"], r["order"]) == (cond, af, order)]
+            if sel:
+                gaps = " ".join(f"{r['gap_db']:+.2f}" for r in sel)
+                phases = " ".join(f"{r['phase_error_rms_rad']:.3f}" for r in sel)
+                md.append(f"| {cond} | {af} | {order:g} | {gaps} | {_mean(sel, 'gap_db'):+.2f} | {phases} |")
     md += ["\n## Migration: the Ku preset (12 range cells), phase errors, Class A +10 dB\n",
            "| image | autofocus | entropy uncorrected | entropy | error-free | Δ entropy | phase error rad | estimation s |",
            "|---|---|---:|---:|---:|---:|---:|---:|"]

@@ -263,10 +263,13 @@ class ImagingSpec:
                         "minimum-entropy autofocus, or joint (admm, iadmm, fista on the range-Doppler model alternate "
                         "with a per-pulse phase update; the other methods take the minimum-entropy estimate)",
                         choices=("none", "pga", "entropy", "joint"))
-    entropy_order: float = _f(1.0, "autofocus = entropy (and joint's start): order α of the entropy minimised, 1 the "
-                              "Shannon entropy, otherwise the Rényi entropy ln(Σp^α)/(1 − α); below 1 less biased by "
-                              "an extended target's glints (the ISS at +10 dB: 0.08 rad RMS at 0.75, 0.11 at 1), "
-                              "weaker in heavy noise and slower; in [0.5, 1]", lo=0.5, hi=1.0)
+    entropy_order: float | str = _f("auto", "autofocus = entropy (and joint's start): order α of the entropy "
+                                    "minimised, 1 the Shannon entropy, otherwise the Rényi entropy ln(Σp^α)/(1 − α); "
+                                    "below 1 less biased by an extended target's glints (the ISS at +10 dB: 0.08 rad "
+                                    "RMS at 0.75, 0.11 at 1) but further off where pulses are missing; \"auto\": 0.75 "
+                                    "with every pulse observed on the range-Doppler image, else 1; or a number in "
+                                    "[0.5, 1]", lo=0.5, hi=1.0,
+                                    choices=("auto",))
     fft: str = _f("auto", "FFT provider: auto (mkl when installed, else host, on CPU devices; vkfft on GPUs), vkfft, "
                   "host (pocketfft) or mkl (the optional extra clisar[mkl])", choices=("auto", "vkfft", "host", "mkl"))
     rd: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for rd"))
@@ -288,7 +291,7 @@ class ImagingSpec:
         if self.autofocus != "none":
             joint_ok = method in ("admm", "iadmm", "fista") and self.formation in ("rd", "auto")
             out["autofocus"] = self.autofocus if (self.autofocus != "joint" or joint_ok) else "entropy"
-            if self.entropy_order != 1.0 and self.autofocus != "pga":
+            if self.entropy_order != "auto" and self.autofocus != "pga":
                 out["entropy_order"] = float(self.entropy_order)
         if method != "rd":
             lam = over.lam if over.lam not in (0, 0.0, "") else self.lam

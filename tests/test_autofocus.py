@@ -184,19 +184,48 @@ def _dense_migrating_disc(n_points, radius_m, m, rotation_rad, bandwidth_hz):
     return geom, M.apply_motion_errors(echo, geom.freqs_hz, hist.residual_range_m, hist.phase_rad), hist.phase_rad
 
 
+def test_the_automatic_order_is_renyis_on_a_full_aperture_and_shannons_with_gaps(points, device):
+    """entropy_order="auto" (the default) minimises the Rényi entropy of order 0.75 where every
+    pulse is observed and the search runs on the range-Doppler image, and the Shannon entropy
+    where any pulse is missing or on the polar-format image; a number is used as given, and
+    "joint" starts the same way."""
+    _, _, bad, _ = points
+    n = bad.shape[1]
+    full = np.ones(n, bool)
+    gaps = full.copy()
+    gaps[::7] = False
+    kw = dict(method="rd", autofocus="entropy", device=device)
+    assert clisar.reconstruct(bad, full, **kw).entropy_order == AF.ENTROPY_ORDER_FULL == 0.75
+    assert clisar.reconstruct(bad, gaps, **kw).entropy_order == 1.0
+    assert clisar.reconstruct(bad, full, entropy_order=1.0, **kw).entropy_order == 1.0
+    joint = clisar.reconstruct(bad, gaps, method="iadmm", autofocus="joint", device=device)
+    assert joint.entropy_order == 1.0
+    geom = points[0]
+    polar = clisar.reconstruct(bad, full, formation="polar", geometry=geom, **kw)
+    assert polar.autofocus_image == "polar" and polar.entropy_order == 1.0
+    a = clisar.reconstruct(bad, full, **kw)
+    b = clisar.reconstruct(bad, full, entropy_order=0.75, **kw)
+    np.testing.assert_array_equal(a.phase_estimate_rad, b.phase_estimate_rad)
+    with pytest.raises(ClisarValueError, match="entropy_order: expected 'auto' or a number in \\[0.5, 1\\], got 'renyi'"):
+        clisar.reconstruct(bad, full, entropy_order="renyi", **kw)
+
+
 def test_minimum_entropy_on_the_polar_image_where_a_dense_target_migrates(device):
     """150 points on an 8 m disc migrate through 12 range cells: the range-Doppler image's own
-    blur then takes the phase estimate (measured 4.7 rad RMS from the truth), the polar-format
-    image's does not (0.15 rad); formation='polar' runs the search there."""
+    blur then takes the phase estimate (measured 2.5 rad RMS from the truth with the Shannon
+    entropy, 2.0 at the order 0.75), the polar-format image's does not (0.24 and 0.27 rad);
+    formation='polar' runs the search there."""
     geom, bad, phase = _dense_migrating_disc(150, 8.0, 64, 0.25, 1e9)
     full = np.ones(bad.shape[1], bool)
-    errors = {}
-    for formation in ("rd", "polar"):
-        res = clisar.reconstruct(bad, full, method="rd", formation=formation, geometry=geom, device=device,
-                                 autofocus="entropy")
-        assert res.formation == res.autofocus_image == formation and res.entropy_order == 1.0
-        errors[formation] = _detrended_error(res.phase_estimate_rad, phase, full)
-    assert errors["polar"] < 0.3 and errors["rd"] > 1.0, errors
+    for order in (1.0, 0.75):
+        errors = {}
+        for formation in ("rd", "polar"):
+            res = clisar.reconstruct(bad, full, method="rd", formation=formation, geometry=geom, device=device,
+                                     autofocus="entropy", entropy_order=order)
+            assert res.formation == res.autofocus_image == formation
+            assert res.entropy_order == order
+            errors[formation] = _detrended_error(res.phase_estimate_rad, phase, full)
+        assert errors["polar"] < 0.35 and errors["rd"] > max(1.0, 5 * errors["polar"]), (order, errors)
 
 
 def test_the_polar_search_matches_its_numpy_twin(device):
@@ -297,7 +326,9 @@ def test_bad_autofocus_arguments(points):
         clisar.reconstruct(echo, full, method="iadmm", autofocus="joint", formation="polar", geometry=geom)
     with pytest.raises(ClisarValueError, match=r"mask: expected shape \(64, 64\) or \(64,\)"):
         clisar.reconstruct(echo, full[:10], autofocus="pga")
-    for bad_order in (0, -0.5, float("nan"), "0.75", True):
+    with pytest.raises(ClisarValueError, match="entropy_order: expected 'auto' or a number in"):
+        clisar.reconstruct(echo, full, method="rd", autofocus="entropy", entropy_order="0.75")
+    for bad_order in (0, -0.5, float("nan"), True):
         with pytest.raises(ClisarValueError, match="entropy_order: expected a finite number > 0"):
             clisar.reconstruct(echo, full, method="rd", autofocus="entropy", entropy_order=bad_order)
     for bad_order in (0.4, 1.5):

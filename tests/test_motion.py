@@ -162,18 +162,22 @@ def test_the_motion_table_round_trips_and_the_errors_match(tmp_path):
     assert back.imaging.settings("iadmm")["autofocus"] == "entropy"
     joint = s.replace(**{"imaging.autofocus": "joint"}).imaging
     assert joint.settings("iadmm")["autofocus"] == "joint" and joint.settings("rd")["autofocus"] == "entropy"
-    assert "entropy_order" not in joint.settings("iadmm")  # the Shannon default is reconstruct's own
+    assert joint.entropy_order == "auto" and "entropy_order" not in joint.settings("iadmm")  # reconstruct's own
     renyi = s.replace(**{"imaging.entropy_order": 0.75}).imaging
     assert renyi.settings("rd")["entropy_order"] == 0.75
+    assert s.replace(**{"imaging.entropy_order": 1}).imaging.settings("rd")["entropy_order"] == 1.0
+    with pytest.raises(SceneError, match="imaging.entropy_order.*'shannon'"):
+        s.replace(**{"imaging.entropy_order": "shannon"})
     assert "entropy_order" not in s.replace(**{"imaging.entropy_order": 0.75, "imaging.autofocus": "pga"}).imaging.settings("rd")
     with pytest.raises(SceneError, match="imaging.entropy_order"):
         s.replace(**{"imaging.entropy_order": 0.0})
 
 
 def test_a_run_with_errors_and_autofocus_writes_the_estimates_and_their_scores(tmp_path, device):
-    """A scene with phase errors and minimum-entropy autofocus of a Rényi order: the outputs carry
-    the true residual and the estimate, the report scores both with and without the estimation and
-    names the order, and the phase-history figure is drawn."""
+    """A scene with phase errors and minimum-entropy autofocus on a full aperture, where the
+    order "auto" is the Rényi order 0.75: the outputs carry the true residual and the estimate,
+    the report scores both with and without the estimation and names the order, and the
+    phase-history figure is drawn."""
     import json
 
     from clisar.pipeline import run
@@ -182,8 +186,7 @@ def test_a_run_with_errors_and_autofocus_writes_the_estimates_and_their_scores(t
     scene = DEFAULT_SCENE.replace(**{"radar.n_freqs": 64, "radar.n_pulses": 64, "radar.bandwidth_hz": 0.25e9,
                                      "radar.prf_hz": 20.0, "aperture.pattern": "none", "noise.snr_db": 10.0,
                                      "imaging.methods": ["rd"], "motion.phase_noise_rms_rad": 0.5,
-                                     "motion.quadratic_phase_rad": 3.0, "imaging.autofocus": "entropy",
-                                     "imaging.entropy_order": 0.75})
+                                     "motion.quadratic_phase_rad": 3.0, "imaging.autofocus": "entropy"})
     result = run(scene, device=device)
     write_outputs(result, tmp_path / "out", figures=True)
     out = tmp_path / "out"

@@ -100,7 +100,7 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
                 cross_range_axis_m: npt.ArrayLike | None = None, geometry: CPIGeometry | None = None,
                 separable: bool | None = None, formation: str = "rd",
                 grid_m: tuple | None = None, autofocus: str = "none", range_alignment: str = "none",
-                entropy_order: float = 1.0) -> ImagingResult:
+                entropy_order: float | str = "auto") -> ImagingResult:
     """Image a sparse aperture.
 
     Parameters
@@ -196,13 +196,16 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         imaging alternating with a closed-form per-pulse phase update (started from the
         minimum-entropy estimate). Missing pulses are not estimated. The estimate is
         ``phase_estimate_rad``.
-    entropy_order : float in [0.5, 1]
+    entropy_order : "auto" or float in [0.5, 1]
         The order α of the entropy that minimum-entropy autofocus minimises (also the start of
         "joint"): 1 the Shannon entropy; below, the Rényi entropy ln(Σp^α)/(1 − α). Below 1 it
         weighs an extended target's many cells more against its glints and is less biased there
-        (the ISS at +10 dB: 0.08–0.09 rad RMS at 0.75 against 0.11–0.12 at 1), but it also weighs
-        the noise floor more and needs more iterations: with sparse apertures in heavy noise
-        keep 1. Below 0.5 the entropy's derivative is unbounded at dark pixels.
+        (the ISS at +10 dB: 0.08–0.09 rad RMS at 0.75 against 0.11–0.12 at 1), but where pulses
+        are missing those cells are the gaps' sidelobes, and it lands further from the truth.
+        "auto": 0.75 where every pulse is observed and the search runs on the range-Doppler
+        image, else 1 (on the polar-format image, started from PGA on migrating profiles, the
+        lower order more often stops in a local minimum); the order used is ``entropy_order``
+        of the result. Below 0.5 the entropy's derivative is unbounded at dark pixels.
     range_alignment : "none" | "correlation" | "entropy"
         Align the pulses' range profiles first (envelope correlation per pulse, or the linear walk
         of minimum entropy of the average profile); the estimate is ``range_estimate_m``.
@@ -220,10 +223,14 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     t_start = time.perf_counter()
     autofocus = _check_choice("autofocus", autofocus, _autofocus.AUTOFOCUS)
     range_alignment = _check_choice("range_alignment", range_alignment, _autofocus.RANGE_ALIGNMENT)
-    entropy_order = _finite("entropy_order", entropy_order, positive=True)
-    if not 0.5 <= entropy_order <= 1.0:  # below 0.5 the entropy's derivative is unbounded at dark pixels
-        raise ClisarValueError(f"entropy_order: expected a number in [0.5, 1] (1: the Shannon entropy; below, the "
-                               f"Rényi entropy of that order), got {entropy_order!r}")
+    if isinstance(entropy_order, str):
+        if entropy_order != "auto":
+            raise ClisarValueError(f"entropy_order: expected 'auto' or a number in [0.5, 1], got {entropy_order!r}")
+    else:
+        entropy_order = _finite("entropy_order", entropy_order, positive=True)
+        if not 0.5 <= entropy_order <= 1.0:  # below 0.5 the entropy's derivative is unbounded at dark pixels
+            raise ClisarValueError(f"entropy_order: expected a number in [0.5, 1] (1: the Shannon entropy; below, "
+                                   f"the Rényi entropy of that order) or 'auto', got {entropy_order!r}")
     if autofocus == "joint" and method not in _LASSO:
         raise ClisarValueError(f"autofocus: 'joint' estimates the phase with a sparse solver (admm, iadmm, fista); "
                                f"method {method!r} takes 'pga' or 'entropy'")
@@ -454,7 +461,7 @@ def _penalty_options(method, loss, penalty, prob: Problem, lam_rel, delta_u, ove
                              rho_max=max(1e9, rho_u * 1e9), **base)
 
 
-def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, order: float,
+def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, order: float | str,
                             t_start: float) -> ImagingResult:
     """``reconstruct`` with range alignment and/or autofocus: estimate, correct, image."""
     import dataclasses
@@ -463,7 +470,7 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
     if data.ndim != 2 or not np.iscomplexobj(data):
         raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {data.dtype} {data.shape}")
     mask = call["mask"]
-    _autofocus.pulse_mask(mask, data.shape)  # checks the mask's shape up front
+    obs = _autofocus.pulse_mask(mask, data.shape)  # checks the mask's shape up front
     from ..aperture import bool_mask
 
     seen = bool_mask(mask)  # the estimates see no sample the mask leaves out, whatever it holds
@@ -483,6 +490,7 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
         a, shifts = align(a, mask, range_alignment, **on)
     me = autofocus in ("entropy", "joint")  # minimum entropy, or joint's start
     searched = ("polar" if _autofocus_on_polar(call) else "rd") if me else ""
+    order = _autofocus.entropy_order_for(order, obs, searched)
     if autofocus == "pga":
         a_pga, phi, its = pga(a, mask, **on)
     elif searched == "polar":  # from PGA's estimate

@@ -49,7 +49,8 @@ from ..errors import ClisarTypeError, ClisarValueError
 __all__ = ["AUTOFOCUS", "RANGE_ALIGNMENT", "range_align_numpy", "pga_numpy", "entropy_autofocus_numpy",
            "apply_range_correction", "apply_phase_correction", "pulse_mask", "image_entropy", "model_data",
            "pulse_phase_update", "joint", "register", "entropy_autofocus_device", "entropy_autofocus_model",
-           "pga_device", "range_align_device", "detrend_phase", "phase_difference", "renyi_entropy"]
+           "pga_device", "range_align_device", "detrend_phase", "phase_difference", "renyi_entropy",
+           "entropy_order_for", "ENTROPY_ORDER_FULL"]
 
 AUTOFOCUS = ("none", "pga", "entropy", "joint")
 RANGE_ALIGNMENT = ("none", "correlation", "entropy")
@@ -57,6 +58,8 @@ _PGA_ITER = 12
 #: the phase estimates use the range bins holding this fraction of the profiles' energy
 _ROW_ENERGY = 0.95
 _ENTROPY_ITER = 200
+#: the entropy order "auto" takes on the range-Doppler image of a full aperture (else 1, Shannon's)
+ENTROPY_ORDER_FULL = 0.75
 #: the minimum-entropy search stops when an iteration moves the phases by less than this RMS (rad):
 #: at 3 mrad one search of 12 on the default pass stopped in a slow stretch 0.40 rad from the truth
 #: (0.12 at 1 mrad), for 10–20 % fewer images
@@ -145,6 +148,19 @@ def renyi_entropy(intensity: np.ndarray, order: float = 1.0) -> float:
 #: range profiles are oversampled this many times for alignment (magnitudes of critically
 #: sampled profiles change shape under fractional shifts, which biases their correlation)
 _OVERSAMPLE = 8
+
+
+def entropy_order_for(order: float | str, obs: np.ndarray, image: str = "rd") -> float:
+    """The entropy order to minimise: ``order`` itself, or for "auto" ENTROPY_ORDER_FULL where
+    every pulse of ``obs`` (N,) is observed and the search runs on the range-Doppler ``image``,
+    else 1. The Rényi order weighs the image's faint cells more than the Shannon entropy does:
+    on a full aperture those are the extended target's, which the glints would otherwise
+    outweigh; with missing pulses they are mostly the gaps' sidelobes. On the polar-format
+    image (``image`` "polar") its start, PGA on migrating profiles, is far enough off that the
+    lower order's search more often stops in a local minimum."""
+    if isinstance(order, str):
+        return ENTROPY_ORDER_FULL if image == "rd" and bool(np.all(obs)) else 1.0
+    return float(order)
 
 
 def _order(obs: np.ndarray) -> np.ndarray:
