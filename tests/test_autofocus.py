@@ -442,17 +442,25 @@ def test_the_robust_phase_fit_resists_impulses():
 
 def test_minimum_entropy_started_by_pga_in_one_call(walking, device):
     """start="pga" is PGA then minimum entropy on the same profiles: the same estimate as the two
-    calls, the iterations of both counted."""
+    calls, the iterations of both counted; where pulses are missing, the search from zero runs
+    too, and the lower minimum is kept."""
     _, _, bad, _ = walking
+    full = np.ones(bad.shape[1], bool)
+    _, p, kp = AF.pga_numpy(bad, full)
+    _, q1, k1, _ = AF.entropy_autofocus_numpy(bad, full, start=p)
+    _, q2, k2, _ = AF.entropy_autofocus_numpy(bad, full, start="pga")
+    assert k2 == kp + k1 and np.abs(q1 - q2).max() < 1e-12
     mask = np.random.default_rng(2).random(bad.shape[1]) > 0.3
     _, p, kp = AF.pga_numpy(bad, mask)
-    _, q1, k1, _ = AF.entropy_autofocus_numpy(bad, mask, start=p)
-    _, q2, k2, _ = AF.entropy_autofocus_numpy(bad, mask, start="pga")
+    _, q1, k1, h1 = AF.entropy_autofocus_numpy(bad, mask, start=p)
+    _, q0, k0, h0 = AF.entropy_autofocus_numpy(bad, mask, start=None)
+    _, q2, k2, h2 = AF.entropy_autofocus_numpy(bad, mask, start="pga")
     ok = np.isfinite(q1)
-    assert k2 == kp + k1 and np.abs(q1[ok] - q2[ok]).max() < 1e-12
+    assert k2 == kp + k1 + k0 and h2[-1] == min(h1[-1], h0[-1])
+    assert np.abs((q1 if h1[-1] <= h0[-1] else q0)[ok] - q2[ok]).max() < 1e-12
     _, q3, k3, _ = AF.entropy_autofocus_device(bad, mask, start="pga", device=device, precision="double")
     # L-BFGS amplifies the engines' 1e-15 differences along this flat valley: 2e-12 rad after 20
     # iterations, 1e-6 after the 84 this search takes
-    assert k3 >= kp and np.abs(np.angle(np.exp(1j * (q1[ok] - q3[ok])))).max() < 1e-5
+    assert k3 >= kp and np.abs(np.angle(np.exp(1j * (q2[ok] - q3[ok])))).max() < 1e-5
     with pytest.raises(ClisarValueError, match="start: expected a phase"):
         AF.entropy_autofocus_numpy(bad, mask, start="pgaa")

@@ -25,7 +25,8 @@ that focuses without moving the image):
   iteration, then the −10 dB extent of the averaged intensity, halved every iteration) keeps its
   blur, and the maximum-likelihood phase difference
   between consecutive observed pulses, arg Σ_r G[r, n]·conj(G[r, n']), is integrated.
-* ``"entropy"``: minimum-entropy autofocus, from the PGA estimate: L-BFGS on the phases of the
+* ``"entropy"``: minimum-entropy autofocus, from the PGA estimate (and, where pulses are missing,
+  from zero as well, keeping the lower minimum): L-BFGS on the phases of the
   observed pulses, minimising the entropy H of the image X = F(g·v) (v_n = exp(−jφ̂_n), F the
   unitary DFT over pulses, p = |X|² with the profiles scaled to unit energy): the Shannon
   entropy −Σ p·ln p (``order`` 1) or the Rényi entropy ln(Σ p^α)/(1 − α) of order α. With
@@ -446,13 +447,18 @@ def _pga_numpy(a: np.ndarray, obs: np.ndarray, g: np.ndarray, iterations: int, t
 
 
 def _entropy_start(a, obs, g, start, pga):
-    """(φ̂ start (N,), its iterations): ``start`` as given, or "pga": ``pga(a, obs, g)``."""
+    """(the starts of the search (S, N), PGA's iterations): ``start`` as given, or "pga":
+    ``pga(a, obs, g)`` and, where pulses are missing, zero besides. Across the gaps PGA's phase
+    differences are between pulses the target has turned between, so its estimate is poor there
+    (1.6–1.8 rad RMS on two seeds of the default pass at +10 dB, 0.4–0.5 on a full aperture), and
+    the search from it can stop in a local minimum that the one from zero avoids, or the reverse."""
     if isinstance(start, str):
         if start != "pga":
             raise ClisarValueError(f"start: expected a phase (N,), None or 'pga', got {start!r}")
         _, phi, k0 = pga(a, obs, g)
-        return np.nan_to_num(phi), k0
-    return _start_phase(start, a.shape[1]), 0
+        starts = [np.nan_to_num(phi)] + ([] if obs.all() else [np.zeros(a.shape[1])])
+        return np.array(starts), k0
+    return _start_phase(start, a.shape[1])[None, :], 0
 
 
 def _start_phase(start, n: int) -> np.ndarray:
@@ -495,19 +501,21 @@ def _entropy_gradient(v: np.ndarray, scale: float, z: np.ndarray) -> np.ndarray:
     return -2.0 * scale * np.imag(v * np.conj(z))
 
 
-def _minimise_entropy(evaluate, phi0: np.ndarray, obs: np.ndarray, iterations: int,
+def _minimise_entropy(evaluate, starts: np.ndarray, obs: np.ndarray, iterations: int,
                       tol_rad: float) -> tuple[np.ndarray, int, np.ndarray]:
     """The search both engines share: L-BFGS (:func:`_lbfgs`) on the observed pulses' phases,
-    from φ̂ = ``phi0``, until an iteration changes them by less than ``tol_rad`` RMS. ``evaluate(v)``
+    from each φ̂ of ``starts`` (S, N) in turn, until an iteration changes them by less than
+    ``tol_rad`` RMS; the search that ends at the lowest entropy is kept. ``evaluate(v)``
     images the unit-energy profiles corrected by the phasors v = exp(−jφ̂) (N,) and returns the
     entropy H, the gradient's scale s and z (N,), z_n = Σ_r conj(g[r, n])·Fᴴ(w·X)[r, n] with the
     weights w and s of :func:`_entropy_terms` (the model's Aᴴ and A in place of F and Fᴴ for
-    :func:`entropy_autofocus_model`): ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n). Returns (v, iterations,
-    entropy per iteration)."""
+    :func:`entropy_autofocus_model`): ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n). Returns (v, iterations
+    of all the searches, entropy per iteration of the one kept)."""
     idx = np.flatnonzero(obs)
+    n = starts.shape[1]
 
     def phasors(p):
-        phi = phi0.copy()
+        phi = np.zeros(n)
         phi[idx] = p
         v = np.exp(-1j * phi)
         v[~obs] = 1.0
@@ -520,8 +528,13 @@ def _minimise_entropy(evaluate, phi0: np.ndarray, obs: np.ndarray, iterations: i
 
     if not idx.size:
         return phasors(idx.astype(np.float64)), 0, np.zeros(1)
-    p, hist = _lbfgs(f, phi0[idx].astype(np.float64), iterations, tol_rad)
-    return phasors(p), len(hist) - 1, np.asarray(hist)
+    best, total = None, 0
+    for phi0 in starts:
+        p, hist = _lbfgs(f, phi0[idx].astype(np.float64), iterations, tol_rad)
+        total += len(hist) - 1
+        if best is None or hist[-1] < best[1][-1]:
+            best = p, hist
+    return phasors(best[0]), total, np.asarray(best[1])
 
 
 #: the corrections L-BFGS keeps: 20 saved 5–10 % of the evaluations of a search, not their time
@@ -593,16 +606,17 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
     iteration): the phases that minimise the entropy of order ``order`` (1: Shannon; the Rényi
     entropy otherwise, :func:`renyi_entropy`) of the image of the target's range bins, by
     L-BFGS with its analytic gradient (module docstring), from ``start`` (φ̂; None: zero; "pga":
-    PGA's estimate on the same profiles, its iterations counted in the total). Every iteration
-    lowers the entropy (the line search's sufficient decrease)."""
+    PGA's estimate on the same profiles, its iterations counted in the total, and where pulses
+    are missing also from zero, the lower of the two minima kept). Every iteration lowers the
+    entropy (the line search's sufficient decrease)."""
     a = _data(data)
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
-    phi0, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_numpy(a, obs, g, _PGA_ITER, 1e-3))
+    starts, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_numpy(a, obs, g, _PGA_ITER, 1e-3))
     energy = float((np.abs(g) ** 2).sum())
     g = g / math.sqrt(energy) if energy > 0 else g
 
-    v, k, hist = _minimise_entropy(lambda v: _evaluate_numpy(g, v, order), phi0,
+    v, k, hist = _minimise_entropy(lambda v: _evaluate_numpy(g, v, order), starts,
                                    obs if energy > 0 else np.zeros_like(obs), iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k0 + k, hist
@@ -633,7 +647,7 @@ def entropy_autofocus_model(data: np.ndarray, mask: Any, op: Any, *, start: np.n
     energy = float((np.abs(s) ** 2).sum())
     s = s / math.sqrt(energy) if energy > 0 else s
 
-    v, k, hist = _minimise_entropy(lambda v: _evaluate_model(op, s, v, order), _start_phase(start, a.shape[1]),
+    v, k, hist = _minimise_entropy(lambda v: _evaluate_model(op, s, v, order), _start_phase(start, a.shape[1])[None],
                                    obs if energy > 0 else np.zeros_like(obs), iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k, hist
@@ -912,13 +926,13 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
     eng = _Engine(device, g.shape, precision, fft, fused)  # PGA's and the search's
-    phi0, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_device(a, obs, g, _PGA_ITER, 1e-3, eng))
+    starts, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_device(a, obs, g, _PGA_ITER, 1e-3, eng))
     energy = float((np.abs(g) ** 2).sum())
     if not energy > 0:
         raw, phase = _raw_and_detrended(np.ones(n, np.complex128), obs)
         return apply_phase_correction(a, raw), phase, k0, np.zeros(1)
     evaluate = _DeviceEntropy(g / math.sqrt(energy), order, eng)
-    v, k, hist = _minimise_entropy(evaluate, phi0, obs, iterations, tol_rad)
+    v, k, hist = _minimise_entropy(evaluate, starts, obs, iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k0 + k, hist
 
