@@ -2,6 +2,8 @@
 errors, focus regained on the built-in satellite, joint sparse estimation on a sparse aperture,
 the result's fields and the argument checks."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -195,17 +197,19 @@ def test_the_automatic_order_is_renyis_on_a_full_aperture_and_shannons_with_gaps
     gaps = full.copy()
     gaps[::7] = False
     kw = dict(method="rd", autofocus="entropy", device=device)
-    assert clisar.reconstruct(bad, full, **kw).entropy_order == AF.ENTROPY_ORDER_FULL == 0.75
+    a = clisar.reconstruct(bad, full, **kw)
+    assert a.entropy_order == 0.75
     assert clisar.reconstruct(bad, gaps, **kw).entropy_order == 1.0
     assert clisar.reconstruct(bad, full, entropy_order=1.0, **kw).entropy_order == 1.0
-    joint = clisar.reconstruct(bad, gaps, method="iadmm", autofocus="joint", device=device)
-    assert joint.entropy_order == 1.0
+    for mask, order in ((gaps, 1.0), (full, 0.75)):
+        assert clisar.reconstruct(bad, mask, method="iadmm", autofocus="joint", device=device).entropy_order == order
     geom = points[0]
     polar = clisar.reconstruct(bad, full, formation="polar", geometry=geom, **kw)
     assert polar.autofocus_image == "polar" and polar.entropy_order == 1.0
-    a = clisar.reconstruct(bad, full, **kw)
     b = clisar.reconstruct(bad, full, entropy_order=0.75, **kw)
     np.testing.assert_array_equal(a.phase_estimate_rad, b.phase_estimate_rad)
+    with pytest.raises(ClisarValueError, match="entropy_order: expected 'auto'"):
+        AF.entropy_order_for("renyi", full)
     with pytest.raises(ClisarValueError, match="entropy_order: expected 'auto' or a number in \\[0.5, 1\\], got 'renyi'"):
         clisar.reconstruct(bad, full, entropy_order="renyi", **kw)
 
@@ -413,6 +417,23 @@ def test_the_searchs_lbfgs_finds_scipys_minima():
     np.testing.assert_allclose(AF._lbfgs(quad, np.zeros(20), 2000, 1e-10)[0], np.linalg.solve(hess, b), atol=1e-8)
     x, hist = AF._lbfgs(quad, np.zeros(20), 3, 1e-10)  # the iteration cap
     assert len(hist) == 4
+    x, hist = AF._lbfgs(quad, np.ones(20), 0, 1e-3)
+    assert hist == [quad(np.ones(20))[0]] and np.all(x == 1)
+    calls = []
+
+    def uphill(x):  # a gradient of the wrong sign: no step along it decreases f
+        calls.append(1)
+        f, g = quad(x)
+        return f, -g
+
+    x, hist = AF._lbfgs(uphill, np.ones(20), 50, 0.0)
+    assert hist == [quad(np.ones(20))[0]] and np.all(x == 1) and len(calls) <= 1 + AF._LBFGS_BACKTRACKS
+
+    def undefined(x):
+        return math.nan, np.full(x.shape, math.nan)
+
+    x, hist = AF._lbfgs(undefined, np.ones(3), 50, 0.0)  # ends, where the old search backtracked forever
+    assert len(hist) == 1 and np.all(x == 1)
 
 
 def test_the_robust_phase_fit_resists_impulses():

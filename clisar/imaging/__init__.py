@@ -493,8 +493,9 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
     order = _autofocus.entropy_order_for(order, obs, searched)
     if autofocus == "pga":
         a_pga, phi, its = pga(a, mask, **on)
-    elif searched == "polar":  # from PGA's estimate
+    elif searched == "polar":  # from PGA's estimate, and from zero where pulses are missing (as on rd)
         _, start, k0 = pga(a, mask, **on)
+        start = start if obs.all() else np.array([np.nan_to_num(start), np.zeros(obs.size)])
         op = _autofocus_operator(call, data.shape, on.get("precision", "double"))
         a_me, phi, its, _ = _autofocus.entropy_autofocus_model(a, mask, op, start=start, order=order)
         its += k0

@@ -158,8 +158,11 @@ def entropy_order_for(order: float | str, obs: np.ndarray, image: str = "rd") ->
     on a full aperture those are the extended target's, which the glints would otherwise
     outweigh; with missing pulses they are mostly the gaps' sidelobes. On the polar-format
     image (``image`` "polar") its start, PGA on migrating profiles, is far enough off that the
-    lower order's search more often stops in a local minimum."""
+    lower order's search more often stops in a local minimum. A pulse counts as observed when
+    any of its samples is (:func:`pulse_mask`)."""
     if isinstance(order, str):
+        if order != "auto":
+            raise ClisarValueError(f"entropy_order: expected 'auto' or a number in [0.5, 1], got {order!r}")
         return ENTROPY_ORDER_FULL if image == "rd" and bool(np.all(obs)) else 1.0
     return float(order)
 
@@ -452,13 +455,17 @@ def _entropy_start(a, obs, g, start, pga):
     differences are between pulses the target has turned between, so its estimate is poor there
     (1.6–1.8 rad RMS on two seeds of the default pass at +10 dB, 0.4–0.5 on a full aperture), and
     the search from it can stop in a local minimum that the one from zero avoids, or the reverse."""
-    if isinstance(start, str):
-        if start != "pga":
-            raise ClisarValueError(f"start: expected a phase (N,), None or 'pga', got {start!r}")
+    if isinstance(_check_start(start), str):  # "pga"
         _, phi, k0 = pga(a, obs, g)
         starts = [np.nan_to_num(phi)] + ([] if obs.all() else [np.zeros(a.shape[1])])
         return np.array(starts), k0
     return _start_phase(start, a.shape[1])[None, :], 0
+
+
+def _check_start(start):
+    if isinstance(start, str) and start != "pga":
+        raise ClisarValueError(f"start: expected a phase (N,), None or 'pga', got {start!r}")
+    return start
 
 
 def _start_phase(start, n: int) -> np.ndarray:
@@ -529,7 +536,7 @@ def _minimise_entropy(evaluate, starts: np.ndarray, obs: np.ndarray, iterations:
     if not idx.size:
         return phasors(idx.astype(np.float64)), 0, np.zeros(1)
     best, total = None, 0
-    for phi0 in starts:
+    for phi0 in starts if iterations > 0 else starts[:1]:  # without a search, the first start as it is
         p, hist = _lbfgs(f, phi0[idx].astype(np.float64), iterations, tol_rad)
         total += len(hist) - 1
         if best is None or hist[-1] < best[1][-1]:
@@ -539,6 +546,8 @@ def _minimise_entropy(evaluate, starts: np.ndarray, obs: np.ndarray, iterations:
 
 #: the corrections L-BFGS keeps: 20 saved 5–10 % of the evaluations of a search, not their time
 _LBFGS_MEMORY = 10
+#: rejected steps before L-BFGS drops its memory (scipy's L-BFGS-B allows 20)
+_LBFGS_BACKTRACKS = 20
 
 
 def _lbfgs(fg, x0: np.ndarray, iterations: int, tol: float) -> tuple[np.ndarray, list]:
@@ -546,10 +555,13 @@ def _lbfgs(fg, x0: np.ndarray, iterations: int, tol: float) -> tuple[np.ndarray,
     scaling γ = sᵀy/yᵀy) from x0 for f with gradient, ``fg(x) = (f, ∇f)``, until a step moves x
     by less than ``tol`` RMS or after ``iterations``. The step length backtracks (halving at
     worst, by the quadratic through f, f' and the rejected value) until it decreases f
-    sufficiently (Armijo, 1e-4): every iteration lowers f. A pair with sᵀy ≤ 0 (a non-convex
-    stretch) is not kept. The first step moves x by unit length, as scipy's L-BFGS-B does.
-    Written out because the searches here are a few dozen iterations of a 0.3 ms evaluation,
-    against which scipy's per-iteration bookkeeping (0.2 ms on the 2-core CPU) is not small."""
+    sufficiently (Armijo, 1e-4), so no iteration raises f; after _LBFGS_BACKTRACKS rejected
+    steps, or a direction that does not descend, the memory is dropped and the next iteration
+    takes the gradient's direction (the search ends where even that fails). A pair with
+    sᵀy ≤ 1e-12·yᵀy (a non-convex stretch) is not kept. The first step moves x by unit length,
+    as scipy's L-BFGS-B does. Written out because the searches here are a few dozen iterations
+    of a 0.3 ms evaluation, against which scipy's per-iteration bookkeeping (0.2 ms on the
+    2-core CPU) is not small."""
     x = x0.copy()
     f, g = fg(x)
     hist = [float(f)]
@@ -571,21 +583,20 @@ def _lbfgs(fg, x0: np.ndarray, iterations: int, tol: float) -> tuple[np.ndarray,
             q += s * (a - rho * float(y @ q))
         d = -q
         slope = float(g @ d)
-        if not slope < 0 and pairs:  # not a descent direction: start the memory afresh
-            pairs.clear()
-            continue
-        if not slope < 0:  # a zero gradient
-            return x, hist
-        t = 1.0
-        while True:
+        t, accepted = 1.0, False
+        for _ in range(_LBFGS_BACKTRACKS if slope < 0 else 0):
             x_new = x + t * d
             f_new, g_new = fg(x_new)
             if f_new <= f + 1e-4 * t * slope:
+                accepted = True
                 break
             curv = f_new - f - slope * t
             t = max(0.5 * t if not curv > 0 else -slope * t * t / (2.0 * curv), 0.1 * t)
-            if t * float(np.sqrt(np.mean(d * d))) < 1e-3 * tol:  # no decrease along d at any useful step
+        if not accepted:
+            if not pairs:  # not even the gradient's direction decreases f
                 return x, hist
+            pairs.clear()
+            continue
         s, y = x_new - x, g_new - g
         sy = float(s @ y)
         if sy > 1e-12 * float(y @ y):
@@ -603,12 +614,12 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
                             iterations: int = _ENTROPY_ITER, tol_rad: float = _ENTROPY_TOL, order: float = 1.0
                             ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """(corrected data, φ̂ (N,) detrended like :func:`pga_numpy`'s, iterations, entropy per
-    iteration): the phases that minimise the entropy of order ``order`` (1: Shannon; the Rényi
-    entropy otherwise, :func:`renyi_entropy`) of the image of the target's range bins, by
-    L-BFGS with its analytic gradient (module docstring), from ``start`` (φ̂; None: zero; "pga":
-    PGA's estimate on the same profiles, its iterations counted in the total, and where pulses
-    are missing also from zero, the lower of the two minima kept). Every iteration lowers the
-    entropy (the line search's sufficient decrease)."""
+    iteration of the search kept): the phases that minimise the entropy of order ``order`` (1:
+    Shannon; the Rényi entropy otherwise, :func:`renyi_entropy`) of the image of the target's
+    range bins, by L-BFGS with its analytic gradient (module docstring), from ``start`` (φ̂;
+    None: zero; "pga": PGA's estimate on the same profiles and, where pulses are missing, zero
+    as well, the lower of the two minima kept; the iterations count PGA's and both searches').
+    No iteration raises the entropy (the line search's sufficient decrease)."""
     a = _data(data)
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
@@ -640,14 +651,15 @@ def entropy_autofocus_model(data: np.ndarray, mask: Any, op: Any, *, start: np.n
     range-Doppler image blurs by the migration itself, which a per-pulse phase then partly
     "focuses"; the polar-format image does not. The image's energy is not the same for every
     correction here, so the weights keep their constants (:func:`_entropy_terms`). ``start``: a
-    phase (N,) such as PGA's on the range-Doppler profiles, or None (zero)."""
+    phase (N,) such as PGA's on the range-Doppler profiles, several (S, N) (the search from each,
+    the lowest minimum kept), or None (zero)."""
     a = _data(data)
     obs = pulse_mask(mask, a.shape)
     s = np.where(op.d, despiked(a, obs), 0).astype(np.complex128)
     energy = float((np.abs(s) ** 2).sum())
     s = s / math.sqrt(energy) if energy > 0 else s
 
-    v, k, hist = _minimise_entropy(lambda v: _evaluate_model(op, s, v, order), _start_phase(start, a.shape[1])[None],
+    v, k, hist = _minimise_entropy(lambda v: _evaluate_model(op, s, v, order), np.atleast_2d(_start_phase(start, a.shape[1])),
                                    obs if energy > 0 else np.zeros_like(obs), iterations, tol_rad)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k, hist
@@ -925,6 +937,7 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
     n = a.shape[1]
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
+    _check_start(start)  # before the kernels' build
     eng = _Engine(device, g.shape, precision, fft, fused)  # PGA's and the search's
     starts, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_device(a, obs, g, _PGA_ITER, 1e-3, eng))
     energy = float((np.abs(g) ** 2).sum())
