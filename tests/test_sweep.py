@@ -315,6 +315,18 @@ def test_a_folder_that_is_not_a_sweep_is_refused(tmp_path):
 # ---------------------------------------------------------------------------------------------
 # the command line: interrupt, kill, resume
 # ---------------------------------------------------------------------------------------------
+@pytest.fixture
+def interruptible():
+    """Ctrl-C as a terminal delivers it, also where the suite itself was started with SIGINT
+    ignored (a background job of a non-interactive shell): the CLI's processes would inherit the
+    ignored signal, and the sweep's latch rightly leaves an ignored SIGINT alone."""
+    before = signal.getsignal(signal.SIGINT)
+    if before == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
 def _cli(*args, **kw):
     return subprocess.Popen([sys.executable, "-m", "clisar.cli", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)
@@ -351,7 +363,7 @@ def _stop(procs, timeout=15.0):
             p.wait(timeout=30)
 
 
-def test_cli_interrupted_then_killed_then_resumed_recomputes_nothing(tmp_path):
+def test_cli_interrupted_then_killed_then_resumed_recomputes_nothing(tmp_path, interruptible):
     (tmp_path / "s.toml").write_text(
         '[sweep]\nname = "resume"\nseeds = 40\n[sweep.axes]\n"noise.snr_db" = [-10.0, 10.0]\n'
         '[target]\norbit = "turntable"\n[radar]\nn_freqs = 32\nn_pulses = 32\nbandwidth_hz = 0.25e9\n'
@@ -706,7 +718,7 @@ def test_a_local_cluster_listens_on_this_machine_only():
             client.close()
 
 
-def test_a_ctrl_c_that_something_swallowed_still_stops_the_sweep():
+def test_a_ctrl_c_that_something_swallowed_still_stops_the_sweep(interruptible):
     """Python drops an exception raised in a destructor: a Ctrl-C landing there would be lost.
     The sweep's latch remembers the signal and raises again after the next finished case, and
     puts the previous handler back."""
