@@ -223,10 +223,7 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     t_start = time.perf_counter()
     autofocus = _check_choice("autofocus", autofocus, _autofocus.AUTOFOCUS)
     range_alignment = _check_choice("range_alignment", range_alignment, _autofocus.RANGE_ALIGNMENT)
-    if isinstance(entropy_order, str):
-        if entropy_order != "auto":
-            raise ClisarValueError(f"entropy_order: expected 'auto' or a number in [0.5, 1], got {entropy_order!r}")
-    else:
+    if not isinstance(_autofocus.check_order_name(entropy_order), str):
         entropy_order = _finite("entropy_order", entropy_order, positive=True)
         if not 0.5 <= entropy_order <= 1.0:  # below 0.5 the entropy's derivative is unbounded at dark pixels
             raise ClisarValueError(f"entropy_order: expected a number in [0.5, 1] (1: the Shannon entropy; below, "
@@ -495,7 +492,7 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
         a_pga, phi, its = pga(a, mask, **on)
     elif searched == "polar":  # from PGA's estimate, and from zero where pulses are missing (as on rd)
         _, start, k0 = pga(a, mask, **on)
-        start = start if obs.all() else np.array([np.nan_to_num(start), np.zeros(obs.size)])
+        start = _autofocus.pga_starts(start, obs)
         op = _autofocus_operator(call, data.shape, on.get("precision", "double"))
         a_me, phi, its, _ = _autofocus.entropy_autofocus_model(a, mask, op, start=start, order=order)
         its += k0

@@ -51,7 +51,7 @@ __all__ = ["AUTOFOCUS", "RANGE_ALIGNMENT", "range_align_numpy", "pga_numpy", "en
            "apply_range_correction", "apply_phase_correction", "pulse_mask", "image_entropy", "model_data",
            "pulse_phase_update", "joint", "register", "entropy_autofocus_device", "entropy_autofocus_model",
            "pga_device", "range_align_device", "detrend_phase", "phase_difference", "renyi_entropy",
-           "entropy_order_for", "ENTROPY_ORDER_FULL"]
+           "entropy_order_for", "check_order_name", "pga_starts", "ENTROPY_ORDER_FULL"]
 
 AUTOFOCUS = ("none", "pga", "entropy", "joint")
 RANGE_ALIGNMENT = ("none", "correlation", "entropy")
@@ -160,11 +160,16 @@ def entropy_order_for(order: float | str, obs: np.ndarray, image: str = "rd") ->
     image (``image`` "polar") its start, PGA on migrating profiles, is far enough off that the
     lower order's search more often stops in a local minimum. A pulse counts as observed when
     any of its samples is (:func:`pulse_mask`)."""
-    if isinstance(order, str):
-        if order != "auto":
-            raise ClisarValueError(f"entropy_order: expected 'auto' or a number in [0.5, 1], got {order!r}")
+    if isinstance(check_order_name(order), str):
         return ENTROPY_ORDER_FULL if image == "rd" and bool(np.all(obs)) else 1.0
     return float(order)
+
+
+def check_order_name(order):
+    """``order`` itself, when it is a number or "auto"; any other string is refused."""
+    if isinstance(order, str) and order != "auto":
+        raise ClisarValueError(f"entropy_order: expected 'auto' or a number in [0.5, 1], got {order!r}")
+    return order
 
 
 def _order(obs: np.ndarray) -> np.ndarray:
@@ -457,9 +462,15 @@ def _entropy_start(a, obs, g, start, pga):
     the search from it can stop in a local minimum that the one from zero avoids, or the reverse."""
     if isinstance(_check_start(start), str):  # "pga"
         _, phi, k0 = pga(a, obs, g)
-        starts = [np.nan_to_num(phi)] + ([] if obs.all() else [np.zeros(a.shape[1])])
-        return np.array(starts), k0
+        return pga_starts(phi, obs), k0
     return _start_phase(start, a.shape[1])[None, :], 0
+
+
+def pga_starts(phi: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """(S, N) the starts of a search from PGA's estimate ``phi`` (N,, NaN where missing): that
+    estimate, and zero besides where any pulse of ``obs`` is missing (:func:`_entropy_start`)."""
+    first = np.nan_to_num(np.asarray(phi, np.float64))
+    return first[None, :] if obs.all() else np.stack([first, np.zeros(first.size)])
 
 
 def _check_start(start):
@@ -624,11 +635,21 @@ def entropy_autofocus_numpy(data: np.ndarray, mask: Any, *, start: np.ndarray | 
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
     starts, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_numpy(a, obs, g, _PGA_ITER, 1e-3))
-    energy = float((np.abs(g) ** 2).sum())
-    g = g / math.sqrt(energy) if energy > 0 else g
+    return _entropy_search(a, obs, g, starts, k0, lambda g: (lambda v: _evaluate_numpy(g, v, order)),
+                           iterations, tol_rad)
 
-    v, k, hist = _minimise_entropy(lambda v: _evaluate_numpy(g, v, order), starts,
-                                   obs if energy > 0 else np.zeros_like(obs), iterations, tol_rad)
+
+def _entropy_search(a, obs, g, starts, k0, evaluator, iterations: int, tol_rad: float):
+    """Minimum-entropy autofocus after the start, for both engines and models: the search's
+    input g (the range profiles (R, N), or a model's samples (M, N)) scaled to unit energy,
+    ``evaluator(g)`` (the evaluation of :func:`_minimise_entropy` on it) searched from
+    ``starts``, and the data ``a`` corrected; the return of :func:`entropy_autofocus_numpy`
+    (``k0``: the start's iterations). An input without energy leaves the data as they are."""
+    energy = float((np.abs(g) ** 2).sum())
+    if energy > 0:
+        v, k, hist = _minimise_entropy(evaluator(g / math.sqrt(energy)), starts, obs, iterations, tol_rad)
+    else:
+        v, k, hist = np.ones(a.shape[1], np.complex128), 0, np.zeros(1)
     raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
     return apply_phase_correction(a, raw), phase, k0 + k, hist
 
@@ -656,13 +677,8 @@ def entropy_autofocus_model(data: np.ndarray, mask: Any, op: Any, *, start: np.n
     a = _data(data)
     obs = pulse_mask(mask, a.shape)
     s = np.where(op.d, despiked(a, obs), 0).astype(np.complex128)
-    energy = float((np.abs(s) ** 2).sum())
-    s = s / math.sqrt(energy) if energy > 0 else s
-
-    v, k, hist = _minimise_entropy(lambda v: _evaluate_model(op, s, v, order), np.atleast_2d(_start_phase(start, a.shape[1])),
-                                   obs if energy > 0 else np.zeros_like(obs), iterations, tol_rad)
-    raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
-    return apply_phase_correction(a, raw), phase, k, hist
+    return _entropy_search(a, obs, s, np.atleast_2d(_start_phase(start, a.shape[1])), 0,
+                           lambda s: (lambda v: _evaluate_model(op, s, v, order)), iterations, tol_rad)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -934,20 +950,12 @@ def entropy_autofocus_device(data: np.ndarray, mask: Any, *, start: np.ndarray |
     when the pulse count is a power of two up to 2048): an evaluation in one kernel instead of
     three launches and two provider FFTs, which cost more there than these small transforms."""
     a = _data(data)
-    n = a.shape[1]
     obs = pulse_mask(mask, a.shape)
     g = _profiles(a, obs)
     _check_start(start)  # before the kernels' build
     eng = _Engine(device, g.shape, precision, fft, fused)  # PGA's and the search's
     starts, k0 = _entropy_start(a, obs, g, start, lambda a, obs, g: _pga_device(a, obs, g, _PGA_ITER, 1e-3, eng))
-    energy = float((np.abs(g) ** 2).sum())
-    if not energy > 0:
-        raw, phase = _raw_and_detrended(np.ones(n, np.complex128), obs)
-        return apply_phase_correction(a, raw), phase, k0, np.zeros(1)
-    evaluate = _DeviceEntropy(g / math.sqrt(energy), order, eng)
-    v, k, hist = _minimise_entropy(evaluate, starts, obs, iterations, tol_rad)
-    raw, phase = _raw_and_detrended(_without_shift(v, obs), obs)
-    return apply_phase_correction(a, raw), phase, k0 + k, hist
+    return _entropy_search(a, obs, g, starts, k0, lambda g: _DeviceEntropy(g, order, eng), iterations, tol_rad)
 
 
 def pga_device(data: np.ndarray, mask: Any, *, iterations: int = _PGA_ITER, tol_rad: float = 1e-3,
