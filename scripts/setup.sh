@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
 # Installs what clisar needs, idempotently: the OpenCL ICD loader, headers and the PoCL CPU
-# driver (Debian/Ubuntu packages), then a project virtual environment in .venv with clisar
-# installed in editable mode and pyvkfft built for its OpenCL backend only.
-# A second run only checks and returns within a second or two.
+# driver (Debian/Ubuntu packages), then a project virtual environment in .venv holding the
+# exact versions of requirements.lock (hash-checked; pyvkfft built for its OpenCL backend only)
+# and clisar in editable mode. A second run only checks and returns within a second or two.
+#
+#   CLISAR_VENV=DIR        the environment to set up (default .venv)
+#   CLISAR_DEPS=latest     the newest releases pyproject.toml's ranges allow instead of the lock
+#                          (what `make test-latest` uses, in .venv-latest)
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -40,19 +44,40 @@ elif [[ ! -f /usr/include/CL/cl.h && ! -f /usr/local/include/CL/cl.h && -z "${CP
 fi
 
 # --- 2. project virtual environment --------------------------------------------------------
+lock="$root/requirements.lock"
+deps="${CLISAR_DEPS:-lock}"
+[[ "$deps" == lock || "$deps" == latest ]] || { say "CLISAR_DEPS: expected 'lock' or 'latest', got '$deps'"; exit 2; }
 stamp="$venv/.clisar-installed"
-want="$(cat "$root/pyproject.toml" "$root/scripts/setup.sh" | sha256sum | cut -d' ' -f1)"
-if [[ -f "$stamp" && "$(cat "$stamp")" == "$want" && -x "$venv/bin/python" ]]; then
+want="$(cat "$root/pyproject.toml" "$root/scripts/setup.sh" "$lock" | sha256sum | cut -d' ' -f1) $deps"
+# (latest: every run asks the index again, so a release since the last run is tested)
+if [[ "$deps" == lock && -f "$stamp" && "$(cat "$stamp")" == "$want" && -x "$venv/bin/python" ]]; then
     exit 0
 fi
 if [[ ! -x "$venv/bin/python" ]]; then
     say "creating the virtual environment $venv"
     "$python" -m venv "$venv"
 fi
-say "installing clisar and its dependencies into $venv (pyvkfft builds for OpenCL; first time ~1-3 min)"
-# VKFFT_BACKEND=opencl: pyvkfft's build would otherwise also try CUDA wherever nvcc exists.
-VKFFT_BACKEND=opencl "$venv/bin/python" -m pip install -q --disable-pip-version-check \
-    -e "$root[all,test]" 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+# the lock holds the versions for one Python (its "# lock-python:" line); another takes the ranges
+lock_python="$(sed -n 's/^# lock-python: *//p' "$lock")"
+venv_python="$("$venv/bin/python" -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')"
+if [[ "$deps" == lock && "$venv_python" != "$lock_python" ]]; then
+    say "requirements.lock is for Python $lock_python, this is $venv_python: installing the newest releases"
+    say "that pyproject.toml allows instead (run \`make lock\` with this Python to pin them)"
+    deps=latest
+fi
+pip_install() {
+    # VKFFT_BACKEND=opencl: pyvkfft's build would otherwise also try CUDA wherever nvcc exists.
+    VKFFT_BACKEND=opencl "$venv/bin/python" -m pip install -q --disable-pip-version-check "$@" \
+        2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+}
+if [[ "$deps" == lock ]]; then
+    say "installing the locked dependencies into $venv (pyvkfft builds for OpenCL; first time ~1-3 min)"
+    pip_install --require-hashes -r "$lock"
+    pip_install --no-deps -e "$root"
+else
+    say "installing clisar and the newest releases of its dependencies into $venv (~1-3 min)"
+    pip_install --upgrade --upgrade-strategy eager -e "$root[all,test,bench]"
+fi
 "$venv/bin/python" - <<'PY'
 import pyopencl as cl
 try:
