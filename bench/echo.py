@@ -85,11 +85,16 @@ def _sweep_case(dev, label, scene, exact, pulses, eps_list, repeats, with_finuff
             for up in (1.25, 2.0):
                 if up == 1.25 and eps < 1e-9:
                     continue  # finufft: upsampfac 1.25 supports eps down to about 1e-9
-                plan = peers.finufft_make_plan(m, eps, upsampfac=up)
-                add(f"finufft σ={up}", "double", eps, lambda: peers.finufft_echo(pts, strengths, m, eps, plan=plan), repeats)
-                if eps >= 1e-6:
-                    plan32 = peers.finufft_make_plan(m, eps, upsampfac=up, dtype="complex64")
-                    add(f"finufft σ={up}", "single", eps, lambda: peers.finufft_echo(pts32, str32, m, eps, plan=plan32), repeats)
+                for precision, p, s, dtype in (("double", pts, strengths, "complex128"),
+                                               ("single", pts32, str32, "complex64")):
+                    if precision == "single" and eps < 1e-6:
+                        continue
+                    plan, used = peers.finufft_plan_at_floor(m, eps, p, upsampfac=up, dtype=dtype)
+                    if plan is None:
+                        print(f"  {label:<28}finufft σ={up} {precision}: no tolerance up to 100·{eps:g} accepted")
+                        continue
+                    add(f"finufft σ={up}", precision, eps, lambda: peers.finufft_echo(p, s, m, used, plan=plan), repeats)
+                    rows[-1]["finufft_eps"] = used  # the tolerance asked of finufft: eps, or its floor above it
     _nufft_ratios(rows)
     return rows
 
@@ -234,13 +239,16 @@ def main(argv=None) -> int:
            "not timed) through one reused Plan (setpts per pulse, every core), upsampfac σ = 1.25 and 2.0, "
            "double and (eps ≥ 1e-6) single. Errors are relative to the exact reference on spot-checked "
            "pulses. Ratio: the fastest finufft setting of the same eps (either precision) whose error is at most "
-           "twice clisar's, over clisar's NUFFT.", "",
+           "twice clisar's, over clisar's NUFFT. finufft is asked the row's eps, or where it refuses "
+           "that as below its rounding floor the smallest tolerance it accepts, shown as eps → used.", "",
            "| case | method | precision | eps | min s | terms/s | rel. error | fastest finufft / this | equal accuracy |",
            "|---|---|---|---:|---:|---:|---:|---:|---|"]
     for r in sweep:
         x = r.get("x_peer")
         eq = r.get("equal_accuracy")
-        md.append(f"| {r['case']} | {r['method']} | {r['precision']} | {r['eps'] if r['eps'] else '-'} | "
+        used = r.get("finufft_eps")
+        eps = f"{r['eps']:g} → {used:.2g}" if used and used != r["eps"] else (r["eps"] or "-")
+        md.append(f"| {r['case']} | {r['method']} | {r['precision']} | {eps} | "
                   f"{r['min_s']:.3f} | {r['terms_per_s']:.3g} | {r['rel_error']:.2g} | {'' if x is None else f'{x:.1f}×'} | "
                   f"{'' if eq is None else ('yes' if eq else 'NO')} |")
     md += ["", "## Recurrence against NUFFT (single, echo_from_poses, N = 64 pulses): where auto switches", "",

@@ -29,7 +29,9 @@ Echo (``Σ_k a_k exp(−j4π f_m ΔR_k(t_n)/c)``):
   range so the float64 phases stay small.
 * :func:`finufft_echo` — one type-1 NUFFT per pulse through a reused ``finufft.Plan`` (points
   set per pulse with ``setpts``), ``upsampfac`` chosen for the accuracy (1.25 for eps ≥ 1e-9,
-  the faster spreading width) as finufft's documentation recommends.
+  the faster spreading width) as finufft's documentation recommends, at the smallest tolerance
+  finufft accepts for the size (:func:`finufft_plan_at_floor`; finufft ≥ 2.6 refuses one below
+  its rounding floor).
 
 The exact double-double reference (``clisar.reference``) is an accuracy oracle, never a speed
 peer.
@@ -332,3 +334,28 @@ def finufft_make_plan(m, eps, *, upsampfac=None, dtype="complex128"):
     if upsampfac is None:
         upsampfac = 1.25 if eps >= 1e-9 else 2.0
     return finufft.Plan(1, (m,), eps=eps, isign=-1, modeord=0, nthreads=WORKERS, upsampfac=upsampfac, dtype=dtype)
+
+
+#: the tolerance steps :func:`finufft_plan_at_floor` tries above the one asked: 10^0.1 apart, up to 100×
+FLOOR_STEPS = tuple(10.0 ** (k / 10) for k in range(21))
+
+
+def finufft_plan_at_floor(m, eps, points, *, upsampfac=None, dtype="complex128"):
+    """(plan, eps_used) for the smallest tolerance finufft accepts at or above ``eps`` for these
+    ``points`` (N, K), or (None, None) when none up to 100·eps is. finufft 2.6 refuses, when the
+    points are set, a tolerance below the rounding floor of its precision for the size (e.g.
+    2.7e-6 in single for 64 modes) or beyond what the upsampling factor's kernel width reaches;
+    earlier versions accepted it and returned their floor. Asking at the floor compares it as
+    an expert would; the caller states the tolerance used beside the one asked."""
+    # the pulse with the widest points: the floor grows with the points' spread
+    probe = points[int(np.argmax(np.abs(points).max(axis=1)))]
+    for factor in FLOOR_STEPS:
+        plan = finufft_make_plan(m, eps * factor, upsampfac=upsampfac, dtype=dtype)
+        try:
+            plan.setpts(probe)
+        except RuntimeError as exc:
+            if "tolerance too small" not in str(exc):
+                raise
+            continue
+        return plan, eps * factor
+    return None, None

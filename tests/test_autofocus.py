@@ -393,9 +393,29 @@ def test_the_running_median_is_scipys_median_filter():
         np.testing.assert_array_equal(AF._running_median(a, k), median_filter(a, size=(1, k), mode="nearest"))
 
 
+def _assert_descends(hist):
+    """f never rises, and falls strictly at every iteration that starts more than rounding (64 ulp
+    of the final f, or 1e-14 near zero) above the final value: ties only at convergence."""
+    f = np.asarray(hist)
+    step = np.diff(f)
+    assert np.all(step <= 0), f"f rose at iterations {np.flatnonzero(step > 0)}"
+    rounding = 64 * np.finfo(float).eps * max(abs(f[-1]), 1.5e-4)
+    far = f[:-1] - f[-1] > rounding
+    assert np.all(step[far] < 0), f"f unchanged away from convergence at iterations {np.flatnonzero(far & (step == 0))}"
+
+
+def test_descent_check_allows_ties_only_at_convergence():
+    _assert_descends([3.0, 2.0, 1.0, 1.0 - 1e-16, 1.0 - 1e-16, 1.0 - 2e-16])
+    with pytest.raises(AssertionError, match="rose"):
+        _assert_descends([3.0, 2.0, 2.5, 1.0])
+    with pytest.raises(AssertionError, match="unchanged"):
+        _assert_descends([3.0, 2.0, 2.0, 1.0])
+
+
 def test_the_searchs_lbfgs_finds_scipys_minima():
     """The search's L-BFGS reaches the minima scipy's L-BFGS-B finds, on a badly scaled quadratic
-    (its solution known) and on Rosenbrock's valley, lowering f at every iteration."""
+    (its solution known) and on Rosenbrock's valley, lowering f at every iteration until f is
+    within rounding of its minimum (where a step may leave f unchanged)."""
     from scipy.optimize import minimize, rosen, rosen_der
 
     rng = np.random.default_rng(5)
@@ -413,8 +433,12 @@ def test_the_searchs_lbfgs_finds_scipys_minima():
         x, hist = AF._lbfgs(fg, x0, 2000, 1e-10)
         ref = minimize(fg, x0, jac=True, method="L-BFGS-B", options={"gtol": 1e-12, "ftol": 0.0, "maxiter": 5000}).x
         np.testing.assert_allclose(x, ref, atol=1e-5)
-        assert np.all(np.diff(hist) < 0) and len(hist) < 2000
-    np.testing.assert_allclose(AF._lbfgs(quad, np.zeros(20), 2000, 1e-10)[0], np.linalg.solve(hess, b), atol=1e-8)
+        _assert_descends(hist)
+        assert len(hist) < 2000
+    # A line search on f's values cannot tell points apart whose f differ by less than its
+    # rounding: x is known to about sqrt(64·ε·|f*| / λ_min) = 1.2e-7 here (|f*| = 1.08, λ_min = 1).
+    x_star = np.linalg.solve(hess, b)
+    np.testing.assert_allclose(AF._lbfgs(quad, np.zeros(20), 2000, 1e-10)[0], x_star, atol=2e-7)
     x, hist = AF._lbfgs(quad, np.zeros(20), 3, 1e-10)  # the iteration cap
     assert len(hist) == 4
     x, hist = AF._lbfgs(quad, np.ones(20), 0, 1e-3)
