@@ -25,7 +25,7 @@ test-large: setup
 test-latest:
 	@CLISAR_VENV=.venv-latest CLISAR_DEPS=latest bash scripts/setup.sh
 	@.venv-latest/bin/python -c "import numpy, scipy, pyopencl, finufft; print('[clisar test-latest] numpy', numpy.__version__, 'scipy', scipy.__version__, 'pyopencl', pyopencl.VERSION_TEXT, 'finufft', finufft.__version__)"
-	@.venv-latest/bin/python -m pytest -q -m "not large" tests
+	@CLISAR_DEPS=latest .venv-latest/bin/python -m pytest -q -m "not large" tests
 
 # requirements.lock anew: the newest releases in pyproject.toml's ranges, with hashes, for
 # CPython $(LOCK_PYTHON) on Linux; then `make test` installs and tests them
