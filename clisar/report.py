@@ -18,7 +18,7 @@ import numpy as np
 
 from . import plotting
 from ._io import json_number
-from .plotting import png_bytes, pyplot
+from .plotting import png_bytes, pyplot, target_limits
 from .scene import portable_scene, scene_to_toml
 
 if TYPE_CHECKING:
@@ -64,7 +64,9 @@ def report_dict(run, device_description: str = "") -> dict:
     """The content of report.json."""
     sim = run.simulation
     g = sim.geometry
-    methods = {name: {k: json_number(v) for k, v in m.metrics.items()} | _rules_of(m.result) for name, m in run.methods.items()}
+    # reference_s: the full-aperture reference solve behind nmse_db, timed apart from runtime_s
+    methods = {name: {k: json_number(v) for k, v in m.metrics.items()} | _rules_of(m.result)
+               | {"reference_s": json_number(m.reference.runtime_s)} for name, m in run.methods.items()}
     return {
         "scene": sim.scene.name,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -194,9 +196,10 @@ def report_markdown(report: dict, figures=()) -> str:
              "(nmse_db) and against the truth map (nmse_truth_db). TBR: mean target over mean background "
              "amplitude, target cells from the truth map. Entropy (lower is better focused) and contrast "
              "(higher) of |image|². λ: the sparsity weight (\"auto\": from the noise; for omp the noise "
-             "threshold at which it stops).", "",
-             "| method | loss | λ (rule) | entropy | contrast | NMSE dB | NMSE vs truth dB | TBR dB | iterations | converged | run time s | setup s |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
+             "threshold at which it stops). Run time: the reconstruction's wall time, setup included; reference: "
+             "the full-aperture reference solve behind the NMSE, timed apart.", "",
+             "| method | loss | λ (rule) | entropy | contrast | NMSE dB | NMSE vs truth dB | TBR dB | iterations | converged | run time s | setup s | reference s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"]
 
     def f(v, fmt):
         return v if isinstance(v, str) else format(v, fmt)
@@ -205,7 +208,8 @@ def report_markdown(report: dict, figures=()) -> str:
         lam = f"{_g(m['lam'])} ({m['lam_rule']})" if m.get("lam_rule") else "–"
         lines.append(f"| {name} | {m.get('loss') or '–'} | {lam} | {f(m['entropy'], '.2f')} | {f(m['contrast'], '.1f')} | "
                      f"{f(m['nmse_db'], '.2f')} | {f(m['nmse_truth_db'], '.2f')} | {f(m['tbr_db'], '.1f')} | {m['iterations']} | "
-                     f"{m['converged']} | {f(m['runtime_s'], '.3f')} | {f(m.get('setup_s', math.nan), '.3f')} |")
+                     f"{m['converged']} | {f(m['runtime_s'], '.3f')} | {f(m.get('setup_s', math.nan), '.3f')} | "
+                     f"{f(m.get('reference_s', math.nan), '.3f')} |")
     link = report.get("link")
     if link:
         lines += ["", "## Link budget (noise.snr_mode = radar_equation)", "",
@@ -305,24 +309,6 @@ def _mat_bytes(arrays: dict, meta: dict) -> bytes:
 # ---------------------------------------------------------------------------------------------
 # figures
 # ---------------------------------------------------------------------------------------------
-def _crop(sim, margin_cells: float = 4.0) -> tuple:
-    """((x0, x1), (r0, r1)): the window the figures show, the target's projected extent plus a
-    margin (at least four cells or 15 % of the extent), inside the image window."""
-    g = sim.geometry
-    r_ax, x_ax = g.range_axis_m, g.cross_range_axis_m
-    dr, dx = g.range_pixel_m, g.cross_range_pixel_m
-    lims = []
-    for pos, ax, step in ((g.scatterer_cross_range_m, x_ax, dx), (g.scatterer_range_m, r_ax, dr)):
-        lo_w, hi_w = ax[0] - step / 2, ax[-1] + step / 2
-        pos = pos[(pos >= lo_w) & (pos < hi_w)] if pos is not None else np.zeros(0)
-        if pos.size == 0:
-            lims.append((lo_w, hi_w))
-            continue
-        pad = max(margin_cells * step, 0.15 * float(np.ptp(pos)))
-        lims.append((max(lo_w, float(pos.min()) - pad), min(hi_w, float(pos.max()) + pad)))
-    return tuple(lims)
-
-
 def _panel(ax, sim, image, title, limits, colorbar=True):
     """One image the way ImagingResult.plot draws it, on the simulation's axes."""
     from .imaging import ImagingResult
@@ -334,101 +320,212 @@ def _panel(ax, sim, image, title, limits, colorbar=True):
     return res.plot(ax, DYNAMIC_RANGE_DB, title=title, colorbar=colorbar, limits=limits)
 
 
-def _figures(run) -> dict:
-    plt = pyplot()
-    sim = run.simulation
-    limits = _crop(sim)
+#: line styles that keep methods apart where their curves coincide (admm and iadmm converge to
+#: the same image)
+_STYLES = ("-", "--", "-.", ":")
+
+
+def _style(i: int) -> dict:
+    return {"color": f"C{i % 10}", "ls": _STYLES[i % len(_STYLES)]}
+
+
+def _db(profile: np.ndarray) -> np.ndarray:
+    """A magnitude profile in dB below its peak, floored below the figures' dynamic range."""
+    p = np.asarray(profile, np.float64)
+    return 20 * np.log10(np.maximum(p / max(p.max(), 1e-300), 10 ** (-(DYNAMIC_RANGE_DB + 20) / 20)))
+
+
+def _image_figures(plt, run, limits, aspect) -> dict:
+    """image_<method>.png: one image each, titled with its method, loss and scores."""
     out = {}
-    (x0, x1), (r0, r1) = limits
-    aspect = (r1 - r0) / max(x1 - x0, 1e-9)  # height / width of the shown window
     for name, m in run.methods.items():
-        fig, ax = plt.subplots(figsize=(5.6, 1.4 + 4.6 * min(max(aspect, 0.3), 1.5)))
-        title = method_title(name, _rules_of(m.result))
-        _panel(ax, sim, m.result.image, f"{title}: entropy {m.metrics['entropy']:.2f}, NMSE vs truth "
-               f"{m.metrics['nmse_truth_db']:.1f} dB, {m.metrics['runtime_s'] * 1e3:.0f} ms", limits)
-        out[f"image_{name}.png"] = png_bytes(fig)
-    panels = [("truth map", sim.truth)] + [(method_title(n, _rules_of(m.result)), m.result.image) for n, m in run.methods.items()]
-    cols = min(3, len(panels))
+        fig, ax = plt.subplots(figsize=(5.6, 1.6 + 4.4 * min(max(aspect, 0.25), 1.5)))
+        x = m.metrics
+        _panel(ax, run.simulation, m.result.image, f"{method_title(name, _rules_of(m.result))}\nentropy "
+               f"{x['entropy']:.2f}, NMSE {x['nmse_db']:.1f} dB (vs truth {x['nmse_truth_db']:.1f} dB), "
+               f"{x['runtime_s'] * 1e3:.0f} ms", limits)
+        fig.tight_layout()
+        out[f"image_{name}.png"] = fig
+    return out
+
+
+def _comparison(plt, run, limits, aspect):
+    """comparison.png: the truth map and every image side by side, on the same crop."""
+    sim = run.simulation
+    g = sim.geometry
+    panels = [("truth map", sim.truth)] + [(method_title(n, _rules_of(m.result)), m.result.image)
+                                           for n, m in run.methods.items()]
+    # flat crops (a target wider than deep) get wider panels, so that each image keeps a height
+    # that holds its axis labels
+    cols = min(len(panels), 3 if aspect >= 0.6 else 2 if aspect >= 0.2 else 1)
     rows = -(-len(panels) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, (1.2 + 4.0 * min(max(aspect, 0.3), 1.5)) * rows), squeeze=False)
+    width = 13.0 / cols if cols > 1 else 9.0
+    img_h = (width - 2.0) * min(max(aspect, 0.15), 1.5)  # less the colour bar and the labels
+    fig, axes = plt.subplots(rows, cols, figsize=(cols * width, rows * (img_h + 1.0) + 0.4), squeeze=False)
     for ax, (title, img) in zip(axes.ravel(), panels):
         _panel(ax, sim, img, title, limits)
     for ax in axes.ravel()[len(panels):]:
         ax.set_visible(False)
-    fig.suptitle(f"{sim.scene.name}: {int(sim.mask.any(axis=0).sum())}/{sim.mask.shape[1]} pulses, "
-                 f"{sim.scene.noise.model} SNR {sim.scene.noise.snr_db:g} dB ({DYNAMIC_RANGE_DB:g} dB range, cropped to "
-                 "the target)", fontsize=10)
+    fig.suptitle(f"{sim.scene.name}: {sim.mask.shape[0]} frequencies × {int(sim.mask.any(axis=0).sum())} of "
+                 f"{sim.mask.shape[1]} pulses, {sim.scene.noise.model} noise at SNR {sim.scene.noise.snr_db:g} dB\n"
+                 f"cells {g.range_pixel_m:.3g} m (range) × {g.cross_range_pixel_m:.3g} m (cross-range); "
+                 f"{DYNAMIC_RANGE_DB:g} dB below each image's peak, cropped to the target", fontsize=10)
     fig.tight_layout()
-    out["comparison.png"] = png_bytes(fig)
+    return fig
 
-    fig, ax = plt.subplots(figsize=(6, 3.5), layout="constrained")
+
+def _range_profiles(plt, run, limits):
+    """range_profiles.png: each image's peak over cross-range against range, with the truth's."""
+    sim = run.simulation
+    fig, ax = plt.subplots(figsize=(7.5, 3.8), layout="constrained")
     r = sim.range_axis_m
-    for name, m in run.methods.items():
-        prof = np.abs(m.result.image).max(axis=1).astype(np.float64)
-        ax.plot(r, 20 * np.log10(np.maximum(prof / max(prof.max(), 1e-300), 1e-6)), label=name, lw=1)
+    ax.plot(r, _db(np.abs(sim.truth).max(axis=1)), color="k", lw=2.5, alpha=0.35, drawstyle="steps-mid",
+            label="truth map")
+    for i, (name, m) in enumerate(run.methods.items()):
+        ax.plot(r, _db(np.abs(m.result.image).max(axis=1)), lw=1.1, drawstyle="steps-mid", label=name, **_style(i))
     ax.set_ylim(-DYNAMIC_RANGE_DB, 3)
     ax.set_xlim(*limits[1])
-    ax.set_xlabel("range (m; + away from the radar)")
-    ax.set_ylabel("peak over cross-range (dB)")
-    ax.legend(fontsize=8)
-    ax.set_title("range profiles", fontsize=9)
-    out["range_profiles.png"] = png_bytes(fig)
+    ax.set_xlabel("range (m), + away from the radar")
+    ax.set_ylabel("peak over cross-range\n(dB below the image's peak)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    ax.set_title("range profiles", fontsize=10)
+    return fig
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.5), layout="constrained")
-    for name, m in run.methods.items():
+
+def _convergence(plt, run):
+    """convergence.png: relative error to the full-aperture image against iteration and against
+    time on the clock of the table's runtime_s (both from the start of the call)."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8), layout="constrained")
+    drawn, low, high = 0, math.inf, 0.0
+    for i, (name, m) in enumerate(run.methods.items()):
         h = m.result.history
         if h is None or len(h) == 0:
             continue
         y = np.asarray(h.nmse, float)
         if not np.isfinite(y).any():
             continue
-        it = np.arange(1, y.size + 1)
-        a1.semilogy(it, y, label=name, lw=1)
-        a2.semilogy(np.asarray(h.wall_s), y, label=name, lw=1)
+        st = _style(i)
+        a1.plot(np.arange(1, y.size + 1), y, lw=1.2, label=name, **st)
+        t = np.asarray(h.wall_s, float)
+        a2.plot(t, y, lw=1.2, label=name, **st)
+        low, high = min(low, float(np.nanmin(y))), max(high, float(np.nanmax(y)))
+        # after the last iteration: the image is final, the call still finishing (objective, copies)
+        a2.plot([t[-1], m.result.runtime_s], [y[-1], y[-1]], color=st["color"], lw=0.8, ls=":")
+        a2.plot([m.result.runtime_s], [y[-1]], "|", color=st["color"], ms=8)
+        drawn += 1
+    a2.set_xlim(left=0.0)  # from the call's start: setup and λ rule before the first iteration
     a1.set_xlabel("iteration")
-    a2.set_xlabel("wall time (s)")
+    a2.set_xlabel("time since the call started (s); | = its runtime_s in the table")
+    a1.set_ylabel("‖X_k − X_ref‖² / ‖X_ref‖²")
     for a in (a1, a2):
-        a.set_ylabel("relative error vs full-aperture image")
-        if a.get_legend_handles_labels()[0]:
-            a.legend(fontsize=8)
-    fig.suptitle("convergence: ‖X_k − X_ref‖² / ‖X_ref‖²", fontsize=10)
-    out["convergence.png"] = png_bytes(fig)
+        if drawn and low > 0 and high / low > 10:  # a log scale only where the errors span decades
+            a.set_yscale("log")
+        a.grid(alpha=0.3, which="both")
+    if drawn:
+        a2.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    fig.suptitle("convergence: relative error to the full-aperture noise-free image X_ref of the same method",
+                 fontsize=10)
+    return fig
 
+
+def _phase_history(plt, sim, estimated):
+    """phase_history.png: each method's estimated residual phase against the truth."""
+    from .imaging.autofocus import phase_difference
+    from .pipeline import residual_phase_truth
+
+    fig, ax = plt.subplots(figsize=(7.5, 3.8), layout="constrained")
+    t = sim.geometry.slow_time_s
+    truth = residual_phase_truth(estimated[0][1].result, sim)
+    ax.plot(t, truth, "k-", lw=2.5, alpha=0.5, label="truth")
+    for i, (n, m) in enumerate(estimated):  # the estimate on the truth's branch and frame (constant, linear term)
+        # markers that stay apart where methods share an estimate (the same data, the same autofocus)
+        ax.plot(t, truth + phase_difference(m.result.phase_estimate_rad, truth), ls="none", marker="o+x1"[i % 4],
+                ms=4 if i else 3, color=f"C{i % 10}", label=f"{n} ({m.result.autofocus})")
+    ax.set_xlabel("slow time (s from the CPI midpoint)")
+    ax.set_ylabel("residual phase (rad)\nconstant and linear terms removed")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    ax.set_title("estimated against true phase history", fontsize=10)
+    return fig
+
+
+def _mark_step_s(duration_s: float) -> int:
+    """Seconds between the time marks along a track ``duration_s`` long: at most seven marks."""
+    for step in (10, 15, 30, 60, 120, 300, 600, 900, 1800, 3600):
+        if duration_s / step <= 7:
+            return step
+    return 7200
+
+
+def _sky_track(plt, sim):
+    """sky_track.png: the pass on the sky (azimuth clockwise from north, elevation inwards from
+    the horizon at the rim), with UTC marks along it and the imaging interval."""
+    g = sim.geometry
+    fig = plt.figure(figsize=(5.6, 6.2))
+    ax = fig.add_subplot(projection="polar")
+    ax.set_theta_zero_location("N")
+    ax.set_theta_direction(-1)
+    ax.set_thetagrids(range(0, 360, 45), ["N", "45°", "E", "135°", "S", "225°", "W", "315°"])
+    track, day, az_all = sim.pass_track, "", np.asarray(g.azimuth_deg)
+    if track is not None:
+        az, el = np.asarray(track[0]), np.asarray(track[1])
+        az_all = np.concatenate([az, az_all])
+        ax.plot(np.deg2rad(az), 90 - el, "k-", lw=1, label="pass")
+        if len(track) > 2 and len(track[2]):
+            t_ms = np.asarray(track[2]).astype("datetime64[ms]").astype(np.int64)
+            step = _mark_step_s((t_ms[-1] - t_ms[0]) / 1e3)
+            # the samples nearest each whole step of UTC (the track is sampled every 5 s from rise)
+            whole = np.arange(-(t_ms[0] // -(1000 * step)) * 1000 * step, t_ms[-1] + 1, 1000 * step)
+            marks = np.abs(t_ms[:, None] - whole[None, :]).argmin(axis=0)
+            ax.plot(np.deg2rad(az[marks]), 90 - el[marks], "ko", ms=3,
+                    label=f"every {step // 60} min (UTC)" if step >= 60 else f"every {step} s (UTC)")
+            fmt = "%H:%M" if step % 60 == 0 else "%H:%M:%S"
+            for k, w in zip(marks, whole):
+                ax.annotate(np.datetime64(int(w), "ms").item().strftime(fmt), (np.deg2rad(az[k]), 90 - el[k]),
+                            xytext=(5, -3), textcoords="offset points", fontsize=7, color="0.2")
+            day = np.datetime64(int(t_ms[0]), "ms").item().strftime("%Y-%m-%d")
+    cpi = g.slow_time_s[-1] - g.slow_time_s[0] + (g.slow_time_s[1] - g.slow_time_s[0] if g.slow_time_s.size > 1 else 0.0)
+    centre = "" if g.reference_time_utc is None else f", centre {str(g.reference_time_utc)[11:19]} UTC"
+    mid = g.azimuth_deg.size // 2  # a CPI of seconds is a short stroke on a pass of minutes: mark its centre too
+    ax.plot(np.deg2rad(g.azimuth_deg), 90 - g.elevation_deg, "r-", lw=4, solid_capstyle="butt")
+    ax.plot(np.deg2rad(g.azimuth_deg[mid]), 90 - g.elevation_deg[mid], "o", color="r", ms=7, mfc="none", mew=1.5,
+            ls="-", lw=4, label=f"imaging interval ({cpi:.3g} s{centre})")
+    ax.set_rlim(0, 90)
+    ax.set_yticks([0, 30, 60, 90])
+    ax.set_yticklabels(["90°", "60°", "30°", "0°"])
+    # the elevation labels on the diagonal farthest from the track
+    cand = np.arange(22.5, 360, 45)
+    gap = [np.min(np.abs((az_all - c + 180) % 360 - 180)) for c in cand]
+    ax.set_rlabel_position(float(cand[int(np.argmax(gap))]))
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.07), frameon=False)
+    ax.set_title("sky track: azimuth, elevation" + (f" ({day})" if day else ""), fontsize=10, pad=24)
+    fig.tight_layout()
+    return fig
+
+
+def figures(run) -> dict:
+    """Every figure of ``run`` as {file name: matplotlib Figure} (open: the caller closes them)."""
+    plt = pyplot()
+    sim = run.simulation
+    limits = target_limits(sim.geometry)
+    (x0, x1), (r0, r1) = limits
+    aspect = (r1 - r0) / max(x1 - x0, 1e-9)  # height / width of the shown window
+    out = _image_figures(plt, run, limits, aspect)
+    out["comparison.png"] = _comparison(plt, run, limits, aspect)
+    out["range_profiles.png"] = _range_profiles(plt, run, limits)
+    out["convergence.png"] = _convergence(plt, run)
     estimated = [(n, m) for n, m in run.methods.items() if m.result.phase_estimate_rad is not None]
     if sim.motion is not None and estimated:
-        from .imaging.autofocus import phase_difference
-        from .pipeline import residual_phase_truth
-
-        fig, ax = plt.subplots(figsize=(6.5, 3.6), layout="constrained")
-        t = sim.geometry.slow_time_s
-        truth = residual_phase_truth(estimated[0][1].result, sim)
-        ax.plot(t, truth, "k-", lw=2.5, alpha=0.5, label="truth")
-        for n, m in estimated:  # the estimate on the truth's branch and frame (constant, linear term)
-            ax.plot(t, truth + phase_difference(m.result.phase_estimate_rad, truth), ".", ms=3,
-                    label=f"{n} ({m.result.autofocus})")
-        ax.set_xlabel("slow time (s)")
-        ax.set_ylabel("residual phase (rad), constant and linear terms removed")
-        ax.legend(fontsize=7)
-        ax.set_title("estimated against true phase history", fontsize=10)
-        out["phase_history.png"] = png_bytes(fig)
-
-    g = sim.geometry
-    if g.azimuth_deg is not None:
-        fig = plt.figure(figsize=(4.5, 4.5))
-        ax = fig.add_subplot(projection="polar")
-        ax.set_theta_zero_location("N")
-        ax.set_theta_direction(-1)
-        ax.plot(np.deg2rad(g.azimuth_deg), 90 - g.elevation_deg, "r-", lw=3, label="imaging interval")
-        track = sim.pass_track
-        if track is not None:
-            ax.plot(np.deg2rad(track[0]), 90 - track[1], "k-", lw=1, label="pass")
-        ax.set_rlim(0, 90)
-        ax.set_yticks([0, 30, 60, 90])
-        ax.set_yticklabels(["90°", "60°", "30°", "0°"])
-        ax.legend(fontsize=8, loc="lower left")
-        ax.set_title("sky track (azimuth, elevation)", fontsize=9)
-        out["sky_track.png"] = png_bytes(fig)
+        out["phase_history.png"] = _phase_history(plt, sim, estimated)
+    if sim.geometry.azimuth_deg is not None:
+        out["sky_track.png"] = _sky_track(plt, sim)
     return out
+
+
+def _figures(run) -> dict:
+    """Every figure of ``run`` as {file name: PNG bytes}."""
+    return {name: png_bytes(fig) for name, fig in figures(run).items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -445,8 +542,8 @@ def output_files(run, *, device_description: str = "", figures: bool = True) -> 
         "report.json": (json.dumps(report, indent=2) + "\n").encode(),
     }
     figs = _figures(run) if figures and plotting.available() else {}
-    files["report.md"] = report_markdown(report, [n for n in ("comparison.png", "sky_track.png", "convergence.png", "phase_history.png")
-                                                        if n in figs]).encode()
+    shown = ("comparison.png", "range_profiles.png", "sky_track.png", "convergence.png", "phase_history.png")
+    files["report.md"] = report_markdown(report, [n for n in shown if n in figs]).encode()
     files.update(figs)
     return files
 

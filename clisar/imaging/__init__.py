@@ -331,7 +331,7 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     g = prob.gain
     lam_unit = g if loss == "lad" else g * g  # stated λ = λ of the unitary form × lam_unit
     units = {"objective": lam_unit, "penalty": (g * g if loss == "l2" else 1.0)}
-    job = _Job(prob, method, engine, ops, loss, max_iter, tol, window)
+    job = _Job(prob, method, engine, ops, loss, max_iter, tol, window, t0=t_start)
 
     # Huber's δ (and the residual scale its λ rule needs): given, or from a LAD pilot
     delta_u, sigma_r, pilot_its = None, math.nan, 0
@@ -387,7 +387,7 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     if tries is not None and callback is None:
         out = solved[chosen]  # re-run the chosen λ only when a callback must watch it
     else:
-        out = job.solve(lam_u, delta_u, opts, recorder=_Recorder(callback, units))
+        out = job.solve(lam_u, delta_u, opts, recorder=_Recorder(callback, units, t0=t_start))
     out["sweep"] = tries
 
     img_u = out["image"]
@@ -516,7 +516,10 @@ def _with_motion_estimation(call: dict, autofocus: str, range_alignment: str, or
     elif rax is not None and rax.size > 1:
         cell = float(rax[1] - rax[0])
     rng = None if shifts is None else (shifts * cell if cell is not None else shifts)
-    return dataclasses.replace(res, runtime_s=time.perf_counter() - t_start, range_alignment=range_alignment,
+    elapsed = time.perf_counter() - t_start
+    # the history of the (last) reconstruction, moved onto this call's clock: after the estimation
+    history = dataclasses.replace(res.history, wall_s=res.history.wall_s + (elapsed - res.runtime_s))
+    return dataclasses.replace(res, runtime_s=elapsed, history=history, range_alignment=range_alignment,
                                autofocus=autofocus, range_estimate_m=rng, phase_estimate_rad=phi,
                                autofocus_s=cost, autofocus_iterations=int(its),
                                entropy_order=(order if me else 1.0), autofocus_image=searched)
@@ -643,7 +646,7 @@ def _model_formation(formation, data, mask, method, geometry, grid_m, engine, wi
     aty = op.adjoint(y)
     lam_abs, lmax = _linear.lam_for(aty, lam)
     setup = time.perf_counter() - t_start
-    rec = _Recorder(callback)
+    rec = _Recorder(callback, t0=t_start)
     solve = dict(max_iter=max_iter, tol=tol, truth=t, recorder=rec)
     y2 = float(np.sum(np.abs(y) ** 2))
     if method == "fista":
@@ -678,9 +681,10 @@ def _kernel_set(method, loss, huber_delta) -> tuple:
 class _Job:
     """One problem on one engine: runs a method at a given λ (unitary form, caller units)."""
 
-    def __init__(self, prob: Problem, method, engine, ops, loss, max_iter, tol, window):
+    def __init__(self, prob: Problem, method, engine, ops, loss, max_iter, tol, window, t0=None):
         self.prob, self.method, self.engine, self.ops, self.loss = prob, method, engine, ops, loss
         self.max_iter, self.tol, self.window = max_iter, tol, window
+        self.t0 = t0  # the call's start: every history is on the clock of runtime_s
         self.lmax = None  # λ_max of the job's loss, once δ is known
 
     def solve(self, lam_abs, delta_u, opts, *, recorder=None, tol=None, method=None, loss=None, max_iter=None) -> dict:
@@ -688,7 +692,7 @@ class _Job:
         lmax = self.lmax if loss == self.loss and self.lmax is not None else None
         return _solve(self.prob, method or self.method, self.engine, self.ops, loss, lam_abs, delta_u,
                       max_iter or self.max_iter, self.tol if tol is None else tol, opts, self.window,
-                      recorder or _Recorder(), lmax)
+                      recorder or _Recorder(t0=self.t0), lmax)
 
 
 def _solve(prob: Problem, method, engine, ops, loss, lam_abs, delta_u, max_iter, tol, opts, window, rec, lmax=None) -> dict:

@@ -218,8 +218,10 @@ class History:
     extrapolated point V; OMP: ½‖residual‖², no λ term). ``primal_residual``: ADMM ‖X − Z‖,
     FISTA ‖X_k − X_{k−1}‖, OMP ‖residual‖. ``dual_residual``: ADMM ρ‖Z_k − Z_{k−1}‖, NaN
     elsewhere. ``penalty``: ADMM ρ (δ), FISTA the step (1), NaN for OMP. ``wall_s``: seconds
-    since the first iteration started. ``nmse``: ‖X − truth‖²/‖truth‖² of the returned iterate
-    (Z for ADMM) when a truth was given, else NaN. Units are the caller's data units.
+    from the start of the :func:`clisar.reconstruct` call to the end of each iteration, the clock
+    of ``runtime_s`` (so the first entry includes the setup and the λ rule). ``nmse``:
+    ‖X − truth‖²/‖truth‖² of the returned iterate (Z for ADMM) when a truth was given, else NaN.
+    Units are the caller's data units.
     """
 
     objective: np.ndarray
@@ -236,15 +238,16 @@ class History:
 class _Recorder:
     """Collects history rows and drives the user's callback. ``units`` multiplies fields as
     they arrive (the solvers report the unitary form; a stated DFT convention rescales the
-    objective and the penalty)."""
+    objective and the penalty). ``t0``: the ``time.perf_counter()`` that ``wall_s`` counts from
+    (default: now)."""
 
     FIELDS = ("objective", "primal_residual", "dual_residual", "penalty", "wall_s", "nmse")
 
-    def __init__(self, callback=None, units=None):
+    def __init__(self, callback=None, units=None, t0=None):
         self.rows = {f: [] for f in self.FIELDS}
         self.callback = callback
         self.units = units or {}
-        self.t0 = time.perf_counter()
+        self.t0 = time.perf_counter() if t0 is None else t0
 
     def add(self, iteration: int, **values) -> bool:
         """Record one iteration; True when the callback asks to stop."""
@@ -378,8 +381,13 @@ class ImagingResult:
     def plot(self, ax: Axes | None = None, dynamic_range_db: float = 40.0, *, title: str | None = None,
              colorbar: bool = True, limits: tuple[tuple[float, float], tuple[float, float]] | None = None) -> AxesImage:
         """Draw |image| in dB below its peak over ``dynamic_range_db`` (needs matplotlib), range
-        up (away from the radar), cross-range to the right; ``limits``: ((x0, x1), (r0, r1)) to
-        crop the view. Returns the matplotlib image."""
+        up (away from the radar), cross-range to the right, titled with the method, its loss and
+        formation unless ``title`` is given; ``limits``: ((x0, x1), (r0, r1)) to crop the view, in
+        the axes' unit (:func:`clisar.plotting.target_limits` gives the target's). Returns the
+        matplotlib image."""
+        from ..plotting import require
+
+        require("ImagingResult.plot")
         import matplotlib.pyplot as plt
 
         ax = ax if ax is not None else plt.gca()
@@ -390,12 +398,16 @@ class ImagingResult:
         im = ax.imshow(db, cmap="gray", vmin=-dynamic_range_db, vmax=0, extent=self.extent, origin="lower",
                        aspect="equal", interpolation="nearest")
         u = "m" if self.axis_unit == "m" else "bins"
-        ax.set_xlabel(f"cross-range ({u}; + receding side)")
-        ax.set_ylabel(f"range ({u}; + away from the radar)")
+        ax.set_xlabel(f"cross-range ({u}), + receding side")
+        ax.set_ylabel(f"range ({u})\n+ away from the radar")  # two lines: fits a flat, cropped image
         if limits is not None:
             ax.set_xlim(*limits[0])
             ax.set_ylim(*limits[1])
-        ax.set_title(title if title is not None else self.method, fontsize=9)
+        if title is None:
+            robust = self.loss != "l2" and self.method in ("admm", "iadmm", "fista")
+            title = self.method + (f" ({'LAD' if self.loss == 'lad' else 'Huber'} loss)" if robust else "")
+            title += {"polar": " in polar format", "backprojection": " by back-projection"}.get(self.formation, "")
+        ax.set_title(title, fontsize=9)
         if colorbar:  # as tall as the image, whatever its aspect
             from mpl_toolkits.axes_grid1 import make_axes_locatable
 
@@ -454,6 +466,24 @@ KERNEL_SETS = {
 _SCATTER_ITEMS = 64  # work-items of omp_scatter, whatever the support size (see the kernel)
 
 
+def _ops_defines(dev, double: bool, wg: int) -> dict:
+    """imaging.cl's defines: precision, work-group size WG, and VL lanes per vector load or store
+    (the device's native width in that precision)."""
+    return {"REAL_DOUBLE": int(double), "WG": wg, "VL": dev.vector_lanes("double" if double else "float", choices=(4, 8))}
+
+
+def _gpu_group(dev) -> int:
+    """Work-group size of the "gpu" layout: the largest power of two up to 256 the device allows."""
+    wg = int(min(256, dev.cl_device.max_work_group_size))
+    return 1 << (wg.bit_length() - 1)
+
+
+def _program_variants(dev) -> list[tuple[str, dict]]:
+    """(source, defines) of the imaging programs ``dev`` builds: both layouts, each precision."""
+    return [("imaging.cl", _ops_defines(dev, double, wg)) for double in ((False, True) if dev.fp64 else (False,))
+            for wg in (1, _gpu_group(dev))]
+
+
 class DeviceOps:
     """Device buffers, fused kernels and the FFT plan of one (device, grid, dtype).
 
@@ -502,8 +532,7 @@ class DeviceOps:
             qa, ql, qs = chunk, chunk, 1
             gsize = groups
         else:
-            wg = int(min(256, dev.cl_device.max_work_group_size))
-            wg = 1 << (wg.bit_length() - 1)
+            wg = _gpu_group(dev)
             groups = max(1, min(-(-max(nq, 1) // wg), 16 * cu))
             gsize = groups * wg
             qa, ql, qs = 1, nq, gsize
@@ -511,7 +540,7 @@ class DeviceOps:
         self.groups, self.wg, self.gsize = groups, wg, gsize
         self._args = (np.int32(n), np.int32(nq), np.int32(qa), np.int32(ql), np.int32(qs))
         self.n = n
-        self._defines = {"REAL_DOUBLE": int(self.double), "WG": wg}
+        self._defines = _ops_defines(dev, self.double, wg)
         self.k: dict = {}
         self._partial = [cla.zeros(self.queue, groups * NSUM, self.real) for _ in range(2)]
         self._host_partial = [np.empty(groups * NSUM, self.real) for _ in range(2)]
