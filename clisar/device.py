@@ -21,6 +21,7 @@ import re
 import tempfile
 import threading
 import time
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -252,6 +253,23 @@ class Device:
     def global_mem_bytes(self) -> int:
         return self.info.global_mem_bytes
 
+    def vector_lanes(self, kind: str, choices: tuple = (4, 8, 16), default: int = 8) -> int:
+        """Lanes per vector of ``kind`` ("float", "double", "int", "long"...) for the kernels: on a
+        CPU the widest of ``choices`` within the device's native vector width for that type (e.g.
+        8 floats, 4 doubles or 4 longs with AVX2; twice that with AVX-512), else ``default``.
+
+        Why: a wider vector spans several registers, and every builtin call taking or returning
+        one gets a calling-convention note from clang (x86 without AVX-512); GPUs, which report
+        scalar native widths, run the usual 8 lanes as instruction-level parallelism."""
+        if not self.is_cpu:
+            return default
+        try:
+            native = int(getattr(self.cl_device, f"native_vector_width_{kind}"))
+        except Exception:  # a driver without the query: the portable width
+            return default
+        fits = [c for c in choices if c <= native]
+        return max(fits) if fits else min(choices)
+
     def emulate(self, *, fp64: bool | None = None) -> "Device":
         """This device with capabilities switched off, sharing its context, queue and programs.
 
@@ -318,7 +336,11 @@ class Device:
         cl = _cl()
         opts = list(options) + ["-I", str(kdir)]
         try:
-            return cl.Program(self.context, text).build(options=opts)
+            # pyopencl reports a non-empty build log as a CompilerWarning (on every run, even from
+            # its cache); the kernels build silently, so any log is a developer's matter: -v
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", cl.CompilerWarning)
+                prog = cl.Program(self.context, text).build(options=opts)
         except cl.Error as exc:
             saved = _save_failed_source(kdir, text, options)
             log = getattr(exc, "what", None)
@@ -329,6 +351,25 @@ class Device:
                 f"full source (common.h inlined, defines prepended) saved to {saved}\n"
                 f"build log:\n{log}"
             ) from None
+        for w in caught:
+            if not issubclass(w.category, cl.CompilerWarning):  # not ours to silence: pass it on
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+        log = build_log(prog, self.cl_device)
+        notes = [str(w.message) for w in caught if issubclass(w.category, cl.CompilerWarning)]
+        if log or notes:
+            _LOG.debug("compiler output for %s %s:\n%s", source, " ".join(options), log or "\n".join(notes))
+        return prog
+
+
+def build_log(program: cl.Program, cl_device: cl.Device) -> str:
+    """The driver's build log of ``program`` on ``cl_device``, stripped ("" when silent or when
+    the driver has none to give)."""
+    cl = _cl()
+    try:
+        log = program.get_build_info(cl_device, cl.program_build_info.LOG)
+    except cl.Error:
+        return ""
+    return (log or "").strip()
 
 
 def _cache_dir() -> Path:

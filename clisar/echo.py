@@ -59,7 +59,7 @@ _KC_MAX = 1024  # scatterers per work-item chunk: bounds float32 accumulation er
 _KC_MIN = 32
 _MAX_CHUNKS = 64  # partial sums per slab
 # Tuning knobs for CPU drivers (defaults measured on PoCL): pulses per work-group, and the
-# vector width in frequencies (8 or 16; default from the device's native float width).
+# vector width (CLISAR_VECTOR_WIDTH 4, 8 or 16; default from the device, see _lanes).
 _env_group = os.environ.get("CLISAR_ECHO_GROUP_PULSES", "")
 _GROUP_PULSES = int(_env_group) if _env_group.isdigit() and 1 <= int(_env_group) <= 256 else 8
 
@@ -359,14 +359,12 @@ def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes
     delay_mode = 0 if job.ranges is not None else 1
     if not fp64:
         delay_mode = 2  # delays formed on the host, passed as float-float pairs
-    defines = dict(
-        REAL_DOUBLE=int(double), USE_FP64=int(fp64), VW=_lanes(dev),
-        METHOD={"direct": 1, "recurrence": 2, "nufft": 3}[method],
-        DELAY_MODE=delay_mode, AMP_COMPLEX=int(np.iscomplexobj(job.amps)),
+    defines = _echo_defines(
+        dev, double, method, delay_mode, amp_complex=np.iscomplexobj(job.amps),
         # host-side culling and specular gains (no fp64) make shared amplitudes per-pulse ones
-        AMP_PER_PULSE=int(job.per_pulse or (delay_mode == 2 and job.normals is not None)),
-        CULL=int(delay_mode == 1 and job.normals is not None),
-        SPECULAR=int(delay_mode == 1 and job.specular is not None),
+        amp_per_pulse=job.per_pulse or (delay_mode == 2 and job.normals is not None),
+        cull=delay_mode == 1 and job.normals is not None,
+        specular=delay_mode == 1 and job.specular is not None,
     )
     if method == "nufft":
         engine = _NufftLauncher(dev, job, defines, step, nufft_plan(eps, precision, m_len))
@@ -380,6 +378,60 @@ def _run(dev: Device, job: _Job, precision: str, method: str, memory_limit_bytes
     if job.abs_hi is not None:
         frac = cycles_frac(freqs[:, None], job.abs_hi[None, :], job.abs_lo[None, :])
         out[:, job.pulses] *= np.exp(-2j * np.pi * frac)
+    return out
+
+
+def _echo_defines(dev: Device, double: bool, method: str, delay_mode: int, *, amp_complex: bool,
+                  amp_per_pulse: bool, cull: bool, specular: bool) -> dict:
+    """echo.cl's defines shared by every method (the launchers add the method's own)."""
+    return dict(
+        REAL_DOUBLE=int(double), USE_FP64=int(dev.fp64), VW=_lanes(dev, "float"),
+        METHOD={"direct": 1, "recurrence": 2, "nufft": 3}[method], DELAY_MODE=delay_mode,
+        AMP_COMPLEX=int(bool(amp_complex)), AMP_PER_PULSE=int(bool(amp_per_pulse)), CULL=int(bool(cull)),
+        SPECULAR=int(bool(specular)),
+    )
+
+
+def _recurrence_defines(dev: Device, defines: dict, m_len: int) -> dict:
+    """The recurrence's defines for M = ``m_len`` frequencies: TILE (frequencies per work-item)
+    and GROUP."""
+    vw = defines["VW"]
+    # a tile is re-seeded exactly; <= 16 steps of VW lanes keeps phasor drift ~1e-6
+    cap = 16 * vw if dev.is_cpu else 4 * vw
+    return dict(defines, TILE=min(cap, max(vw, 1 << (m_len - 1).bit_length())), GROUP=4)
+
+
+def _nufft_defines(dev: Device, defines: dict, plan: _NufftPlan) -> dict:
+    """The NUFFT's defines for ``plan``: VW points per vector (8 or 16, >= the kernel width: the
+    grid padding and coefficient rows are VW cells), DW double lanes for the delays."""
+    lanes = 8 if plan.width <= 8 else 16
+    double = bool(defines["REAL_DOUBLE"])
+    local = _nufft_local_grid(dev, plan.grid + 2 * lanes, double)
+    out = dict(defines, VW=lanes, NUFFT_W=plan.width, NUFFT_DEG=plan.degree, NUFFT_LOCAL=int(local))
+    if defines["DELAY_MODE"] != 2:  # delays formed in double: native double vectors in single precision
+        out["DW"] = lanes if double else min(lanes, _lanes(dev, "double"))
+    return out
+
+
+def _program_variants(dev: Device) -> list[tuple[str, dict]]:
+    """(source, defines) of the echo programs this device builds: every method, precision and
+    delay form, with representative amplitude, culling, size and NUFFT-width choices."""
+    jobs = [(0, False, False, False, False), (0, True, True, False, False), (1, False, False, False, False),
+            (1, True, False, True, True)] if dev.fp64 else []
+    jobs += [(2, False, True, False, False), (2, True, True, False, False)]  # host-formed delays
+    out = []
+    for precision in ("single", "double") if dev.fp64 else ("single",):
+        double = precision == "double"
+        for delay_mode, cplx, per_pulse, cull, spec in jobs:
+            if delay_mode == 2 and double:
+                continue
+            base = dict(amp_complex=cplx, amp_per_pulse=per_pulse, cull=cull, specular=spec)
+            host = dev if delay_mode != 2 or not dev.fp64 else dev.emulate(fp64=False)
+            out.append(("echo.cl", _echo_defines(host, double, "direct", delay_mode, **base)))
+            out.append(("echo.cl", _recurrence_defines(host, _echo_defines(host, double, "recurrence", delay_mode, **base), 1024)))
+            for eps in (None, 1e-3):
+                d = _echo_defines(host, double, "nufft", delay_mode, **base)
+                out.append(("echo.cl", _nufft_defines(host, d, nufft_plan(eps, precision, 1024))))
     return out
 
 
@@ -461,10 +513,9 @@ class _Launcher:
             self.tile = self.vw
             self.kernel = dev.kernel("echo.cl", "echo_direct", defines)
         else:
-            # a tile is re-seeded exactly; <= 16 steps of VW lanes keeps phasor drift ~1e-6
-            cap = 16 * self.vw if dev.is_cpu else 4 * self.vw
-            self.tile = min(cap, max(self.vw, 1 << (m - 1).bit_length()))
-            self.kernel = dev.kernel("echo.cl", "echo_recurrence", dict(defines, TILE=self.tile, GROUP=4))
+            rec = _recurrence_defines(dev, defines, m)
+            self.tile = rec["TILE"]
+            self.kernel = dev.kernel("echo.cl", "echo_recurrence", rec)
         self.width = -(-m // self.tile)  # work-items across frequencies
         self.cells = m  # output values per pulse and chunk
         pad = -(-m // self.tile) * self.tile + self.vw
@@ -651,14 +702,13 @@ class _NufftLauncher(_Launcher):
         import pyopencl as cl
 
         self.cl, self.dev, self.job, self.plan = cl, dev, job, plan
-        lanes = 8 if plan.width <= 8 else 16
+        self.defines = _nufft_defines(dev, defines, plan)
+        lanes = self.vw = self.defines["VW"]
         if lanes != plan.coef.shape[1]:
             plan = dataclasses.replace(plan, coef=np.ascontiguousarray(plan.coef[:, :lanes]))
             self.plan = plan
         double = bool(defines["REAL_DOUBLE"])
-        self.local = _nufft_local_grid(dev, plan.grid + 2 * lanes, double)
-        self.defines = dict(defines, VW=lanes, NUFFT_W=plan.width, NUFFT_DEG=plan.degree, NUFFT_LOCAL=int(self.local))
-        self.vw = lanes
+        self.local = bool(self.defines["NUFFT_LOCAL"])
         self.real = np.float64 if double else np.float32
         self.cplx = np.complex128 if double else np.complex64
         self.amp_per_pulse = bool(defines["AMP_PER_PULSE"])
@@ -743,16 +793,15 @@ class _NufftLauncher(_Launcher):
         return echo.get().astype(np.complex128)
 
 
-def _lanes(dev: Device) -> int:
-    """Vector width in frequencies: 16 where the device prefers 512-bit float vectors."""
+def _lanes(dev: Device, kind: str) -> int:
+    """Lanes (4, 8 or 16) for vectors of ``kind`` ("float" or "double"): on a CPU the device's
+    native width for that type (8 floats or 4 doubles with AVX2, twice that with AVX-512); 8
+    elsewhere. ``CLISAR_VECTOR_WIDTH`` overrides. VW of the direct and recurrence methods is the
+    float width in both precisions (double vectors then span two registers: faster, see echo.cl)."""
     env = os.environ.get("CLISAR_VECTOR_WIDTH")
-    if env in ("8", "16"):
+    if env in ("4", "8", "16"):
         return int(env)
-    try:
-        native = int(dev.cl_device.native_vector_width_float)
-    except Exception:
-        native = 8
-    return 16 if native >= 16 else 8
+    return dev.vector_lanes(kind)
 
 
 def _split_ff(x: np.ndarray):

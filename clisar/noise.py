@@ -70,7 +70,7 @@ DOMAINS = ("sample", "fast_time")
 #: table grows like 20·sqrt(A) entries).
 A_MAX = 1e6
 _TWIN_BLOCK = 1 << 16
-_VW = 8  # samples per work-item (kernels/noise.cl)
+_VW = 8  # the most samples per work-item (kernels/noise.cl; _defines picks 4 or 8)
 # Largest |g1 + j g2| the Box–Muller radius can take: sqrt(-2 ln u_min), u_min = 2^-32 / 2^-53.
 _R_MAX = {"single": math.sqrt(2 * 32 * math.log(2)), "double": math.sqrt(2 * 53 * math.log(2))}
 # Samples per launch (unless the device's max allocation is smaller): on a CPU device a chunk whose
@@ -417,7 +417,17 @@ def _philox_key(seed: int) -> tuple[np.uint32, np.uint32]:
 # device path
 # ---------------------------------------------------------------------------------------------
 def _defines(dev: Device, double: bool) -> dict:
-    return dict(REAL_DOUBLE=int(double), USE_FP64=int(double), VW=_VW, PHILOX_WIDE=int(dev.is_cpu))
+    """noise.cl's defines: VW samples per work-item, the device's native float width (in both
+    precisions, as the echo kernels); 64-bit Philox products on CPUs whose native ulong vectors
+    hold VW lanes (AVX-512; on AVX2 the mul_hi form is as fast and needs no wider vectors)."""
+    vw = dev.vector_lanes("float", choices=(4, _VW))
+    wide = dev.is_cpu and dev.vector_lanes("long", choices=(2, 4, 8, 16)) >= vw
+    return dict(REAL_DOUBLE=int(double), USE_FP64=int(double), VW=vw, PHILOX_WIDE=int(wide))
+
+
+def _program_variants(dev: Device) -> list[tuple[str, dict]]:
+    """(source, defines) of the noise programs ``dev`` builds, for each precision it supports."""
+    return [("noise.cl", _defines(dev, double)) for double in ((False, True) if dev.fp64 else (False,))]
 
 
 def _device_run(dev: Device, gen: _Request, power: float, params, want_counts: bool, table=None):
@@ -426,16 +436,17 @@ def _device_run(dev: Device, gen: _Request, power: float, params, want_counts: b
     double = gen.precision == "double"
     real = np.float64 if double else np.float32
     cplx = np.complex128 if double else np.complex64
-    n_pad = -(-gen.n // _VW) * _VW  # each work-item writes 8 samples; the tail is sliced off
+    defines = _defines(dev, double)
+    vw = defines["VW"]
+    n_pad = -(-gen.n // vw) * vw  # each work-item writes vw samples; the tail is sliced off
     out = np.empty(n_pad, cplx)
     counts = np.empty(n_pad, np.int32) if want_counts else None
     if gen.n == 0:
         return out[:0], None if counts is None else counts[:0]
-    defines = _defines(dev, double)
     k0, k1 = _philox_key(gen.seed)
     per_sample = np.dtype(cplx).itemsize + (4 if want_counts else 0)
     chunk = gen.chunk or min(_DEFAULT_CHUNK[dev.is_cpu], dev.max_alloc_bytes // per_sample)
-    chunk = max(_VW, min(chunk, n_pad) // _VW * _VW)
+    chunk = max(vw, min(chunk, n_pad) // vw * vw)
     ctx, queue = dev.context, dev.queue
     ro = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
     if params is None:
@@ -451,11 +462,11 @@ def _device_run(dev: Device, gen: _Request, power: float, params, want_counts: b
         fixed = (k0, k1, real(c1), real(power * g / (2 * (1 + g))), thr_buf,
                  np.int32(table.thr.size), np.int32(table.jlo), guide_buf, np.int32(table.shift))
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, chunk * out.itemsize)
-    cnt_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, chunk * 4 if want_counts else 4 * _VW)
+    cnt_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, chunk * 4 if want_counts else 4 * vw)
     extra = (out_buf,) if params is None else (out_buf, cnt_buf, np.int32(want_counts))
     for s0 in range(0, n_pad, chunk):
         s1 = min(n_pad, s0 + chunk)
-        kernel(queue, ((s1 - s0) // _VW,), None, np.uint64(gen.offset + s0), *fixed, *extra)
+        kernel(queue, ((s1 - s0) // vw,), None, np.uint64(gen.offset + s0), *fixed, *extra)
         cl.enqueue_copy(queue, out[s0:s1], out_buf)
         if want_counts:
             cl.enqueue_copy(queue, counts[s0:s1], cnt_buf)

@@ -124,6 +124,11 @@ def facet_amplitudes(target: Target, face_index: npt.ArrayLike | None, los_body:
     return _amplitudes_device(geo, l_hat, lam, device, precision)
 
 
+def _program_variants(dev) -> list[tuple[str, dict]]:
+    """(source, defines) of the physical-optics programs ``dev`` builds, for each precision."""
+    return [("optics.cl", {"REAL_DOUBLE": int(double)}) for double in ((False, True) if dev.fp64 else (False,))]
+
+
 def _amplitudes_device(geo: dict, l_hat, lam, device, precision) -> np.ndarray:
     import pyopencl as cl
 

@@ -7,7 +7,8 @@
  *                    arithmetic (hi + lo pairs, error-free products via fma), which is exact
  *                    enough (~2e-9 cycles) and much faster than double on most devices.
  *   USE_FP64      1: the kernel may use double (device has cl_khr_fp64), e.g. to form delays.
- *   VW            lanes per vector (8 or 16): frequencies handled together by one vector op.
+ *   VW            lanes per vector (4, 8 or 16): frequencies handled together by one vector op;
+ *                 the device's native float width, in both precisions (see below).
  * Never build these kernels with relaxed or unsafe math options:
  * the phase reduction relies on exact rint/fma and IEEE products.
  */
@@ -28,10 +29,27 @@
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 #endif
 
-#ifndef VW
-#error "VW must be defined (8 or 16)"
+#if REAL_DOUBLE && defined(__clang__) && (defined(__x86_64__) || defined(__i386__)) && defined(__has_warning)
+#if __has_warning("-Wpsabi")
+/* Double precision keeps VW lanes, the device's float width, so its vectors span two registers
+ * on x86 CPUs: their independent halves hide the latency of the phase, sincos and generator
+ * chains (measured on AVX2: faster than vectors of the native double width, ~1.2x for the
+ * noise, more for the echo). clang notes that vectors wider than 256 bits are passed
+ * differently to functions built with and without AVX-512; no call here crosses such a
+ * boundary (the kernel and the driver's builtins are compiled for the one device and
+ * inlined), so the note does not apply. Single precision keeps every diagnostic. */
+#pragma clang diagnostic ignored "-Wpsabi"
 #endif
-#if VW == 8
+#endif
+
+#ifndef VW
+#error "VW must be defined (4, 8 or 16)"
+#endif
+#if VW == 4
+#define V_(t) t##4
+#define vloadv vload4
+#define vstorev vstore4
+#elif VW == 8
 #define V_(t) t##8
 #define vloadv vload8
 #define vstorev vstore8
@@ -40,7 +58,7 @@
 #define vloadv vload16
 #define vstorev vstore16
 #else
-#error "VW must be 8 or 16"
+#error "VW must be 4, 8 or 16"
 #endif
 typedef V_(float) floatv;
 #if USE_FP64

@@ -15,6 +15,8 @@
  *                    in VW lanes); the host finishes with an FFT and deconvolution
  *   GROUP         METHOD 2: scatterers stepped together (independent chains hide latency)
  *   NUFFT_W, NUFFT_DEG  METHOD 3: kernel width (cells, <= VW) and polynomial degree
+ *   DW            METHOD 3 with DELAY_MODE 0 or 1: double lanes per vector for the delays, a
+ *                 divisor of VW (single precision: the device's native double width)
  *   NUFFT_LOCAL   METHOD 3: 1 spreads through a work-group grid in local memory (GPUs), 0 through
  *                 one private grid per work-item (CPUs)
  *   DELAY_MODE    0: ranges R[p,k] (double) and a per-pulse reference ref[p]: dR = R - ref
@@ -324,6 +326,90 @@ typedef doublev delayv_t;
 typedef floatv delayv_t; /* hi part; lo part alongside */
 #endif
 
+#if DELAY_MODE != 2
+#if !defined(DW) || (VW % DW) != 0
+#error "METHOD 3 with DELAY_MODE 0 or 1 needs DW, a divisor of VW"
+#endif
+#if DW == 2
+#define DW_(t) t##2
+#define vloaddw vload2
+#define vstoredw vstore2
+#elif DW == 4
+#define DW_(t) t##4
+#define vloaddw vload4
+#define vstoredw vstore4
+#elif DW == 8
+#define DW_(t) t##8
+#define vloaddw vload8
+#define vstoredw vstore8
+#elif DW == 16
+#define DW_(t) t##16
+#define vloaddw vload16
+#define vstoredw vstore16
+#else
+#error "DW must be 2, 4, 8 or 16"
+#endif
+typedef DW_(double) dwv;
+#define CONVERT_DW DW_(convert_double)
+#if REAL_DOUBLE
+typedef DW_(double) realdw;
+#define CONVERT_REALDW DW_(convert_double)
+#else
+typedef DW_(float) realdw;
+#define CONVERT_REALDW DW_(convert_float)
+#endif
+#endif
+
+#if DELAY_MODE != 2
+#if DELAY_MODE == 1
+#define NU_DELAY_PASS offs, nrms, rots, los, los_norm, spec_n
+#else
+#define NU_DELAY_PASS DELAY_PASS
+#endif
+/* Delays x = xh + xl of scatterers k .. k+DW-1 at pulse p, formed in double, and their
+ * culling and specular factors (0 for a culled lane; 1 without CULL). */
+inline void delays_dw(NU_DELAY_ARGS, int p, int k, int K, realdw *xh, realdw *xl, realdw *keep)
+{
+#if DELAY_MODE == 0
+    dwv dr = vloaddw(0, ranges + (size_t)p * K + k) - refs[p];
+    *keep = (realdw)(1);
+#else
+    __global const double *r = rots + 9 * (size_t)p;
+    dwv ox = vloaddw(0, offs + k), oy = vloaddw(0, offs + K + k), oz = vloaddw(0, offs + 2 * (size_t)K + k);
+    dwv qx = r[0] * ox + r[1] * oy + r[2] * oz;
+    dwv qy = r[3] * ox + r[4] * oy + r[5] * oz;
+    dwv qz = r[6] * ox + r[7] * oy + r[8] * oz;
+    double rx = los[3 * p], ry = los[3 * p + 1], rz = los[3 * p + 2];
+    dwv vx = rx + qx, vy = ry + qy, vz = rz + qz;
+    dwv nv = sqrt(vx * vx + vy * vy + vz * vz);
+#if CULL
+    dwv nx = vloaddw(0, nrms + k), ny = vloaddw(0, nrms + K + k), nz = vloaddw(0, nrms + 2 * (size_t)K + k);
+    dwv facing = (r[0] * nx + r[1] * ny + r[2] * nz) * vx + (r[3] * nx + r[4] * ny + r[5] * nz) * vy
+               + (r[6] * nx + r[7] * ny + r[8] * nz) * vz;
+    realdw keep_ = -CONVERT_REALDW(facing < 0.0); /* comparisons give -1 for true */
+#if SPECULAR
+    /* culled lanes have keep = 0; keep pow's argument positive there (pow(0, n) is not
+     * reliable in every vector math library) */
+    keep_ *= CONVERT_REALDW(pow(fmax(-facing / nv, 1e-300), spec_n));
+#endif
+    *keep = keep_;
+#else
+    *keep = (realdw)(1);
+#endif
+    /* |rho + q| - |rho| without cancellation */
+    dwv dr = (2.0 * (rx * qx + ry * qy + rz * qz) + (qx * qx + qy * qy + qz * qz)) / (nv + los_norm[p]);
+#endif
+    dwv x = dr * CLISAR_TWO_OVER_C_D;
+#if REAL_DOUBLE
+    *xh = x;
+    *xl = (dwv)(0);
+#else
+    *xh = CONVERT_REALDW(x);
+    *xl = CONVERT_REALDW(x - CONVERT_DW(*xh));
+#endif
+}
+#endif
+
 /* Amplitudes (re, im) and delays of scatterers k .. k+VW-1 at pulse p; culled lanes get a = 0. */
 inline void load_terms_v(NU_DELAY_ARGS, AMP_ARGS, int p, int k, int K,
                          realv *are, realv *aim, delayv_t *xh, delayv_t *xl)
@@ -348,47 +434,39 @@ inline void load_terms_v(NU_DELAY_ARGS, AMP_ARGS, int p, int k, int K,
     *xh = (floatv)(d0.even, d1.even);
     *xl = (floatv)(d0.odd, d1.odd);
 #else
-#if DELAY_MODE == 0
-    doublev dr = vloadv(0, ranges + (size_t)p * K + k) - refs[p];
+    /* delays in double, DW lanes at a time (DW divides VW: a single-precision kernel may have
+     * more float lanes than the device has native double lanes) */
+#if DW == VW
+    realv keep;
+    delays_dw(NU_DELAY_PASS, p, k, K, xh, xl, &keep);
+#elif 2 * DW == VW
+    realdw h0, l0, c0, h1, l1, c1;
+    delays_dw(NU_DELAY_PASS, p, k, K, &h0, &l0, &c0);
+    delays_dw(NU_DELAY_PASS, p, k + DW, K, &h1, &l1, &c1);
+    *xh = (realv)(h0, h1);
+    *xl = (realv)(l0, l1);
+    realv keep = (realv)(c0, c1);
 #else
-    __global const double *r = rots + 9 * (size_t)p;
-    doublev ox = vloadv(0, offs + k), oy = vloadv(0, offs + K + k), oz = vloadv(0, offs + 2 * (size_t)K + k);
-    doublev qx = r[0] * ox + r[1] * oy + r[2] * oz;
-    doublev qy = r[3] * ox + r[4] * oy + r[5] * oz;
-    doublev qz = r[6] * ox + r[7] * oy + r[8] * oz;
-    double rx = los[3 * p], ry = los[3 * p + 1], rz = los[3 * p + 2];
-    doublev vx = rx + qx, vy = ry + qy, vz = rz + qz;
-    doublev nv = sqrt(vx * vx + vy * vy + vz * vz);
-#if CULL
-    doublev nx = vloadv(0, nrms + k), ny = vloadv(0, nrms + K + k), nz = vloadv(0, nrms + 2 * (size_t)K + k);
-    doublev facing = (r[0] * nx + r[1] * ny + r[2] * nz) * vx + (r[3] * nx + r[4] * ny + r[5] * nz) * vy
-                   + (r[6] * nx + r[7] * ny + r[8] * nz) * vz;
-    realv keep = -convert_realv(facing < 0.0); /* comparisons give -1 for true */
-#if SPECULAR
-    /* culled lanes have keep = 0; keep pow's argument positive there (pow(0, n) is not
-     * reliable in every vector math library) */
-    keep *= convert_realv(pow(fmax(-facing / nv, 1e-300), spec_n));
+    real xh_a[VW], xl_a[VW], keep_a[VW];
+    for (int h = 0; h < VW; h += DW) {
+        realdw hh, ll, cc;
+        delays_dw(NU_DELAY_PASS, p, k + h, K, &hh, &ll, &cc);
+        vstoredw(hh, 0, xh_a + h);
+        vstoredw(ll, 0, xl_a + h);
+        vstoredw(cc, 0, keep_a + h);
+    }
+    *xh = vloadv(0, xh_a);
+    *xl = vloadv(0, xl_a);
+    realv keep = vloadv(0, keep_a);
 #endif
+#if CULL
     *are *= keep;
     *aim *= keep;
-#endif
-    /* |rho + q| - |rho| without cancellation */
-    doublev dr = (2.0 * (rx * qx + ry * qy + rz * qz) + (qx * qx + qy * qy + qz * qz)) / (nv + los_norm[p]);
-#endif
-    doublev x = dr * CLISAR_TWO_OVER_C_D;
-#if REAL_DOUBLE
-    *xh = x;
-    *xl = (doublev)(0);
-#else
-    *xh = V_(convert_float)(x);
-    *xl = V_(convert_float)(x - V_(convert_double)(*xh));
 #endif
 #endif
 }
 
-#if DELAY_MODE == 1
-#define NU_DELAY_PASS offs, nrms, rots, los, los_norm, spec_n
-#else
+#if DELAY_MODE == 2
 #define NU_DELAY_PASS DELAY_PASS
 #endif
 

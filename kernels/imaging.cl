@@ -4,6 +4,7 @@
  * Defines expected (set by clisar/imaging/problem.py):
  *   REAL_DOUBLE  1: complex128 buffers (interleaved double pairs); 0: complex64 (float pairs).
  *   WG           work-group size, a power of two; partial sums are reduced per work-group.
+ *   VL           lanes per vector load or store, 4 or 8 (the device's native width in `real`).
  *
  * Complex buffers are interleaved (re, im). Each kernel is one pass over memory: it reads and
  * writes every buffer it touches once and returns the reductions the solver's stopping rule
@@ -11,7 +12,7 @@
  * double, so the solver loop reads back only a few hundred bytes per iteration.
  *
  * Work split (runtime arguments, so one build serves CPU and GPU layouts): elements are taken
- * four at a time ("quads": one 8-wide vector load of interleaved pairs, split with .even/.odd);
+ * four at a time ("quads": one 8-wide load of interleaved pairs, split with .even/.odd);
  * work-item g handles the quads q = g*qa, g*qa + qs, ... while q < min(nq, g*qa + ql).
  *   CPU: qa = ql = chunk, qs = 1 (each work-item streams one contiguous chunk);
  *   GPU: qa = 1, ql = nq, qs = global size (neighbouring work-items touch neighbouring quads).
@@ -28,6 +29,9 @@
 #endif
 #if (WG & (WG - 1)) != 0
 #error "WG must be a power of two"
+#endif
+#if !defined(VL) || (VL != 4 && VL != 8)
+#error "VL (lanes per vector load, 4 or 8) must be defined"
 #endif
 
 #if REAL_DOUBLE
@@ -50,6 +54,22 @@ inline real8 interleave(real4 re, real4 im)
 {
     return (real8)(re.s0, im.s0, re.s1, im.s1, re.s2, im.s2, re.s3, im.s3);
 }
+
+/* Quad q of an interleaved buffer p as one real8, and its store from (re, im) parts: VL lanes
+ * per load and store, the device's native vector width (AVX2: 8 floats but 4 doubles), so no
+ * call takes or returns a vector wider than its registers. */
+#if VL == 8
+#define LOAD8(q, p) vload8(q, p)
+#define STORE_RI(re, im, q, p) vstore8(interleave(re, im), q, p)
+#else
+#define LOAD8(q, p) ((real8)(vload4(2 * (q), p), vload4(2 * (q) + 1, p)))
+#define STORE_RI(re, im, q, p)                                                               \
+    do {                                                                                     \
+        real4 re_ = (re), im_ = (im);                                                        \
+        vstore4((real4)(re_.s0, im_.s0, re_.s1, im_.s1), 2 * (q), p);                        \
+        vstore4((real4)(re_.s2, im_.s2, re_.s3, im_.s3), 2 * (q) + 1, p);                    \
+    } while (0)
+#endif
 
 inline real hsum(real4 v) { return (v.s0 + v.s1) + (v.s2 + v.s3); }
 
@@ -134,14 +154,14 @@ inline void store_group_sums(const real *s, __local real *scratch, __global real
  * sum 0: sum_D |W_in - Y|^2 (data misfit of the input spectrum).
  * ---------------------------------------------------------------------------------------- */
 #define FOURIER4(q)                                                                          \
-    real8 w = vload8(q, W);                                                                  \
-    real8 y = vload8(q, Y);                                                                  \
+    real8 w = LOAD8(q, W);                                                                   \
+    real8 y = LOAD8(q, Y);                                                                   \
     real4 d = CONVERT_REAL4(vload4(q, D));                                                   \
     real4 dr = w.even - y.even, di = w.odd - y.odd;                                          \
     b[0] += d * (dr * dr + di * di);                                                         \
     real4 orr = d * (a * y.even + bw * w.even) + ((real4)(1) - d) * (e * w.even);            \
     real4 oi = d * (a * y.odd + bw * w.odd) + ((real4)(1) - d) * (e * w.odd);                \
-    vstore8(interleave(orr, oi), q, W);
+    STORE_RI(orr, oi, q, W);
 #define FOURIER1(i)                                                                          \
     {                                                                                        \
         real wr = W[2 * i], wi = W[2 * i + 1], yr = Y[2 * i], yi = Y[2 * i + 1];             \
@@ -170,9 +190,9 @@ void fourier_update(__global real *W, __global const real *Y, __global const uch
  *       5 sum |X| (l1 for the objective), 6 |Z' - T|^2 if has_truth, 7 the number of Z' != 0.
  * ---------------------------------------------------------------------------------------- */
 #define SHRINK4(q)                                                                           \
-    real8 x = vload8(q, W);                                                                  \
-    real8 z0 = vload8(q, Z);                                                                 \
-    real8 u0 = vload8(q, U);                                                                 \
+    real8 x = LOAD8(q, W);                                                                   \
+    real8 z0 = LOAD8(q, Z);                                                                  \
+    real8 u0 = LOAD8(q, U);                                                                  \
     real4 vr = alpha * x.even + ((real)1 - alpha) * z0.even + u0.even;                       \
     real4 vi = alpha * x.odd + ((real)1 - alpha) * z0.odd + u0.odd;                          \
     real4 f = soft_factor4(sqrt(vr * vr + vi * vi), t);                                      \
@@ -190,13 +210,13 @@ void fourier_update(__global real *W, __global const real *Y, __global const uch
     b[5] += sqrt(x2);                                                                        \
     b[7] += select((real4)(0), (real4)(1), isgreater(f, (real4)(0)));                        \
     if (has_truth) {                                                                         \
-        real8 tt = vload8(q, T);                                                             \
+        real8 tt = LOAD8(q, T);                                                              \
         real4 er = zr - tt.even, ei = zi - tt.odd;                                           \
         b[6] += er * er + ei * ei;                                                           \
     }                                                                                        \
-    vstore8(interleave(zr, zi), q, Z);                                                       \
-    vstore8(interleave(ur, ui), q, U);                                                       \
-    vstore8(interleave(zr - ur, zi - ui), q, W);
+    STORE_RI(zr, zi, q, Z);                                                                  \
+    STORE_RI(ur, ui, q, U);                                                                  \
+    STORE_RI(zr - ur, zi - ui, q, W);
 #define SHRINK1(i)                                                                           \
     {                                                                                        \
         real xr = W[2 * i], xi = W[2 * i + 1];                                               \
@@ -299,10 +319,10 @@ inline real loss1(real mag, real hd)
 }
 
 #define ROBUST4(q)                                                                           \
-    real8 w = vload8(q, W);                                                                  \
-    real8 y = vload8(q, Y);                                                                  \
-    real8 r0 = vload8(q, R);                                                                 \
-    real8 u0 = vload8(q, U1);                                                                \
+    real8 w = LOAD8(q, W);                                                                   \
+    real8 y = LOAD8(q, Y);                                                                   \
+    real8 r0 = LOAD8(q, R);                                                                  \
+    real8 u0 = LOAD8(q, U1);                                                                 \
     real4 d = CONVERT_REAL4(vload4(q, D));                                                   \
     real4 inv = (real4)(1) / ((real4)(1) + d);                                               \
     real4 fr = (d * (r0.even + y.even - u0.even) + w.even) * inv;                            \
@@ -322,9 +342,9 @@ inline real loss1(real mag, real hd)
     b[4] += ur * ur + ui * ui;                                                               \
     b[5] += d * loss4(sqrt(er * er + ei * ei), hd);                                          \
     b[6] += d * (y.even * y.even + y.odd * y.odd);                                           \
-    vstore8(interleave(fr, fi), q, W);                                                       \
-    vstore8(interleave(rr, ri), q, R);                                                       \
-    vstore8(interleave(ur, ui), q, U1);
+    STORE_RI(fr, fi, q, W);                                                                  \
+    STORE_RI(rr, ri, q, R);                                                                  \
+    STORE_RI(ur, ui, q, U1);
 #define ROBUST1(i)                                                                           \
     {                                                                                        \
         real d = (real)D[i];                                                                 \
@@ -371,14 +391,14 @@ void robust_update(__global real *W, __global const real *Y, __global const ucha
  * sum 0: sum_obs huber_hd(W_in - Y) (the data term at V).
  * ---------------------------------------------------------------------------------------- */
 #define HUBER4(q)                                                                            \
-    real8 w = vload8(q, W);                                                                  \
-    real8 y = vload8(q, Y);                                                                  \
+    real8 w = LOAD8(q, W);                                                                   \
+    real8 y = LOAD8(q, Y);                                                                   \
     real4 d = CONVERT_REAL4(vload4(q, D));                                                   \
     real4 er = w.even - y.even, ei = w.odd - y.odd;                                          \
     real4 mag = sqrt(er * er + ei * ei);                                                     \
     real4 c = d * select((real4)(1), (real4)(hd) / mag, isgreater(mag, (real4)(hd)));        \
     b[0] += d * loss4(mag, hd);                                                              \
-    vstore8(interleave(w.even - c * er, w.odd - c * ei), q, W);
+    STORE_RI(w.even - c * er, w.odd - c * ei, q, W);
 #define HUBER1(i)                                                                            \
     {                                                                                        \
         real d = (real)D[i];                                                                 \
@@ -404,8 +424,8 @@ void huber_gradient(__global real *W, __global const real *Y, __global const uch
  * sums: 0 |X' - X|^2, 1 |X'|^2, 2 |X|^2, 3 sum |V'|, 4 |X' - T|^2 if has_truth, 5 sum |X'|.
  * ---------------------------------------------------------------------------------------- */
 #define FISTA4(q)                                                                            \
-    real8 gg = vload8(q, W);                                                                 \
-    real8 xo = vload8(q, X);                                                                 \
+    real8 gg = LOAD8(q, W);                                                                  \
+    real8 xo = LOAD8(q, X);                                                                  \
     real4 f = soft_factor4(sqrt(gg.even * gg.even + gg.odd * gg.odd), t);                    \
     real4 xr = f * gg.even, xi = f * gg.odd;                                                 \
     real4 dr = xr - xo.even, di = xi - xo.odd;                                               \
@@ -417,12 +437,12 @@ void huber_gradient(__global real *W, __global const real *Y, __global const uch
     b[3] += sqrt(vr * vr + vi * vi);                                                         \
     b[5] += sqrt(x2);                                                                        \
     if (has_truth) {                                                                         \
-        real8 tt = vload8(q, T);                                                             \
+        real8 tt = LOAD8(q, T);                                                              \
         real4 er = xr - tt.even, ei = xi - tt.odd;                                           \
         b[4] += er * er + ei * ei;                                                           \
     }                                                                                        \
-    vstore8(interleave(xr, xi), q, X);                                                       \
-    vstore8(interleave(vr, vi), q, W);
+    STORE_RI(xr, xi, q, X);                                                                  \
+    STORE_RI(vr, vi, q, W);
 #define FISTA1(i)                                                                            \
     {                                                                                        \
         real gr = W[2 * i], gi = W[2 * i + 1];                                               \
@@ -472,14 +492,14 @@ void omp_argmax_clear(__global real *W, const int n, const int nq, const int qa,
     real bv = -1;
     int bi = -1;
     for (int q = q0; q < qend; q += qs) {
-        real8 c = vload8(q, W);
+        real8 c = LOAD8(q, W);
         real4 m2 = c.even * c.even + c.odd * c.odd;
         /* strict > keeps the first of equal values within a work-item's increasing indices */
         if (m2.s0 > bv) { bv = m2.s0; bi = 4 * q; }
         if (m2.s1 > bv) { bv = m2.s1; bi = 4 * q + 1; }
         if (m2.s2 > bv) { bv = m2.s2; bi = 4 * q + 2; }
         if (m2.s3 > bv) { bv = m2.s3; bi = 4 * q + 3; }
-        vstore8((real8)(0), q, W);
+        STORE_RI((real4)(0), (real4)(0), q, W);
     }
     if (g == 0) {
         for (int i = 4 * nq; i < n; ++i) {

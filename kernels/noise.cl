@@ -3,7 +3,7 @@
  * Sample i (a 64-bit index into the seed's stream) is a pure function of (key, i): its random
  * words are Philox4x32-10 of the counter (lo32(i), hi32(i), draw, STREAM_TAG) under the 64-bit
  * key, so a result never depends on how the host splits the work into launches.
- * Each work-item makes VW = 8 consecutive samples with vector arithmetic (PoCL vectorises
+ * Each work-item makes VW (4 or 8) consecutive samples with vector arithmetic (PoCL vectorises
  * explicit vector types; GPUs just see more instruction-level parallelism).
  *
  * Words per sample (single: one Philox call, draw 0; double: draw 0, plus draw 1 for Class A):
@@ -21,25 +21,28 @@
  * The sample is then sqrt(c1 * m + c0) * (g1 + j g2) with c1 = P / (2 A (1 + G)),
  * c0 = P G / (2 (1 + G)): per-component variance P W_m / 2, W_m = (m/A + G)/(1 + G).
  *
- * Defines: REAL_DOUBLE, USE_FP64, VW (common.h; VW must be 8 here), and
- *   PHILOX_WIDE   1: form each 32x32 product as one 64-bit multiply (CPUs: one vector
- *                    multiply instead of separate high and low halves, ~1.6x faster on PoCL)
- *                 0: mul_hi and a 32-bit multiply (GPUs have a native mul_hi).
- * Output: interleaved complex (re, im) in `real`, n_pad = 8 * global size samples.
+ * Defines: REAL_DOUBLE, USE_FP64, VW (common.h; 4 or 8 here), and
+ *   PHILOX_WIDE   1: form each 32x32 product as one 64-bit multiply (CPUs whose native ulong
+ *                    vectors hold VW lanes, e.g. AVX-512: one vector multiply instead of
+ *                    separate high and low halves, ~1.6x faster on PoCL)
+ *                 0: mul_hi and a 32-bit multiply (GPUs have a native mul_hi; on AVX2 CPUs it is
+ *                    as fast as VW-lane 64-bit products split over two registers).
+ * The samples do not depend on VW or PHILOX_WIDE.
+ * Output: interleaved complex (re, im) in `real`, n_pad = VW * global size samples.
  */
 #include "common.h"
 
-#if VW != 8
-#error "noise.cl needs VW=8"
+#if VW != 4 && VW != 8
+#error "noise.cl needs VW=4 or VW=8"
 #endif
 #ifndef PHILOX_WIDE
 #error "noise.cl needs PHILOX_WIDE (0 or 1)"
 #endif
 
+
 #define STREAM_TAG 0x4E4F4953u /* "NOIS": keeps noise words apart from any other Philox use */
 
-typedef uint8 uv;
-typedef ulong8 ulv;
+typedef V_(uint) uv;
 
 /* Philox4x32-10 (Salmon, Moraes, Dror & Shaw, SC'11): 10 rounds of two 32x32->64 products,
  * Weyl key schedule. Lane-parallel over VW counters. */
@@ -48,10 +51,10 @@ inline void philox4x32_10(uv *x0, uv *x1, uv *x2, uv *x3, uint k0, uint k1)
     uv c0 = *x0, c1 = *x1, c2 = *x2, c3 = *x3;
     for (int r = 0; r < 10; r++) {
 #if PHILOX_WIDE
-        ulv p0 = convert_ulong8(c0) * (ulv)0xD2511F53ul;
-        ulv p1 = convert_ulong8(c2) * (ulv)0xCD9E8D57ul;
-        uv hi0 = convert_uint8(p0 >> 32), lo0 = convert_uint8(p0);
-        uv hi1 = convert_uint8(p1 >> 32), lo1 = convert_uint8(p1);
+        V_(ulong) p0 = V_(convert_ulong)(c0) * 0xD2511F53ul;
+        V_(ulong) p1 = V_(convert_ulong)(c2) * 0xCD9E8D57ul;
+        uv hi0 = V_(convert_uint)(p0 >> 32), lo0 = V_(convert_uint)(p0);
+        uv hi1 = V_(convert_uint)(p1 >> 32), lo1 = V_(convert_uint)(p1);
 #else
         uv hi0 = mul_hi((uv)0xD2511F53u, c0);
         uv lo0 = (uv)0xD2511F53u * c0;
@@ -72,38 +75,51 @@ inline void philox4x32_10(uv *x0, uv *x1, uv *x2, uv *x3, uint k0, uint k1)
 __kernel void philox_raw(__global const uint *ctr, const uint k0, const uint k1, __global uint *out)
 {
     size_t g = get_global_id(0);
-    uv c0 = vload8(0, ctr + 32 * g), c1 = vload8(1, ctr + 32 * g);
-    uv c2 = vload8(2, ctr + 32 * g), c3 = vload8(3, ctr + 32 * g);
+    __global const uint *c = ctr + 4 * VW * g;
+    uv c0 = vloadv(0, c), c1 = vloadv(1, c), c2 = vloadv(2, c), c3 = vloadv(3, c);
     philox4x32_10(&c0, &c1, &c2, &c3, k0, k1);
-    vstore8(c0, 0, out + 32 * g); vstore8(c1, 1, out + 32 * g);
-    vstore8(c2, 2, out + 32 * g); vstore8(c3, 3, out + 32 * g);
+    __global uint *o = out + 4 * VW * g;
+    vstorev(c0, 0, o); vstorev(c1, 1, o); vstorev(c2, 2, o); vstorev(c3, 3, o);
 }
 
-/* Counters of the 8 samples first + 0..7 (64-bit add with carry per lane). */
+#if VW == 8
+#define LANE_IDS (0, 1, 2, 3, 4, 5, 6, 7)
+#else
+#define LANE_IDS (0, 1, 2, 3)
+#endif
+/* Counters of the VW samples first + 0..VW-1: 64-bit add with carry per lane, in 32-bit lanes. */
 inline void sample_counters(ulong first, uv *lo, uv *hi)
 {
-    ulv idx = (ulv)(first) + (ulv)(0, 1, 2, 3, 4, 5, 6, 7);
-    *lo = convert_uint8(idx & (ulv)0xFFFFFFFFul);
-    *hi = convert_uint8(idx >> 32);
+    uint f0 = (uint)first;
+    uv l = (uv)(f0) + (uv)LANE_IDS;
+    *lo = l;
+    *hi = (uv)((uint)(first >> 32)) - V_(as_uint)(l < (uv)(f0)); /* comparisons give -1: carry */
 }
 
-/* Interleave re/im lanes and store 8 complex samples at sample offset 8*g. */
+/* Interleave re/im lanes and store VW complex samples at sample offset VW*g. */
 #if REAL_DOUBLE
-#define MASK_T ulong8
+#define MASK_T V_(ulong)
 #else
-#define MASK_T uint8
+#define MASK_T V_(uint)
 #endif
-inline void store8(__global real *out, size_t g, realv re, realv im)
+#if VW == 8
+#define MASK_A (MASK_T)(0, 8, 1, 9, 2, 10, 3, 11)
+#define MASK_B (MASK_T)(4, 12, 5, 13, 6, 14, 7, 15)
+#else
+#define MASK_A (MASK_T)(0, 4, 1, 5)
+#define MASK_B (MASK_T)(2, 6, 3, 7)
+#endif
+inline void storev_c(__global real *out, size_t g, realv re, realv im)
 {
-    realv a = shuffle2(re, im, (MASK_T)(0, 8, 1, 9, 2, 10, 3, 11));
-    realv b = shuffle2(re, im, (MASK_T)(4, 12, 5, 13, 6, 14, 7, 15));
-    vstore8(a, 2 * g, out);
-    vstore8(b, 2 * g + 1, out);
+    realv a = shuffle2(re, im, MASK_A);
+    realv b = shuffle2(re, im, MASK_B);
+    vstorev(a, 2 * g, out);
+    vstorev(b, 2 * g + 1, out);
 }
 
 /* Unit-variance-per-component complex Gaussians g1 + j g2 (E|g|^2 = 2) for samples
- * first..first+7; in single precision also returns the 64-bit Poisson words. */
-inline void gaussians8(ulong first, uint k0, uint k1, realv *g1, realv *g2, ulv *pv)
+ * first..first+VW-1; with pv_lo non-null also the 64-bit Poisson words (low, high halves). */
+inline void gaussians(ulong first, uint k0, uint k1, realv *g1, realv *g2, uv *pv_lo, uv *pv_hi)
 {
     uv lo, hi;
     sample_counters(first, &lo, &hi);
@@ -111,21 +127,24 @@ inline void gaussians8(ulong first, uint k0, uint k1, realv *g1, realv *g2, ulv 
     philox4x32_10(&w0, &w1, &w2, &w3, k0, k1);
 #if REAL_DOUBLE
     /* 53-bit uniforms: u in (0, 1] for the radius, t in [-1/2, 1/2) turns for the angle */
-    ulv ur = (convert_ulong8(w0) << 21) ^ convert_ulong8(w1 >> 11);
-    ulv ut = (convert_ulong8(w2) << 21) ^ convert_ulong8(w3 >> 11);
-    realv u = (convert_double8(ur) + 1.0) * 0x1.0p-53;
-    realv t = convert_double8(ut) * 0x1.0p-53 - 0.5;
-    if (pv) {
+    V_(ulong) ur = (V_(convert_ulong)(w0) << 21) ^ V_(convert_ulong)(w1 >> 11);
+    V_(ulong) ut = (V_(convert_ulong)(w2) << 21) ^ V_(convert_ulong)(w3 >> 11);
+    realv u = (convert_realv(ur) + 1.0) * 0x1.0p-53;
+    realv t = convert_realv(ut) * 0x1.0p-53 - 0.5;
+    if (pv_lo) {
         uv v0 = lo, v1 = hi, v2 = (uv)1u, v3 = (uv)STREAM_TAG;
         philox4x32_10(&v0, &v1, &v2, &v3, k0, k1);
-        *pv = (convert_ulong8(v1) << 32) | convert_ulong8(v0);
+        *pv_lo = v0;
+        *pv_hi = v1;
     }
 #else
     /* (x + 1) 2^-32 rounded to float lies in [2^-32, 1]; x 2^-32 - 1/2 in [-1/2, 1/2] */
-    realv u = fma(convert_float8(w0), (realv)0x1.0p-32f, (realv)0x1.0p-32f);
-    realv t = fma(convert_float8(w1), (realv)0x1.0p-32f, (realv)-0.5f);
-    if (pv)
-        *pv = (convert_ulong8(w3) << 32) | convert_ulong8(w2);
+    realv u = fma(convert_realv(w0), (realv)0x1.0p-32f, (realv)0x1.0p-32f);
+    realv t = fma(convert_realv(w1), (realv)0x1.0p-32f, (realv)-0.5f);
+    if (pv_lo) {
+        *pv_lo = w2;
+        *pv_hi = w3;
+    }
 #endif
     realv r = sqrt((realv)(-2) * log(u));
     realv c;
@@ -134,13 +153,13 @@ inline void gaussians8(ulong first, uint k0, uint k1, realv *g1, realv *g2, ulv 
     *g2 = r * s;
 }
 
-/* out[i] = scale * (g1 + j g2), i = 0 .. 8 * global size - 1, stream index first + i. */
+/* out[i] = scale * (g1 + j g2), i = 0 .. VW * global size - 1, stream index first + i. */
 __kernel void awgn(const ulong first, const uint k0, const uint k1, const real scale, __global real *out)
 {
     size_t g = get_global_id(0);
     realv g1, g2;
-    gaussians8(first + 8 * (ulong)g, k0, k1, &g1, &g2, 0);
-    store8(out, g, scale * g1, scale * g2);
+    gaussians(first + VW * (ulong)g, k0, k1, &g1, &g2, 0, 0);
+    storev_c(out, g, scale * g1, scale * g2);
 }
 
 /* Class A: see the header. counts (int, one per sample) is written when write_counts != 0. */
@@ -151,21 +170,22 @@ __kernel void class_a(const ulong first, const uint k0, const uint k1, const rea
 {
     size_t g = get_global_id(0);
     realv g1, g2;
-    ulv pv;
-    gaussians8(first + 8 * (ulong)g, k0, k1, &g1, &g2, &pv);
-    ulong vs[8];
-    vstore8(pv, 0, vs);
-    int ms[8];
-    for (int l = 0; l < 8; l++) {
-        ulong v = vs[l];
+    uv pv_lo, pv_hi;
+    gaussians(first + VW * (ulong)g, k0, k1, &g1, &g2, &pv_lo, &pv_hi);
+    uint vlo[VW], vhi[VW];
+    vstorev(pv_lo, 0, vlo);
+    vstorev(pv_hi, 0, vhi);
+    int ms[VW];
+    for (int l = 0; l < VW; l++) {
+        ulong v = ((ulong)vhi[l] << 32) | vlo[l];
         int j = guide[(int)(v >> guide_shift)]; /* 1 <= guide_shift <= 63 */
         while (j < n_thr && thr[j] <= v)
             j++;
         ms[l] = jlo + j;
     }
-    int8 m = vload8(0, ms);
+    V_(int) m = vloadv(0, ms);
     realv sd = sqrt(c1 * convert_realv(m) + c0);
-    store8(out, g, sd * g1, sd * g2);
+    storev_c(out, g, sd * g1, sd * g2);
     if (write_counts)
-        vstore8(m, g, counts);
+        vstorev(m, g, counts);
 }

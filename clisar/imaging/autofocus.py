@@ -67,6 +67,12 @@ ENTROPY_ORDER_FULL = 0.75
 _ENTROPY_TOL = 1e-3
 
 
+def _program_variants(dev) -> list[tuple[str, dict]]:
+    """(source, defines) of the autofocus programs ``dev`` builds (fused row transforms on CPUs)."""
+    return [("autofocus.cl", {"REAL_DOUBLE": int(double), "AF_FUSED": fused})
+            for double in ((False, True) if dev.fp64 else (False,)) for fused in ((0, 1) if dev.is_cpu else (0,))]
+
+
 def pulse_mask(mask: Any, shape: tuple) -> np.ndarray:
     """(N,) bool: the pulses with at least one observed sample."""
     from ..aperture import bool_mask

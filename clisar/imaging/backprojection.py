@@ -134,6 +134,19 @@ def backproject_numpy(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m
     return (out / count).reshape(rax.size, xax.size)
 
 
+def _defines(dev, double: bool, uniform: bool) -> dict:
+    """backprojection.cl's defines; DL: the double vectors' lanes per builtin call (the device's
+    native double width)."""
+    return {"REAL_DOUBLE": int(double), "UNIFORM": int(uniform), "SEED": _SEED, "DL": dev.vector_lanes("double", choices=(4, 8))}
+
+
+def _program_variants(dev) -> list[tuple[str, dict]]:
+    """(source, defines) of the back-projection programs ``dev`` builds (it needs fp64)."""
+    if not dev.fp64:
+        return []
+    return [("backprojection.cl", _defines(dev, double, uniform)) for double in (False, True) for uniform in (False, True)]
+
+
 def backproject_device(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m: tuple | None = None, *,
                        device: Any = None, precision: str = "single", weights: np.ndarray | None = None) -> np.ndarray:
     """Back-projection on the OpenCL device: (R, C) complex128 on :func:`image_grid`.
@@ -173,8 +186,7 @@ def backproject_device(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_
     s_dev = cla.to_device(q, np.ascontiguousarray(obs.astype(np.complex128 if double else np.complex64)))
     args = [cla.to_device(q, np.ascontiguousarray(v)) for v in (pose, k2, rpix, xpix)]
     out = cla.empty(q, 2 * npix, np.float64)
-    defines = {"REAL_DOUBLE": int(double), "UNIFORM": int(uniform), "SEED": _SEED}
-    kern = dev.kernel("backprojection.cl", "backproject", defines)
+    kern = dev.kernel("backprojection.cl", "backproject", _defines(dev, double, uniform))
     kern.set_scalar_arg_dtypes([None, None, None, None, None, np.int32, np.int32, np.int32, np.float64, None])
     # one work-group size whatever the grid (the kernel skips the padding): drivers that compile
     # per launch geometry (PoCL) then compile once

@@ -60,6 +60,19 @@ _TILE = 16
 _NUMPY_CHUNK = 2048
 
 
+def _program_variants(dev) -> list[tuple[str, dict]]:
+    """(source, defines) of the polar-format programs ``dev`` builds: each precision, at the
+    default kernel width and a narrow one."""
+    from ..echo import nufft_plan
+
+    out = []
+    for precision in ("single", "double") if dev.fp64 else ("single",):
+        for eps in (DEFAULT_EPS[precision], 1e-3):
+            w = nufft_plan(eps, precision, 64).width
+            out.append(("polar.cl", {"REAL_DOUBLE": int(precision == "double"), "W": w, "TILE": _TILE}))
+    return out
+
+
 def kspace_cycles_per_m(geometry: CPIGeometry) -> tuple[np.ndarray, np.ndarray]:
     """(κ_r, κ_x), each (M, N) float64 in cycles/m: every sample's spatial frequency along the
     image plane's range and cross-range axes."""
