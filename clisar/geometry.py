@@ -253,17 +253,28 @@ class Migration:
 
     range_m: peak-to-peak change of the range coordinate ``l·p`` (≈ |x|·Δθ); cross_range_m:
     peak-to-peak change of the Doppler-derived cross-range coordinate (≈ |y|·Δθ, plus any change
-    of |Ω_eff|). The ``*_cells`` values are the largest over scatterers, in resolution cells.
+    of |Ω_eff|). The ``*_cells`` values are the largest over scatterers, in resolution cells;
+    rotation_angle_rad: the CPI's Δθ.
+
+    Range-Doppler imaging and the Fourier sparse model assume less than one cell; polar format
+    and back-projection (``formation="polar"``, ``"backprojection"``) follow the migration.
     """
 
     range_m: np.ndarray
     cross_range_m: np.ndarray
     range_cells: float
     cross_range_cells: float
+    rotation_angle_rad: float = math.nan
 
     @property
     def exceeds_one_cell(self) -> bool:
         return bool(self.range_cells > 1.0 or self.cross_range_cells > 1.0)
+
+    def describe(self) -> str:
+        """The largest migration in cells and metres, as the migration warning states it."""
+        return (f"scatterers migrate through up to {self.range_cells:.2f} range cells ({self.range_m.max():.3g} m) and "
+                f"{self.cross_range_cells:.2f} cross-range cells ({self.cross_range_m.max():.3g} m) during the CPI "
+                f"(Δθ = {self.rotation_angle_rad:.4g} rad)")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -377,12 +388,11 @@ class CPIGeometry:
         cross = (o @ c.T) * scale
         mig = Migration(range_m=np.ptp(rng, axis=1), cross_range_m=np.ptp(cross, axis=1),
                         range_cells=float(np.ptp(rng, axis=1).max() / self.range_resolution_m),
-                        cross_range_cells=float(np.ptp(cross, axis=1).max() / self.cross_range_resolution_m))
+                        cross_range_cells=float(np.ptp(cross, axis=1).max() / self.cross_range_resolution_m),
+                        rotation_angle_rad=float(self.rotation_angle_rad))
         if warn and mig.exceeds_one_cell:
             warnings.warn(
-                f"scatterers migrate through up to {mig.range_cells:.2f} range cells ({mig.range_m.max():.3g} m) and "
-                f"{mig.cross_range_cells:.2f} cross-range cells ({mig.cross_range_m.max():.3g} m) during the CPI "
-                f"(Δθ = {self.rotation_angle_rad:.4g} rad); range-Doppler imaging and the Fourier sparse model assume "
+                f"{mig.describe()}; range-Doppler imaging and the Fourier sparse model assume "
                 f"less than one cell: image on the true k-space samples (imaging.formation = \"polar\" or \"auto\"; "
                 f"formation=\"polar\" in clisar.reconstruct) or on the exact geometry (\"backprojection\"), or "
                 f"shorten the CPI or lower the bandwidth",
@@ -608,7 +618,8 @@ def _next_pass_text(sat, site, after, eop, mask):
         warnings.simplefilter("ignore", EpochWarning)
         p = next_pass(sat, site, after, within_days=7.0, min_elevation_deg=mask, eop=eop)
     if p is None:
-        return None, f"no pass above {mask:g} deg within 7 days after {_iso(after)} (or within the TLE's max_epoch_days)"
+        return None, (f"no pass above {mask:g} deg within 7 days after {_iso(after)} or within "
+                      f"{sat.max_epoch_days:g} days of the TLE epoch (max_epoch_days; interval.max_epoch_days in a scene)")
     return p, f"next pass: {p.describe()}"
 
 
@@ -668,10 +679,12 @@ def cpi_poses(satellite: Satellite, site: Site, freqs_hz: npt.ArrayLike, *, prf_
         if not days > 0:
             raise ClisarValueError(f"search_days: expected a positive number of days, got {days!r}")
         t0 = datetimes_from_jd(jd_s, fr_s)[()]
-        t1 = datetimes_from_jd(jd_s, fr_s + days)[()]
+        # never past the TLE's max_epoch_days, where propagation is refused
+        limit = min(days, satellite.max_epoch_days - float(satellite._days(jd_s, fr_s)))
+        t1 = datetimes_from_jd(jd_s, fr_s + max(limit, 0.0))[()]
         passes, lo = [], 0.0
-        while not passes and lo < days:  # a day at a time: stop at the first pass, propagate no further
-            hi = min(days, lo + 1.0)
+        while not passes and lo < limit:  # a day at a time: stop at the first pass, propagate no further
+            hi = min(limit, lo + 1.0)
             c0, c1 = datetimes_from_jd(jd_s, fr_s + lo)[()], datetimes_from_jd(jd_s, fr_s + hi)[()]
             # the highest point must lie inside the chunk: a pass setting at its start, or still
             # rising at its end, is found (whole) in the neighbouring chunk
@@ -680,6 +693,12 @@ def cpi_poses(satellite: Satellite, site: Site, freqs_hz: npt.ArrayLike, *, prf_
                 found = find_passes(satellite, site, c0, c1, eop=eop)
             passes = [p for p in found if c0 < p.culmination < c1]
             lo = hi
+        if not passes and limit < days:
+            raise NotVisibleError(f"search_from_utc: {satellite.name} never rises above the {mask:g} deg mask of the site "
+                                  f"between {_iso(t0)} and {_iso(t1)}, where the search stops: "
+                                  f"{satellite.max_epoch_days:g} days from the TLE epoch {_iso(satellite.epoch_utc)} "
+                                  f"(max_epoch_days; interval.max_epoch_days in a scene); use a TLE from closer to that "
+                                  f"time, an earlier start, or raise max_epoch_days", None)
         if not passes:
             nxt, text = _next_pass_text(satellite, site, t1, eop, mask)
             raise NotVisibleError(f"search_from_utc: {satellite.name} never rises above the {mask:g} deg mask of the site "

@@ -14,10 +14,16 @@ Parts (each a closed, outward-oriented triangle mesh):
 * ``mag_boom``, ``magnetometer`` — a 3 m instrument boom with a sensor box at its tip.
 
 13.6 m (y) × 5.25 m (x) × 4.23 m (z) overall, 3 048 triangles at the default tessellation.
+
+A scene flies the built-in model yawed by 90° (``target.orientation_deg = []``: its wings along
+the velocity, see ``clisar.pipeline.BUILTIN_YAW_DEG``) and a mesh file as drawn, so
+:func:`export_model` writes the model in that flown pose: ``target.model = "sat.stl"`` then images
+as ``"builtin"`` does. :func:`drawn_pose` tells a file holding the model in its body frame.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 
 import numpy as np
@@ -28,7 +34,8 @@ from .errors import ClisarValueError
 
 trimesh = LazyModule("trimesh")  # imported on first use: most commands never touch a mesh
 
-__all__ = ["satellite_parts", "satellite_scene", "satellite_mesh", "export_model", "EXPORT_FORMATS", "add_cli"]
+__all__ = ["satellite_parts", "satellite_scene", "satellite_mesh", "export_model", "drawn_pose", "EXPORT_FORMATS",
+           "add_cli"]
 
 #: File formats :func:`export_model` writes. GLB keeps the parts as named meshes; the others
 #: hold one concatenated mesh.
@@ -115,22 +122,42 @@ def satellite_parts(*, panel_tilt_deg: float = 0.0, sections: int = 24) -> dict[
     return parts
 
 
-def satellite_scene(**kwargs) -> trimesh.Scene:
-    """:func:`satellite_parts` as a trimesh.Scene of named geometries (for GLB export)."""
+def _flown(parts: dict) -> dict:
+    """The parts turned into the pose a scene flies the built-in model in (yaw 90° about the
+    bus centre, body z): what a file must hold to fly as drawn like the built-in model."""
+    from .pipeline import BUILTIN_YAW_DEG, body_orientation
+
+    tf = np.eye(4)
+    tf[:3, :3] = body_orientation(0.0, 0.0, BUILTIN_YAW_DEG)
+    return {name: part.copy().apply_transform(tf) for name, part in parts.items()}
+
+
+def satellite_scene(*, flown: bool = False, **kwargs) -> trimesh.Scene:
+    """:func:`satellite_parts` as a trimesh.Scene of named geometries (for GLB export); ``flown``:
+    in the pose a scene flies it (see :func:`export_model`)."""
+    parts = satellite_parts(**kwargs)
     scene = trimesh.Scene()
-    for name, part in satellite_parts(**kwargs).items():
+    for name, part in (_flown(parts) if flown else parts).items():
         scene.add_geometry(part, geom_name=name, node_name=name)
     return scene
 
 
-def satellite_mesh(**kwargs) -> trimesh.Trimesh:
-    """:func:`satellite_parts` concatenated into one trimesh.Trimesh (parts not merged)."""
-    return trimesh.util.concatenate(list(satellite_parts(**kwargs).values()))
+def satellite_mesh(*, flown: bool = False, **kwargs) -> trimesh.Trimesh:
+    """:func:`satellite_parts` concatenated into one trimesh.Trimesh (parts not merged); ``flown``:
+    in the pose a scene flies it (see :func:`export_model`)."""
+    parts = satellite_parts(**kwargs)
+    return trimesh.util.concatenate(list((_flown(parts) if flown else parts).values()))
 
 
-def export_model(path: os.PathLike | str, *, file_type: str | None = None, **kwargs) -> str:
+def export_model(path: os.PathLike | str, *, file_type: str | None = None, body_frame: bool = False,
+                 **kwargs) -> str:
     """Write the built-in satellite to ``path`` atomically (temporary file, then rename).
 
+    By default in the pose a scene flies it: yawed by 90° (wings along x, the velocity in the
+    nadir-pointing frame), since a mesh file flies as drawn (``target.orientation_deg = []``), so
+    the file images as ``target.model = "builtin"`` does. ``body_frame``: in the model's body
+    frame instead (wings along y), which flies like the built-in model with
+    ``target.orientation_deg = [0, 0, 90]``.
     ``file_type`` defaults to the extension of ``path``: one of :data:`EXPORT_FORMATS`.
     Keyword arguments go to :func:`satellite_parts`. Returns the path written.
     """
@@ -140,7 +167,8 @@ def export_model(path: os.PathLike | str, *, file_type: str | None = None, **kwa
         raise ClisarValueError(
             f"path: cannot tell the format of {path!r} (got {ext or 'no extension'!r}); expected an "
             f"extension or file_type among {', '.join(EXPORT_FORMATS)}")
-    data = (satellite_scene(**kwargs) if ext == "glb" else satellite_mesh(**kwargs)).export(file_type=ext)
+    make = satellite_scene if ext == "glb" else satellite_mesh
+    data = make(flown=not body_frame, **kwargs).export(file_type=ext)
     if isinstance(data, str):
         data = data.encode()
     folder = os.path.dirname(os.path.abspath(path))
@@ -149,13 +177,41 @@ def export_model(path: os.PathLike | str, *, file_type: str | None = None, **kwa
     return write_atomic(path, data)
 
 
+def drawn_pose(body) -> str | None:
+    """Whether a :class:`clisar.Target` holds the built-in satellite (default tessellation, no
+    panel tilt; extents within 1 mm): "body" in its body frame (wings along y), "flown" in the
+    pose a scene flies it (wings along x), None for any other mesh."""
+    if body.mesh is None:
+        return None
+    faces, (ex, ey, ez) = _builtin_shape()
+    if len(body.mesh.faces) != faces:
+        return None
+    extent = np.asarray(body.summary().extent_m, float)
+    for pose, want in (("body", (ex, ey, ez)), ("flown", (ey, ex, ez))):
+        if np.all(np.abs(extent - want) < 1e-3):
+            return pose
+    return None
+
+
+@functools.lru_cache(maxsize=1)
+def _builtin_shape() -> tuple[int, tuple]:
+    """(triangles, body-frame extents in metres) of the default built-in satellite."""
+    mesh = satellite_mesh()
+    return len(mesh.faces), tuple(float(v) for v in mesh.extents)
+
+
 # ---------------------------------------------------------------------------------------------
 # command line: `clisar model export PATH`, `clisar model info [PATH]`
 # ---------------------------------------------------------------------------------------------
 def _cmd_export(args) -> int:
-    written = export_model(args.path, file_type=args.format, panel_tilt_deg=args.panel_tilt_deg)
+    written = export_model(args.path, file_type=args.format, panel_tilt_deg=args.panel_tilt_deg,
+                           body_frame=args.body_frame)
     size = os.path.getsize(written)
-    print(f"wrote the built-in satellite to {written} ({size / 1024:.1f} KiB)")
+    pose = ("in its body frame (wings along y): as target.model it flies like the built-in model with "
+            "target.orientation_deg = [0, 0, 90]" if args.body_frame else
+            "in the pose it flies (yawed by 90°, wings along x): as target.model with target.orientation_deg = [] it "
+            "images as \"builtin\" does")
+    print(f"wrote the built-in satellite to {written} ({size / 1024:.1f} KiB), {pose}")
     return 0
 
 
@@ -175,10 +231,12 @@ def add_cli(subparsers, command=None) -> None:
     ``command(name, **kw)``, when given, makes the subparser (the CLI's, with its shared options)."""
     p = (command or subparsers.add_parser)("model", help="the built-in satellite model and mesh summaries")
     sub = p.add_subparsers(dest="model_command", required=True, metavar="SUBCOMMAND")
-    e = sub.add_parser("export", help="write the built-in satellite to a mesh file")
+    e = sub.add_parser("export", help="write the built-in satellite to a mesh file, in the pose it flies")
     e.add_argument("path", help=f"output file; format from the extension ({', '.join(EXPORT_FORMATS)}; glb keeps the parts)")
     e.add_argument("--format", default=None, choices=EXPORT_FORMATS, help="override the format given by the extension")
     e.add_argument("--panel-tilt-deg", type=float, default=0.0, help="solar-array rotation about the wing axis, degrees")
+    e.add_argument("--body-frame", action="store_true", help="write the model's body frame (wings along y) instead of "
+                   "the pose a scene flies it in (yawed by 90°, wings along x; a mesh file flies as drawn)")
     e.set_defaults(func=_cmd_export)
     i = sub.add_parser("info", help="summarise a mesh file as a target (default: the built-in satellite)")
     i.add_argument("path", nargs="?", default=None, help="STL, OBJ, PLY, OFF, GLB or GLTF file")

@@ -629,7 +629,9 @@ class Satellite:
             raise PropagationError(
                 f"times_utc: {_iso(datetimes_from_jd(jd[worst], fr[worst]))} is {d[worst]:.2f} days from the epoch "
                 f"{_iso(self.epoch_utc)} of the {self.name} TLE (max_epoch_days={self.max_epoch_days:g}); SGP4 errors "
-                f"grow by 1-3 km per day: use a TLE from closer to that time, or raise max_epoch_days")
+                f"grow by 1-3 km per day: use a TLE from closer to that time, or raise max_epoch_days (of the "
+                f"Satellite: from_tle(..., max_epoch_days=) or dataclasses.replace; interval.max_epoch_days in a "
+                f"scene, --max-epoch-days of clisar passes)")
         if d[worst] > self.warn_epoch_days:
             warnings.warn(f"{self.name}: propagating {d[worst]:.2f} days from the TLE epoch {_iso(self.epoch_utc)} "
                           f"(warn_epoch_days={self.warn_epoch_days:g}); expect position errors of several km",
@@ -984,11 +986,22 @@ def _cmd_passes(args) -> int:
 
     mask = 0.0 if args.min_elevation is None else args.min_elevation
     site = _parse_site(args.site, mask) if args.site else Site(*DEFAULT_SITE, min_elevation_deg=mask)
-    sat = Satellite.from_tle(ISS_TLE) if args.tle is None else Satellite.from_tle_file(args.tle, select=args.name)
+    days = args.max_epoch_days
+    if not (days > 0 and math.isfinite(days)):
+        raise ClisarValueError(f"--max-epoch-days: expected a positive number of days, got {days!r}")
+    sat = (Satellite.from_tle(ISS_TLE, max_epoch_days=days) if args.tle is None else
+           Satellite.from_tle_file(args.tle, select=args.name, max_epoch_days=days))
     start = _one_datetime64(args.start, "--start", None)
     if not (args.hours > 0 and math.isfinite(args.hours)):
         raise ClisarValueError(f"--hours: expected a positive number of hours, got {args.hours!r}")
     end = start + np.timedelta64(int(round(args.hours * 3.6e12)), "ns")
+    (jd, fr) = julian_dates([start, end], "--start")
+    far = float(np.abs(sat._days(jd, fr)).max())
+    if far > days:  # refused here, by the options that set it, not by the propagator's arguments
+        raise ClisarValueError(f"--start: the window {_iso(start)} + {args.hours:g} h reaches {far:.2f} days from the "
+                               f"epoch {_iso(sat.epoch_utc)} of the {sat.name} TLE (--max-epoch-days {days:g}): SGP4 "
+                               f"errors grow by 1-3 km per day; use a TLE from closer to that time (--tle) or raise "
+                               f"--max-epoch-days to accept the larger errors")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", EpochWarning)
         passes = find_passes(sat, site, start, end)
@@ -1041,6 +1054,8 @@ def add_cli(subparsers, command=None) -> None:
     p.add_argument("--start", metavar="ISO", required=True, help="start of the window, ISO 8601 (UTC unless an offset is given), e.g. 2025-01-28T00:00Z")
     p.add_argument("--hours", metavar="H", type=float, default=24.0, help="length of the window in hours (default 24)")
     p.add_argument("--min-elevation", metavar="DEG", type=float, default=None, help="elevation mask in degrees (default 0)")
+    p.add_argument("--max-epoch-days", metavar="DAYS", type=float, default=30.0, help="refuse a window further than this "
+                   "from the TLE epoch, days (default 30: SGP4's errors grow by 1-3 km per day)")
     p.add_argument("--json", action="store_true", help="print a JSON list of {rise, culmination, set, max_elevation_deg}")
     p.add_argument("--link", metavar="SCENE", default=None, help="print the single-sample SNR at each culmination "
                    "from this scene file's [radar] link budget (peak_power_w, antenna gain, ...)")

@@ -25,7 +25,7 @@ from .scene import Scene, SceneError, rekeyed
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable
 
-__all__ = ["Plan", "Simulation", "MethodResult", "RunResult", "plan", "simulate", "image", "run", "radar_frequencies",
+__all__ = ["Plan", "Simulation", "MethodResult", "RunResult", "plan", "simulate", "image", "run", "score", "radar_frequencies",
            "image_cross_range_axis_m"]
 
 
@@ -57,7 +57,7 @@ class Simulation:
     truth: np.ndarray
     timings_s: dict
     warnings: list
-    pass_track: tuple | None = None  # (azimuth_deg, elevation_deg) over the whole pass, TLE scenes
+    pass_track: tuple | None = None  # (azimuth_deg, elevation_deg, times UTC) over the whole pass, TLE scenes
     truth_dropped: int = 0  # visible scatterers outside the image window, left out of the truth map
     link: LinkBudget | None = None  # noise.snr_mode = radar_equation: the link budget
     noise_power_per_pulse: np.ndarray | None = None  # (N,) then: the noise-equivalent RCS at each pulse, m²
@@ -124,9 +124,10 @@ class MethodResult:
 @dataclasses.dataclass
 class RunResult:
     """What :func:`run` returns: the simulation, one :class:`MethodResult` per method, and the
-    run's timings in seconds (``simulate``, ``image``, ``total``, and ``setup``: the part of the
-    total spent building OpenCL programs, compiling kernels at their first launch and planning
-    FFTs, which a warm cache makes small)."""
+    run's timings in seconds (``simulate``, ``image``, ``reference``: the part of ``image`` spent
+    on the full-aperture reference solves, ``total``, and ``setup``: the part of the total spent
+    building OpenCL programs, compiling kernels at their first launch and planning FFTs, which a
+    warm cache makes small)."""
 
     simulation: Simulation
     methods: dict  # name -> MethodResult
@@ -170,6 +171,15 @@ def _target(scene: Scene):
     else:
         with rekeyed({"path": "target.model", "mesh": "target.model", "scale": "target.scale", "origin": "target.origin"}):
             body = target.Target.from_file(t.model, scale=t.scale, origin=t.origin)
+        if not t.orientation_deg:
+            from .models import drawn_pose
+
+            if drawn_pose(body) == "body":  # as drawn, it would fly unlike the built-in model
+                warnings.warn(f"target.model: {body.name!r} holds the built-in satellite in its body frame (wings "
+                              "along y), and a mesh file flies as drawn (target.orientation_deg = []): its wings lie "
+                              "along the orbit normal, edge-on to an overhead pass, where the built-in model flies "
+                              "yawed by 90°; set target.orientation_deg = [0, 0, 90] to fly it as the built-in model "
+                              "does (clisar model export writes that pose)", UserWarning, stacklevel=2)
     pose = list(t.orientation_deg) or ([0.0, 0.0, BUILTIN_YAW_DEG] if t.model == "builtin" else [0.0, 0.0, 0.0])
     if any(pose):
         body = body.rotated(body_orientation(*pose))
@@ -177,10 +187,10 @@ def _target(scene: Scene):
 
 
 def _satellite(scene: Scene) -> orbit.Satellite:
-    t = scene.target
+    t, days = scene.target, scene.interval.max_epoch_days
     if t.tle_file:
-        return orbit.Satellite.from_tle_file(t.tle_file, select=t.tle_name or None)
-    return orbit.Satellite.from_tle(t.tle)
+        return orbit.Satellite.from_tle_file(t.tle_file, select=t.tle_name or None, max_epoch_days=days)
+    return orbit.Satellite.from_tle(t.tle, max_epoch_days=days)
 
 
 def _attitude(scene: Scene):
@@ -253,7 +263,8 @@ def _window_warnings(geom: geometry.CPIGeometry, scene: Scene) -> list:
 
 
 def _pass_track(sat, site, t_ref) -> tuple | None:
-    """Azimuth and elevation over the pass containing ``t_ref`` (every 5 s), for the sky plot."""
+    """(azimuth_deg, elevation_deg, times UTC as datetime64) over the pass containing ``t_ref``
+    (every 5 s), for the sky plot."""
     span = np.timedelta64(20, "m")
     passes = orbit.find_passes(sat, site, t_ref - span, t_ref + span)
     hit = [p for p in passes if (p.rise is None or p.rise <= t_ref) and (p.set is None or p.set >= t_ref)]
@@ -264,7 +275,7 @@ def _pass_track(sat, site, t_ref) -> tuple | None:
     t1 = p.set if p.set is not None else t_ref + span
     times = np.arange(t0, t1, np.timedelta64(5, "s"))
     obs = site.observe(sat, times)
-    return obs.azimuth_deg, obs.elevation_deg
+    return obs.azimuth_deg, obs.elevation_deg, times
 
 
 @dataclasses.dataclass
@@ -383,7 +394,9 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
                                       attitude=_attitude(scene), offsets_m=scat.offsets_m, **timing)
             track = _pass_track(sat, site, geom.reference_time_utc)
         history = _motion_history(scene, geom, sat if t.orbit == "tle" else None) if scene.motion.active else None
-    caught += [str(w.message) for w in wlist]
+    # the migration warning only where a method images on the range-Doppler model, which assumes none
+    caught += [str(w.message) for w in wlist if not issubclass(w.category, geometry.MigrationWarning)]
+    caught += [m for m in [scene.imaging.migration_warning(geom)] if m]
     timings["geometry"] = time.perf_counter() - t1
 
     step("visibility")
@@ -490,6 +503,22 @@ def _nmse_db(img, reference) -> float:
     return metrics.nmse(img, reference, db=True, magnitude=True, gain_correct=True)
 
 
+def score(image: np.ndarray, *, reference: np.ndarray | None = None, truth: np.ndarray | None = None) -> dict:
+    """The image measures of a run's report, one definition for the pipeline and ``clisar
+    reconstruct``: entropy and contrast of |image|², nmse_db (gain-corrected magnitudes against
+    ``reference``, the same method on the full-aperture noise-free echo), nmse_truth_db (the
+    same against the truth map ``truth``), tbr_db (target over background, target cells from
+    ``truth``). A measure without its reference (None or all zero) is NaN. Arrays (P, Q)."""
+    truth_ok = truth is not None and np.any(truth)
+    return {
+        "entropy": metrics.entropy(image),
+        "contrast": metrics.contrast(image),
+        "nmse_db": _nmse_db(image, reference) if reference is not None else float("nan"),
+        "nmse_truth_db": _nmse_db(image, truth) if truth is not None else float("nan"),
+        "tbr_db": metrics.tbr(image, truth=truth) if truth_ok and not np.all(truth) else float("nan"),
+    }
+
+
 def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
     img = res.image
     if res.phase_estimate_rad is not None and np.any(ref.image):
@@ -498,11 +527,7 @@ def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
 
         img = register(img, ref.image).astype(img.dtype)
     out = {
-        "entropy": metrics.entropy(img),
-        "contrast": metrics.contrast(img),
-        "nmse_db": _nmse_db(img, ref.image),
-        "nmse_truth_db": _nmse_db(img, truth),
-        "tbr_db": metrics.tbr(img, truth=truth) if truth.any() and not truth.all() else float("nan"),
+        **score(img, reference=ref.image, truth=truth),
         "runtime_s": res.runtime_s,
         # what the method paid for kernel builds, first-launch compiles and FFT plans in this
         # run (both its reconstructions): large on a cold cache, near zero once warm
@@ -520,6 +545,8 @@ def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any 
     """Reconstruct ``sim.noisy`` with each method and score it.
 
     ``methods``: ``imaging.methods`` entries (default: the scene's). Returns {name: MethodResult}.
+    ``progress`` gets "reference solves" (every method's full-aperture reference, first), then
+    "imaging <name>" per method.
     """
     scene = sim.scene
     names = list(methods) if methods is not None else list(scene.imaging.methods)
@@ -527,12 +554,17 @@ def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any 
     step = progress or (lambda stage: None)
     full = np.ones(sim.mask.shape, bool)
     axes = dict(geometry=sim.geometry)
-    out = {}
+    out, refs = {}, {}
+    if names:  # their own stage: each method's full-aperture noise-free image (the NMSE reference)
+        step("reference solves")
+    for name in names:
+        plain = {k: v for k, v in scene.imaging.settings(name).items() if k not in ("autofocus", "range_alignment")}
+        refs[name] = reconstruct(sim.clean, full, device=dev, **plain, **axes)
     for name in names:
         settings = scene.imaging.settings(name)
         step(f"imaging {name}")
         plain = {k: v for k, v in settings.items() if k not in ("autofocus", "range_alignment")}
-        ref = reconstruct(sim.clean, full, device=dev, **plain, **axes)
+        ref = refs[name]
         # the reference as "truth": the history then holds the relative error per iteration
         res = reconstruct(sim.noisy, sim.mask, device=dev, truth=(ref.image if np.any(ref.image) else None), **settings,
                           **axes)
@@ -585,5 +617,6 @@ def run(scene: Scene, *, device: Any = None, progress: Callable[[str], None] | N
     methods = image(sim, device=device, progress=progress)
     t2 = time.perf_counter()
     setup = sim.timings_s.get("setup", 0.0) + sum(m.metrics["setup_s"] for m in methods.values())
-    return RunResult(simulation=sim, methods=methods,
-                     timings_s={"simulate": t1 - t0, "image": t2 - t1, "total": t2 - t0, "setup": setup})
+    reference = sum(m.reference.runtime_s for m in methods.values())  # within "image"
+    return RunResult(simulation=sim, methods=methods, timings_s={"simulate": t1 - t0, "image": t2 - t1,
+                                                                 "reference": reference, "total": t2 - t0, "setup": setup})

@@ -108,7 +108,10 @@ class TargetSpec:
                                "normal, edge-on to such a pass)")
     turntable_rate_deg_s: float = _f(1.0, "orbit = turntable: rotation rate, degrees per second")
     turntable_range_m: float = _f(1.0e6, "orbit = turntable: range to the rotation centre, metres", lo=0, lo_open=True)
-    model: str = _f("builtin", "mesh file (STL, OBJ, PLY, OFF, GLB/GLTF) or \"builtin\" (the built-in satellite)")
+    model: str = _f("builtin", "mesh file (STL, OBJ, PLY, OFF, GLB/GLTF) or \"builtin\" (the built-in satellite); a "
+                    "file flies as drawn (orientation_deg = []): `clisar model export` writes the built-in satellite "
+                    "in the pose it flies, so that file images as \"builtin\" does (a file holding it in its body "
+                    "frame, wings along y, is named in a warning)")
     model_sha256: str = _f("", "SHA-256 of the mesh file (written with a run's scene); when given, a mesh file with "
                            "other content is refused; empty: not checked")
     scale: float = _f(1.0, "mesh unit in metres (0.001 for millimetre CAD)", lo=0, lo_open=True)
@@ -129,6 +132,9 @@ class IntervalSpec:
     start_utc: str = _f("", "first pulse, ISO 8601 UTC; empty: search for a pass")
     search_from_utc: str = _f(DEFAULT_SEARCH_START_UTC, "start of the pass search (start_utc empty), ISO 8601 UTC")
     search_days: float = _f(7.0, "how far to search, days", lo=0, hi=30, lo_open=True)
+    max_epoch_days: float = _f(30.0, "the furthest the CPI (and the pass search's start) may lie from the TLE epoch, "
+                               "days: SGP4's errors grow by 1-3 km per day, so a stale TLE is refused beyond it",
+                               lo=0, lo_open=True, hi=3650)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -250,11 +256,11 @@ class ImagingSpec:
     max_iter: int = _f(0, "iterations / atoms; 0: each method's default", lo=0)
     tol: float = _f(0.0, "stopping tolerance; 0: each method's default", lo=0)
     window: str = _f("none", "range-Doppler window", choices=("none", "hann", "hamming", "taylor"))
-    formation: str = _f("rd", "image formation: rd (the range-Doppler model, every method), polar (the far-field model "
+    formation: str = _f("auto", "image formation: rd (the range-Doppler model, every method), polar (the far-field model "
                         "on each sample's true spatial frequency: rd is the polar-format image by a 2-D NUFFT, admm, "
                         "iadmm and fista solve the sparse problem on that model), backprojection (the same on the exact "
-                        "geometry, each pixel's true range), or auto (polar where the geometry predicts migration "
-                        "beyond one cell and the method runs on the polar model, else rd); omp and the robust losses "
+                        "geometry, each pixel's true range), or auto (the default: polar where the geometry predicts "
+                        "migration beyond one cell and the method runs on the polar model, else rd); omp and the robust losses "
                         "need rd", choices=("rd", "polar", "backprojection", "auto"))
     range_alignment: str = _f("none", "align the pulses' range profiles before imaging: envelope correlation per pulse "
                               "(follows jitter), or the linear walk of minimum entropy of the average profile (robust)",
@@ -277,6 +283,38 @@ class ImagingSpec:
     admm: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for admm"))
     iadmm: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for iadmm"))
     fista: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for fista"))
+
+    def migration_warning(self, geometry) -> str | None:
+        """The migration warning of ``geometry`` (a CPIGeometry with its scatterers' migration) for
+        the formation each method images with: None unless scatterers migrate beyond one cell
+        and some method images on the range-Doppler model (formation "rd", or "auto" for omp and
+        the robust losses), which assumes less than one cell; polar format and back-projection
+        follow the migration."""
+        from .imaging import _resolve_formation
+
+        mig = getattr(geometry, "migration", None)
+        if mig is None or not mig.exceeds_one_cell:
+            return None
+        on_rd = []
+        for label in self.methods:
+            s = self.settings(label)
+            formation = _resolve_formation(s.get("formation", "rd"), s["method"], s.get("loss", "l2"), geometry,
+                                           lam=s.get("lam", "auto"), lam_scale=s.get("lam_scale", "max"),
+                                           dft=s.get("dft", "unitary"), engine="opencl", upsample=1)
+            if formation == "rd":
+                on_rd.append(label)
+        if not on_rd:
+            return None
+        which = ", ".join(on_rd)
+        if self.formation == "rd":
+            return (f"{mig.describe()}; range-Doppler imaging and the Fourier sparse model (imaging.formation = "
+                    f"\"rd\": {which}) assume less than one cell: image on the true k-space samples (imaging.formation = "
+                    f"\"polar\" or \"auto\") or on the exact geometry (\"backprojection\"), or shorten the CPI or "
+                    f"lower the bandwidth")
+        return (f"{mig.describe()}; {which} image on the range-Doppler model even with imaging.formation = "
+                f"\"auto\" (omp, the robust losses and a λ other than \"auto\" or relative to λ_max need it), which "
+                f"assumes less than one cell: image with rd, admm, iadmm or fista (l2 loss) there, or shorten the CPI "
+                f"or lower the bandwidth")
 
     def settings(self, label: str) -> dict:
         """Keyword arguments for ``clisar.reconstruct`` for one ``methods`` entry (defaults
@@ -363,22 +401,27 @@ DEFAULT_SCENE = Scene()
 #: Radars of ``clisar scene init --preset``: {name: (what it is, dotted-key changes to the
 #: default scene)}. Each keeps the default pass (rotation ≈ 0.0156 rad/s at culmination), so the
 #: CPI N/PRF is chosen for square cells, λ/(2·Δθ) = c/(2B), and M = N cells cover the built-in
-#: satellite (13.6 m) with margin.
+#: satellite (13.6 m) with margin. Where the satellite migrates through range cells (ku, w) the
+#: preset images with formation "auto" and the methods it puts on the polar model, so that
+#: nothing it runs by default is smeared by the migration (nor warns of it).
+_POLAR_DEFAULTS = {"imaging.formation": "auto", "imaging.methods": ["rd", "admm", "iadmm"]}
 PRESETS = {
     "x": ("X band, 10 GHz centre, 400 MHz (the default scene): 0.375 m cells over a 48 m window, 128 × 128 "
           "samples, a 2.56 s CPI; the satellite migrates < 1 range cell, so range-Doppler holds", {}),
     "ku": ("Ku band, 16.7 GHz centre, 2.1 GHz (a TIRA-like imaging radar): 7.1 cm cells over an 18.3 m window, "
-           "256 × 256 samples, an 8.2 s CPI; the wing tips migrate through ~12 range cells: range-Doppler smears "
-           "them (the migration warning); imaging.formation = \"polar\" (or \"auto\") images them on their true "
-           "k-space samples, \"backprojection\" on the exact geometry",
+           "256 × 256 samples, an 8.2 s CPI; the wing tips migrate through ~12 range cells, which range-Doppler "
+           "smears: imaging.formation = \"auto\" images rd, admm and iadmm on their true k-space samples (the polar "
+           "model; \"backprojection\": the exact geometry); omp, the robust losses or formation \"rd\" image on "
+           "the range-Doppler model and warn of the migration",
            {"radar.carrier_hz": 16.7e9, "radar.bandwidth_hz": 2.1e9, "radar.n_freqs": 256, "radar.n_pulses": 256,
-            "radar.prf_hz": 31.2}),
+            "radar.prf_hz": 31.2, **_POLAR_DEFAULTS}),
     "w": ("W band, 96 GHz centre, 8 GHz (a HUSIR-like imaging radar): 1.9 cm cells over a 19.2 m window, "
           "1024 × 1024 samples, a 5.3 s CPI; the wing tips migrate through ~30 range cells: imaging.formation = "
-          "\"polar\" (or \"auto\") images them in about a second; back-projection of the whole grid costs ~1e12 "
-          "terms (minutes on a GPU, about 8 minutes on a 2-core CPU)",
+          "\"auto\" images rd, admm and iadmm on the polar model (the rd image in about a second); omp, the robust "
+          "losses or formation \"rd\" image on the range-Doppler model and warn of the migration; back-projection "
+          "of the whole grid costs ~1e12 terms (minutes on a GPU, about 8 minutes on a 2-core CPU)",
           {"radar.carrier_hz": 96e9, "radar.bandwidth_hz": 8e9, "radar.n_freqs": 1024, "radar.n_pulses": 1024,
-           "radar.prf_hz": 193.0}),
+           "radar.prf_hz": 193.0, **_POLAR_DEFAULTS}),
 }
 
 
@@ -415,6 +458,10 @@ def rekeyed(names: dict):
 def _closest(key: str, options) -> str:
     near = difflib.get_close_matches(key, list(options), n=1, cutoff=0.5)
     return f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(options)}"
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _convert(path: str, f: dataclasses.Field, value):
@@ -459,12 +506,14 @@ def _convert(path: str, f: dataclasses.Field, value):
             raise SceneError(f"{path}: expected a value {'>' if meta.get('lo_open') else '>='} {lo}, got {value!r}")
     if hi is not None and isinstance(value, (int, float)) and value > hi:
         raise SceneError(f"{path}: expected a value <= {hi}, got {value!r}")
-    if path.endswith("spin_axis") and (len(value) != 3 or not all(isinstance(v, (int, float)) for v in value)):
-        raise SceneError(f"{path}: expected three numbers (a body axis), got {value!r}")
-    if path.endswith("orientation_deg") and value and (len(value) != 3 or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+    if path.endswith("spin_axis") and (len(value) != 3 or not all(map(_finite, value))):
+        raise SceneError(f"{path}: expected three finite numbers (a body axis), got {list(value)!r}")
+    if path.endswith("orientation_deg") and value and (len(value) != 3 or not all(map(_finite, value))):
         raise SceneError(f"{path}: expected three finite angles [roll, pitch, yaw] in degrees (or [] for the model's "
                          f"own pose), got {value!r}")
+    if want == "tuple" and choices is None and not all(map(_finite, value)):
+        # the numeric lists: a NaN would surface later under another module's argument name
+        raise SceneError(f"{path}: expected a list of finite numbers, got {list(value)!r}")
     return value
 
 
@@ -665,10 +714,11 @@ def _check_tle(scene: Scene) -> None:
     except ValueError:
         raise SceneError(f"{key}: expected an ISO 8601 UTC time such as 2025-01-28T11:40:00Z, got {when!r}") from None
     days = abs(float((stamp - np.datetime64(sat.epoch_utc, "ns")) / np.timedelta64(1, "D")))
-    if days > sat.max_epoch_days:
+    if days > iv.max_epoch_days:
         raise SceneError(f"{key}: {when!r} is {days:.1f} days from the epoch {sat.epoch_utc} of the {sat.name} TLE "
-                         f"(at most {sat.max_epoch_days:g}: SGP4 errors grow by 1-3 km per day); use a TLE from closer to "
-                         f"that time (target.tle / target.tle_file) or a time near its epoch")
+                         f"(at most interval.max_epoch_days = {iv.max_epoch_days:g}: SGP4 errors grow by 1-3 km per "
+                         f"day); use a TLE from closer to that time (target.tle / target.tle_file), a time near its "
+                         f"epoch, or raise interval.max_epoch_days to accept the larger errors")
 
 
 def _check_motion(scene: Scene) -> None:

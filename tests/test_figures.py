@@ -26,7 +26,7 @@ def _reduced(preset: str, **changes):
     scene = preset_scene(preset)
     factor = SAMPLES / scene.radar.n_freqs
     smaller = {"radar.n_freqs": SAMPLES, "radar.n_pulses": SAMPLES, "radar.bandwidth_hz": scene.radar.bandwidth_hz * factor}
-    if scene.imaging.formation == "auto":
+    if preset != "x":
         # the preset's migration makes "auto" pick the polar format; at a fraction of the
         # bandwidth and CPI it would pick range-Doppler: name the formation the preset images with
         smaller["imaging.formation"] = "polar"

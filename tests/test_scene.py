@@ -61,7 +61,13 @@ def test_default_scene_is_the_documented_one():
     ({"target": {"model": "/no/such/mesh.stl"}}, r"target.model: '/no/such/mesh.stl' is neither \"builtin\" nor an existing mesh file"),
     ({"target": {"tle_file": "/no/such.tle"}}, r"target.tle_file: '/no/such.tle' is not a readable file"),
     ({"target": {"attitude": "spin"}}, r"target.spin_rate_deg_s: attitude = spin needs a non-zero rate"),
-    ({"target": {"spin_axis": [1, 2]}}, r"target.spin_axis: expected three numbers"),
+    ({"target": {"spin_axis": [1, 2]}}, r"target.spin_axis: expected three finite numbers \(a body axis\)"),
+    ({"target": {"spin_axis": [float("nan"), 0, 1]}}, r"target.spin_axis: expected three finite numbers .* \[nan, 0, 1\]"),
+    ({"motion": {"velocity_error_m_s": [0, float("inf"), 0]}}, r"motion.velocity_error_m_s: expected a list of finite "
+                                                               r"numbers, got \[0, inf, 0\]"),
+    ({"motion": {"range_drift_m": [0.1, float("nan")]}}, r"motion.range_drift_m: expected a list of finite numbers"),
+    ({"target": {"orientation_deg": [0, float("nan"), 90]}}, r"target.orientation_deg: expected three finite angles"),
+    ({"interval": {"max_epoch_days": 0}}, r"interval.max_epoch_days: expected a value > 0, got 0.0"),
     ({"radar": 3}, r"radar: expected a table of keys, got 3"),
 ])
 def test_validation_names_the_key(data, match):
@@ -129,20 +135,57 @@ def test_scenes_are_immutable_and_replace_validates():
 
 def test_presets_give_square_cells_over_the_satellite(tmp_path):
     """clisar scene init --preset: each radar's cells are square on the default pass, its window
-    covers the built-in satellite, and the migration warning fires exactly where the preset says
-    range-Doppler no longer holds (ku, w)."""
+    covers the built-in satellite, and the satellite migrates beyond one cell exactly where the
+    preset says range-Doppler no longer holds (ku, w): there the preset's own formation ("auto")
+    raises no migration warning, formation "rd" does."""
     from clisar import cli
     from clisar.pipeline import simulate
 
     for name, cell_m, migrates in (("x", 0.375, False), ("ku", 0.0714, True), ("w", 0.0187, True)):
         path = tmp_path / f"{name}.toml"
         assert cli.main(["scene", "init", "--preset", name, str(path), "-q"]) == 0
-        scene = load_scene(path).replace(**{"imaging.methods": ["rd"], "noise.model": "none"})
+        scene = load_scene(path).replace(**{"noise.model": "none"})
+        assert scene.imaging.formation == "auto"  # rd where nothing migrates beyond a cell
         sim = simulate(scene)
         g = sim.geometry
         assert abs(g.range_resolution_m / cell_m - 1) < 0.01
         assert abs(g.cross_range_resolution_m / g.range_resolution_m - 1) < 0.05, name
         assert min(np.ptp(g.range_axis_m), np.ptp(g.cross_range_axis_m)) > 14.0
-        assert any("migrate through" in w for w in sim.warnings) == migrates, (name, sim.warnings)
+        assert g.migration.exceeds_one_cell == migrates, name
+        assert not any("migrate through" in w for w in sim.warnings), (name, sim.warnings)
+        on_rd = scene.replace(**{"imaging.formation": "rd"}).imaging.migration_warning(g)
+        assert (on_rd is not None) == migrates, (name, on_rd)
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args(["scene", "init", "--preset", "ka"])
+
+
+def test_a_preset_warns_of_migration_only_where_its_formation_suffers(tmp_path, capsys):
+    """The Ku preset writes imaging.formation = "auto" with methods that "auto" images on the polar
+    model: a run of the written file warns of no migration; the same file with formation "rd", or
+    with omp (which "auto" keeps on the range-Doppler model), warns and names what suffers."""
+    from clisar import cli
+
+    path = tmp_path / "ku.toml"
+    assert cli.main(["scene", "init", "--preset", "ku", str(path)]) == 0
+    text = path.read_text()
+    assert 'formation = "auto"' in text and 'methods = ["rd", "admm", "iadmm"]' in text
+    assert "(the migration warning)" not in text  # the preset no longer announces a warning of its own
+
+    def run(name, **changes):
+        scene = load_scene(path).replace(**{"imaging.methods": ["rd"], "noise.model": "none", **changes})
+        (tmp_path / f"{name}.toml").write_text(scene_to_toml(scene))
+        code = cli.main(["run", str(tmp_path / f"{name}.toml"), "--out", str(tmp_path / name), "-q"])
+        err = capsys.readouterr().err
+        assert code == 0, err
+        return [line for line in err.splitlines() if "migrate through" in line]
+
+    assert run("auto") == []
+    on_rd = run("rd", **{"imaging.formation": "rd"})
+    assert len(on_rd) == 1 and 'imaging.formation = "rd": rd)' in on_rd[0] and "12." in on_rd[0]
+    scene = load_scene(path).replace(**{"imaging.methods": ["rd", "omp"]})
+    from clisar.pipeline import simulate
+
+    sim = simulate(scene.replace(**{"noise.model": "none"}))
+    (warning,) = [w for w in sim.warnings if "migrate through" in w]
+    assert "omp image on the range-Doppler model even with imaging.formation = \"auto\"" in warning
+    assert warning.split("; ")[1].startswith("omp image")  # rd itself images on the polar model there

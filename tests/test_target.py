@@ -193,11 +193,17 @@ def test_builtin_satellite(sat, tmp_path):
     assert np.array_equal(tilted["bus"].vertices, models.satellite_parts()["bus"].vertices)
     assert not np.allclose(tilted["wing+y_panel1"].vertices, models.satellite_parts()["wing+y_panel1"].vertices)
     assert load_target().summary() == summ
-    # export round trips: STL (one mesh) and GLB (named parts)
+    # export round trips: STL (one mesh) and GLB (named parts), in the pose the model flies
+    # (yawed by 90°: x and y swap) or in its body frame
     stl = models.export_model(tmp_path / "sat.stl")
     back = Target.from_file(stl)
     assert back.summary().n_faces == summ.n_faces
-    np.testing.assert_allclose(back.summary().extent_m, summ.extent_m, rtol=1e-6)
+    ex, ey, ez = summ.extent_m
+    np.testing.assert_allclose(back.summary().extent_m, (ey, ex, ez), rtol=1e-6)
+    drawn = Target.from_file(models.export_model(tmp_path / "body.stl", body_frame=True))
+    np.testing.assert_allclose(drawn.summary().extent_m, summ.extent_m, rtol=1e-6)
+    assert (models.drawn_pose(back), models.drawn_pose(drawn), models.drawn_pose(sat)) == ("flown", "body", "body")
+    assert models.drawn_pose(Target.from_mesh(trimesh.creation.box(extents=(1, 2, 3)))) is None
     glb = models.export_model(tmp_path / "sat.glb")
     parts = Target.from_file(glb)
     assert set(parts.part_names) == set(summ.parts)
@@ -215,11 +221,55 @@ def test_model_cli(tmp_path, capsys):
     out = tmp_path / "sat.off"
     args = parser.parse_args(["model", "export", str(out)])
     assert args.func(args) == 0 and out.stat().st_size > 0
+    assert "in the pose it flies" in capsys.readouterr().out
     assert len(Target.from_file(out).mesh.faces) == len(models.satellite_mesh().faces)
     args = parser.parse_args(["model", "info", str(out), "--origin", "bbox"])
     assert args.func(args) == 0
     assert "origin: bbox" in capsys.readouterr().out
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".clisar-")]  # no temporary left
+
+
+def _sorted_scatterers(plan):
+    s = plan.scatterers
+    order = np.lexsort(np.round(s.offsets_m, 4).T)
+    return s.offsets_m[order], s.normals[order]
+
+
+@pytest.mark.parametrize("ext", ["stl", "glb"])
+def test_an_exported_model_flies_as_the_builtin_one(tmp_path, capsys, ext):
+    """`clisar model export sat.stl`, then target.model = "sat.stl": the same scatterers, normals
+    and pose as the built-in model (so the same echo and image), and no notice; the model
+    exported in its body frame flies as drawn, wings edge-on, with a warning naming
+    target.orientation_deg, and matches the built-in model with orientation_deg = [0, 0, 90]."""
+    from clisar import cli
+    from clisar.pipeline import plan
+    from clisar.scene import DEFAULT_SCENE
+
+    path = tmp_path / f"sat.{ext}"
+    assert cli.main(["model", "export", str(path)]) == 0
+    capsys.readouterr()
+    builtin = plan(DEFAULT_SCENE, check=False)
+    offsets, normals = _sorted_scatterers(builtin)
+    exported = plan(DEFAULT_SCENE.replace(**{"target.model": str(path)}), check=False)
+    assert exported.warnings == builtin.warnings == []
+    got_offsets, got_normals = _sorted_scatterers(exported)
+    assert got_offsets.shape == offsets.shape
+    np.testing.assert_allclose(got_offsets, offsets, atol=1e-5)  # float32 in the file
+    np.testing.assert_allclose(got_normals, normals, atol=1e-4)
+    # the wings lie along x (the velocity in LVLH), in the image plane of an overhead pass
+    assert np.ptp(got_offsets[:, 0]) > 13.0 and np.ptp(got_offsets[:, 1]) < 6.0
+
+    body = tmp_path / f"body.{ext}"
+    assert cli.main(["model", "export", str(body), "--body-frame"]) == 0
+    assert "target.orientation_deg = [0, 0, 90]" in capsys.readouterr().out
+    as_drawn = plan(DEFAULT_SCENE.replace(**{"target.model": str(body)}), check=False)
+    (warning,) = as_drawn.warnings
+    assert "body frame" in warning and "target.orientation_deg = [0, 0, 90]" in warning
+    assert np.ptp(as_drawn.scatterers.offsets_m[:, 1]) > 13.0  # as drawn: wings along y, edge-on
+    turned = plan(DEFAULT_SCENE.replace(**{"target.model": str(body), "target.orientation_deg": [0, 0, 90]}),
+                  check=False)
+    assert turned.warnings == []
+    np.testing.assert_allclose(_sorted_scatterers(turned)[0], offsets, atol=1e-5)
 
 
 # ----------------------------------------------------------------------------- loading
