@@ -92,7 +92,8 @@ def _run_scene(scene, args) -> int:
     if args.device is not None:
         scene = scene.replace(**{"scene.device": args.device})
     dev = _device(get_device, scene.device or None, "--device" if args.device is not None else "scene.device")
-    say = (lambda *a: None) if args.quiet else print
+    # -q drops progress only: results stay on stdout, warnings on stderr
+    say = print
     note = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     prepared = plan(scene, device=dev, memory_fraction=args.memory_fraction, check=not args.dry_run)
     folder = OutputFolder(args.out, force=args.force).check(expected_bytes=prepared.resources.output_bytes)
@@ -110,7 +111,8 @@ def _run_scene(scene, args) -> int:
             print(f"would be refused: {exc}")
             return 2
         return 0
-    progress = _Progress(args.quiet, total=len(STAGES) + len(scene.imaging.methods) + 1)
+    # the stages, the reference solves (when there are methods), each method, writing
+    progress = _Progress(args.quiet, total=len(STAGES) + bool(scene.imaging.methods) + len(scene.imaging.methods) + 1)
     try:
         note(f"clisar {__version__}: scene {scene.name!r} on {dev.info.describe()}")
         if args.verbose:
@@ -127,19 +129,32 @@ def _run_scene(scene, args) -> int:
     say(f"\n{g.los_m.shape[0]} pulses × {result.simulation.freqs_hz.size} frequencies, "
         f"{result.simulation.scatterers.offsets_m.shape[0]} scatterers; resolution {g.range_resolution_m:.3f} m (range) × "
         f"{g.cross_range_resolution_m:.3f} m (cross-range)")
-    w = max(8, *(len(n) + 1 for n in result.methods))
-    say(f"{'method':<{w}}{'entropy':>9}{'contrast':>10}{'NMSE dB':>9}{'truth dB':>9}{'TBR dB':>8}{'iters':>7}{'time s':>9}{'setup s':>9}")
-    for name, m in result.methods.items():
-        x = m.metrics
-        say(f"{name:<{w}}{x['entropy']:>9.3f}{x['contrast']:>10.3f}{x['nmse_db']:>9.2f}{x['nmse_truth_db']:>9.2f}"
-            f"{x['tbr_db']:>8.1f}{x['iterations']:>7d}{x['runtime_s']:>9.3f}{x['setup_s']:>9.3f}")
+    say("\n".join(metrics_table({name: m.metrics for name, m in result.methods.items()})))
     for warning in result.simulation.warnings:
-        note(f"warning: {warning}")
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
     from . import plotting
 
     figs = "figures" if plotting.available() else f"no figures: {plotting.INSTALL_HINT}"
     say(f"\nwrote {len(files)} files to {args.out}/ (report.md, report.json, {figs}, data.npz, data.mat, scene.toml)")
     return 0
+
+
+#: the results table's columns: (metrics key, header as in report.md, width, format)
+TABLE_COLUMNS = (("entropy", "entropy", 9, ".3f"), ("contrast", "contrast", 10, ".3f"),
+                 ("nmse_db", "NMSE dB", 9, ".2f"), ("nmse_truth_db", "NMSE vs truth dB", 18, ".2f"),
+                 ("tbr_db", "TBR dB", 8, ".1f"), ("iterations", "iterations", 12, "d"),
+                 ("runtime_s", "run time s", 12, ".3f"), ("setup_s", "setup s", 9, ".3f"))
+
+
+def metrics_table(rows: dict) -> list:
+    """The lines of the results table, {method name: metrics} as :func:`clisar.pipeline.score`
+    gives them, with report.md's labels; a metric a row lacks prints as "–"."""
+    w = max(8, *(len(n) + 1 for n in rows))
+    lines = [f"{'method':<{w}}" + "".join(f"{label:>{width}}" for _, label, width, _ in TABLE_COLUMNS)]
+    for name, x in rows.items():
+        cells = [format(x[key], fmt) if x.get(key) is not None else "–" for key, _, _, fmt in TABLE_COLUMNS]
+        lines.append(f"{name:<{w}}" + "".join(f"{c:>{width}}" for c, (_, _, width, _) in zip(cells, TABLE_COLUMNS)))
+    return lines
 
 
 def _device(get_device, selection, key: str):
@@ -238,47 +253,82 @@ def _cmd_echo_check(args) -> int:
 
 
 def _cmd_reconstruct(args) -> int:
-    """Image the sparse aperture of an .npz or .mat file (see :func:`_read_aperture`) and write
-    the image, its axes and the history to ``--output``."""
+    """Image the sparse aperture of an .npz or .mat file (see :func:`_read_aperture`), print the
+    run report's measures for it and write the image, its axes, the measures and the history to
+    ``--output`` (default: :func:`_default_output`)."""
     import io
-    import math
     from pathlib import Path
 
-    from . import metrics
     from ._io import write_atomic
     from .imaging import LAM_RULES, reconstruct
+    from .pipeline import score
 
     src = Path(args.input)
-    data, mask, truth, axes = _read_aperture(src)
     try:
         lam = args.lam if args.lam in LAM_RULES else float(args.lam)
     except ValueError:
         raise _bad_input(f"--lam: expected a number >= 0, 'auto' or 'min_entropy', got {args.lam!r}") from None
-    out = Path(args.output) if args.output else src.with_suffix(f".{args.method}.npz")
+    data, mask, truth, axes, arrays = _read_aperture(src)
+    # the name a run's report gives this method and data term (imaging.methods: iadmm, iadmm_lad)
+    name = args.method if args.loss == "l2" else f"{args.method}_{args.loss}"
+    out = Path(args.output) if args.output else _default_output(src, name)
     if not out.expanduser().absolute().parent.is_dir():
         raise _bad_input(f"--output: the folder of {str(out)!r} does not exist; create it first")
     from .device import get_device
 
     dev = _device(get_device, args.device, "--device") if args.engine == "opencl" else None
-    res = reconstruct(data, mask, method=args.method, loss=args.loss, lam=lam, lam_scale=args.lam_scale, dft=args.dft,
-                      max_iter=args.max_iter, tol=args.tol, truth=truth, device=dev, fft=args.fft, engine=args.engine,
-                      upsample=args.upsample, window=args.window, **axes)
+    options = dict(method=args.method, loss=args.loss, lam=lam, lam_scale=args.lam_scale, dft=args.dft,
+                   max_iter=args.max_iter, tol=args.tol, device=dev, fft=args.fft, engine=args.engine,
+                   upsample=args.upsample, window=args.window, **axes)
+    reference, ref_setup_s, ref_s = arrays.get(f"reference_{name}"), 0.0, 0.0
+    if reference is not None and reference.shape != (data.shape[0] * args.upsample, data.shape[1] * args.upsample):
+        reference = None  # another grid (--upsample): form it anew from the clean echo
+    if reference is None and "echo_clean" in arrays and np.shape(arrays["echo_clean"]) == data.shape:
+        # as a run does: the same method on the full-aperture noise-free echo
+        ref = reconstruct(arrays["echo_clean"], np.ones(data.shape, bool), **options)
+        reference, ref_setup_s, ref_s = ref.image, ref.setup_s, ref.runtime_s
+    if reference is not None and not np.any(reference):
+        reference = None
+    # the history's NMSE against the full-aperture image where there is one, as in a run's figures
+    res = reconstruct(data, mask, truth=reference if reference is not None else truth, **options)
+    scores = {**score(res.image, reference=reference, truth=truth), "iterations": int(res.iterations),
+              "runtime_s": res.runtime_s, "setup_s": res.setup_s + ref_setup_s}
     buf = io.BytesIO()
     np.savez(buf, image=res.image, range_axis=res.range_axis, cross_range_axis=res.cross_range_axis,
-             axis_unit=np.array(res.axis_unit),
+             axis_unit=np.array(res.axis_unit), metrics=np.array(json.dumps(scores)),
              **{f"history_{k}": getattr(res.history, k) for k in ("objective", "primal_residual", "dual_residual",
                                                                     "penalty", "wall_s", "nmse")})
     write_atomic(out, buf.getvalue())
-    nm = "" if math.isnan(res.nmse) else f", NMSE {res.nmse:.3e} ({10 * math.log10(max(res.nmse, 1e-300)):.1f} dB)"
     lam_txt = (f", λ = {res.lam:.4g} ({res.lam_rule}; {res.lam_rel:.3g}·λ_max), loss {res.loss}"
                if res.method in ("admm", "iadmm", "fista") else "")
-    print(f"{res.method} on {res.device} (fft {res.fft}): {res.iterations} iterations, "
-          f"{'converged' if res.converged else 'not converged'}, {res.runtime_s:.3f} s{nm}{lam_txt}")
-    if np.any(res.image):
-        print(f"entropy {metrics.entropy(res.image):.3f}, contrast {metrics.contrast(res.image):.3f}; wrote {out}")
-    else:
-        print(f"zero image; wrote {out}")
+    print(f"{name} on {res.device} (fft {res.fft}): {res.iterations} iterations, "
+          f"{'converged' if res.converged else 'not converged'}, {res.runtime_s:.3f} s{lam_txt}")
+    where = ("the file's full-aperture image" if f"reference_{name}" in arrays and not ref_s else
+             f"the full-aperture image of echo_clean ({ref_s:.3f} s)" if ref_s else "none in the file")
+    print(f"NMSE reference: {where}; truth: {'the file' + chr(39) + 's truth map' if truth is not None else 'none in the file'}")
+    print("\n".join(metrics_table({name: scores})))
+    print(f"wrote {out}" + ("" if np.any(res.image) else " (a zero image)"))
     return 0
+
+
+def _default_output(src, name: str):
+    """Where ``clisar reconstruct`` writes by default: beside the input as
+    ``<input>.<name>.npz``, except for a file of a run's output folder (one its manifest lists),
+    whose contents a later ``--force`` run replaces as a whole: then beside that folder, as
+    ``<folder>.<name>.npz`` (out/demo/data.npz → out/demo.iadmm_lad.npz)."""
+    from .outputs import MANIFEST
+
+    manifest = src.parent / MANIFEST
+    try:
+        listed = src.name in {f["name"] for f in json.loads(manifest.read_text())["files"]}
+    except (OSError, ValueError, KeyError, TypeError):  # no manifest, or not one clisar wrote
+        listed = False
+    if listed:
+        folder = src.parent
+        if folder.name in ("", ".", ".."):  # the run's folder named by a path without its name
+            folder = folder.expanduser().resolve()
+        return folder.parent / f"{folder.name}.{name}.npz"
+    return src.with_suffix(f".{name}.npz")
 
 
 #: array names read by ``clisar reconstruct``, first found wins: the run outputs' names, then plain ones
@@ -286,9 +336,11 @@ DATA_KEYS = ("echo_noisy", "data")
 
 
 def _read_aperture(src):
-    """(data, mask, truth, axes) from a ``clisar run`` data.npz / data.mat (``echo_noisy``,
-    ``mask``, ``truth``, ``range_axis_m``, ``cross_range_axis_m``) or any .npz / .mat holding
-    ``data`` (M × N complex), optionally ``mask`` ((M, N) or (N,), any 0/1 dtype) and ``truth``."""
+    """(data, mask, truth, axes, arrays) from a ``clisar run`` data.npz / data.mat
+    (``echo_noisy``, ``mask``, ``truth``, ``range_axis_m``, ``cross_range_axis_m``, and the
+    ``reference_<method>`` images and ``echo_clean`` that :func:`_cmd_reconstruct` scores with)
+    or any .npz / .mat holding ``data`` (M × N complex), optionally ``mask`` ((M, N) or (N,), any
+    0/1 dtype) and ``truth``; ``arrays``: every array of the file by name."""
     if not src.is_file():
         raise _bad_input(f"input: {str(src)!r} is not a file")
     try:
@@ -313,7 +365,7 @@ def _read_aperture(src):
     axes = {}
     if "range_axis_m" in arrays and "cross_range_axis_m" in arrays:
         axes = dict(range_axis_m=np.ravel(arrays["range_axis_m"]), cross_range_axis_m=np.ravel(arrays["cross_range_axis_m"]))
-    return data, mask, truth, axes
+    return data, mask, truth, axes, arrays
 
 
 def _split_negative_values(argv):
@@ -345,7 +397,7 @@ def _shared_options(parser, *, on_command: bool) -> None:
         return argparse.SUPPRESS if on_command else value
 
     g = parser.add_argument_group("shared options (before or after the command)")
-    g.add_argument("-q", "--quiet", action="store_true", default=default(False), help="print nothing but results and errors")
+    g.add_argument("-q", "--quiet", action="store_true", default=default(False), help="no progress: results still go to stdout, warnings and errors to stderr")
     g.add_argument("-v", "--verbose", action="store_true", default=default(False),
                    help="say more: the plan before a run, kernel compilations")
     g.add_argument("--debug", action="store_true", default=default(False), help="show the traceback of any error")
@@ -421,7 +473,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", default="none", choices=WINDOWS, help="range-Doppler window (rd only)")
     p.add_argument("--engine", default="opencl", choices=ENGINES, help="opencl (the device) or numpy (the reference)")
     p.add_argument("--fft", default="auto", choices=FFT_PROVIDERS, help="FFT provider (auto: mkl or host on CPUs, vkfft on GPUs)")
-    p.add_argument("-o", "--output", default=None, help="output .npz (default: INPUT with suffix .<method>.npz)")
+    p.add_argument("-o", "--output", default=None, help="output .npz (default: INPUT with the suffix .<method>.npz, "
+                   "or .<method>_<loss>.npz for a loss other than l2; for a run's data file, beside the run's folder: "
+                   "out/demo/data.npz → out/demo.iadmm_lad.npz, since a --force run replaces the folder's contents)")
     p.set_defaults(func=_cmd_reconstruct)
 
     p = command("echo-check", help="run the echo engine with every method and precision: time and error "
@@ -466,26 +520,71 @@ def _configure_notices(args) -> None:
 
 
 def main(argv=None) -> int:
+    """Run one command; returns its exit code. A Ctrl-C anywhere in it returns 130 (also one
+    landing in parsing, or wrapped in another exception). Called as the process's own command line
+    (``argv`` None), SIGINT is ignored once the code is known: the interpreter restores the
+    default action while it shuts down, so a Ctrl-C then would end the process by the signal
+    instead of with its code (a finished run's outputs are in place by then); an interrupted
+    process leaves at once with 130 (os._exit), without that shutdown."""
+    import signal
+
     from .errors import ClisarError
 
-    argv = _split_negative_values(sys.argv[1:] if argv is None else list(argv))
-    args = build_parser().parse_args(argv)
-    _configure_notices(args)
+    process = argv is None
+
+    def settled(code: int) -> int:
+        if process:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return code
+
+    def interrupted() -> int:
+        settled(130)  # first: a second Ctrl-C must not cut this message short
+        print("clisar: interrupted", file=sys.stderr)
+        if process:
+            # a library stopped mid-way (an import, a figure half drawn) can leave state that the
+            # interpreter's shutdown trips over: rarely a fatal error (SIGABRT) or an exit by
+            # SIGINT. The outputs are settled (the transaction aborted, or committed whole), the
+            # lock released: leave without that shutdown.
+            import os
+
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(130)
+        return 130
+
+    def caused_by_interrupt(exc: BaseException) -> bool:
+        # a Ctrl-C that Python or a library wrapped in another exception (during an import, a
+        # class body's __set_name__ turns it into a RuntimeError)
+        seen = set()
+        while exc is not None and id(exc) not in seen:
+            if isinstance(exc, KeyboardInterrupt):
+                return True
+            seen.add(id(exc))
+            exc = exc.__cause__ or exc.__context__
+        return False
+
+    args = None
     try:
-        return int(args.func(args) or 0)
+        argv = _split_negative_values(sys.argv[1:] if argv is None else list(argv))
+        args = build_parser().parse_args(argv)
+        _configure_notices(args)
+        return settled(int(args.func(args) or 0))
     except ClisarError as exc:
-        if args.debug:
+        if caused_by_interrupt(exc):
+            return interrupted()
+        if getattr(args, "debug", False):
             raise
         print(f"clisar: error: {exc}", file=sys.stderr)
-        return 2
+        return settled(2)
     except KeyboardInterrupt:
-        print("clisar: interrupted", file=sys.stderr)
-        return 130
+        return interrupted()
     except Exception as exc:  # an internal error: one line, the traceback with --debug
-        if args.debug:
+        if caused_by_interrupt(exc):
+            return interrupted()
+        if getattr(args, "debug", False):
             raise
         print(f"clisar: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)", file=sys.stderr)
-        return 1
+        return settled(1)
 
 
 if __name__ == "__main__":

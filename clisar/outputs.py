@@ -8,9 +8,11 @@ ones — never a mix, never a subset.
     folder.commit()                              # rename into place; the lock is released
 
 * :meth:`OutputFolder.check` refuses, with an :class:`OutputError` naming the folder, a path that
-  is a file or lies under one, a folder this process cannot write (read-only, no permission,
-  a pseudo file system), a non-empty folder without ``force``, a folder holding files clisar did
-  not write (``force`` replaces clisar's outputs, never the user's files), not enough free disk
+  is a file or lies under one, a folder whose parent this process cannot write (read-only, no
+  permission, a pseudo file system: the lock, the temporary sibling and the renames live
+  there), a mount point (which cannot be renamed), a non-empty folder without ``force``, a
+  folder holding files clisar did not write (``force`` replaces clisar's outputs, never the
+  user's files), not enough free disk
   for ``expected_bytes``, and a folder another process is writing (naming that process). It
   finishes the commit of a run that crashed between its two renames and clears what an
   interrupted run left.
@@ -87,7 +89,13 @@ class OutputFolder:
             ancestor = ancestor.parent
         if ancestor != out and not ancestor.is_dir():
             raise OutputError(f"out: {shown} lies under {str(ancestor)!r}, which is a file, not a folder")
-        self._probe(ancestor, shown)
+        if out.is_dir() and os.path.ismount(out):
+            raise OutputError(f"out: {shown} is a mount point, which cannot be renamed; the outputs replace the "
+                              "folder as a whole (written beside it, then renamed into place): expected a folder "
+                              "inside it or elsewhere")
+        # the lock, the temporary folder and the renames all happen in the parent folder, which
+        # may be read-only where the folder itself is not (a writable mount on a read-only tree)
+        self._probe(out.parent if out.exists() else ancestor, shown)
         try:
             self._make_parents()
             self._take_lock(shown)
@@ -104,13 +112,9 @@ class OutputFolder:
         trees and cannot tell a pseudo file system (/proc, /sys) from a real one."""
         try:
             probe = tempfile.mkdtemp(prefix=".clisar-probe-", dir=folder)
+            os.rmdir(probe)
         except OSError as exc:
-            reason = {errno.EROFS: "a read-only file system", errno.EACCES: "no permission to write there",
-                      errno.EPERM: "no permission to write there", errno.ENOSPC: "no space left on the device"}
-            why = reason.get(exc.errno, exc.strerror or str(exc))
-            raise OutputError(f"out: cannot write {shown}: {str(folder)!r} is {why}" if exc.errno == errno.EROFS else
-                              f"out: cannot write {shown}: {why} ({str(folder)!r})") from None
-        os.rmdir(probe)
+            raise _unwritable(shown, folder, exc) from None
 
     def _make_parents(self) -> None:
         missing = []
@@ -119,13 +123,18 @@ class OutputFolder:
             missing.append(p)
             p = p.parent
         for p in reversed(missing):
-            p.mkdir()
+            try:
+                p.mkdir()
+            except OSError as exc:  # the probe passed, but a parent's own file system may differ
+                raise _unwritable(repr(str(self.path)), p.parent, exc) from None
             self._made.append(p)
 
     def _take_lock(self, shown: str) -> None:
         lock = FileLock(self.path.parent / f"{self._prefix}lock")
         try:
             lock.acquire()
+        except OSError as exc:
+            raise _unwritable(shown, self.path.parent, exc) from None
         except LockHeld as held:
             who = f" by {held.holder}" if held.holder else ""
             raise OutputError(f"out: {shown} is being written{who}; wait for that run or choose another folder") from None
@@ -258,6 +267,16 @@ class OutputFolder:
             self.abort()
         else:
             self.close()
+
+
+def _unwritable(shown: str, folder: Path, exc: OSError) -> OutputError:
+    """The refusal of an output folder whose parent ``folder`` cannot be written, saying why."""
+    reason = {errno.EROFS: "is on a read-only file system", errno.EACCES: "gives no permission to write",
+              errno.EPERM: "gives no permission to write", errno.ENOSPC: "has no space left on its device"}
+    why = reason.get(exc.errno, f"cannot be written ({exc.strerror or exc})")
+    return OutputError(f"out: cannot write {shown}: {str(folder)!r} {why}; expected a folder where clisar can "
+                       "create files (the outputs are written beside the folder, in a hidden sibling, then renamed "
+                       "into place)")
 
 
 def _now() -> str:

@@ -6,6 +6,7 @@ these tests are fast."""
 import errno
 import json
 import os
+import subprocess
 
 import numpy as np
 import pytest
@@ -53,6 +54,9 @@ def _nothing_written(tmp_path, keep=("scene.toml",)):
     ("[radar]\nn_freqs = 1\n", "radar.n_freqs"),
     ("[noise]\nA = 1e9\n", "noise.A"),
     ('[target]\nattitude = "spin"\nspin_rate_deg_s = 1.0\nspin_axis = [0.0, 0.0, 0.0]\n', "target.spin_axis"),
+    ('[target]\nattitude = "spin"\nspin_rate_deg_s = 1.0\nspin_axis = [nan, 0.0, 1.0]\n', "target.spin_axis"),
+    ('[target]\norientation_deg = [0.0, inf, 90.0]\n', "target.orientation_deg"),
+    ('[motion]\nvelocity_error_m_s = [nan, 0.0, 0.0]\n', "motion.velocity_error_m_s"),
     ("[radar]\ncarrier_hz = 1e8\nbandwidth_hz = 5e8\n", "radar.bandwidth_hz"),
     ('[interval]\nstart_utc = "2027-01-28T11:40:00Z"\n', "interval.start_utc"),
     ('name = "a"\n[scene]\nname = "b"\n', "scene.name"),
@@ -113,6 +117,104 @@ def test_out_that_is_a_file_or_under_a_file(tmp_path, capsys, monkeypatch):
     for out in (tmp_path / "afile", tmp_path / "afile" / "sub"):
         _refused(capsys, "run", str(scene), "--out", str(out), key="out:")
     assert (tmp_path / "afile").read_text() == "x"
+
+
+def test_a_stale_tle_names_the_key_that_accepts_it(tmp_path, capsys):
+    """A pass search far from the TLE epoch is refused naming interval.max_epoch_days, and with
+    that key raised the run is accepted; a search that starts inside the limit but would run past
+    it stops there and says so; clisar passes names its --max-epoch-days."""
+    tle = SMALL.replace('[target]\norbit = "turntable"\n', "")
+    scene = _scene(tmp_path, tle + '[interval]\nsearch_from_utc = "2025-03-28T00:00:00Z"\n')  # 61 days after
+    err = _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out"), key="interval.search_from_utc")
+    assert "raise interval.max_epoch_days" in err
+    _scene(tmp_path, tle + '[interval]\nsearch_from_utc = "2025-03-28T00:00:00Z"\nmax_epoch_days = 90.0\n')
+    code, out, err = _run(capsys, "run", str(scene), "--out", str(tmp_path / "out"), "--quiet")
+    assert code == 0, err
+    assert "propagating 6" in err  # accepted, with the epoch warning of its larger errors
+    # 29.9 days after the epoch: the first pass lies past the 30-day limit
+    _scene(tmp_path, tle + '[interval]\nsearch_from_utc = "2025-02-25T03:00:00Z"\n')
+    err = _refused(capsys, "run", str(scene), "--out", str(tmp_path / "out2"), key="interval.max_epoch_days")
+    assert "where the search stops" in err
+    _scene(tmp_path, tle + '[interval]\nsearch_from_utc = "2025-02-25T03:00:00Z"\nmax_epoch_days = 32.0\n')
+    assert _run(capsys, "run", str(scene), "--out", str(tmp_path / "out2"), "--quiet")[0] == 0
+    err = _refused(capsys, "passes", "--start", "2025-06-01T00:00Z", "--hours", "2", key="--max-epoch-days",
+                   quiet=False)
+    assert "raise --max-epoch-days" in err and "125.85 days" in err
+    code, out, err = _run(capsys, "passes", "--start", "2025-06-01T00:00Z", "--hours", "2", "--max-epoch-days", "200")
+    assert code == 0 and "passes of ISS" in out, err
+
+
+def _read_only(monkeypatch, where: str):
+    """Make the probe (where="probe") or the lock file (where="lock") of an output folder fail
+    as on a read-only file system (EROFS): root writes into any folder whatever its mode."""
+    import tempfile
+
+    from clisar import _lock, outputs
+
+    def refuse(*args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    if where == "probe":
+        real = tempfile.mkdtemp
+        monkeypatch.setattr(outputs.tempfile, "mkdtemp",
+                            lambda *a, **kw: refuse() if kw.get("prefix") == ".clisar-probe-" else real(*a, **kw))
+    else:
+        monkeypatch.setattr(_lock.FileLock, "acquire", refuse)  # open(path, "a+") fails there
+
+
+@pytest.mark.parametrize("where", ["probe", "lock"])
+def test_out_on_a_read_only_file_system(tmp_path, capsys, monkeypatch, where):
+    """EROFS where the folder is probed or its lock taken: exit 2 naming the folder and what was
+    expected, before any simulation, nothing left behind."""
+    scene = _scene(tmp_path, SMALL)
+    _read_only(monkeypatch, where)
+    _no_simulation(monkeypatch)
+    out = tmp_path / "sub" / "out"
+    err = _refused(capsys, "run", str(scene), "--out", str(out), key=f"out: cannot write {str(out)!r}")
+    assert "read-only file system" in err and "expected a folder where clisar can create files" in err
+    _nothing_written(tmp_path)
+
+
+@pytest.fixture
+def mounts(tmp_path):
+    """mount(TARGET, *options) a tmpfs (skips where mounting is not permitted); all unmounted
+    afterwards, innermost first."""
+    done = []
+
+    def mount(target, *options):
+        target.mkdir(exist_ok=True)
+        r = subprocess.run(["mount", "-t", "tmpfs", *(("-o", ",".join(options)) if options else ()), "tmpfs",
+                            str(target)], capture_output=True, text=True, timeout=30)
+        if r.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip() or r.returncode}")
+        done.append(target)
+
+    yield mount
+    for target in reversed(done):
+        subprocess.run(["umount", str(target)], capture_output=True, timeout=30)
+
+
+@pytest.mark.skipif(os.name != "posix" or not os.path.exists("/bin/mount"), reason="POSIX mounts")
+def test_out_on_a_real_read_only_mount(tmp_path, capsys, monkeypatch, mounts):
+    """A read-only tmpfs with a writable one mounted inside: --out under the read-only tree, and
+    --out the writable mount point itself (whose parent holds the lock and the temporary sibling,
+    and which cannot be renamed), are refused with exit 2 naming the folder; a folder inside the
+    writable mount is fine."""
+    scene = _scene(tmp_path, SMALL)
+    ro = tmp_path / "ro"
+    mounts(ro)
+    (ro / "rw").mkdir()
+    r = subprocess.run(["mount", "-o", "remount,ro", str(ro)], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    mounts(ro / "rw")
+    _no_simulation(monkeypatch)
+    err = _refused(capsys, "run", str(scene), "--out", str(ro / "out"), key=f"{str(ro)!r} is on a read-only file system")
+    assert str(ro / "out") in err
+    err = _refused(capsys, "run", str(scene), "--out", str(ro / "rw"), "--force", key="is a mount point")
+    assert str(ro / "rw") in err
+    code, out, err = _run(capsys, "run", str(scene), "--out", str(ro / "rw" / "out"), "--dry-run")
+    assert code == 0 and "fits this machine" in out, err
+    assert sorted(os.listdir(ro)) == ["rw"] and os.listdir(ro / "rw") == []
 
 
 @pytest.mark.skipif(os.name != "posix", reason="POSIX file systems")

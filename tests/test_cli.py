@@ -123,3 +123,66 @@ def test_pyopencl_ctx_is_the_fallback_selection(monkeypatch):
     with pytest.raises(Exception, match="99:0"):
         find_device()
     assert os.environ["PYOPENCL_CTX"] == "99:0"
+
+
+def _table_row(out: str, name: str) -> dict:
+    """The row ``name`` of a printed results table, by its header's labels."""
+    lines = out.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("method") and "NMSE vs truth dB" in line)
+    labels = [label for _, label, _, _ in cli.TABLE_COLUMNS]
+    row = next(line for line in lines[head + 1:] if line.split()[:1] == [name]).split()[1:]
+    return {label: (float("nan") if cell == "–" else float(cell)) for label, cell in zip(labels, row)}
+
+
+def test_reconstruct_scores_as_the_report_and_composes_with_force(tmp_path, capsys, device):
+    """`clisar reconstruct RUN/data.npz --method iadmm --loss lad` prints the report's measures
+    of its iadmm_lad row (gain-corrected, against the truth map and the full-aperture image),
+    writes beside the run's folder under a name with method and loss, and a later --force run
+    of the same folder still succeeds."""
+    import json
+
+    scene = tmp_path / "s.toml"
+    scene.write_text(SMALL.replace('methods = ["rd", "omp"]', 'methods = ["rd", "iadmm_lad"]'))
+    run = tmp_path / "o"
+    dev = device.info.index
+    assert cli.main(["run", str(scene), "--out", str(run), "--device", dev, "-q"]) == 0
+    capsys.readouterr()
+    report = json.loads((run / "report.json").read_text())["methods"]["iadmm_lad"]
+    code, out, err = _run(capsys, "reconstruct", str(run / "data.npz"), "--method", "iadmm", "--loss", "lad",
+                          "--device", dev)
+    assert code == 0, err
+    row = _table_row(out, "iadmm_lad")
+    assert abs(row["NMSE vs truth dB"] - report["nmse_truth_db"]) <= 0.05
+    assert abs(row["NMSE dB"] - report["nmse_db"]) <= 0.05
+    assert abs(row["entropy"] - report["entropy"]) <= 0.01 and row["iterations"] == report["iterations"]
+    written = tmp_path / "o.iadmm_lad.npz"
+    assert f"wrote {written}" in out and written.is_file()
+    # nothing in the run's folder but what its manifest lists (and the manifest)
+    assert {p.name for p in run.iterdir()} - {"clisar-outputs.json"} == {
+        f["name"] for f in json.loads((run / "clisar-outputs.json").read_text())["files"]}
+    with np.load(written) as f:
+        assert json.loads(str(f["metrics"]))["nmse_truth_db"] == pytest.approx(row["NMSE vs truth dB"], abs=0.005)
+    code, out, err = _run(capsys, "run", str(scene), "--out", str(run), "--device", dev, "--force", "-q")
+    assert code == 0, err
+    # a plain file: beside it, the loss in the name; l2 keeps the method's name alone
+    with np.load(run / "data.npz") as f:
+        np.savez(tmp_path / "mine.npz", data=f["echo_noisy"], mask=f["mask"])
+    for loss, name in (("l2", "mine.iadmm.npz"), ("huber", "mine.iadmm_huber.npz")):
+        code, out, err = _run(capsys, "reconstruct", str(tmp_path / "mine.npz"), "--loss", loss, "--device", dev)
+        assert code == 0 and (tmp_path / name).is_file(), err
+        assert _table_row(out, name[5:-4])["NMSE vs truth dB"] != _table_row(out, name[5:-4])["NMSE vs truth dB"]  # NaN
+
+
+def test_quiet_keeps_results_and_warnings(tmp_path, capsys, device):
+    """-q drops the progress lines only: the table and the written-files line stay on stdout,
+    warnings on stderr."""
+    scene = tmp_path / "s.toml"
+    # a CPI long enough that scatterers migrate through range cells under range-Doppler imaging
+    scene.write_text(SMALL.replace("[imaging]\n", '[imaging]\nformation = "rd"\n')
+                     .replace('orbit = "turntable"', 'orbit = "turntable"\nturntable_rate_deg_s = 20.0')
+                     .replace("bandwidth_hz = 0.25e9", "bandwidth_hz = 2e9"))
+    code, out, err = _run(capsys, "-q", "run", str(scene), "--out", str(tmp_path / "o"), "--device", device.info.index)
+    assert code == 0, err
+    assert "NMSE vs truth dB" in out and _table_row(out, "omp") and f"to {tmp_path / 'o'}/" in out
+    assert "warning: scatterers migrate" in err
+    assert "] echo ..." not in err and "clisar 0." not in err

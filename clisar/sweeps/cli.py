@@ -124,7 +124,7 @@ def _cmd_sweep(args) -> int:
         spec.save = [s.strip() for s in args.save.split(",") if s.strip()]
     spec.__post_init__()  # re-validate the overrides
     out = Path(args.out) if args.out else Path("sweep-out") / spec.name
-    say = (lambda *a: None) if args.quiet else print
+    say = print  # -q drops progress only, never results
     if args.dry_run:
         cases = spec.expand()
         store = SweepStore(out)
