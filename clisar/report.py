@@ -385,12 +385,18 @@ def _range_profiles(plt, run, limits):
         ax.plot(r, _db(np.abs(m.result.image).max(axis=1)), lw=1.1, drawstyle="steps-mid", label=name, **_style(i))
     ax.set_ylim(-DYNAMIC_RANGE_DB, 3)
     ax.set_xlim(*limits[1])
-    ax.set_xlabel("range (m), + away from the radar")
-    ax.set_ylabel("peak over cross-range\n(dB below the image's peak)")
+    _label_line_plot(ax, "range (m), + away from the radar", "peak over cross-range\n(dB below the image's peak)",
+                     "range profiles")
+    return fig
+
+
+def _label_line_plot(ax, xlabel: str, ylabel: str, title: str) -> None:
+    """Labels, grid, and the legend outside the axes on the right (it never covers a curve)."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    ax.set_title("range profiles", fontsize=10)
-    return fig
+    ax.set_title(title, fontsize=10)
 
 
 def _convergence(plt, run):
@@ -442,11 +448,8 @@ def _phase_history(plt, sim, estimated):
         # markers that stay apart where methods share an estimate (the same data, the same autofocus)
         ax.plot(t, truth + phase_difference(m.result.phase_estimate_rad, truth), ls="none", marker="o+x1"[i % 4],
                 ms=4 if i else 3, color=f"C{i % 10}", label=f"{n} ({m.result.autofocus})")
-    ax.set_xlabel("slow time (s from the CPI midpoint)")
-    ax.set_ylabel("residual phase (rad)\nconstant and linear terms removed")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    ax.set_title("estimated against true phase history", fontsize=10)
+    _label_line_plot(ax, "slow time (s from the CPI midpoint)", "residual phase (rad)\nconstant and linear terms removed",
+                     "estimated against true phase history")
     return fig
 
 
