@@ -280,15 +280,7 @@ def _cmd_reconstruct(args) -> int:
     options = dict(method=args.method, loss=args.loss, lam=lam, lam_scale=args.lam_scale, dft=args.dft,
                    max_iter=args.max_iter, tol=args.tol, device=dev, fft=args.fft, engine=args.engine,
                    upsample=args.upsample, window=args.window, **axes)
-    reference, ref_setup_s, ref_s = arrays.get(f"reference_{name}"), 0.0, 0.0
-    if reference is not None and reference.shape != (data.shape[0] * args.upsample, data.shape[1] * args.upsample):
-        reference = None  # another grid (--upsample): form it anew from the clean echo
-    if reference is None and "echo_clean" in arrays and np.shape(arrays["echo_clean"]) == data.shape:
-        # as a run does: the same method on the full-aperture noise-free echo
-        ref = reconstruct(arrays["echo_clean"], np.ones(data.shape, bool), **options)
-        reference, ref_setup_s, ref_s = ref.image, ref.setup_s, ref.runtime_s
-    if reference is not None and not np.any(reference):
-        reference = None
+    reference, ref_setup_s, source = _full_aperture_reference(arrays, name, data.shape, args.upsample, options)
     # the history's NMSE against the full-aperture image where there is one, as in a run's figures
     res = reconstruct(data, mask, truth=reference if reference is not None else truth, **options)
     scores = {**score(res.image, reference=reference, truth=truth), "iterations": int(res.iterations),
@@ -303,12 +295,28 @@ def _cmd_reconstruct(args) -> int:
                if res.method in ("admm", "iadmm", "fista") else "")
     print(f"{name} on {res.device} (fft {res.fft}): {res.iterations} iterations, "
           f"{'converged' if res.converged else 'not converged'}, {res.runtime_s:.3f} s{lam_txt}")
-    where = ("the file's full-aperture image" if f"reference_{name}" in arrays and not ref_s else
-             f"the full-aperture image of echo_clean ({ref_s:.3f} s)" if ref_s else "none in the file")
-    print(f"NMSE reference: {where}; truth: {'the file' + chr(39) + 's truth map' if truth is not None else 'none in the file'}")
+    print(f"NMSE reference: {source}; truth: {'none in the file' if truth is None else 'the file’s truth map'}")
     print("\n".join(metrics_table({name: scores})))
     print(f"wrote {out}" + ("" if np.any(res.image) else " (a zero image)"))
     return 0
+
+
+def _full_aperture_reference(arrays: dict, name: str, shape: tuple, upsample: int, options: dict) -> tuple:
+    """(image or None, its setup s, where it came from): what a run measures ``nmse_db``
+    against, the same method on the full-aperture noise-free echo: the file's
+    ``reference_<name>`` where it is on this grid, else solved on its ``echo_clean``; None
+    where neither is there or the image is all zero."""
+    from .imaging import reconstruct
+
+    stored = arrays.get(f"reference_{name}")
+    if stored is not None and stored.shape == (shape[0] * upsample, shape[1] * upsample):
+        image, setup_s, source = stored, 0.0, "the file's full-aperture image"
+    elif np.shape(arrays.get("echo_clean")) == shape:
+        ref = reconstruct(arrays["echo_clean"], np.ones(shape, bool), **options)
+        image, setup_s, source = ref.image, ref.setup_s, f"the full-aperture image of echo_clean ({ref.runtime_s:.3f} s)"
+    else:
+        return None, 0.0, "none in the file"
+    return (image, setup_s, source) if np.any(image) else (None, setup_s, source + ", all zero")
 
 
 def _default_output(src, name: str):
