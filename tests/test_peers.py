@@ -86,6 +86,26 @@ def test_finufft_plan_peer_meets_its_eps(eps):
     np.testing.assert_array_equal(got, again)
 
 
+def test_finufft_plan_at_floor_asks_the_smallest_accepted_tolerance():
+    """In single precision at 1e-6 (below finufft ≥ 2.6's rounding floor for the size) the
+    plan's tolerance is the first step that finufft accepts: the step below it is refused,
+    and the plan works at it."""
+    pytest.importorskip("finufft")
+    offsets, amps, freqs, los, rots = example_poses(4, 64, 300)
+    pts, strengths = peers.finufft_plan_inputs(offsets, amps, freqs, los, rots)
+    pts32 = pts.astype(np.float32)
+    for eps, up in ((1e-6, 2.0), (1e-3, 1.25)):
+        plan, used = peers.finufft_plan_at_floor(freqs.size, eps, pts32, upsampfac=up, dtype="complex64")
+        assert plan is not None and used >= eps
+        again = peers.finufft_make_plan(freqs.size, used, upsampfac=up, dtype="complex64")  # accepted as stated
+        got = peers.finufft_echo(pts32, strengths.astype(np.complex64), freqs.size, used, plan=again)
+        assert np.all(np.isfinite(got))
+        if used > eps:  # the step below was refused
+            below = peers.finufft_make_plan(freqs.size, used / peers.FLOOR_STEPS[1], upsampfac=up, dtype="complex64")
+            with pytest.raises(RuntimeError, match="tolerance too small"):
+                below.setpts(pts32[0])
+
+
 def test_imaging_bench_peers_pass_their_equal_accuracy_checks(device):
     """The imaging bench's ADMM and OMP sections at a small size: every ratio row's peer has
     clisar's NMSE (within 0.1 %), pylops' OMP reaches clisar's."""
