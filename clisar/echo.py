@@ -385,7 +385,7 @@ def _echo_defines(dev: Device, double: bool, method: str, delay_mode: int, *, am
                   amp_per_pulse: bool, cull: bool, specular: bool) -> dict:
     """echo.cl's defines shared by every method (the launchers add the method's own)."""
     return dict(
-        REAL_DOUBLE=int(double), USE_FP64=int(dev.fp64), VW=_lanes(dev, "float"),
+        REAL_DOUBLE=int(double), USE_FP64=int(dev.fp64), VW=_lanes(dev),
         METHOD={"direct": 1, "recurrence": 2, "nufft": 3}[method], DELAY_MODE=delay_mode,
         AMP_COMPLEX=int(bool(amp_complex)), AMP_PER_PULSE=int(bool(amp_per_pulse)), CULL=int(bool(cull)),
         SPECULAR=int(bool(specular)),
@@ -409,7 +409,9 @@ def _nufft_defines(dev: Device, defines: dict, plan: _NufftPlan) -> dict:
     local = _nufft_local_grid(dev, plan.grid + 2 * lanes, double)
     out = dict(defines, VW=lanes, NUFFT_W=plan.width, NUFFT_DEG=plan.degree, NUFFT_LOCAL=int(local))
     if defines["DELAY_MODE"] != 2:  # delays formed in double: native double vectors in single precision
-        out["DW"] = lanes if double else min(lanes, _lanes(dev, "double"))
+        # the device's own width, not CLISAR_VECTOR_WIDTH (which sets VW, in frequencies), and
+        # at least half of VW: the kernel joins one or two blocks of DW
+        out["DW"] = lanes if double else min(lanes, max(lanes // 2, dev.vector_lanes("double")))
     return out
 
 
@@ -793,15 +795,15 @@ class _NufftLauncher(_Launcher):
         return echo.get().astype(np.complex128)
 
 
-def _lanes(dev: Device, kind: str) -> int:
-    """Lanes (4, 8 or 16) for vectors of ``kind`` ("float" or "double"): on a CPU the device's
-    native width for that type (8 floats or 4 doubles with AVX2, twice that with AVX-512); 8
-    elsewhere. ``CLISAR_VECTOR_WIDTH`` overrides. VW of the direct and recurrence methods is the
-    float width in both precisions (double vectors then span two registers: faster, see echo.cl)."""
+def _lanes(dev: Device) -> int:
+    """VW, frequencies per vector (4, 8 or 16): on a CPU the device's native float width (8 with
+    AVX2, 16 with AVX-512); 8 elsewhere. ``CLISAR_VECTOR_WIDTH`` overrides. The direct and
+    recurrence methods use the float width in both precisions (double vectors then span two
+    registers: faster, see echo.cl)."""
     env = os.environ.get("CLISAR_VECTOR_WIDTH")
     if env in ("4", "8", "16"):
         return int(env)
-    return dev.vector_lanes(kind)
+    return dev.vector_lanes("float")
 
 
 def _split_ff(x: np.ndarray):

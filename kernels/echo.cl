@@ -330,11 +330,10 @@ typedef floatv delayv_t; /* hi part; lo part alongside */
 #if !defined(DW) || (VW % DW) != 0
 #error "METHOD 3 with DELAY_MODE 0 or 1 needs DW, a divisor of VW"
 #endif
-#if DW == 2
-#define DW_(t) t##2
-#define vloaddw vload2
-#define vstoredw vstore2
-#elif DW == 4
+#if DW != VW && 2 * DW != VW
+#error "DW must be VW or VW / 2 (the delays in one or two blocks of native double width)"
+#endif
+#if DW == 4
 #define DW_(t) t##4
 #define vloaddw vload4
 #define vstoredw vstore4
@@ -347,7 +346,7 @@ typedef floatv delayv_t; /* hi part; lo part alongside */
 #define vloaddw vload16
 #define vstoredw vstore16
 #else
-#error "DW must be 2, 4, 8 or 16"
+#error "DW must be 4, 8 or 16"
 #endif
 typedef DW_(double) dwv;
 #define CONVERT_DW DW_(convert_double)
@@ -439,25 +438,13 @@ inline void load_terms_v(NU_DELAY_ARGS, AMP_ARGS, int p, int k, int K,
 #if DW == VW
     realv keep;
     delays_dw(NU_DELAY_PASS, p, k, K, xh, xl, &keep);
-#elif 2 * DW == VW
+#else /* 2 * DW == VW */
     realdw h0, l0, c0, h1, l1, c1;
     delays_dw(NU_DELAY_PASS, p, k, K, &h0, &l0, &c0);
     delays_dw(NU_DELAY_PASS, p, k + DW, K, &h1, &l1, &c1);
     *xh = (realv)(h0, h1);
     *xl = (realv)(l0, l1);
     realv keep = (realv)(c0, c1);
-#else
-    real xh_a[VW], xl_a[VW], keep_a[VW];
-    for (int h = 0; h < VW; h += DW) {
-        realdw hh, ll, cc;
-        delays_dw(NU_DELAY_PASS, p, k + h, K, &hh, &ll, &cc);
-        vstoredw(hh, 0, xh_a + h);
-        vstoredw(ll, 0, xl_a + h);
-        vstoredw(cc, 0, keep_a + h);
-    }
-    *xh = vloadv(0, xh_a);
-    *xl = vloadv(0, xl_a);
-    realv keep = vloadv(0, keep_a);
 #endif
 #if CULL
     *are *= keep;
