@@ -329,6 +329,10 @@ class ImagingSpec:
         if self.autofocus != "none":
             joint_ok = method in ("admm", "iadmm", "fista") and self.formation in ("rd", "auto")
             out["autofocus"] = self.autofocus if (self.autofocus != "joint" or joint_ok) else "entropy"
+            if out["autofocus"] == "joint":
+                # its phase fit is the range-Doppler model's: the method images there, and so do
+                # its reference and uncorrected solves and the migration warning's account of it
+                out.pop("formation", None)
             if self.entropy_order != "auto" and self.autofocus != "pga":
                 out["entropy_order"] = float(self.entropy_order)
         if method != "rd":

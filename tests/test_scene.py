@@ -189,3 +189,17 @@ def test_a_preset_warns_of_migration_only_where_its_formation_suffers(tmp_path, 
     (warning,) = [w for w in sim.warnings if "migrate through" in w]
     assert "omp image on the range-Doppler model even with imaging.formation = \"auto\"" in warning
     assert warning.split("; ")[1].startswith("omp image")  # rd itself images on the polar model there
+
+
+def test_joint_autofocus_images_on_range_doppler_and_is_warned_of_so():
+    """autofocus = "joint" fits its phase on the range-Doppler model: its settings carry no
+    formation (rd), so the pipeline's reference solves match it and the migration warning names
+    it even under formation "auto", which would otherwise put admm on the polar model."""
+    from types import SimpleNamespace
+
+    geom = SimpleNamespace(migration=SimpleNamespace(exceeds_one_cell=True, describe=lambda: "scatterers migrate"))
+    im = DEFAULT_SCENE.replace(**{"imaging.methods": ["admm", "iadmm"], "imaging.formation": "auto"}).imaging
+    assert im.settings("admm")["formation"] == "auto" and im.migration_warning(geom) is None
+    joint = DEFAULT_SCENE.replace(**{"imaging.methods": ["admm", "iadmm"], "imaging.autofocus": "joint"}).imaging
+    assert "formation" not in joint.settings("admm") and joint.settings("admm")["autofocus"] == "joint"
+    assert "admm, iadmm image on the range-Doppler model" in joint.migration_warning(geom)
