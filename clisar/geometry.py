@@ -679,8 +679,11 @@ def cpi_poses(satellite: Satellite, site: Site, freqs_hz: npt.ArrayLike, *, prf_
         if not days > 0:
             raise ClisarValueError(f"search_days: expected a positive number of days, got {days!r}")
         t0 = datetimes_from_jd(jd_s, fr_s)[()]
-        # never past the TLE's max_epoch_days, where propagation is refused
-        limit = min(days, satellite.max_epoch_days - float(satellite._days(jd_s, fr_s)))
+        # never past the TLE's max_epoch_days, where propagation is refused: a margin of the
+        # report's sky track (±20 min about the pass) and a CPI, so that what a found pass needs
+        # lies inside too, and the day fractions' rounding never lands past the limit
+        margin_days = 21.0 / 1440.0
+        limit = min(days, satellite.max_epoch_days - margin_days - float(satellite._days(jd_s, fr_s)))
         t1 = datetimes_from_jd(jd_s, fr_s + max(limit, 0.0))[()]
         passes, lo = [], 0.0
         while not passes and lo < limit:  # a day at a time: stop at the first pass, propagate no further
