@@ -96,6 +96,8 @@ class OutputFolder:
         # the lock, the temporary folder and the renames all happen in the parent folder, which
         # may be read-only where the folder itself is not (a writable mount on a read-only tree)
         self._probe(out.parent if out.exists() else ancestor, shown)
+        if out.is_dir():  # and the folder itself, whose previous outputs a --force run removes
+            self._probe(out, shown)
         try:
             self._make_parents()
             self._take_lock(shown)
