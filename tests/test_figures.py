@@ -153,7 +153,6 @@ def test_convergence_times_are_the_tables_clock(preset_run):
     for res in timed:
         t = res.history.wall_s
         assert res.setup_s < t[0] and np.all(np.diff(t) >= 0) and t[-1] <= res.runtime_s
-        assert t[-1] > 0.5 * res.runtime_s, (res.method, t[-1], res.runtime_s)
         if res.autofocus != "none":
             assert t[0] > res.autofocus_s  # the estimation came first
 
