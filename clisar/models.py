@@ -16,7 +16,7 @@ Parts (each a closed, outward-oriented triangle mesh):
 13.6 m (y) × 5.25 m (x) × 4.23 m (z) overall, 3 048 triangles at the default tessellation.
 
 A scene flies the built-in model yawed by 90° (``target.orientation_deg = []``: its wings along
-the velocity, see ``clisar.pipeline.BUILTIN_YAW_DEG``) and a mesh file as drawn, so
+the velocity, see :data:`BUILTIN_YAW_DEG`) and a mesh file as drawn, so
 :func:`export_model` writes the model in that flown pose: ``target.model = "sat.stl"`` then images
 as ``"builtin"`` does. :func:`drawn_pose` tells a file holding the model in its body frame.
 """
@@ -33,6 +33,24 @@ from ._lazy import LazyModule
 from .errors import ClisarValueError
 
 trimesh = LazyModule("trimesh")  # imported on first use: most commands never touch a mesh
+
+
+#: The built-in satellite's own pose (``target.orientation_deg = []``): yawed so that its wings lie
+#: along the velocity, in the image plane of an overhead pass of a nadir-pointing target.
+BUILTIN_YAW_DEG = 90.0
+
+
+def body_orientation(roll_deg: float, pitch_deg: float, yaw_deg: float) -> np.ndarray:
+    """(3, 3) rotation Rz(yaw)·Ry(pitch)·Rx(roll): the body's pose in its attitude frame."""
+    def rot(axis, deg):
+        c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
+        i, j = [(1, 2), (2, 0), (0, 1)][axis]
+        m = np.eye(3)
+        m[i, i] = m[j, j] = c
+        m[i, j], m[j, i] = -s, s
+        return m
+
+    return rot(2, yaw_deg) @ rot(1, pitch_deg) @ rot(0, roll_deg)
 
 __all__ = ["satellite_parts", "satellite_scene", "satellite_mesh", "export_model", "drawn_pose", "EXPORT_FORMATS",
            "add_cli"]
@@ -125,8 +143,6 @@ def satellite_parts(*, panel_tilt_deg: float = 0.0, sections: int = 24) -> dict[
 def _flown(parts: dict) -> dict:
     """The parts turned into the pose a scene flies the built-in model in (yaw 90° about the
     bus centre, body z): what a file must hold to fly as drawn like the built-in model."""
-    from .pipeline import BUILTIN_YAW_DEG, body_orientation
-
     tf = np.eye(4)
     tf[:3, :3] = body_orientation(0.0, 0.0, BUILTIN_YAW_DEG)
     return {name: part.copy().apply_transform(tf) for name, part in parts.items()}

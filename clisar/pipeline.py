@@ -21,6 +21,7 @@ from .link import LinkBudget
 from .motion import MotionHistory, apply_motion_errors
 from .imaging import ImagingResult, reconstruct
 from .scene import Scene, SceneError, rekeyed
+from .models import BUILTIN_YAW_DEG, body_orientation  # noqa: F401  (public here too)
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable
@@ -144,24 +145,6 @@ def radar_frequencies(scene: Scene) -> np.ndarray:
     """(M,) stepped frequencies f_m = carrier − B/2 + m·B/M, Hz."""
     r = scene.radar
     return r.carrier_hz - 0.5 * r.bandwidth_hz + r.bandwidth_hz * np.arange(r.n_freqs) / r.n_freqs
-
-
-#: The built-in satellite's own pose (``target.orientation_deg = []``): yawed so that its wings lie
-#: along the velocity, in the image plane of an overhead pass of a nadir-pointing target.
-BUILTIN_YAW_DEG = 90.0
-
-
-def body_orientation(roll_deg: float, pitch_deg: float, yaw_deg: float) -> np.ndarray:
-    """(3, 3) rotation Rz(yaw)·Ry(pitch)·Rx(roll): the body's pose in its attitude frame."""
-    def rot(axis, deg):
-        c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
-        i, j = [(1, 2), (2, 0), (0, 1)][axis]
-        m = np.eye(3)
-        m[i, i] = m[j, j] = c
-        m[i, j], m[j, i] = -s, s
-        return m
-
-    return rot(2, yaw_deg) @ rot(1, pitch_deg) @ rot(0, roll_deg)
 
 
 def _target(scene: Scene):
