@@ -366,7 +366,7 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
         if t.orbit == "turntable":
             geom = geometry.turntable_poses(freqs, prf_hz=r.prf_hz, n_pulses=r.n_pulses,
                                             rotation_rate_rad_s=np.deg2rad(t.turntable_rate_deg_s),
-                                            range_m=t.turntable_range_m, offsets_m=scat.offsets_m)
+                                            range_m=t.turntable_range_m, offsets_m=scat.offsets_m, warn_migration=False)
         else:
             s = scene.site
             site = orbit.Site(s.latitude_deg, s.longitude_deg, s.height_m, min_elevation_deg=s.min_elevation_deg)
@@ -374,11 +374,12 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
                       {"search_from_utc": scene.interval.search_from_utc, "search_days": scene.interval.search_days})
             sat = _satellite(scene)
             geom = geometry.cpi_poses(sat, site, freqs, prf_hz=r.prf_hz, n_pulses=r.n_pulses,
-                                      attitude=_attitude(scene), offsets_m=scat.offsets_m, **timing)
+                                      attitude=_attitude(scene), offsets_m=scat.offsets_m, warn_migration=False,
+                                      **timing)
             track = _pass_track(sat, site, geom.reference_time_utc)
         history = _motion_history(scene, geom, sat if t.orbit == "tle" else None) if scene.motion.active else None
+    caught += [str(w.message) for w in wlist]
     # the migration warning only where a method images on the range-Doppler model, which assumes none
-    caught += [str(w.message) for w in wlist if not issubclass(w.category, geometry.MigrationWarning)]
     caught += [m for m in [scene.imaging.migration_warning(geom)] if m]
     timings["geometry"] = time.perf_counter() - t1
 
