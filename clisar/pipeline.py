@@ -487,12 +487,21 @@ def _nmse_db(img, reference) -> float:
     return metrics.nmse(img, reference, db=True, magnitude=True, gain_correct=True)
 
 
-def score(image: np.ndarray, *, reference: np.ndarray | None = None, truth: np.ndarray | None = None) -> dict:
+def score(image: np.ndarray, *, reference: np.ndarray | None = None, truth: np.ndarray | None = None,
+          registered: bool = False) -> dict:
     """The image measures of a run's report, one definition for the pipeline and ``clisar
     reconstruct``: entropy and contrast of |image|², nmse_db (gain-corrected magnitudes against
     ``reference``, the same method on the full-aperture noise-free echo), nmse_truth_db (the
     same against the truth map ``truth``), tbr_db (target over background, target cells from
-    ``truth``). A measure without its reference (None or all zero) is NaN. Arrays (P, Q)."""
+    ``truth``). A measure without its reference (None or all zero) is NaN. Arrays (P, Q).
+
+    ``registered``: first move the image to a fraction of a cell onto ``reference``
+    (:func:`clisar.imaging.autofocus.register`). The pipeline sets it for every image of a run
+    that estimates motion, and for none of another run's (see docs/numerics.md, "Scoring")."""
+    if registered and reference is not None and np.any(reference):
+        from .imaging.autofocus import register
+
+        image = register(image, reference).astype(np.asarray(image).dtype)
     truth_ok = truth is not None and np.any(truth)
     return {
         "entropy": metrics.entropy(image),
@@ -503,15 +512,10 @@ def score(image: np.ndarray, *, reference: np.ndarray | None = None, truth: np.n
     }
 
 
-def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray) -> dict:
+def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray, registered: bool) -> dict:
     img = res.image
-    if res.phase_estimate_rad is not None and np.any(ref.image):
-        # an estimated phase is known up to a linear term, which only shifts the image
-        from .imaging.autofocus import register
-
-        img = register(img, ref.image).astype(img.dtype)
     out = {
-        **score(img, reference=ref.image, truth=truth),
+        **score(img, reference=ref.image, truth=truth, registered=registered),
         "runtime_s": res.runtime_s,
         # what the method paid for kernel builds, first-launch compiles and FFT plans in this
         # run (both its reconstructions): large on a cold cache, near zero once warm
@@ -552,10 +556,14 @@ def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any 
         # the reference as "truth": the history then holds the relative error per iteration
         res = reconstruct(sim.noisy, sim.mask, device=dev, truth=(ref.image if np.any(ref.image) else None), **settings,
                           **axes)
-        scores = _scores(res, ref, sim.truth)
-        if len(plain) != len(settings):  # motion estimation: the same method without it, and the estimate's error
+        # one scoring rule: where motion is estimated the image is known up to a shift (a phase
+        # up to a linear term, a range up to a constant), so every image this method's row
+        # compares, the uncorrected one too, is registered to the reference; otherwise none is
+        estimating = len(plain) != len(settings)
+        scores = _scores(res, ref, sim.truth, estimating)
+        if estimating:  # the same method without the estimation, and the estimate's error
             unc = reconstruct(sim.noisy, sim.mask, device=dev, **plain, **axes)
-            raw = _scores(unc, ref, sim.truth)
+            raw = _scores(unc, ref, sim.truth, True)
             scores.update({f"{k}_uncorrected": raw[k] for k in ("entropy", "contrast", "nmse_db", "nmse_truth_db")})
             scores["phase_error_rms_rad"] = _phase_error(res, sim)
         out[name] = MethodResult(name=name, result=res, reference=ref, metrics=scores)
