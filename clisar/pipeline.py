@@ -572,15 +572,15 @@ def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any 
 
 def residual_phase_truth(res: ImagingResult, sim: Simulation) -> np.ndarray | None:
     """(N,) the per-pulse phase the autofocus of ``res`` had to find: the phase errors plus the
-    carrier phase −4π·f_0·(Δr − δ̂)/c of the residual range its alignment left (f_0 the lowest
-    frequency, the reference of the envelope correction), without constant and linear terms."""
+    carrier phase −4π·f_0·Δr_n/c of the whole residual range (f_0 the lowest frequency), without
+    constant and linear terms. Range alignment does not change it: its envelope correction
+    exp(+j2π·m·s_n/M) is zero at m = 0, f_0, so the carrier there is left to the autofocus
+    whatever the range estimate (docs/numerics.md §8.2)."""
     from .imaging.autofocus import detrend_phase
 
     if sim.motion is None or res.phase_estimate_rad is None:
         return None
     dr = sim.motion.residual_range_m
-    if res.range_estimate_m is not None and res.axis_unit == "m":
-        dr = dr - np.nan_to_num(res.range_estimate_m)
     truth = sim.motion.phase_rad - 4 * np.pi * sim.freqs_hz[0] * np.nan_to_num(dr) / C_M_S
     return detrend_phase(np.unwrap(truth), np.ones(truth.size, bool))
 

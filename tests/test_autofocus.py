@@ -292,13 +292,17 @@ def test_missing_pulses_are_not_estimated(walking, device):
 def test_joint_estimation_on_a_sparse_aperture_with_impulsive_noise(device):
     """The default scene (60 % of pulses missing, Class A at −10 dB) with 1 rad of phase noise and
     a 2π quadratic: iadmm with joint phase estimation comes within 2 dB (NMSE against the
-    full-aperture error-free image) of iadmm on error-free data, and at least 1 dB better than
-    iadmm without it."""
+    full-aperture error-free image, every image registered) of iadmm on error-free data, and at
+    least 1 dB better than iadmm without it."""
     from clisar.pipeline import run
     from clisar.scene import DEFAULT_SCENE
 
+    from clisar.pipeline import score
+
     base = DEFAULT_SCENE.replace(**{"imaging.methods": ["iadmm"]})
-    free = run(base, device=device).methods["iadmm"].metrics["nmse_db"]
+    f = run(base, device=device).methods["iadmm"]
+    # scored by the one rule: registered like the estimated and uncorrected images
+    free = score(f.result.image, reference=f.reference.image, registered=True)["nmse_db"]
     scene = base.replace(**{"motion.phase_noise_rms_rad": 1.0, "motion.quadratic_phase_rad": 2 * np.pi,
                             "imaging.autofocus": "joint"})
     m = run(scene, device=device).methods["iadmm"]
