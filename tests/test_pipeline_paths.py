@@ -320,3 +320,22 @@ def test_a_scene_s_orbit_errors_reach_the_echo_with_their_range_change(perturbed
     expected = np.exp(-4j * np.pi * sim.freqs_hz[0] * sim.motion.residual_range_m / C)
     # single-precision echo: ~1e-6 relative per sample, times the phase reduction's rounding
     np.testing.assert_allclose(ratio, expected, atol=1e-3)
+
+
+@pytest.mark.parametrize("noise_model", ["none", "class_a"])
+def test_missing_pulses_carry_nothing_and_observed_ones_the_echo(points_ply, device, noise_model):
+    """docs/outputs.md: `echo_noisy` is the observed samples (plus noise) and exactly 0 elsewhere,
+    whatever the noise model; without noise the observed samples are the clean echo itself."""
+    scene = _points_scene(points_ply, "none", "none").replace(**{
+        "aperture.pattern": "random", "aperture.missing_fraction": 0.5, "noise.model": noise_model,
+        "motion.range_drift_m": [], "motion.range_jitter_m": 0.0, "motion.quadratic_phase_rad": 0.0,
+        "motion.phase_noise_rms_rad": 0.0})
+    sim = P.simulate(scene, device=device)
+    observed = np.broadcast_to(sim.mask, sim.noisy.shape) if sim.mask.ndim == 2 else np.broadcast_to(
+        sim.mask[None, :], sim.noisy.shape)
+    assert 0 < observed.mean() < 1
+    assert np.all(sim.noisy[~observed] == 0)
+    if noise_model == "none":
+        np.testing.assert_array_equal(sim.noisy[observed], sim.clean[observed])
+    else:
+        assert np.all(sim.noisy[observed] != sim.clean[observed])

@@ -1,0 +1,324 @@
+"""Mutation check: does the suite notice when a feature breaks?
+
+    python scripts/mutants.py [--only NAME[,NAME...]] [--list] [--timeout S] [--out DIR]
+
+Each mutant below is one deliberate break of the source (an exact text replaced by another: a
+sign, a factor, a transpose, a deleted update) and the test files that should notice it. For
+each mutant the script copies the working tree (tracked and untracked, not ignored files) to a
+temporary folder, applies the one edit there, and runs those test files with ``pytest -x``
+against the copy (``PYTHONPATH`` puts the copy's package first; the repository itself is never
+modified). A test failure is **caught**; every test passing is **survived**; a pytest that
+cannot run (a collection error, a timeout) is **error**. Before the mutants, the same test files
+run on the unmodified copy, so that a mutant's failure is its own.
+
+It writes ``bench/results/mutants-<machine>.md`` and ``.json`` (caught / survived per mutant, the
+test that caught it, seconds) and exits 1 if any mutant survived or errored. A mutant whose
+original text no longer occurs exactly once is reported as stale: the list follows the code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import platform
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclasses.dataclass(frozen=True)
+class Mutant:
+    """``path`` (relative to the repository) with ``old`` (occurring exactly once) replaced by
+    ``new``; ``tests``: the test files (or node ids) that must fail; ``what``: the break."""
+
+    name: str
+    path: str
+    old: str
+    new: str
+    tests: tuple
+    what: str
+
+
+M = Mutant
+AF = "clisar/imaging/autofocus.py"
+IM = "clisar/imaging/__init__.py"
+LIN = "clisar/imaging/linear.py"
+PIPE = "clisar/pipeline.py"
+
+MUTANTS = (
+    # -- the integration paths that once passed the whole suite when broken ----------------------
+    M("joint-no-phase-update", AF, "        phi = new\n        if change < tol_rad:", "        if change < tol_rad:",
+      ("tests/test_autofocus_paths.py",), "joint sparse estimation never updates its phase"),
+    M("model-data-no-ifftshift", AF, "np.fft.fft2(np.fft.ifftshift(np.asarray(image, np.complex128)), norm=\"ortho\")",
+      "np.fft.fft2(np.asarray(image, np.complex128), norm=\"ortho\")",
+      ("tests/test_autofocus_paths.py",), "the joint fit's model data without its ifftshift"),
+    M("range-correction-sign", AF, "return (a * _ramp(a.shape[0], s)).astype(a.dtype)",
+      "return (a * _ramp(a.shape[0], -s)).astype(a.dtype)",
+      ("tests/test_autofocus_paths.py",), "the range correction applied with the opposite shift"),
+    M("backprojection-autofocus-on-rd", IM, "    return formation in (\"polar\", \"backprojection\")",
+      "    return formation in (\"polar\",)",
+      ("tests/test_autofocus_paths.py",), "autofocus with formation=\"backprojection\" searched on the range-Doppler image"),
+    M("polar-search-no-zero-start", IM, "start = _autofocus.pga_starts(start, obs)", "start = np.nan_to_num(start)",
+      ("tests/test_autofocus_paths.py",), "the polar search without its zero start where pulses are missing"),
+    # the table's "adds the range estimate instead of subtracting it": the estimate had no place in
+    # the phase truth (the alignment's envelope ramp is zero at f_0), so the break is putting it back
+    M("alignment-score-uses-estimate", PIPE, "    dr = sim.motion.residual_range_m\n",
+      "    dr = sim.motion.residual_range_m\n    if res.range_estimate_m is not None:\n"
+      "        dr = dr - np.nan_to_num(res.range_estimate_m)\n",
+      ("tests/test_pipeline_paths.py",), "the phase truth of an aligned run takes the range estimate off the carrier"),
+    M("optics-los-not-transposed", PIPE, "np.einsum(\"nji,nj->ni\", geom.rotations, geom.los_m)",
+      "np.einsum(\"nij,nj->ni\", geom.rotations, geom.los_m)",
+      ("tests/test_pipeline_paths.py",), "physical-optics facets in a scene fed R·l instead of Rᵀ·l"),
+    M("orbit-error-axes-swapped", "clisar/motion.py",
+      "np.array([errors.along_track_error_m, errors.radial_error_m, errors.cross_track_error_m])",
+      "np.array([errors.along_track_error_m, errors.cross_track_error_m, errors.radial_error_m])",
+      ("tests/test_pipeline_paths.py",), "radial and cross-track orbit errors swapped"),
+    M("model-objective-cross-term-halved", LIN, "- 2 * float(np.vdot(x, aty).real) + y2)",
+      "- float(np.vdot(x, aty).real) + y2)",
+      ("tests/test_model_solvers.py",), "the polar/exact objective's cross term halved"),
+    M("model-auto-lambda-ln2", LIN, "sigma = float(np.median(np.abs(aty))) / math.sqrt(math.log(2.0))",
+      "sigma = float(np.median(np.abs(aty))) / math.sqrt(math.log(2.0)) * math.log(2.0)",
+      ("tests/test_model_solvers.py",), "λ = \"auto\" on the polar/exact models scaled by ln 2"),
+    M("manifest-hashes-the-name", "clisar/outputs.py", "\"sha256\": hashlib.sha256(data).hexdigest()",
+      "\"sha256\": hashlib.sha256(name.encode()).hexdigest()",
+      ("tests/test_pipeline_paths.py",), "the outputs manifest's SHA-256 over the file name, not the bytes"),
+    # -- more of the same kind, across the data path ----------------------------------------------
+    M("orbit-velocity-error-sign", "clisar/motion.py", "           + t[:, None] * np.asarray(errors.velocity_error_m_s",
+      "           - t[:, None] * np.asarray(errors.velocity_error_m_s",
+      ("tests/test_pipeline_paths.py", "tests/test_motion.py"), "the orbit's velocity error applied backwards in time"),
+    M("orbit-along-track-reversed", "clisar/motion.py", "np.stack([np.cross(c, r), r, c], axis=-2)",
+      "np.stack([np.cross(r, c), r, c], axis=-2)",
+      ("tests/test_pipeline_paths.py", "tests/test_motion.py"), "the along-track axis points backwards (r × c for c × r)"),
+    M("motion-range-error-sign", "clisar/motion.py", "    cyc = -2.0 * np.multiply.outer(f,", "    cyc = 2.0 * np.multiply.outer(f,",
+      ("tests/test_motion.py", "tests/test_pipeline_paths.py", "tests/test_autofocus_paths.py"),
+      "a residual range error applied with the wrong sign of its carrier phase"),
+    M("link-wavelength-not-squared", "clisar/link.py", "+ 2 * g + 20 * math.log10(lam) -", "+ 2 * g + 10 * math.log10(lam) -",
+      ("tests/test_link_optics.py",), "the radar equation with λ for λ²"),
+    M("link-range-cubed", "clisar/link.py", "+ 10 * np.log10(s) - 40 * np.log10(r)", "+ 10 * np.log10(s) - 30 * np.log10(r)",
+      ("tests/test_link_optics.py",), "the radar equation with R³ for R⁴"),
+    M("link-gain-not-squared", "clisar/link.py", "eta * (math.pi * d / lam) ** 2)", "eta * (math.pi * d / lam))",
+      ("tests/test_link_optics.py",), "a circular aperture's gain with πD/λ for (πD/λ)²"),
+    M("optics-device-amplitude-factor", "clisar/optics.py", "real(math.sqrt(4 * math.pi) / lam)",
+      "real(math.sqrt(2 * math.pi) / lam)", ("tests/test_link_optics.py",),
+      "the device's physical-optics amplitude with √(2π)/λ for √(4π)/λ"),
+    M("optics-rcs-one-way-phase", "clisar/optics.py", "phase = np.exp(-1j * (4 * math.pi / lam) * (l_hat @ geo",
+      "phase = np.exp(-1j * (2 * math.pi / lam) * (l_hat @ geo", ("tests/test_link_optics.py",),
+      "the facets' interference in physical_optics_rcs with the one-way phase"),
+    M("metrics-entropy-in-bits", "clisar/metrics.py", "return float(-(nz * np.log(nz)).sum())",
+      "return float(-(nz * np.log2(nz)).sum())", ("tests/test_metrics.py",), "entropy in bits, not nats"),
+    M("metrics-contrast-of-magnitudes", "clisar/metrics.py", "    return float(i.std() / mean)\n",
+      "    return float(np.sqrt(i).std() / np.sqrt(i).mean())\n", ("tests/test_metrics.py",),
+      "contrast of |X| instead of |X|²"),
+    M("soft-threshold-halved", LIN, "return np.where(mag > thr, v * (1 - thr / mag), 0)",
+      "return np.where(mag > thr, v * (1 - 0.5 * thr / mag), 0)", ("tests/test_model_solvers.py",),
+      "the model solvers' soft threshold at half of λ·step"),
+    M("pipeline-mask-not-applied", PIPE, "    observed = np.where(mask, received, 0)\n", "    observed = received\n",
+      ("tests/test_pipeline.py", "tests/test_pipeline_paths.py"), "the missing pulses keep their echo"),
+    M("alignment-subbin-sign", AF, "return float(k + (0.5 * (a - d) / den", "return float(k - (0.5 * (a - d) / den",
+      ("tests/test_autofocus_paths.py",), "the alignment's sub-bin refinement with the wrong sign (host code both engines share)"),
+    M("detrend-slope-sign", AF, "out[idx] = y - y.mean() - t * (", "out[idx] = y - y.mean() + t * (",
+      ("tests/test_autofocus_paths.py",), "detrend_phase adds the fitted slope instead of removing it"),
+    M("mean-slope-sign", AF, "return 2 * np.pi * _lag(c, int(np.argmax(c))) / big",
+      "return -2 * np.pi * _lag(c, int(np.argmax(c))) / big", ("tests/test_autofocus_paths.py",), "the phasors' mean slope with the wrong sign"),
+    M("without-shift-ramp-sign", AF, "ramp = np.exp(-1j * b * np.arange(v.size))", "ramp = np.exp(1j * b * np.arange(v.size))",
+      ("tests/test_autofocus_paths.py",), "the estimate's linear phase added instead of dropped"),
+    M("phase-difference-slope-sign", AF, "e = e * np.exp(-1j * _mean_slope(e) * np.arange(e.size))",
+      "e = e * np.exp(1j * _mean_slope(e) * np.arange(e.size))", ("tests/test_autofocus_paths.py",), "the phase metric's slope removal with the wrong sign"),
+    M("phase-update-conjugate", AF, "z = (np.conj(model) * y).sum(axis=0)", "z = (model * np.conj(y)).sum(axis=0)",
+      ("tests/test_autofocus_paths.py",), "the joint phase update with the conjugate on the data"),
+    M("phase-update-axis", AF, "z = (np.conj(model) * y).sum(axis=0)", "z = (np.conj(model) * y).sum(axis=1)",
+      ("tests/test_autofocus_paths.py",), "the joint phase update summed over pulses instead of frequencies"),
+    M("model-data-unnormalised", AF, "np.fft.ifftshift(np.asarray(image, np.complex128)), norm=\"ortho\")",
+      "np.fft.ifftshift(np.asarray(image, np.complex128)), norm=\"backward\")", ("tests/test_autofocus_paths.py",),
+      "the joint fit's model data without the unitary scaling"),
+    M("range-ramp-sign", AF, "return np.exp(2j * np.pi * np.multiply.outer(np.arange(m), shifts_bins) / m)",
+      "return np.exp(-2j * np.pi * np.multiply.outer(np.arange(m), shifts_bins) / m)", ("tests/test_autofocus_paths.py",),
+      "the range ramp moves profiles toward higher range"),
+    M("orbit-frame-rows-swapped", "clisar/motion.py", "np.stack([np.cross(c, r), r, c], axis=-2)",
+      "np.stack([np.cross(c, r), c, r], axis=-2)", ("tests/test_pipeline_paths.py",), "the orbit frame's radial and cross-track rows swapped"),
+    M("orbit-prediction-from-first-pulse", "clisar/motion.py", "pred = d - d[int(np.argmin(np.abs(t)))]", "pred = d - d[0]",
+      ("tests/test_pipeline_paths.py",), "the prediction error counted from the first pulse, not the CPI centre"),
+    M("uncorrected-not-registered", PIPE, "raw = _scores(unc, ref, sim.truth, True)", "raw = _scores(unc, ref, sim.truth, False)",
+      ("tests/test_pipeline_paths.py",), "the uncorrected image scored unregistered beside a registered estimate"),
+    M("estimate-never-registered", PIPE, "scores = _scores(res, ref, sim.truth, estimating)",
+      "scores = _scores(res, ref, sim.truth, False)", ("tests/test_pipeline_paths.py",), "the estimated image scored unregistered"),
+    M("everything-registered", PIPE, "scores = _scores(res, ref, sim.truth, estimating)",
+      "scores = _scores(res, ref, sim.truth, True)", ("tests/test_pipeline_paths.py",), "images of runs without estimation registered too"),
+    M("registration-only-with-phase", PIPE, "scores = _scores(res, ref, sim.truth, estimating)",
+      "scores = _scores(res, ref, sim.truth, res.phase_estimate_rad is not None)", ("tests/test_pipeline_paths.py",),
+      "the old rule: only images with a phase estimate registered"),
+    M("score-ignores-registered", PIPE, "    if registered and reference is not None and np.any(reference):",
+      "    if False:", ("tests/test_pipeline_paths.py",), "score(registered=True) does not register"),
+    M("optics-at-lowest-frequency", PIPE, "amps = optics.facet_amplitudes(body, scat.face_index, los_body, C_M_S / r.carrier_hz,",
+      "amps = optics.facet_amplitudes(body, scat.face_index, los_body, C_M_S / (r.carrier_hz - 0.5 * r.bandwidth_hz),",
+      ("tests/test_pipeline_paths.py",), "a scene's physical-optics amplitudes at the lowest frequency, not the band centre"),
+    M("phase-truth-at-highest-frequency", PIPE, "- 4 * np.pi * sim.freqs_hz[0] * np.nan_to_num(dr) / C_M_S",
+      "- 4 * np.pi * sim.freqs_hz[-1] * np.nan_to_num(dr) / C_M_S", ("tests/test_pipeline_paths.py",), "the phase truth's carrier at the highest frequency"),
+    M("manifest-size-of-the-name", "clisar/outputs.py", "entries.append({\"name\": name, \"bytes\": len(data),",
+      "entries.append({\"name\": name, \"bytes\": len(name),", ("tests/test_pipeline_paths.py",), "the manifest's sizes of the names, not the files"),
+    M("link-4pi-squared", "clisar/link.py", "- 30 * math.log10(4 * math.pi)\n", "- 20 * math.log10(4 * math.pi)\n",
+      ("tests/test_link_optics.py",), "the radar equation with (4π)² for (4π)³"),
+    M("link-pulse-width-per-burst", "clisar/link.py", "else 1.0 / (radar.prf_hz * radar.n_freqs)", "else 1.0 / radar.prf_hz",
+      ("tests/test_link_optics.py",), "the default pulse width one burst, not one step"),
+    M("optics-los-sign", "clisar/optics.py", "l_hat = -d / np.linalg.norm(d, axis=1, keepdims=True)",
+      "l_hat = d / np.linalg.norm(d, axis=1, keepdims=True)", ("tests/test_link_optics.py", "tests/test_pipeline_paths.py"),
+      "physical_optics_rcs looks from behind (target → radar)"),
+)
+
+
+# ---------------------------------------------------------------------------------------------
+def _machine() -> str:
+    """A file-name tag of this CPU, e.g. ``amd-epyc-7b13-2cores``."""
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1]
+                break
+    except OSError:
+        pass
+    tag = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
+    return f"{tag}-{os.cpu_count()}cores"
+
+
+def _copy_tree(dst: Path) -> None:
+    """The working tree as git sees it (tracked, and untracked but not ignored) into ``dst``."""
+    files = subprocess.run(["git", "ls-files", "-z", "-co", "--exclude-standard"], cwd=ROOT, check=True,
+                           capture_output=True).stdout.split(b"\0")
+    for raw in files:
+        if not raw:
+            continue
+        rel = raw.decode()
+        src = ROOT / rel
+        if not src.is_file():  # deleted but still tracked
+            continue
+        out = dst / rel
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, out)
+
+
+def _pytest(copy: Path, tests: tuple, timeout_s: float) -> tuple[str, str, float]:
+    """Run ``tests`` in ``copy``; (outcome "passed" / "failed" / "error", first failing test, s).
+    The child runs in its own process group, killed whole on a timeout."""
+    env = dict(os.environ, PYTHONPATH=str(copy), PYTHONDONTWRITEBYTECODE="1")
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-m", "not large", *tests]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=copy, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        return "error", f"timed out after {timeout_s:.0f} s", time.perf_counter() - t0
+    dt = time.perf_counter() - t0
+    failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", out, re.M)
+    if proc.returncode == 0:
+        return "passed", "", dt
+    if proc.returncode == 1 and failed:
+        return "failed", failed[0], dt
+    tail = " | ".join(out.strip().splitlines()[-3:])
+    return "error", f"pytest exit {proc.returncode}: {tail}", dt
+
+
+def _check_imports_package_from(copy: Path) -> None:
+    env = dict(os.environ, PYTHONPATH=str(copy))
+    where = subprocess.run([sys.executable, "-c", "import clisar; print(clisar.__file__)"], cwd=copy, env=env,
+                           capture_output=True, text=True, check=True).stdout.strip()
+    if not Path(where).resolve().is_relative_to(copy.resolve()):
+        raise SystemExit(f"mutants: the copy's package is not the one imported ({where}); is clisar installed "
+                         "other than in editable mode?")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default="", help="comma-separated mutant names (default: all)")
+    ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per pytest run (default 900)")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results"), help="folder for the report")
+    args = ap.parse_args(argv)
+    chosen = list(MUTANTS)
+    if args.only:
+        names = [n.strip() for n in args.only.split(",") if n.strip()]
+        unknown = sorted(set(names) - {m.name for m in MUTANTS})
+        if unknown:
+            ap.error(f"--only: unknown mutant(s) {', '.join(unknown)}; see --list")
+        chosen = [m for m in MUTANTS if m.name in names]
+    if args.list:
+        for m in chosen:
+            print(f"{m.name:<40} {m.path:<32} {m.what}")
+        return 0
+    stale = [m for m in chosen if (ROOT / m.path).read_text().count(m.old) != 1]
+    rows = []
+    t_start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="clisar-mutants-") as tmp:
+        copy = Path(tmp) / "tree"
+        _copy_tree(copy)
+        _check_imports_package_from(copy)
+        baseline = sorted({t for m in chosen if m not in stale for t in m.tests})
+        outcome, first, dt = _pytest(copy, tuple(baseline), args.timeout)
+        print(f"baseline ({len(baseline)} test files): {outcome} in {dt:.0f} s {first}", flush=True)
+        if outcome != "passed":
+            print("mutants: the unmodified tree does not pass its tests; fix that first", file=sys.stderr)
+            return 2
+        for m in chosen:
+            if m in stale:
+                rows.append({"name": m.name, "path": m.path, "what": m.what, "result": "stale", "by": "", "s": 0.0})
+                print(f"{m.name:<40} STALE (its text no longer occurs exactly once in {m.path})", flush=True)
+                continue
+            target = copy / m.path
+            original = target.read_text()
+            target.write_text(original.replace(m.old, m.new, 1))
+            try:
+                outcome, first, dt = _pytest(copy, m.tests, args.timeout)
+            finally:
+                target.write_text(original)
+            result = {"failed": "caught", "passed": "survived"}.get(outcome, "error")
+            rows.append({"name": m.name, "path": m.path, "what": m.what, "result": result, "by": first, "s": round(dt, 1)})
+            print(f"{m.name:<40} {result.upper():<9} {dt:6.0f} s  {first}", flush=True)
+    total = time.perf_counter() - t_start
+    counts = {k: sum(r["result"] == k for r in rows) for k in ("caught", "survived", "error", "stale")}
+    _write(Path(args.out), rows, counts, total)
+    print(f"{counts['caught']} caught, {counts['survived']} survived, {counts['error']} errors, "
+          f"{counts['stale']} stale, {total:.0f} s")
+    return 0 if counts["caught"] == len(rows) else 1
+
+
+def _write(out: Path, rows: list, counts: dict, total_s: float) -> None:
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                            text=True).stdout.strip()
+    dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                                capture_output=True, text=True).stdout.strip())
+    meta = {"machine": _machine(), "commit": commit + ("+changes" if dirty else ""), "python": platform.python_version(),
+            "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M"),
+            "total_s": round(total_s, 1), **counts}
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"mutants-{meta['machine']}"
+    md = ["# Mutation check (`python scripts/mutants.py`)\n",
+          f"- machine: {meta['machine']}; python {meta['python']}; commit {meta['commit']}; {meta['date_utc']} UTC",
+          f"- {counts['caught']} caught, {counts['survived']} survived, {counts['error']} errors, {counts['stale']} stale "
+          f"of {len(rows)} mutants, {total_s:.0f} s. Each mutant is one edit of the source; caught: a test of the "
+          "files it names failed (the first one shown).\n",
+          "| mutant | file | break | result | caught by | s |", "|---|---|---|---|---|---:|"]
+    for r in rows:
+        md.append(f"| {r['name']} | `{r['path']}` | {r['what']} | {r['result']} | `{r['by']}` | {r['s']:.0f} |")
+    tmp_json, tmp_md = stem.with_suffix(".json.tmp"), stem.with_suffix(".md.tmp")
+    tmp_json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
+    tmp_md.write_text("\n".join(md) + "\n")
+    tmp_json.replace(stem.with_suffix(".json"))
+    tmp_md.replace(stem.with_suffix(".md"))
+    print(f"wrote {stem}.md and .json")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
