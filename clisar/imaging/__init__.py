@@ -644,7 +644,7 @@ def _model_formation(formation, data, mask, method, geometry, grid_m, engine, wi
         op = _exact.ExactOperator(a.shape, mask, geometry, grid, device=device, precision=precision)
     y = np.where(op.d, a.astype(np.complex128), 0)
     aty = op.adjoint(y)
-    lam_abs, lmax = _linear.lam_for(aty, lam)
+    lam_abs, lmax, sigma = _linear.lam_for(aty, lam)
     setup = time.perf_counter() - t_start
     rec = _Recorder(callback, t0=t_start)
     solve = dict(max_iter=max_iter, tol=tol, truth=t, recorder=rec)
@@ -662,7 +662,7 @@ def _model_formation(formation, data, mask, method, geometry, grid_m, engine, wi
         lam_rel=float(out["lam_rel"]), iterations=int(out["iterations"]), converged=bool(out["converged"]),
         runtime_s=time.perf_counter() - t_start, setup_s=setup, objective=float(out["objective"]),
         nmse=(metrics.nmse(img, t) if t is not None else math.nan), history=rec.history(),
-        lam_rule=("auto" if lam == "auto" else "given"), penalty=rule, **common)
+        lam_rule=("auto" if lam == "auto" else "given"), noise_scale=sigma, penalty=rule, **common)
 
 
 def _kernel_set(method, loss, huber_delta) -> tuple:

@@ -51,14 +51,14 @@ def power_norm2(normal, shape: tuple, iterations: int = 20, seed: int = 0) -> fl
     return 1.1 * max(lam, 1e-30)
 
 
-def lam_for(aty: np.ndarray, lam: float | str) -> tuple[float, float]:
-    """(λ, λ_max): ``lam`` "auto" (the range-Doppler noise rule on Aᴴy, :mod:`.rules`) or a
-    number relative to λ_max = max|Aᴴy|."""
+def lam_for(aty: np.ndarray, lam: float | str) -> tuple[float, float, float]:
+    """(λ, λ_max, σ): ``lam`` "auto" (the range-Doppler noise rule on Aᴴy, :mod:`.rules`, with
+    σ = median|Aᴴy|/√ln 2) or a number relative to λ_max = max|Aᴴy| (σ NaN: none needed)."""
     lmax = float(np.abs(aty).max()) if aty.size else 0.0
     if lam == "auto":
         sigma = float(np.median(np.abs(aty))) / math.sqrt(math.log(2.0))
-        return max(_rules.auto_lam(sigma, aty.size, _rules.AUTO_FACTOR), _rules.AUTO_FLOOR * lmax), lmax
-    return float(lam) * lmax, lmax
+        return max(_rules.auto_lam(sigma, aty.size, _rules.AUTO_FACTOR), _rules.AUTO_FLOOR * lmax), lmax, sigma
+    return float(lam) * lmax, lmax, math.nan
 
 
 def admm_options(method: str, lam_rel: float, norm2: float, overrides: dict | None = None,
