@@ -206,7 +206,7 @@ __kernel void af_pga_width(const int N, const int it, __global const real *avg, 
         int d = 2;
         for (int k = 0; k < N; ++k) {
             const int e = k - N / 2;
-            if (avg[k] >= top * (real)0.1) d = max(d, e < 0 ? -e : e);
+            if (avg[k] >= top * (real)0.1) d = max(d, (int)abs(e)); /* the builtin: a select the compiler may turn into an intrinsic some devices lack */
         }
         w = max(min(width[1], 2 * d + 1), 5);
     }
@@ -298,10 +298,11 @@ __kernel void af_profile_spectrum(const int M, const int P, const int L, __globa
             real step_cyc = s[p] / (real)M, cyc = (real)nu0 * step_cyc;  /* |cyc| < M: a few ulps of a cycle */
             step_cyc -= rint(step_cyc);
             cyc -= rint(cyc);
-            real c0, c1;
-            const real s0 = sincos((real)(2 * M_PI_F) * cyc, &c0), s1 = sincos((real)(2 * M_PI_F) * step_cyc, &c1);
-            real2 e = (real2)(c0, s0);
-            const real2 turn = (real2)(c1, s1);
+            /* sin and cos, not sincos with a private pointer: two per run and pulse, and portable to
+             * the simulator (Oclgrind's uninitialised-value check aborts on sincos into private memory) */
+            const real a0 = (real)(2 * M_PI_F) * cyc, a1 = (real)(2 * M_PI_F) * step_cyc;
+            real2 e = (real2)(cos(a0), sin(a0));
+            const real2 turn = (real2)(cos(a1), sin(a1));
             __global const real2 *lp = lags + p * M + nu0;
             for (int j = 0; j < len; ++j) {
                 acc[j] += cmul(lp[j], e);

@@ -41,8 +41,16 @@ typedef double8 dv;
 #else
 #error "DL (double lanes per builtin call, 4 or 8) must be defined"
 #endif
-/* sn = sin(t), c = cos(t) for a realv t */
-#if REAL_DOUBLE && DL == 4
+/* sn = sin(t), c = cos(t) for a realv t. SPLIT_SINCOS (set for the Oclgrind simulator only, whose
+ * uninitialised-value check aborts on a sincos storing through a private pointer): sin and cos. */
+#if defined(SPLIT_SINCOS) && SPLIT_SINCOS
+#define SINCOS_R(t, sn, c)                                                                  \
+    {                                                                                       \
+        const realv t_ = (t);                                                               \
+        sn = sin(t_);                                                                       \
+        c = cos(t_);                                                                        \
+    }
+#elif REAL_DOUBLE && DL == 4
 #define SINCOS_R(t, sn, c)                                                                  \
     {                                                                                       \
         const dv t_ = (t);                                                                  \

@@ -550,14 +550,22 @@ typedef ulong real_bits;
 typedef uint real_bits;
 #define LOCAL_CMPXCHG atomic_cmpxchg
 #endif
-/* *addr += v for a real in local memory, by compare-and-swap on its bits */
+/* *addr += v for a real in local memory, by compare-and-swap on its bits. Every access is atomic
+ * (a plain read beside another work-item's compare-and-swap is a data race in the OpenCL memory
+ * model): the first read is a compare-and-swap of 0 with 0, which changes nothing, and a failed
+ * swap returns the value it found, the next try's start. */
 inline void local_add(volatile __local real *addr, real v)
 {
+    volatile __local real_bits *bits = (volatile __local real_bits *)addr;
     union { real_bits u; real f; } old, upd;
-    do {
-        old.f = *addr;
+    old.u = LOCAL_CMPXCHG(bits, (real_bits)0, (real_bits)0);
+    for (;;) {
         upd.f = old.f + v;
-    } while (LOCAL_CMPXCHG((volatile __local real_bits *)addr, old.u, upd.u) != old.u);
+        const real_bits seen = LOCAL_CMPXCHG(bits, old.u, upd.u);
+        if (seen == old.u)
+            break;
+        old.u = seen;
+    }
 }
 
 __kernel void echo_nufft_spread(const int G, const int NP, const int K, const int KC,

@@ -39,7 +39,9 @@ __kernel void polar_spread(const int GR, const int GC, const real beta, __global
     const int tiles_c = GC / TILE;
     const int t = get_global_id(0);
     if (t >= (GR / TILE) * tiles_c) return;
-    const int r0 = (t / tiles_c) * TILE, c0 = (t % tiles_c) * TILE;
+    /* tiles_c is a power of two (GC is): the column by a mask, not t % tiles_c, whose pairing with
+     * t / tiles_c the compiler may rewrite with a `freeze` instruction some simulators lack */
+    const int r0 = (t / tiles_c) * TILE, c0 = (t & (tiles_c - 1)) * TILE;
     real2 acc[TILE * TILE];
     for (int i = 0; i < TILE * TILE; ++i) acc[i] = (real2)(0, 0);
     for (int e = start[t]; e < start[t + 1]; ++e) {

@@ -137,7 +137,10 @@ def backproject_numpy(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m
 def _defines(dev, double: bool, uniform: bool) -> dict:
     """backprojection.cl's defines; DL: the double vectors' lanes per builtin call (the device's
     native double width)."""
-    return {"REAL_DOUBLE": int(double), "UNIFORM": int(uniform), "SEED": _SEED, "DL": dev.vector_lanes("double", choices=(4, 8))}
+    defines = {"REAL_DOUBLE": int(double), "UNIFORM": int(uniform), "SEED": _SEED, "DL": dev.vector_lanes("double", choices=(4, 8))}
+    if dev.info.platform == "Oclgrind":  # the simulator's uninitialised-value check aborts on sincos into private memory
+        defines["SPLIT_SINCOS"] = 1
+    return defines
 
 
 def _program_variants(dev) -> list[tuple[str, dict]]:
