@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 UV_VERSION := 0.13.15
 LOCK_PYTHON ?= 3.11
 
-.PHONY: demo test test-large test-latest lock bench bench-quick devices setup
+.PHONY: demo test test-large test-gpu-sim test-latest lock bench bench-quick devices setup
 
 setup:
 	@CLISAR_VENV=$(VENV) bash scripts/setup.sh
@@ -19,6 +19,11 @@ test: setup
 
 test-large: setup
 	@$(PY) -m pytest -q -m large tests
+
+# the GPU code paths (VkFFT, local-memory NUFFT spreading, GPU work-group layouts) on Oclgrind, a
+# simulated GPU checking every access, data race and uninitialised value (scripts/gpu-sim.sh)
+test-gpu-sim: setup
+	@CLISAR_VENV=$(VENV) bash scripts/gpu-sim.sh
 
 # the suite against the newest releases pyproject.toml's ranges allow, in .venv-latest: drift
 # shows here before it reaches the lock

@@ -45,3 +45,14 @@ def fp64_device(device):
     if not device.fp64:
         pytest.skip(f"{device.info.describe()} has no fp64")
     return device
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Under `make test-gpu-sim` (CLISAR_GPU_SIM=1), the device the gpu_sim cases ran on."""
+    if os.environ.get("CLISAR_GPU_SIM") != "1":
+        return
+    sims = [i for i in _INFOS if i.platform == "Oclgrind"]
+    checks = [n[9:].lower() for n in ("OCLGRIND_CHECK_API", "OCLGRIND_DATA_RACES", "OCLGRIND_UNINITIALIZED")
+              if os.environ.get(n) == "1"]
+    terminalreporter.write_sep("=", f"simulated GPU: {sims[0].describe()}; checks: memory, {', '.join(checks)}"
+                               if sims else "simulated GPU: none visible (Oclgrind's ICD not in OCL_ICD_VENDORS)")
