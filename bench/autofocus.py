@@ -3,6 +3,7 @@ ISS pass, and what range alignment, autofocus and joint sparse estimation recove
 their cost.
 
     python bench/autofocus.py [--device SEL] [--seeds S] [--quick]
+    python bench/autofocus.py --cost-runs 5   # the cost case alone, 5 runs: autofocus-cost-runs-<machine>.md
 
 Errors (the [motion] table): ``orbit`` a predicted state 1 km along track (a ~42 m range walk over
 the CPI), ``phase`` 1 rad RMS of white phase noise plus a 2π quadratic term, ``both``.
@@ -28,7 +29,9 @@ the CPI), ``phase`` 1 rad RMS of white phase noise plus a 2π quadratic term, ``
 * ``cost``: the estimation's time against one iadmm and one admm (fixed penalty) solve of the same
   data on the same device and model, at 128² (default scene) and 256² (the Ku preset, range-Doppler
   and polar models), with the phase errors (the Ku preset's 8 s CPI would walk a 1 km along-track
-  error out of its 18 m window, which is refused).
+  error out of its 18 m window, which is refused). ``--cost-runs N`` runs this case alone N times,
+  each run in a fresh process, and writes each run's medians and the ratios' range over the runs
+  (``autofocus-cost-runs-<machine>.{json,md}``; the harness's full mode runs it with N = 5).
 """
 
 from __future__ import annotations
@@ -77,21 +80,26 @@ def _label(autofocus: str, order: float) -> str:
     return autofocus if autofocus == "pga" or order == 1.0 else f"{autofocus} α={order:g}"
 
 
-def _registered_nmse(m) -> float:
-    """An error-free run's NMSE read like a corrected one's: after the same registration (its
-    fractional-cell search also nudges an image that is already in place)."""
-    from clisar.imaging.autofocus import register
+def _registered(m, truth=None) -> dict:
+    """An error-free run's scores read like a corrected one's, by the pipeline's one rule
+    (:func:`clisar.pipeline.score` with ``registered=True``; its fractional-cell search also
+    nudges an image that is already in place)."""
+    from clisar.pipeline import score
 
-    ref = m.reference.image
-    return float(clisar.nmse(register(m.result.image, ref), ref, db=True, magnitude=True, gain_correct=True))
+    return score(m.result.image, reference=m.reference.image, truth=truth, registered=True)
+
+
+def _registered_nmse(m) -> float:
+    return float(_registered(m)["nmse_db"])
 
 
 def full_aperture(dev, seeds) -> list:
     rows = []
     base = DEFAULT_SCENE.replace(**{"aperture.pattern": "none", "noise.snr_db": 10.0, "imaging.methods": ["rd"]})
     for seed in seeds:
-        free_run = _run(base.replace(seed=seed), dev).methods["rd"]
-        free = dict(free_run.metrics, nmse_db=_registered_nmse(free_run))
+        run = _run(base.replace(seed=seed), dev)
+        free_run = run.methods["rd"]
+        free = dict(free_run.metrics, **_registered(free_run, run.simulation.truth))
         for err, changes in ERRORS.items():
             align = "entropy" if "motion.along_track_error_m" in changes else "none"
             for af, order in [("pga", 1.0)] + [("entropy", o) for o in ORDERS]:
@@ -174,7 +182,7 @@ def points(dev, seeds) -> list:
     return rows
 
 
-def cost(dev) -> list:
+def cost(dev, repeats=REPEATS, repeats_polar=REPEATS_POLAR) -> list:
     """The estimation's time against one iadmm solve on the same (error-carrying) data."""
     from clisar.pipeline import simulate
 
@@ -189,16 +197,16 @@ def cost(dev) -> list:
     polar_calls = {"iadmm": {"formation": "polar"}, "admm": {"method": "admm", "formation": "polar"},
                    **{f"{_label('entropy', o)} on the polar image (from pga)": {
                        "method": "rd", "formation": "polar", "autofocus": "entropy", "entropy_order": o} for o in ORDERS}}
-    for label, scene, calls, repeats in (("default 128²", DEFAULT_SCENE, rd_calls, REPEATS),
-                                         ("ku preset 256²", preset_scene("ku"), rd_calls, REPEATS),
-                                         ("ku preset 256², polar model", preset_scene("ku"), polar_calls, REPEATS_POLAR)):
+    for label, scene, calls, rounds in (("default 128²", DEFAULT_SCENE, rd_calls, repeats),
+                                         ("ku preset 256²", preset_scene("ku"), rd_calls, repeats),
+                                         ("ku preset 256², polar model", preset_scene("ku"), polar_calls, repeats_polar)):
         sc = scene.replace(**ERRORS["phase"], **{"aperture.pattern": "none", "noise.snr_db": 10.0})
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             sim = simulate(sc, device=dev)
         full = np.ones(sim.mask.shape, bool)
         times = {what: [] for what in calls}
-        for _ in range(repeats + 1):  # the first round builds kernels and plans; rounds interleave
+        for _ in range(rounds + 1):  # the first round builds kernels and plans; rounds interleave
             for what, kw in calls.items():  # the calls, so a busy spell hits them all alike
                 r = clisar.reconstruct(sim.noisy, full, geometry=sim.geometry, device=dev, **{"method": "iadmm", **kw})
                 times[what].append(r.runtime_s if what in SOLVES else r.autofocus_s)
@@ -207,11 +215,53 @@ def cost(dev) -> list:
         for what, t in out.items():
             rows.append({"case": "cost", "size": label, "what": what, "s": t, "x_iadmm": t / out["iadmm"],
                          "x_admm": t / out["admm"], "s_min": best[what], "x_iadmm_min": best[what] / best["iadmm"],
-                         "repeats": repeats})
+                         "repeats": rounds})
             print(f"  cost {label:<28} {what:<44} {t:.4f} s  {t / out['iadmm']:.2f}× one iadmm solve "
                   f"(fastest rounds: {best[what] / best['iadmm']:.2f}×), {t / out['admm']:.2f}× one admm solve",
                   flush=True)
     return rows
+
+
+def _cost_cell(s: float, x: float, x_min: float) -> str:
+    t = f"{1e3 * s:.1f} ms" if s < 1.0 else f"{s:.2f} s"
+    return f"{t}, {x:.2f}× ({x_min:.2f}×)"
+
+
+def _span(values, spec=".2f") -> str:
+    lo, hi = format(min(values), spec), format(max(values), spec)
+    return lo if lo == hi else f"{lo}–{hi}"
+
+
+def cost_runs(dev, runs: int, repeats: int, repeats_polar: int, device_sel) -> tuple[list, str]:
+    """The cost table ``runs`` times, each run in a fresh process (its own kernel builds, plans
+    and caches, as separate benchmark runs have); rows and the markdown table with each run's
+    medians and the range of the ratios over the runs."""
+    import json
+    import subprocess
+    import tempfile
+
+    per_run = []
+    for i in range(runs):
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "cost.json"
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--_cost-json", str(out), "--cost-repeats", str(repeats),
+                   "--cost-repeats-polar", str(repeats_polar)] + (["--device", device_sel] if device_sel else [])
+            print(f"  cost run {i + 1} of {runs}", flush=True)
+            subprocess.run(cmd, check=True)
+            per_run.append(json.loads(out.read_text()))
+    rows = []
+    for i, got in enumerate(per_run, 1):
+        rows += [dict(r, case="cost-runs", run=i, run_date_utc=got["date_utc"]) for r in got["rows"]]
+    keys = list(dict.fromkeys((r["size"], r["what"]) for r in rows))
+    md = ["| data | what | " + " | ".join(f"run {i}" for i in range(1, runs + 1))
+          + " | × iadmm over runs | × admm over runs | × iadmm, fastest rounds, over runs |",
+          "|---|---|" + "---|" * runs + "---:|---:|---:|"]
+    for k in keys:
+        sel = [r for r in rows if (r["size"], r["what"]) == k]
+        md.append(f"| {k[0]} | {k[1]} | " + " | ".join(_cost_cell(r["s"], r["x_iadmm"], r["x_iadmm_min"]) for r in sel)
+                  + f" | {_span([r['x_iadmm'] for r in sel])} | {_span([r['x_admm'] for r in sel])} | "
+                  f"{_span([r['x_iadmm_min'] for r in sel])} |")
+    return rows, "\n".join(md)
 
 
 #: the conditions of the ``orders`` case (the full and sparse cases cover +10 dB full and −10 dB sparse)
@@ -284,14 +334,41 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default=None)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="one seed, no cost table")
+    ap.add_argument("--cost-runs", type=int, default=0, metavar="N",
+                    help="only the cost table, N runs, each in its own process: autofocus-cost-runs-<machine>.{json,md}")
+    ap.add_argument("--cost-repeats", type=int, default=REPEATS, help=f"timed rounds of the cost table (default {REPEATS})")
+    ap.add_argument("--cost-repeats-polar", type=int, default=REPEATS_POLAR,
+                    help=f"timed rounds on the polar model (default {REPEATS_POLAR})")
+    ap.add_argument("--_cost-json", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     dev = clisar.get_device(args.device)
     meta = _common.provenance(dev)
+    if args._cost_json:  # one run of --cost-runs: rows to a file, nothing published
+        import json
+
+        rows = cost(dev, args.cost_repeats, args.cost_repeats_polar)
+        Path(args._cost_json).write_text(json.dumps(_common.jsonable({"date_utc": meta["date_utc"], "rows": rows})))
+        return 0
+    if args.cost_runs:
+        t0 = time.perf_counter()
+        rows, table = cost_runs(dev, args.cost_runs, args.cost_repeats, args.cost_repeats_polar, args.device)
+        meta["wall_s"] = time.perf_counter() - t0
+        meta["case"] = {"runs": args.cost_runs, "repeats": args.cost_repeats, "repeats_polar": args.cost_repeats_polar}
+        md = [f"# Motion-estimation cost: {args.cost_runs} runs of the cost table of `bench/autofocus.py`\n",
+              *_common.provenance_lines(meta, f"`python bench/autofocus.py --cost-runs {args.cost_runs}` "
+                                              "(`python -m bench --suite autofocus`, case cost-runs)"),
+              f"- each run a fresh process; each cell: the median of {args.cost_repeats} interleaved rounds after a first "
+              f"({args.cost_repeats_polar} on the polar model), its ratio to one iadmm solve of the same data and model "
+              "and, in brackets, the ratio of the fastest rounds; the last columns: the range of the ratios over the "
+              f"runs. Phase errors (1 rad RMS white + 2π quadratic), full aperture, Class A +10 dB. Shared, noisy "
+              f"machine; the runs differ by its load. Wall time {meta['wall_s']:.0f} s.\n",
+              table]
+        return _common.publish("autofocus-cost-runs", dev, _common.jsonable(meta), _common.jsonable(rows), "\n".join(md) + "\n")
     seeds = list(range(1, 2 if args.quick else args.seeds + 1))
     t0 = time.perf_counter()
     rows = full_aperture(dev, seeds) + sparse(dev, seeds) + points(dev, seeds) + orders(dev, seeds)
     rows += migrating(dev, seeds)
-    rows += [] if args.quick else cost(dev)
+    rows += [] if args.quick else cost(dev, args.cost_repeats, args.cost_repeats_polar)
     meta["wall_s"] = time.perf_counter() - t0
     md = ["# Motion errors: range alignment, autofocus and joint sparse estimation\n",
           *_common.provenance_lines(meta),
@@ -352,8 +429,9 @@ def main(argv=None) -> int:
                   f"{_mean(sel, 'entropy_uncorrected'):.3f} | {e:.3f} | {ef:.3f} | {100 * (e / ef - 1):+.1f} % | "
                   f"{_mean(sel, 'phase_error_rms_rad'):.3f} | {_mean(sel, 'estimation_s'):.2f} |")
     if any(r["case"] == "cost" for r in rows):
-        md += [f"\n## Cost against one iadmm and one admm solve on the same data and model (medians of {REPEATS} "
-               f"interleaved rounds after a first; {REPEATS_POLAR} on the polar model)\n",
+        md += [f"\n## Cost against one iadmm and one admm solve on the same data and model (medians of {args.cost_repeats} "
+               f"interleaved rounds after a first; {args.cost_repeats_polar} on the polar model; repeated runs: "
+               "`autofocus-cost-runs-*.md`)\n",
                "| data | what | s | × iadmm | × admm | fastest round s | × iadmm, fastest rounds |",
                "|---|---|---:|---:|---:|---:|---:|"]
         md += [f"| {r['size']} | {r['what']} | {r['s']:.4f} | {r['x_iadmm']:.2f} | {r['x_admm']:.2f} | "

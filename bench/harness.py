@@ -13,7 +13,8 @@ program caches, threads and memory never colour another's timings):
 * ``backprojection``: back-projection terms per second, device against its NumPy twin
   (``bench/backprojection.py``).
 * ``autofocus``: orbit-prediction and phase errors on the ISS pass, what range alignment, PGA,
-  minimum-entropy and joint sparse estimation recover, and their cost (``bench/autofocus.py``).
+  minimum-entropy and joint sparse estimation recover, and their cost (``bench/autofocus.py``);
+  and the cost case alone in 5 runs, each its own process (``autofocus-cost-runs-<machine>.md``).
 * ``polar``: error against run time of range-Doppler, polar format and back-projection on a
   wide-angle turntable and the radar presets, sparse imaging on each model, and the crossover
   (``bench/polar.py``).
@@ -32,9 +33,12 @@ never overwrites a full one):
   and ``harness-*-<machine>.png`` Pareto plots (error against time) of this run's echo and
   imaging rows.
 
-``--quick`` (a smoke run: small sizes, one or two repeats) took 100–140 s for ``all`` on a shared
-2-core Xeon with PoCL; the full mode took 791 s (13 min: target 332 s, imaging 265 s, echo
-106 s, paper 57–100 s, the rest under 15 s each). Each summary states its own wall time.
+``--quick`` (a smoke run: small sizes, one or two repeats) writes under ``bench/results/quick/``,
+which git ignores, so smoke output never stands beside published results. The full mode took
+4244 s on a shared 2-core AMD EPYC with PoCL (imaging 774 s, polar 753 s, paper 531 s, autofocus
+337 s + 247 s for the cost runs, echo 303 s, sweep 241 s, the rest under 50 s each; target was
+stopped after 932 s: without embreex its exact occlusion reference took hours, which
+``bench/target.py`` now skips). Each summary states its own wall time.
 """
 
 from __future__ import annotations
@@ -88,7 +92,9 @@ CASES = {
     "backprojection": [Case("backprojection", "backprojection", "backprojection", full=(),
                             quick=("--size", "32", "--repeats", "1"))],
     "polar": [Case("polar", "polar", "polar", full=(), quick=("--quick",))],
-    "autofocus": [Case("autofocus", "autofocus", "autofocus", full=(), quick=("--quick",))],
+    "autofocus": [Case("autofocus", "autofocus", "autofocus", full=(), quick=("--quick",)),
+                  Case("autofocus", "cost-runs", "autofocus", full=("--cost-runs", "5"),
+                       quick=("--cost-runs", "2", "--cost-repeats", "1", "--cost-repeats-polar", "1"))],
     "geometry": [Case("geometry", "geometry", "geometry", full=(), quick=("--repeats", "1", "--pulses", "512"))],
     "target": [Case("target", "target", "target", full=(), quick=("--quick", "--repeats", "1"), device=False)],
     "optics": [Case("optics", "optics", "optics", full=(), quick=("--quick", "--repeats", "1"))],
@@ -302,6 +308,13 @@ def headline(suite: str, rows: list) -> list:
                                f"(error-free {r['nmse_free_db']:.2f})")
                 elif r["case"] == "cost":
                     out.append(f"{r['size']} {r['what']}: {r['s']:.3g} s, {r['x_iadmm']:.2f}× one iadmm solve")
+            spans = {}
+            for r in rows:
+                if r["case"] == "cost-runs":
+                    spans.setdefault((r["size"], r["what"]), []).append(r["x_iadmm"])
+            for (size, what), xs in spans.items():
+                if what not in ("iadmm", "admm"):
+                    out.append(f"{size} {what}: {min(xs):.2f}–{max(xs):.2f}× one iadmm solve over {len(xs)} runs")
         elif suite == "polar":
             for r in rows:
                 if r["case"] == "preset" and r["formation"] != "backprojection":

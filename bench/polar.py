@@ -16,6 +16,11 @@ Cases:
 * ``sparse``: the same presets at 60 % missing pulses with the scene's Class A noise (−10 dB):
   iadmm on the range-Doppler model against iadmm on the polar model, NMSE against the full
   aperture back-projection image, iterations and time.
+* ``exact``: sparse imaging on the three models (96² turntable, 1 GHz, 0.1 rad, ~4 range cells of
+  migration, half the pulses, noise): fista and iadmm on the DFT and polar models, fista on the
+  exact model; NMSE against the truth map, corners against the centre, time.
+* ``farfield``: polar format against back-projection on the corner turntable at 1e9 m and
+  1000 km, and the device polar image against its NumPy twin (single, double).
 * ``crossover``: turntable, 10 GHz, 200 random points within ±7 m, square cells, bandwidth
   0.1–1.6 GHz (migration 0.3–6 cells): the NMSE of the RD and polar images against
   back-projection against migration.
@@ -49,10 +54,11 @@ def _timed(fn):
     return time.perf_counter() - t0, out
 
 
-def _turntable(points, m, *, f0_hz, bandwidth_hz, angle_rad, prf_hz=100.0):
+def _turntable(points, m, *, f0_hz, bandwidth_hz, angle_rad, prf_hz=100.0, n=None, range_m=1e6):
+    n = m if n is None else n
     freqs = f0_hz - 0.5 * bandwidth_hz + bandwidth_hz * np.arange(m) / m
-    geom = clisar.turntable_poses(freqs, prf_hz=prf_hz, n_pulses=m, rotation_rate_rad_s=angle_rad / (m / prf_hz),
-                                  offsets_m=points, warn_migration=False)
+    geom = clisar.turntable_poses(freqs, prf_hz=prf_hz, n_pulses=n, rotation_rate_rad_s=angle_rad / (n / prf_hz),
+                                  offsets_m=points, warn_migration=False, range_m=range_m)
     echo = clisar.echo_from_poses(points, np.ones(len(points)), freqs, geom.los_m, geom.rotations, precision="double")
     return geom, echo
 
@@ -72,9 +78,11 @@ def _once(fn):
     return time.perf_counter() - t0, out
 
 
+CORNERS = np.array([[0.0, 0.0, 0.0], [12.0, 12.0, 0.0], [-12.0, 12.0, 0.0], [12.0, -12.0, 0.0], [-12.0, -12.0, 0.0]])
+
+
 def corners(dev) -> list:
-    pts = np.array([[0.0, 0.0, 0.0], [12.0, 12.0, 0.0], [-12.0, 12.0, 0.0], [12.0, -12.0, 0.0], [-12.0, -12.0, 0.0]])
-    geom, echo = _turntable(pts, 384, f0_hz=10e9, bandwidth_hz=2e9, angle_rad=0.2)
+    geom, echo = _turntable(CORNERS, 384, f0_hz=10e9, bandwidth_hz=2e9, angle_rad=0.2)
     full = np.ones(echo.shape[1], bool)
     res = _formations(echo, full, geom, dev)
     ref = res["backprojection"][1]
@@ -90,6 +98,76 @@ def corners(dev) -> list:
         rows.append({"case": "corners", "formation": form, "s": sec, "worst_corner_db": worst,
                      "nmse_vs_bp_db": _nmse_db(img, ref) if form != "backprojection" else -math.inf})
         print(f"  corners {form:<15} {sec:8.3f} s  worst corner {worst:6.2f} dB", flush=True)
+    return rows
+
+
+def farfield(dev) -> list:
+    """Polar format against back-projection on the corner turntable at 1e9 m (the plane wave
+    holds: what is left is the NUFFT's error) and at 1000 km (the wavefront curvature polar format
+    drops), both in double on every second pixel; and the device polar image against its NumPy
+    twin (the direct sum) on a small turntable, single and double, full aperture and 60 % of the
+    pulses kept."""
+    from clisar.imaging.backprojection import backproject_device
+    from clisar.imaging.polar import polar_device, polar_numpy
+
+    rows = []
+    for range_m in (1e9, 1e6):
+        geom, echo = _turntable(CORNERS, 384, f0_hz=10e9, bandwidth_hz=2e9, angle_rad=0.2, range_m=range_m)
+        full = np.ones(echo.shape[1], bool)
+        grid = (geom.range_axis_m[::2], geom.cross_range_axis_m[::2])
+        pol = polar_device(echo, full, geom, grid, device=dev, precision="double")
+        bp = backproject_device(echo, full, geom, grid, device=dev, precision="double")
+        rel = float(np.linalg.norm(pol - bp) / np.linalg.norm(bp))
+        rows.append({"case": "farfield", "what": "polar vs back-projection", "range_m": range_m, "precision": "double",
+                     "grid": [len(grid[0]), len(grid[1])], "rel_error": rel})
+        print(f"  far field {range_m:.0e} m: polar vs back-projection {rel:.2g} relative", flush=True)
+    pts = np.array([[0.0, 0.0, 0.0], [3.0, 1.5, 0.0], [-2.1, -2.7, 0.0], [4.2, -3.3, 0.5]])
+    geom, echo = _turntable(pts, 48, n=40, f0_hz=10e9, bandwidth_hz=0.4e9, angle_rad=np.deg2rad(2.0) * 2.0, prf_hz=20.0)
+    masks = {"full aperture": np.ones(echo.shape[1], bool),
+             "60 % of pulses": np.random.default_rng(3).random(echo.shape[1]) > 0.4}
+    for label, mask in masks.items():
+        want = polar_numpy(echo, mask, geom)
+        for precision in ("single", "double"):
+            got = polar_device(echo, mask, geom, device=dev, precision=precision)
+            rel = float(np.linalg.norm(got - want) / np.linalg.norm(want))
+            rows.append({"case": "farfield", "what": f"device vs NumPy twin, {label}", "range_m": 1e6,
+                         "precision": precision, "grid": list(got.shape), "rel_error": rel})
+            print(f"  polar device vs NumPy twin, {label}, {precision}: {rel:.2g} relative", flush=True)
+    return rows
+
+
+def exact(dev) -> list:
+    """Sparse imaging on the three models: a 96² turntable at 10 GHz, 1 GHz, 0.1 rad, points 7 m
+    from the centre (~4 range cells of migration), half the pulses dropped, complex Gaussian
+    noise; fista and iadmm on the DFT (rd) and polar models, fista on the exact model (echo
+    engine and back-projection): NMSE against the truth map, the corners' peaks against the
+    centre's, iterations and time."""
+    pts = np.array([[0, 0, 0], [5.5, 5.0, 0], [-5.0, 5.5, 0], [5.0, -5.5, 0], [-5.5, -5.0, 0], [2.0, -1.0, 0]], float)
+    m = 96
+    geom, echo = _turntable(pts, m, f0_hz=10e9, bandwidth_hz=1e9, angle_rad=0.1, prf_hz=50.0)
+    mask = clisar.pulse_dropout_mask((m, m), 0.5, seed=2)[0]
+    rng = np.random.default_rng(1)
+    noisy = np.where(mask, echo + 0.3 * (rng.standard_normal(echo.shape) + 1j * rng.standard_normal(echo.shape)), 0)
+    truth = np.zeros((m, m))
+    for r0, x0 in zip(geom.scatterer_range_m, geom.scatterer_cross_range_m):
+        truth[np.argmin(abs(geom.range_axis_m - r0)), np.argmin(abs(geom.cross_range_axis_m - x0))] += 1
+    rows = []
+    for method, form in (("fista", "rd"), ("fista", "polar"), ("fista", "backprojection"), ("iadmm", "rd"),
+                         ("iadmm", "polar")):
+        fn = lambda: clisar.reconstruct(noisy, mask, method=method, formation=form, geometry=geom, device=dev)  # noqa: E731
+        sec, res = _timed(fn)
+        a = np.abs(res.image)
+        peaks = []
+        for r0, x0 in zip(geom.scatterer_range_m, geom.scatterer_cross_range_m):
+            i, j = np.argmin(abs(res.range_axis_m - r0)), np.argmin(abs(res.cross_range_axis_m - x0))
+            peaks.append(a[max(i - 1, 0):i + 2, max(j - 1, 0):j + 2].max())
+        cdb = 20 * np.log10(np.array(peaks[1:5]) / peaks[0])
+        nm = float(clisar.nmse(res.image, truth, db=True, magnitude=True, gain_correct=True))
+        rows.append({"case": "exact", "method": method, "formation": form, "s": sec, "iterations": res.iterations,
+                     "converged": res.converged, "nmse_truth_db": nm, "corners_min_db": float(cdb.min()),
+                     "corners_max_db": float(cdb.max())})
+        print(f"  exact {method} on {form:<15} {sec:8.2f} s  {res.iterations} its  NMSE vs truth {nm:.2f} dB  "
+              f"corners {cdb.min():.1f} … {cdb.max():.1f} dB", flush=True)
     return rows
 
 
@@ -180,6 +258,8 @@ def main(argv=None) -> int:
     prow, refs = presets(dev, names, args.skip_w_bp)
     rows += prow
     rows += sparse(dev, refs)
+    rows += exact(dev)
+    rows += farfield(dev)
     rows += crossover(dev, bands)
     md = ["# Image formation benchmark: range-Doppler, polar format, back-projection\n",
           *_common.provenance_lines(meta),
@@ -200,6 +280,15 @@ def main(argv=None) -> int:
            "| preset | model | s | setup s | iterations | NMSE vs full-aperture BP dB |", "|---|---|---:|---:|---:|---:|"]
     md += [f"| {r['preset']} | {r['formation']} | {r['s']:.2f} | {r['setup_s']:.2f} | {r['iterations']} | "
            f"{_fmt(r['nmse_vs_bp_db'])} |" for r in rows if r["case"] == "sparse"]
+    md += ["\n## Sparse imaging on the DFT, polar and exact models: 96² turntable, 10 GHz, 1 GHz, 0.1 rad, "
+           "points 7 m out (~4 range cells), half the pulses, noise\n",
+           "| method | model | s | iterations | NMSE vs truth dB | corners vs centre dB |", "|---|---|---:|---:|---:|---|"]
+    md += [f"| {r['method']} | {r['formation']} | {r['s']:.2f} | {r['iterations']} | {r['nmse_truth_db']:.2f} | "
+           f"{r['corners_min_db']:.1f} to {r['corners_max_db']:.1f} |" for r in rows if r["case"] == "exact"]
+    md += ["\n## Polar format against back-projection (corner turntable, every second pixel, double) and its NumPy twin\n",
+           "| comparison | range m | precision | grid | relative error |", "|---|---:|---|---|---:|"]
+    md += [f"| {r['what']} | {r['range_m']:.0e} | {r['precision']} | {r['grid'][0]} × {r['grid'][1]} | {r['rel_error']:.2g} |"
+           for r in rows if r["case"] == "farfield"]
     md += ["\n## Crossover: 200 points within ±7 m, 10 GHz, square cells\n",
            "| bandwidth GHz | grid | migration (range cells) | RD NMSE vs BP dB | polar NMSE vs BP dB | RD s | polar s | BP s |",
            "|---:|---:|---:|---:|---:|---:|---:|---:|"]

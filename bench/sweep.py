@@ -12,7 +12,7 @@ timed sweep, and its start is reported apart. Per case:
 * ``case s``: the worker's own time for the case (scene → report, measured on the worker);
 * ``overhead s``: workers × wall / cases − case s, the time per case a worker is not running a
   case (scheduling, transfer of the record and arrays, storing, waiting);
-* error: the largest difference of any metric (run time excluded) between this mode and the
+* error: the largest difference of any metric (times excluded: run time, setup) between this mode and the
   in-process run of the same cases. 0 means identical results.
 
 The machine is a shared 2-core CPU where an OpenCL CPU device already uses both cores: two
@@ -52,7 +52,7 @@ def _metric_diff(a: dict, b: dict) -> float:
     for cid, rec in a.items():
         for method, m in rec.get("metrics", {}).items():
             for k, v in m.items():
-                if k == "runtime_s":
+                if k.endswith("_s"):  # times (run time, setup): they differ by process, not by result
                     continue
                 w = b[cid]["metrics"][method][k]
                 if isinstance(v, float) and np.isnan(v) and np.isnan(w):
@@ -120,7 +120,7 @@ def markdown(meta, rows, wall_s) -> str:
           "64 × 64, rd + omp + admm + iadmm. Cases differ by seed. `case s`: the worker's own time per case; "
           "`overhead s` = workers × wall / cases − case s; `start s`: LocalCluster start; `warm-up s`: one case per "
           "worker (kernel builds, plans); `cold start`: the whole `sweep(..., workers=2)` call as the CLI runs it. "
-          "`max Δ metric`: largest difference of any metric (run time excluded) against the in-process run: 0 is "
+          "`max Δ metric`: largest difference of any metric (times excluded: run time, setup) against the in-process run: 0 is "
           "bit-identical. Shared 2-core machine: noisy; one OpenCL CPU device already uses both cores.\n",
           "| size | mode | workers | save | cases | start s | warm-up s | wall s | cases/min | case s | overhead s "
           "| max Δ metric | failed |",

@@ -95,11 +95,22 @@ def extraction_rows(name, target, repeats):
     return rows
 
 
+#: rays × faces above which the triangle backend (no embree) does not compute the exact reference:
+#: the built-in satellite (~1.5e9, about a minute) runs, the 100k-face meshes (~1e11, hours) do not
+TRIANGLE_REFERENCE_MAX = 1e10
+
+
 def occlusion_rows(name, target, mode, kw, n, sweep, repeats, steps):
     los, rot = poses(n, sweep)
     s = extract_scatterers(target, mode, **kw)
     backends = available_ray_backends()
     ref_backend = backends[0]
+    if ref_backend == "triangle" and len(s) * n * len(target.mesh.faces) > TRIANGLE_REFERENCE_MAX:
+        # without embree the exact reference alone would take hours here (~1e3 rays/s on 100k faces)
+        print(f"  {name}: occlusion skipped (no embree; the triangle backend's exact reference casts {len(s) * n} rays "
+              f"on {len(target.mesh.faces)} faces)", flush=True)
+        return [dict(kind="occlusion_skipped", mesh=name, faces=len(target.mesh.faces), K=len(s), backend=ref_backend,
+                     reference_rays=len(s) * n)]
     fresh = Target.from_mesh(target.mesh, origin="file", name="fresh")
     t0 = time.perf_counter()
     ref = occlusion_visible(fresh, s, los, rot, aspect_step_deg=0.0, backend=ref_backend)
@@ -148,6 +159,9 @@ def markdown(meta, rows, args) -> str:
               "| mesh | faces | K | backend | step ° | aspects | rays | build s | min s | rays/s | mismatch | mismatch among shadowed |",
               "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
+        if r["kind"] == "occlusion_skipped":
+            lines.append(f"| {r['mesh']} | {r['faces']} | {r['K']} | {r['backend']} | skipped: no embree, the exact reference "
+                         f"({r['reference_rays']} rays) would take hours | | | | | | | |")
         if r["kind"] != "occlusion":
             continue
         if r["min_s"] is None:

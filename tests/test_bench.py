@@ -67,5 +67,7 @@ def test_harness_all_quick(tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     (jsonl,) = tmp_path.glob("harness-*.jsonl")
     suites = {json.loads(line)["suite"] for line in jsonl.read_text().splitlines()}
-    assert suites == {"echo", "noise", "imaging", "backprojection", "geometry", "target", "optics", "e2e", "sweep",
-                      "startup", "paper"}
+    # every suite of the harness writes rows, none is left out of a quick run
+    import harness
+
+    assert suites == set(harness.SUITES)
