@@ -164,7 +164,7 @@ class NoiseSpec:
                          choices=("total", "gaussian"))
     snr_mode: str = _f("given", "given: snr_db sets the SNR; radar_equation: the noise power per sample follows "
                        "from the link budget in [radar] at each pulse's range (the echo in √m², the noise-equivalent "
-                       "RCS (4π)³R⁴kTF/(τ·P_t·G²·λ²)); snr_db is then unused", choices=("given", "radar_equation"))
+                       "RCS (4π)³R⁴kTFL/(τ·P_t·G²·λ²), L the losses); snr_db is then unused", choices=("given", "radar_equation"))
 
 
 @dataclasses.dataclass(frozen=True)

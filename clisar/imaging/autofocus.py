@@ -27,11 +27,12 @@ that focuses without moving the image):
   between consecutive observed pulses, arg Σ_r G[r, n]·conj(G[r, n']), is integrated.
 * ``"entropy"``: minimum-entropy autofocus, from the PGA estimate (and, where pulses are missing,
   from zero as well, keeping the lower minimum): L-BFGS on the phases of the
-  observed pulses, minimising the entropy H of the image X = F(g·v) (v_n = exp(−jφ̂_n), F the
-  unitary DFT over pulses, p = |X|² with the profiles scaled to unit energy): the Shannon
+  observed pulses, minimising the entropy H of the image X = Fᴴ(g·v) (v_n = exp(−jφ̂_n), Fᴴ the
+  unitary inverse DFT over pulses, p = |X|² with the profiles scaled to unit energy): the Shannon
   entropy −Σ p·ln p (``order`` 1) or the Rényi entropy ln(Σ p^α)/(1 − α) of order α. With
   ∂H/∂p = −s·w (:func:`_entropy_terms`), its gradient is ∂H/∂φ̂_n = −2·s·Im(v_n·conj z_n),
-  z_n = Σ_r conj(g[r, n])·F(w·X)[r, n]: one image and one transform back an evaluation.
+  z_n = Σ_r conj(g[r, n])·F(w·X)[r, n] (F, the forward DFT, is Fᴴ's adjoint): one image and one
+  transform back an evaluation.
 
 ``numpy`` functions are the references; the ``device`` functions run the same iterations on the
 OpenCL device (``kernels/autofocus.cl``): the FFTs through the provider or, on a CPU device, inside
