@@ -513,9 +513,8 @@ def score(image: np.ndarray, *, reference: np.ndarray | None = None, truth: np.n
 
 
 def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray, registered: bool) -> dict:
-    img = res.image
     out = {
-        **score(img, reference=ref.image, truth=truth, registered=registered),
+        **score(res.image, reference=ref.image, truth=truth, registered=registered),
         "runtime_s": res.runtime_s,
         # what the method paid for kernel builds, first-launch compiles and FFT plans in this
         # run (both its reconstructions): large on a cold cache, near zero once warm
