@@ -20,10 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
-import json
 import os
-import platform
 import re
 import shutil
 import signal
@@ -216,20 +213,6 @@ MUTANTS = (
 
 
 # ---------------------------------------------------------------------------------------------
-def _machine() -> str:
-    """A file-name tag of this CPU, e.g. ``amd-epyc-7b13-2cores``."""
-    name = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1]
-                break
-    except OSError:
-        pass
-    tag = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
-    return f"{tag}-{os.cpu_count()}cores"
-
-
 def _copy_tree(dst: Path) -> None:
     """The working tree as git sees it (tracked, and untracked but not ignored) into ``dst``."""
     files = subprocess.run(["git", "ls-files", "-z", "-co", "--exclude-standard"], cwd=ROOT, check=True,
@@ -334,29 +317,25 @@ def main(argv=None) -> int:
 
 
 def _write(out: Path, rows: list, counts: dict, total_s: float) -> None:
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                            text=True).stdout.strip()
-    dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                                capture_output=True, text=True).stdout.strip())
-    meta = {"machine": _machine(), "commit": commit + ("+changes" if dirty else ""), "python": platform.python_version(),
-            "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M"),
-            "total_s": round(total_s, 1), **counts}
-    out.mkdir(parents=True, exist_ok=True)
-    stem = out / f"mutants-{meta['machine']}"
-    md = ["# Mutation check (`python scripts/mutants.py`)\n",
-          f"- machine: {meta['machine']}; python {meta['python']}; commit {meta['commit']}; {meta['date_utc']} UTC",
+    """bench/results/mutants-<machine>.{json,md}, with the benchmarks' provenance and writer (the
+    suite ran on the default device, which names the machine as in every results file)."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    import _common
+
+    import clisar
+
+    dev = clisar.get_device(None)
+    meta = {**_common.provenance(dev), "total_s": round(total_s, 1), **counts}
+    md = ["# Mutation check (`python scripts/mutants.py`)\n", *_common.provenance_lines(meta),
           f"- {counts['caught']} caught, {counts['survived']} survived, {counts['error']} errors, {counts['stale']} stale "
           f"of {len(rows)} mutants, {total_s:.0f} s. Each mutant is one edit of the source; caught: a test of the "
           "files it names failed (the first one shown).\n",
           "| mutant | file | break | result | caught by | s |", "|---|---|---|---|---|---:|"]
     for r in rows:
         md.append(f"| {r['name']} | `{r['path']}` | {r['what']} | {r['result']} | `{r['by']}` | {r['s']:.0f} |")
-    tmp_json, tmp_md = stem.with_suffix(".json.tmp"), stem.with_suffix(".md.tmp")
-    tmp_json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
-    tmp_md.write_text("\n".join(md) + "\n")
-    tmp_json.replace(stem.with_suffix(".json"))
-    tmp_md.replace(stem.with_suffix(".md"))
-    print(f"wrote {stem}.md and .json")
+    _common.RESULTS = out
+    json_path, md_path = _common.write("mutants", dev, _common.jsonable(meta), rows, "\n".join(md) + "\n")
+    print(f"wrote {md_path} and {json_path.name}")
 
 
 if __name__ == "__main__":
