@@ -31,7 +31,8 @@ from ..errors import ClisarTypeError, ClisarValueError, PrecisionError
 if TYPE_CHECKING:
     from ..geometry import CPIGeometry
 
-__all__ = ["image_grid", "pixel_offsets_m", "observed", "backproject_numpy", "backproject_device"]
+__all__ = ["image_grid", "pixel_offsets_m", "observed", "pulse_inputs", "pulse_poses", "lane_defines", "lane_pixels", "lane_launch",
+           "backproject_numpy", "backproject_device"]
 
 #: pixels per NumPy chunk (the twin's working arrays are (M, chunk) complex128)
 _NUMPY_CHUNK = 4096
@@ -92,7 +93,7 @@ def observed(shape: tuple, mask: Any, geometry: CPIGeometry) -> np.ndarray:
     return d
 
 
-def _inputs(data, mask, geometry, weights=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+def pulse_inputs(data, mask, geometry, weights=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """Observed pulses' weighted data (NP, M) zero where unobserved, their indices (NP,), their
     poses (NP, 10), k2 (M,) and the sum of the observed samples' weights (their number without
     weights)."""
@@ -101,15 +102,20 @@ def _inputs(data, mask, geometry, weights=None) -> tuple[np.ndarray, np.ndarray,
         raise ClisarTypeError(f"data: expected a complex (M frequencies, N pulses) array, got {s.dtype} {s.shape}")
     d = observed(s.shape, mask, geometry)
     pulses = np.flatnonzero(d.any(axis=0))
+    w = np.where(d, 1.0 if weights is None else np.asarray(weights, np.float64), 0.0)
+    obs = (s * w)[:, pulses].T  # (NP, M), pulse-major
+    k2 = 2.0 * np.asarray(geometry.freqs_hz, np.float64) / C_M_S
+    return obs, pulses, pulse_poses(geometry, pulses), k2, float(w.sum())
+
+
+def pulse_poses(geometry: CPIGeometry, pulses: np.ndarray) -> np.ndarray:
+    """(NP, 10) float64 poses of the kernels for the pulses (indices): l (3), the image plane's
+    range and cross-range axes rotated to the pulse a = R û_r, b = R û_x (3 each), |l|."""
     rot = np.asarray(geometry.rotations, np.float64)[pulses]
     a = rot @ np.asarray(geometry.range_unit_body, np.float64)
     b = rot @ np.asarray(geometry.cross_range_unit_body, np.float64)
     l = np.asarray(geometry.los_m, np.float64)[pulses]
-    pose = np.concatenate([l, a, b, np.linalg.norm(l, axis=1)[:, None]], axis=1)
-    w = np.where(d, 1.0 if weights is None else np.asarray(weights, np.float64), 0.0)
-    obs = (s * w)[:, pulses].T  # (NP, M), pulse-major
-    k2 = 2.0 * np.asarray(geometry.freqs_hz, np.float64) / C_M_S
-    return obs, pulses, np.ascontiguousarray(pose), k2, float(w.sum())
+    return np.ascontiguousarray(np.concatenate([l, a, b, np.linalg.norm(l, axis=1)[:, None]], axis=1))
 
 
 def backproject_numpy(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m: tuple | None = None, *,
@@ -117,7 +123,7 @@ def backproject_numpy(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m
     """The NumPy twin of :func:`backproject_device`: (R, C) complex128 on :func:`image_grid`,
     the ranges from :meth:`CPIGeometry.range_offsets_m`."""
     rax, xax = image_grid(geometry, grid_m)
-    obs, pulses, _, k2, count = _inputs(data, mask, geometry, weights)
+    obs, pulses, _, k2, count = pulse_inputs(data, mask, geometry, weights)
     pix = pixel_offsets_m(geometry, rax, xax)
     out = np.zeros(pix.shape[0], np.complex128)
     if count == 0:
@@ -134,13 +140,51 @@ def backproject_numpy(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_m
     return (out / count).reshape(rax.size, xax.size)
 
 
-def _defines(dev, double: bool, uniform: bool) -> dict:
-    """backprojection.cl's defines; DL: the double vectors' lanes per builtin call (the device's
-    native double width)."""
-    defines = {"REAL_DOUBLE": int(double), "UNIFORM": int(uniform), "SEED": _SEED, "DL": dev.vector_lanes("double", choices=(4, 8))}
+def lane_defines(dev, double: bool) -> dict:
+    """The defines of kernels that image 8 pixels per work-item (``kernels/dvec.h``): the working
+    precision, and DL, the double vectors' lanes per builtin call (the device's native width)."""
+    defines = {"REAL_DOUBLE": int(double), "DL": dev.vector_lanes("double", choices=(4, 8))}
     if dev.info.platform == "Oclgrind":  # the simulator's uninitialised-value check aborts on sincos into private memory
         defines["SPLIT_SINCOS"] = 1
     return defines
+
+
+def lane_pixels(range_axis_m: np.ndarray, cross_range_axis_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rpix, xpix): every pixel's range and cross-range, row-major, padded to whole vectors of
+    ``_LANES`` pixels (the padding repeats the first pixel; the kernels skip nothing, the caller
+    drops it)."""
+    rr, xx = np.meshgrid(range_axis_m, cross_range_axis_m, indexing="ij")
+    npix = -(-rr.size // _LANES) * _LANES
+    rpix = np.full(npix, range_axis_m[0])
+    xpix = np.full(npix, cross_range_axis_m[0])
+    rpix[:rr.size], xpix[:rr.size] = rr.ravel(), xx.ravel()
+    return rpix, xpix
+
+
+def fp64_device(device: Any, precision: str, what: str):
+    """The device for a back-projection kernel: ``precision`` checked ("single" or "double"), and
+    cl_khr_fp64 required (every form keeps its ranges and phases in float64); ``what`` names
+    the need in the error."""
+    from ..device import get_device
+
+    if precision not in ("single", "double"):
+        raise ClisarValueError(f"precision: expected 'single' or 'double', got {precision!r}")
+    dev = get_device(device)
+    if not dev.fp64:
+        raise PrecisionError(f"{what} needs cl_khr_fp64, which {dev.info.describe()} lacks; use engine='numpy'")
+    return dev
+
+
+def lane_launch(dev, npix: int) -> tuple[tuple[int], tuple[int]]:
+    """(global, local) sizes for ``npix`` (a multiple of ``_LANES``) pixels, one work-group size
+    whatever the grid: drivers that compile per launch geometry (PoCL) then compile once."""
+    local = int(min(_GROUP, dev.cl_device.max_work_group_size))
+    return (-(-(npix // _LANES) // local) * local,), (local,)
+
+
+def _defines(dev, double: bool, uniform: bool) -> dict:
+    """backprojection.cl's defines."""
+    return {**lane_defines(dev, double), "UNIFORM": int(uniform), "SEED": _SEED}
 
 
 def _program_variants(dev) -> list[tuple[str, dict]]:
@@ -160,16 +204,9 @@ def backproject_device(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_
     observed samples, so a unit scatterer on a pixel images to 1 either way."""
     import pyopencl.array as cla
 
-    from ..device import get_device
-
-    if precision not in ("single", "double"):
-        raise ClisarValueError(f"precision: expected 'single' or 'double', got {precision!r}")
-    dev = get_device(device)
-    if not dev.fp64:
-        raise PrecisionError(f"backprojection: forming the ranges to each pixel exactly needs cl_khr_fp64, which "
-                             f"{dev.info.describe()} lacks; use engine='numpy'")
+    dev = fp64_device(device, precision, "backprojection: forming the ranges to each pixel exactly")
     rax, xax = image_grid(geometry, grid_m)
-    obs, _, pose, k2, count = _inputs(data, mask, geometry, weights)
+    obs, _, pose, k2, count = pulse_inputs(data, mask, geometry, weights)
     nr, nc = rax.size, xax.size
     if count == 0:
         return np.zeros((nr, nc), np.complex128)
@@ -181,21 +218,14 @@ def backproject_device(data: np.ndarray, mask: Any, geometry: CPIGeometry, grid_
         pad = -k2.size % _SEED
         k2 = np.concatenate([k2, k2[-1] + dk[0] * np.arange(1, pad + 1)])
         obs = np.pad(obs, ((0, 0), (0, pad)))
-    rr, xx = np.meshgrid(rax, xax, indexing="ij")
-    npix = -(-nr * nc // _LANES) * _LANES  # whole vectors of pixels; the padding repeats pixel 0
-    rpix = np.full(npix, rax[0])
-    xpix = np.full(npix, xax[0])
-    rpix[:nr * nc], xpix[:nr * nc] = rr.ravel(), xx.ravel()
+    rpix, xpix = lane_pixels(rax, xax)
+    npix = rpix.size
     s_dev = cla.to_device(q, np.ascontiguousarray(obs.astype(np.complex128 if double else np.complex64)))
     args = [cla.to_device(q, np.ascontiguousarray(v)) for v in (pose, k2, rpix, xpix)]
     out = cla.empty(q, 2 * npix, np.float64)
     kern = dev.kernel("backprojection.cl", "backproject", _defines(dev, double, uniform))
     kern.set_scalar_arg_dtypes([None, None, None, None, None, np.int32, np.int32, np.int32, np.float64, None])
-    # one work-group size whatever the grid (the kernel skips the padding): drivers that compile
-    # per launch geometry (PoCL) then compile once
-    local = int(min(_GROUP, dev.cl_device.max_work_group_size))
-    glob = -(-(npix // _LANES) // local) * local
-    kern(q, (glob,), (local,), s_dev.data, *(a.data for a in args), npix, obs.shape[0], obs.shape[1],
+    kern(q, *lane_launch(dev, npix), s_dev.data, *(a.data for a in args), npix, obs.shape[0], obs.shape[1],
          float(dk[0]) if uniform else 0.0, out.data)
     res = out.get(queue=q)
     img = res[:nr * nc] + 1j * res[npix:npix + nr * nc]
