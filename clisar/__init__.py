@@ -18,6 +18,9 @@ Public API (everything else is internal):
 * imaging: :func:`reconstruct` (rd, omp, admm, iadmm, fista, sbl, and plug-ins registered with
   :func:`register_method`) with :class:`ImagingResult`;
   metrics :func:`entropy`, :func:`contrast`, :func:`tbr`, :func:`nmse`, :func:`impulse_response`; FFT plans :func:`fft_plan`
+* detection: the cell-averaging CFAR :func:`cfar_detect` with :class:`Detections`, scored against a
+  truth map by :func:`detection_scores` (:class:`DetectionScores`: pd, false alarms) (module
+  :mod:`clisar.detection`)
 * end to end: :class:`Scene`, :func:`load_scene`, :func:`simulate`, :func:`image`, :func:`run`,
   :func:`write_outputs` (modules :mod:`clisar.scene`, :mod:`clisar.pipeline`, :mod:`clisar.report`)
 * parameter sweeps on Dask: :func:`sweep`, :class:`SweepSpec`, :class:`SweepResult`, :func:`load_sweep`
@@ -65,6 +68,7 @@ from .imaging import (
     register_method,
 )
 from .metrics import ImpulseResponse, contrast, entropy, impulse_response, nmse, target_mask, tbr
+from .detection import Detections, DetectionScores, cfar_alpha, cfar_detect, detection_scores, truth_targets
 from .motion import MotionErrors, MotionHistory, apply_motion_errors, motion_history
 from .models import export_model, satellite_mesh, satellite_parts, satellite_scene
 from .orbit import (
@@ -161,6 +165,12 @@ __all__ = [
     "nmse",
     "target_mask",
     "tbr",
+    "cfar_alpha",
+    "cfar_detect",
+    "Detections",
+    "detection_scores",
+    "DetectionScores",
+    "truth_targets",
     "MethodResult",
     "RunResult",
     "Simulation",

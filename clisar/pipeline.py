@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import aperture, geometry, metrics, motion, noise, optics, orbit, resources, target
+from . import aperture, detection, geometry, metrics, motion, noise, optics, orbit, resources, target
 from .device import get_device
 from .constants import C_M_S
 from .echo import echo_from_poses
@@ -27,8 +27,9 @@ from .models import BUILTIN_YAW_DEG, body_orientation  # noqa: F401  (public her
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable
 
-__all__ = ["Plan", "Simulation", "MethodResult", "RunResult", "plan", "simulate", "image", "run", "score", "radar_frequencies",
-           "image_cross_range_axis_m"]
+__all__ = ["Plan", "Simulation", "MethodResult", "RunResult", "PointTarget", "plan", "simulate", "image", "run", "score",
+           "detection_measures", "point_targets", "impulse_measures", "radar_frequencies", "image_cross_range_axis_m",
+           "ISOLATION_CELLS", "MAX_POINT_TARGETS", "IMPULSE_EXTENT_CELLS"]
 
 
 @dataclasses.dataclass
@@ -112,13 +113,19 @@ class MethodResult:
     mean background, target region from the truth map), runtime_s (the reconstruction's wall
     time, setup included), setup_s (kernel builds, first-launch compiles and FFT plans of both
     reconstructions), iterations, converged, lam (the λ used, or OMP's noise threshold) and
-    lam_rel (it over λ_max).
+    lam_rel (it over λ_max); pd and false_alarms (:func:`detection_measures`: the CFAR's
+    detections against the truth map); irw_range_m, irw_cross_range_m, pslr_db, islr_db (the
+    means over the point targets of ``impulse_response``, NaN without any).
+    ``impulse_response``: one dict per point target of :func:`point_targets` (the scatterer,
+    its position and its :func:`clisar.impulse_response` measures; see
+    :func:`impulse_measures`), empty where the target has no isolated scatterer.
     """
 
     name: str
     result: ImagingResult
     reference: ImagingResult
     metrics: dict
+    impulse_response: list = dataclasses.field(default_factory=list)
 
     def __repr__(self) -> str:
         x = self.metrics
@@ -526,9 +533,7 @@ def score(image: np.ndarray, *, reference: np.ndarray | None = None, truth: np.n
     (:func:`clisar.imaging.autofocus.register`). The pipeline sets it for every image of a run
     that estimates motion, and for none of another run's (see docs/numerics.md, "Scoring")."""
     if registered and reference is not None and np.any(reference):
-        from .imaging.autofocus import register
-
-        image = register(image, reference).astype(np.asarray(image).dtype)
+        image = _registered(image, reference)
     truth_ok = truth is not None and np.any(truth)
     return {
         "entropy": metrics.entropy(image),
@@ -539,9 +544,134 @@ def score(image: np.ndarray, *, reference: np.ndarray | None = None, truth: np.n
     }
 
 
-def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray, registered: bool) -> dict:
+def _registered(image: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``image`` moved onto ``reference`` (:func:`clisar.imaging.autofocus.register`)."""
+    from .imaging.autofocus import register
+
+    return register(image, reference).astype(np.asarray(image).dtype)
+
+
+def detection_measures(image: np.ndarray, truth: np.ndarray, imaging) -> dict:
+    """pd and false_alarms of ``image`` (P, Q) against the truth map ``truth``: the cell-averaging
+    CFAR of :func:`clisar.cfar_detect` with the scene's ``imaging.cfar_pfa``, ``cfar_guard`` and
+    ``cfar_train`` (``imaging``: an :class:`~clisar.scene.ImagingSpec`; edges truncated),
+    scored by :func:`clisar.detection_scores` (one cell of association radius)."""
+    found = detection.cfar_detect(image, imaging.cfar_pfa, guard=imaging.cfar_guard, train=imaging.cfar_train)
+    scores = detection.detection_scores(found, truth)
+    return {"pd": scores.pd, "false_alarms": scores.false_alarms}
+
+
+#: a truth scatterer is a point target for the impulse-response measures when no other visible
+#: scatterer lies within this many cells of it in range and in cross-range (so the ±
+#: IMPULSE_EXTENT_CELLS patch it is read on holds no other main lobe)
+ISOLATION_CELLS = 8
+#: at most this many point targets are measured, the strongest isolated scatterers
+MAX_POINT_TARGETS = 5
+#: half-width in cells of the patch each impulse response is read on (sidelobes within it)
+IMPULSE_EXTENT_CELLS = 4
+
+
+@dataclasses.dataclass(frozen=True)
+class PointTarget:
+    """A truth scatterer measured as a point target: ``scatterer`` its index (into the
+    simulation's scatterers and ``geometry.scatterer_range_m``), its projected position and its
+    mean visible amplitude."""
+
+    scatterer: int
+    range_m: float
+    cross_range_m: float
+    amplitude: float
+
+
+def point_targets(sim: Simulation) -> list:
+    """The truth scatterers a run measures as point targets (:class:`PointTarget`, strongest
+    first): visible (mean visible amplitude > 0), projected inside the image window, with no other
+    visible scatterer within :data:`ISOLATION_CELLS` cells in range and in cross-range (pixel
+    spacings), at most :data:`MAX_POINT_TARGETS`. An extended target (contours sampled at half a
+    cell) has none; a few separated points, on a turntable or an orbit, are each one."""
+    g = sim.geometry
+    amp = _mean_visible_amplitude(g, sim.echo_inputs)
+    seen = np.flatnonzero(amp > 0)
+    if seen.size == 0 or g.range_axis_m.size < 2 or g.cross_range_axis_m.size < 2:
+        return []
+    cells = np.column_stack([g.scatterer_range_m[seen] / g.range_pixel_m,
+                             g.scatterer_cross_range_m[seen] / g.cross_range_pixel_m])
+    if seen.size == 1:
+        nearest = np.array([np.inf])
+    else:
+        from scipy.spatial import cKDTree
+
+        nearest = cKDTree(cells).query(cells, k=2, p=np.inf)[0][:, 1]
+    r_lo, r_hi = g.range_axis_m[0] - g.range_pixel_m / 2, g.range_axis_m[-1] + g.range_pixel_m / 2
+    x_lo, x_hi = g.cross_range_axis_m[0] - g.cross_range_pixel_m / 2, g.cross_range_axis_m[-1] + g.cross_range_pixel_m / 2
+    r, x = g.scatterer_range_m[seen], g.scatterer_cross_range_m[seen]
+    ok = (nearest > ISOLATION_CELLS) & (r >= r_lo) & (r < r_hi) & (x >= x_lo) & (x < x_hi)
+    picked = seen[ok][np.argsort(-amp[seen[ok]], kind="stable")][:MAX_POINT_TARGETS]
+    return [PointTarget(scatterer=int(k), range_m=float(g.scatterer_range_m[k]),
+                        cross_range_m=float(g.scatterer_cross_range_m[k]), amplitude=float(amp[k])) for k in picked]
+
+
+#: the keys of each point target's entry in ``MethodResult.impulse_response``, after its
+#: scatterer and position (docs/outputs.md)
+IMPULSE_KEYS = ("irw_range_m", "irw_cross_range_m", "irw_range_ratio", "irw_cross_range_ratio", "pslr_range_db",
+                "pslr_cross_range_db", "pslr_2d_db", "islr_range_db", "islr_cross_range_db", "islr_2d_db",
+                "position_error_range_m", "position_error_cross_range_m")
+
+
+def impulse_measures(image: np.ndarray, geom: geometry.CPIGeometry, targets: list) -> list:
+    """One dict per :class:`PointTarget` of ``targets``: ``scatterer``, ``range_m``,
+    ``cross_range_m`` and the :func:`clisar.impulse_response` measures of ``image`` there (on a
+    ±:data:`IMPULSE_EXTENT_CELLS` patch): IRW in metres and over the nominal resolution (c/2B in
+    range, λ/2Δθ in cross-range; 0.886 unweighted), PSLR and ISLR of the range cut, the
+    cross-range cut and the 2-D patch (dB), and the peak's position error (m); NaN where the
+    image holds nothing there."""
+    out = []
+    for t in targets:
+        entry = {"scatterer": t.scatterer, "range_m": t.range_m, "cross_range_m": t.cross_range_m}
+        try:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ir = metrics.impulse_response(image, geom.range_axis_m, geom.cross_range_axis_m,
+                                              (t.range_m, t.cross_range_m), extent_cells=IMPULSE_EXTENT_CELLS)
+        except (ValueError, ZeroDivisionError):
+            ir = None
+        if ir is None or not ir.peak > 0:
+            out.append(entry | dict.fromkeys(IMPULSE_KEYS, math.nan))
+            continue
+        out.append(entry | {
+            "irw_range_m": ir.irw_range_m, "irw_cross_range_m": ir.irw_cross_range_m,
+            "irw_range_ratio": ir.irw_range_m / geom.range_resolution_m,
+            "irw_cross_range_ratio": ir.irw_cross_range_m / geom.cross_range_resolution_m,
+            "pslr_range_db": ir.pslr_range_db, "pslr_cross_range_db": ir.pslr_cross_range_db,
+            "pslr_2d_db": ir.pslr_2d_db, "islr_range_db": ir.islr_range_db,
+            "islr_cross_range_db": ir.islr_cross_range_db, "islr_2d_db": ir.islr_2d_db,
+            "position_error_range_m": ir.position_error_m[0], "position_error_cross_range_m": ir.position_error_m[1]})
+    return out
+
+
+def _finite_mean(values) -> float:
+    a = np.array([v for v in values if math.isfinite(v)], float)
+    return float(a.mean()) if a.size else math.nan
+
+
+def _impulse_means(entries: list) -> dict:
+    """The sweep-friendly summary of :func:`impulse_measures`: IRWs, 2-D PSLR and 2-D ISLR,
+    each the mean over the point targets where finite (NaN without any)."""
+    return {"irw_range_m": _finite_mean(e["irw_range_m"] for e in entries),
+            "irw_cross_range_m": _finite_mean(e["irw_cross_range_m"] for e in entries),
+            "pslr_db": _finite_mean(e["pslr_2d_db"] for e in entries),
+            "islr_db": _finite_mean(e["islr_2d_db"] for e in entries)}
+
+
+def _scored_image(res: ImagingResult, ref: ImagingResult, registered: bool) -> np.ndarray:
+    """The image a method's row reads its measures from: ``res.image``, registered onto the
+    reference where ``registered`` (and the reference holds anything)."""
+    return _registered(res.image, ref.image) if registered and np.any(ref.image) else res.image
+
+
+def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray, image: np.ndarray) -> dict:
+    """The row of ``res``: :func:`score` of ``image`` (:func:`_scored_image`) and the run's numbers."""
     out = {
-        **score(res.image, reference=ref.image, truth=truth, registered=registered),
+        **score(image, reference=ref.image, truth=truth),
         "runtime_s": res.runtime_s,
         # what the method paid for kernel builds, first-launch compiles and FFT plans in this
         # run (both its reconstructions): large on a cold cache, near zero once warm
@@ -569,6 +699,7 @@ def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any 
     full = np.ones(sim.mask.shape, bool)
     axes = dict(geometry=sim.geometry)
     out, refs = {}, {}
+    targets = point_targets(sim) if names else []
     if names:  # their own stage: each method's full-aperture noise-free image (the NMSE reference)
         step("reference solves")
     for name in names:
@@ -586,13 +717,18 @@ def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any 
         # up to a linear term, a range up to a constant), so every image this method's row
         # compares, the uncorrected one too, is registered to the reference; otherwise none is
         estimating = len(plain) != len(settings)
-        scores = _scores(res, ref, sim.truth, estimating)
+        img = _scored_image(res, ref, estimating)
+        scores = _scores(res, ref, sim.truth, img)
+        # the detection and impulse-response measures, on the image the other scores read
+        scores.update(detection_measures(img, sim.truth, scene.imaging))
+        responses = impulse_measures(img, sim.geometry, targets)
+        scores.update(_impulse_means(responses))
         if estimating:  # the same method without the estimation, and the estimate's error
             unc = reconstruct(sim.noisy, sim.mask, device=dev, **plain, **axes)
-            raw = _scores(unc, ref, sim.truth, True)
+            raw = _scores(unc, ref, sim.truth, _scored_image(unc, ref, True))
             scores.update({f"{k}_uncorrected": raw[k] for k in ("entropy", "contrast", "nmse_db", "nmse_truth_db")})
             scores["phase_error_rms_rad"] = _phase_error(res, sim)
-        out[name] = MethodResult(name=name, result=res, reference=ref, metrics=scores)
+        out[name] = MethodResult(name=name, result=res, reference=ref, metrics=scores, impulse_response=responses)
     return out
 
 

@@ -9,6 +9,7 @@ import pytest
 import scipy.io
 import trimesh
 
+import clisar
 from clisar import cli
 from clisar.noise import class_a_noise
 from clisar.pipeline import image, run, simulate
@@ -67,6 +68,14 @@ def test_every_method_scored(small_run):
         assert x["nmse_db"] == pytest.approx(_gain_corrected_nmse_db(m.result.image, m.reference.image), abs=1e-12), name
         assert x["nmse_truth_db"] == pytest.approx(_gain_corrected_nmse_db(m.result.image, truth), abs=1e-12), name
         assert x["iterations"] == m.result.iterations and x["lam"] == m.result.lam, name
+        # detection: the scene's CFAR on the image, scored against the truth map
+        assert 0 <= x["pd"] <= 1 and type(x["false_alarms"]) is int and x["false_alarms"] >= 0, name
+        im = SMALL.imaging
+        found = clisar.cfar_detect(m.result.image, im.cfar_pfa, guard=im.cfar_guard, train=im.cfar_train)
+        want = clisar.detection_scores(found, truth)
+        assert (x["pd"], x["false_alarms"]) == (want.pd, want.false_alarms), name
+        # the extended satellite has no isolated scatterer: no impulse response, NaN means
+        assert m.impulse_response == [] and all(math.isnan(x[k]) for k in ("irw_range_m", "pslr_db", "islr_db")), name
     assert small_run.methods["iadmm_lad"].result.loss == "lad" and small_run.methods["iadmm"].result.loss == "l2"
     assert small_run.methods["iadmm"].result.lam_rule == "auto" and small_run.methods["omp"].result.lam_rule == "auto"
 
@@ -82,6 +91,22 @@ def test_outputs_present_and_loadable(small_run, tmp_path, device):
         assert {"entropy", "contrast", "nmse_db", "tbr_db", "runtime_s", "iterations"} <= set(report["methods"][name])
     assert report["methods"]["iadmm_lad"]["loss"] == "lad" and report["methods"]["iadmm"]["lam_rule"] == "auto"
     assert "iadmm_lad" in (out / "report.md").read_text() and (out / "image_iadmm_lad.png").is_file()
+    # pd and false alarms in every row, the CFAR's settings once, and the same in report.md's table
+    assert report["detection"] | {"truth_targets": 0} == {
+        "detector": "cell-averaging CFAR on |X|^2 (square law)", "pfa": 1e-4, "guard_cells": 2, "train_cells": 4,
+        "edges": "truncate", "association_radius_cells": 1, "truth_targets": 0}
+    assert report["detection"]["truth_targets"] == len(clisar.truth_targets(small_run.simulation.truth)) > 0
+    assert report["point_targets"]["targets"] == []
+    md = (out / "report.md").read_text()
+    header = next(line for line in md.splitlines() if line.startswith("| method | loss |"))
+    cols = [c.strip() for c in header.strip("|").split("|")]
+    assert "Pd" in cols and "false alarms" in cols
+    for name, row in report["methods"].items():
+        assert isinstance(row["pd"], float) and math.isfinite(row["pd"]) and isinstance(row["false_alarms"], int), name
+        assert row["impulse_response"] == [] and row["irw_range_m"] == "nan", name
+        cells = [c.strip() for c in next(line for line in md.splitlines() if line.startswith(f"| {name} |")).strip("|").split("|")]
+        assert cells[cols.index("Pd")] == f"{row['pd']:.2f}" and cells[cols.index("false alarms")] == str(row["false_alarms"])
+    assert "no truth scatterer is isolated" in md
     with np.load(out / "data.npz", allow_pickle=False) as data:
         assert data["echo_noisy"].shape == (64, 64) and data["image_iadmm"].shape == (64, 64)
         np.testing.assert_array_equal(data["mask"], small_run.simulation.mask)
@@ -142,6 +167,57 @@ def _peaks_match(image, range_axis, cross_axis, want_range, want_cross, cell_r, 
         assert img[pi, pj] > 0.3 * img.max()
 
 
+#: the isolated points of POINTS on the turntable scene's image (no other within 8 cells)
+ISOLATED = [3, 4]
+
+
+def _check_point_targets(sim, m):
+    """Every point is detected and nothing else; the isolated points' impulse responses are those
+    of an unweighted, noise-free image, in range along the rows and in cross-range along the
+    columns (0.886 of each axis' own cell: 0.375 m and 0.268 m, so a swap shows), and what
+    clisar.impulse_response reads there."""
+    g = sim.geometry
+    assert m.metrics["pd"] == 1.0 and m.metrics["false_alarms"] == 0
+    assert [e["scatterer"] for e in m.impulse_response] == ISOLATED
+    for e in m.impulse_response:
+        k = e["scatterer"]
+        assert (e["range_m"], e["cross_range_m"]) == (g.scatterer_range_m[k], g.scatterer_cross_range_m[k])
+        assert 0.87 <= e["irw_range_m"] / g.range_pixel_m <= 0.93, e
+        assert 0.87 <= e["irw_cross_range_m"] / g.cross_range_pixel_m <= 0.93, e
+        assert e["irw_range_ratio"] == pytest.approx(e["irw_range_m"] / g.range_resolution_m, rel=1e-12)
+        assert e["irw_cross_range_ratio"] == pytest.approx(e["irw_cross_range_m"] / g.cross_range_resolution_m, rel=1e-12)
+        for key in ("pslr_range_db", "pslr_cross_range_db", "pslr_2d_db"):
+            assert -14.5 <= e[key] <= -12.5, (key, e)  # −13.26 dB unweighted
+        ir = clisar.impulse_response(m.result.image, g.range_axis_m, g.cross_range_axis_m,
+                                     (g.scatterer_range_m[k], g.scatterer_cross_range_m[k]), extent_cells=4)
+        assert (e["irw_range_m"], e["irw_cross_range_m"], e["islr_range_db"], e["islr_cross_range_db"], e["islr_2d_db"],
+                e["position_error_range_m"], e["position_error_cross_range_m"]) == (
+            ir.irw_range_m, ir.irw_cross_range_m, ir.islr_range_db, ir.islr_cross_range_db, ir.islr_2d_db,
+            *ir.position_error_m)
+        assert abs(e["position_error_range_m"]) < 0.2 * g.range_pixel_m
+        assert abs(e["position_error_cross_range_m"]) < 0.2 * g.cross_range_pixel_m
+    x = m.metrics
+    assert x["irw_range_m"] == pytest.approx(np.mean([e["irw_range_m"] for e in m.impulse_response]), rel=1e-12)
+    assert x["irw_cross_range_m"] == pytest.approx(np.mean([e["irw_cross_range_m"] for e in m.impulse_response]), rel=1e-12)
+    assert x["pslr_db"] == pytest.approx(np.mean([e["pslr_2d_db"] for e in m.impulse_response]), rel=1e-12)
+    assert x["islr_db"] == pytest.approx(np.mean([e["islr_2d_db"] for e in m.impulse_response]), rel=1e-12)
+
+
+def _check_point_target_report(out):
+    """report.json lists the measured scatterers once and each method's responses; report.md
+    names them."""
+    report = json.loads((out / "report.json").read_text())
+    pt = report["point_targets"]
+    assert [t["scatterer"] for t in pt["targets"]] == ISOLATED and pt["isolation_cells"] == 8
+    rows = report["methods"]["rd"]["impulse_response"]
+    assert [e["scatterer"] for e in rows] == ISOLATED
+    assert report["methods"]["rd"]["irw_range_m"] == pytest.approx(np.mean([e["irw_range_m"] for e in rows]))
+    md = (out / "report.md").read_text()
+    assert "## Point targets: impulse response" in md
+    assert all(f"scatterer {k} at range" in md for k in ISOLATED)
+    assert sum(line.startswith("| rd | ") for line in md.splitlines()) == 1 + len(ISOLATED)
+
+
 def test_turntable_point_targets_land_on_predicted_cells(device, tmp_path):
     """Six points on a turntable, both signs on both image axes: every peak, read off the
     image's own axes (ImagingResult, the geometry, the pipeline, data.mat — one convention), is
@@ -151,7 +227,8 @@ def test_turntable_point_targets_land_on_predicted_cells(device, tmp_path):
     g = sim.geometry
     r_want, x_want = g.scatterer_range_m, g.scatterer_cross_range_m
     assert (r_want > 1).any() and (r_want < -1).any() and (x_want > 1).any() and (x_want < -1).any()
-    res = image(sim, ["rd"], device=device)["rd"].result
+    rd = image(sim, ["rd"], device=device)["rd"]
+    res = rd.result
     assert res.axis_unit == "m"
     np.testing.assert_array_equal(res.range_axis_m, g.range_axis_m)
     np.testing.assert_array_equal(res.cross_range_axis_m, g.cross_range_axis_m)
@@ -167,12 +244,14 @@ def test_turntable_point_targets_land_on_predicted_cells(device, tmp_path):
     # the truth map's cells are the same cells
     cells = np.argwhere(sim.truth > 0)
     assert len(cells) == len(POINTS)
+    _check_point_targets(sim, rd)
     # through the command line and data.mat
     path = tmp_path / "scene.toml"
     from clisar.scene import scene_to_toml
 
     path.write_text(scene_to_toml(scene))
     assert cli.main(["run", str(path), "--out", str(tmp_path / "run"), "--quiet", "--device", device.info.index]) == 0
+    _check_point_target_report(tmp_path / "run")
     mat = scipy.io.loadmat(tmp_path / "run" / "data.mat")
     _peaks_match(mat["image_rd"], mat["range_axis_m"].ravel(), mat["cross_range_axis_m"].ravel(),
                  mat["scatterer_range_m"].ravel(), mat["scatterer_cross_range_m"].ravel(), g.range_pixel_m,

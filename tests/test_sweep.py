@@ -35,8 +35,17 @@ def _read_csv(path):
         return list(csv.DictReader(fh))
 
 
+def _comparable(metrics: dict, drop=()) -> dict:
+    """Per-method metrics with NaN as "nan" (a NaN is unequal to itself: the point targets'
+    measures are NaN on an extended target), less the keys ``drop``."""
+    def same(v):
+        return "nan" if isinstance(v, float) and np.isnan(v) else v
+
+    return {m: {k: same(v) for k, v in d.items() if k not in drop} for m, d in metrics.items()}
+
+
 def _no_timing(metrics: dict) -> dict:
-    return {m: {k: v for k, v in d.items() if k not in ("runtime_s", "setup_s")} for m, d in metrics.items()}
+    return _comparable(metrics, ("runtime_s", "setup_s"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -185,6 +194,10 @@ def test_two_workers_finish_every_case_into_one_table(two_worker_run):
         assert float(row["noise.snr_db"]) == case.params["noise.snr_db"] and int(row["seed"]) == case.seed
         for m in ("rd", "admm"):
             assert np.isfinite(float(row[f"{m}.nmse_db"])) and float(row[f"{m}.runtime_s"]) > 0
+            # the detection measures, and the point targets' (none isolated on the satellite: empty)
+            assert 0 <= float(row[f"{m}.pd"]) <= 1 and int(row[f"{m}.false_alarms"]) >= 0
+            assert row[f"{m}.false_alarms"] == str(res.records[case.case_id]["metrics"][m]["false_alarms"])
+            assert all(row[f"{m}.{k}"] == "" for k in ("irw_range_m", "irw_cross_range_m", "pslr_db", "islr_db"))
         assert row["device"] and row["worker"] in ("0", "1")
         assert (res.out / row["data_file"]).is_file()
     assert {r["worker"] for r in rows} == {"0", "1"}  # both workers took cases
@@ -299,8 +312,13 @@ def test_summary_averages_over_seeds_and_plots_each_axis(tmp_path):
                    if c.params["aperture.missing_fraction"] == float(r["aperture.missing_fraction"])]
         assert int(r["n"]) == 3
         assert float(r["nmse_db_mean"]) == pytest.approx(np.mean(members))
+        pds = [res.records[c.case_id]["metrics"][r["method"]]["pd"] for c in res.cases
+               if c.params["aperture.missing_fraction"] == float(r["aperture.missing_fraction"])]
+        assert float(r["pd_mean"]) == pytest.approx(np.mean(pds)) and "false_alarms_mean" in r
         assert float(r["nmse_db_std"]) == pytest.approx(np.std(members, ddof=1))
     assert (tmp_path / "out" / "plots" / "aperture.missing_fraction.png").stat().st_size > 5000
+    header = next(line for line in (tmp_path / "out" / "summary.md").read_text().splitlines() if line.startswith("| aperture"))
+    assert "| pd |" in header and "| false_alarms |" in header and "irw_range_m" not in header  # NaN: left out
     assert not (tmp_path / "out" / "plots" / "noise.snr_db.png").exists()  # one value: no curve
 
 
@@ -595,7 +613,7 @@ def test_a_failed_rerun_keeps_the_finished_record(tmp_path, monkeypatch):
     res = sweep(spec, tmp_path / "out", workers=0)
     rec = res.records[cid]
     assert rec["status"] == "ok" and rec["rerun_error"]["type"] == "MemoryError"
-    assert rec["metrics"] == first.records[cid]["metrics"]
+    assert _comparable(rec["metrics"]) == _comparable(first.records[cid]["metrics"])
     monkeypatch.undo()
     assert sweep(spec, tmp_path / "out", workers=0).ran == 1  # still lacks the images: retried
 

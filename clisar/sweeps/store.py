@@ -39,7 +39,7 @@ __all__ = ["SweepStore", "table_rows", "METRIC_COLUMNS", "TIMING_COLUMNS"]
 
 #: per-method metrics in the table, as ``<method>.<metric>`` columns
 METRIC_COLUMNS = ("entropy", "contrast", "nmse_db", "nmse_truth_db", "tbr_db", "runtime_s", "setup_s", "iterations", "converged",
-                  "lam", "lam_rel")
+                  "lam", "lam_rel", "pd", "false_alarms", "irw_range_m", "irw_cross_range_m", "pslr_db", "islr_db")
 #: timings in the table (seconds): the pipeline's stages and the whole case on its worker
 TIMING_COLUMNS = ("target", "geometry", "visibility", "echo", "noise", "simulate", "image", "total")
 

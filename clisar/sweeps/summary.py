@@ -19,13 +19,17 @@ import numpy as np
 
 from .._io import write_atomic
 
-__all__ = ["aggregate", "write_summary", "PLOT_METRICS", "MAX_PANELS"]
+__all__ = ["aggregate", "write_summary", "PLOT_METRICS", "SUMMARY_METRICS", "MAX_PANELS"]
 
 #: metrics plotted against each axis (row order of each figure)
-PLOT_METRICS = ("nmse_db", "nmse_truth_db", "entropy", "tbr_db", "runtime_s")
+PLOT_METRICS = ("nmse_db", "nmse_truth_db", "entropy", "tbr_db", "pd", "false_alarms", "runtime_s")
+#: metrics averaged in summary.csv and summary.md: the plotted ones and the point targets'
+#: impulse-response means (NaN, and left out of summary.md, where no scatterer is isolated)
+SUMMARY_METRICS = PLOT_METRICS + ("irw_range_m", "irw_cross_range_m", "pslr_db", "islr_db")
 MAX_PANELS = 4
 _LABELS = {"nmse_db": "NMSE vs full aperture (dB)", "nmse_truth_db": "NMSE vs truth (dB)", "entropy": "entropy",
-           "tbr_db": "TBR (dB)", "runtime_s": "run time (s)", "contrast": "contrast", "iterations": "iterations"}
+           "tbr_db": "TBR (dB)", "runtime_s": "run time (s)", "contrast": "contrast", "iterations": "iterations",
+           "pd": "Pd (CFAR)", "false_alarms": "false alarms (CFAR)"}
 
 
 def _key(v):
@@ -40,7 +44,7 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def aggregate(rows: list, varied_keys: list, methods: list, metrics=PLOT_METRICS) -> list:
+def aggregate(rows: list, varied_keys: list, methods: list, metrics=SUMMARY_METRICS) -> list:
     """One dict per (combination of varied keys, method): the key values, ``method``, ``n``
     (seeds that succeeded), ``<metric>_mean`` and ``<metric>_std`` (NaN where undefined)."""
     groups: dict = {}
@@ -209,7 +213,7 @@ def markdown(result, table, keys, methods, plots, out: Path) -> str:
             lines.append(f"| `{c.case_id}` | {c.label} | {msg[:300]} |")
         lines.append("")
     if table:
-        shown = [m for m in ("nmse_db", "nmse_truth_db", "entropy", "tbr_db", "runtime_s")
+        shown = [m for m in SUMMARY_METRICS
                  if any(np.isfinite(e.get(f"{m}_mean", math.nan)) for e in table)]
         lines += ["## Mean ± std over seeds", "",
                   "| " + " | ".join(list(keys) + ["method", "n"] + shown) + " |",
