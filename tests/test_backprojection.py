@@ -9,6 +9,7 @@ import pytest
 import clisar
 from clisar.errors import ClisarValueError
 from clisar.imaging.backprojection import backproject_device, backproject_numpy
+from clisar.imaging.bpforms import Backprojection
 
 from synthetic import formation_scene_runs, migrating_scene, turntable
 
@@ -117,7 +118,7 @@ def test_the_exact_operator_against_its_explicit_matrix(small, device):
     geom, echo = small
     m, n = echo.shape
     mask = np.random.default_rng(6).random(n) > 0.3
-    op = ExactOperator((m, n), mask, geom, None, device=device, precision="single")
+    op = ExactOperator((m, n), mask, geom, None, device=device, precision="single", form=Backprojection("exact"))
     q = np.einsum("nij,pj->npi", geom.rotations, op.offsets_m)
     dr = np.linalg.norm(geom.los_m[:, None, :] + q, axis=2) - np.linalg.norm(geom.los_m, axis=1)[:, None]
     a = np.exp(-4j * np.pi * geom.freqs_hz[:, None, None] * dr[None] / clisar.C_M_S) / np.sqrt(m * n)

@@ -21,7 +21,7 @@ from clisar import device as device_mod
 
 #: the modules that build programs, each with a ``_program_variants(dev)``
 MODULES = ("clisar.echo", "clisar.noise", "clisar.optics", "clisar.imaging.problem", "clisar.imaging.polar",
-           "clisar.imaging.backprojection", "clisar.imaging.autofocus")
+           "clisar.imaging.backprojection", "clisar.imaging.fastbp", "clisar.imaging.ffbp", "clisar.imaging.autofocus")
 
 _SCRIPT = r"""
 import importlib, json, sys, warnings

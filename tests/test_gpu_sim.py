@@ -166,6 +166,25 @@ def test_polar_and_backprojection_twins(sim, small, clean):
                backproject_numpy(echo, mask, geom)) < SINGLE
 
 
+def test_fast_backprojection_twins(sim, small, clean):
+    """The interpolated back-projection (cubic and sinc), its transposed projection and the
+    factorized form on the simulated GPU against their NumPy twins."""
+    from clisar.imaging import fastbp
+    from clisar.imaging.ffbp import factorized_device, factorized_numpy
+
+    geom, echo = small
+    mask = np.random.default_rng(3).random(echo.shape[1]) > 0.4
+    for kernel in ("cubic", "sinc"):
+        assert rel(fastbp.backproject_interpolated_device(echo, mask, geom, device=sim, kernel=kernel),
+                   fastbp.backproject_interpolated_numpy(echo, mask, geom, kernel=kernel)) < SINGLE
+    x = np.random.default_rng(4).standard_normal((geom.range_axis_m.size, geom.cross_range_axis_m.size)) + 0j
+    assert rel(fastbp.project_interpolated_device(x, geom, None, mask, device=sim),
+               fastbp.project_interpolated_numpy(x, geom, None, mask)) < SINGLE
+    if sim.fp64:
+        assert rel(factorized_device(echo, mask, geom, device=sim, leaf=4), factorized_numpy(echo, mask, geom, leaf=4)) \
+            < SINGLE
+
+
 @pytest.mark.parametrize("formation, method", [("polar", "rd"), ("polar", "iadmm"), ("backprojection", "rd")])
 def test_formations(sim, pocl, small, clean, formation, method):
     geom, echo = small

@@ -134,6 +134,8 @@ def soft(v, t):
 def solve(case, formation, method, **kw):
     geom, y, mask, grid = case
     opts = dict(lam=LAM_REL, tol=TOL, max_iter=MAX_ITER)
+    if formation == "backprojection":  # the dense matrices are the exact pair (tests/test_fastbp.py: the fast adjoint)
+        opts["backprojection"] = "exact"
     opts.update(kw)
     return clisar.reconstruct(y, mask, method=method, formation=formation, geometry=geom, grid_m=grid,
                               precision="double", **opts)

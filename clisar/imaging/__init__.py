@@ -35,7 +35,9 @@ from . import builtin as _builtin  # noqa: F401 (registers the built-in methods)
 from . import methods as _methods
 from . import rd as _rd
 from . import rules as _rules
+from .bpforms import Backprojection
 from .estimation import MotionEstimate, estimate_motion
+from .fastbp import AUTO_MAX_ERROR
 from .methods import Method, MethodProblem, register_method
 from .problem import DFTS, History, ImagingResult, Problem, Recorder, objective, prepare
 from .settings import AUTOFOCUS, RANGE_ALIGNMENTS, EstimationSettings, PenaltySettings
@@ -114,6 +116,7 @@ class _Call:
     cross_range_axis_m: Any
     doppler_axis_hz: Any
     options: dict
+    backprojection: Backprojection
 
     @property
     def method(self) -> str:
@@ -133,7 +136,9 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
                 separable: bool | None = None, formation: str = "rd",
                 grid_m: tuple | None = None, autofocus: str = "none", range_alignment: str = "none",
                 entropy_order: float | str = "auto", penalty_settings: PenaltySettings | None = None,
-                estimation: EstimationSettings | None = None, options: dict | None = None) -> ImagingResult:
+                estimation: EstimationSettings | None = None, options: dict | None = None,
+                backprojection: str = "auto", backprojection_oversample: float = 8,
+                backprojection_kernel: str = "cubic") -> ImagingResult:
     """Image a sparse aperture.
 
     Parameters
@@ -256,6 +261,18 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     grid_m : (range_axis_m, cross_range_axis_m) or None
         The polar or back-projection image grid (uniform for polar) in metres in the image plane of the geometry's reference
         time (ascending axes, any spacing); None: the geometry's range-Doppler grid.
+    backprojection : "auto" | "exact" | "interpolated" | "factorized"
+        The form of back-projection of ``formation="backprojection"`` (the image of method rd, and
+        the adjoint of the sparse solvers on the exact model; :mod:`clisar.imaging.bpforms`):
+        the direct sum over frequencies, the range-compressed form (one FFT per pulse and an
+        interpolated profile per pixel, :mod:`clisar.imaging.fastbp`), or sub-apertures merged in
+        log₂ stages (:mod:`clisar.imaging.ffbp`, ≤ −30 dB from exact: for method rd only, the
+        sparse solvers refuse it as their adjoint). "auto": interpolated where its stated error
+        is below 1e-3 and the frequencies are uniform, else exact.
+    backprojection_oversample, backprojection_kernel : float in [2, 64], "cubic" | "sinc"
+        The fast forms' range-profile oversampling (default 8; whole for the factorized form) and
+        interpolation kernel (4-tap Lagrange cubic, or an 8-tap windowed sinc; the factorized form
+        takes cubic).
 
     Returns
     -------
@@ -275,7 +292,8 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
                     lam_sweep=lam_sweep, huber_delta=huber_delta, dft=dft, precision=precision,
                     range_axis_m=range_axis_m, cross_range_axis_m=cross_range_axis_m, geometry=geometry,
                     separable=separable, formation=formation, grid_m=grid_m, penalty=pen, estimation=est,
-                    options=options)
+                    options=options, backprojection=backprojection, backprojection_oversample=backprojection_oversample,
+                    backprojection_kernel=backprojection_kernel)
     if not est.active:
         return _form(call, data, mask, t_start)
     return _estimated(call, data, mask, t_start)
@@ -297,7 +315,8 @@ def _grouped(name: str, given, cls, flat: dict):
 
 def _checked(*, method, loss, lam, max_iter, tol, truth, device, fft, callback, engine, upsample, window, lam_scale,
              lam_sweep, huber_delta, dft, precision, range_axis_m, cross_range_axis_m, geometry, separable, formation,
-             grid_m, penalty: PenaltySettings, estimation: EstimationSettings, options) -> _Call:
+             grid_m, penalty: PenaltySettings, estimation: EstimationSettings, options, backprojection="auto",
+             backprojection_oversample=8, backprojection_kernel="cubic") -> _Call:
     """Every argument of :func:`reconstruct` checked (each error names its argument), before any work."""
     spec = _methods.get_method(method)
     if estimation.autofocus == "joint" and not spec.joint:
@@ -382,12 +401,23 @@ def _checked(*, method, loss, lam, max_iter, tol, truth, device, fft, callback, 
         _check_model(spec, formation, geometry, upsample, engine, loss, dft, lam, lam_scale)
     if precision is not None and precision not in ("single", "double"):
         raise ClisarValueError(f"precision: expected 'single', 'double' or None (from the data's dtype), got {precision!r}")
+    bp = Backprojection(backprojection, backprojection_oversample, backprojection_kernel)
+    if formation == "backprojection":
+        bp.resolve(geometry)  # a fast form on non-uniform frequencies: refused now
+        if spec.lam != "none" and not bp.fast_enough(geometry):
+            raise ClisarValueError(f"backprojection: the sparse solvers on the exact model take a form within "
+                                   f"{AUTO_MAX_ERROR:g} of exact as their adjoint ('auto', 'exact' or "
+                                   f"'interpolated'); {backprojection!r} is stated to {bp.error(geometry):.2g}, which "
+                                   f"would bias every iteration, got method={spec.name!r}")
+    elif bp != Backprojection():
+        raise ClisarValueError(f"backprojection: sets the form of formation='backprojection', got "
+                               f"formation={formation!r}")
     return _Call(spec=spec, loss=loss, lam=lam, lam_scale=lam_scale, sweep=sweep, max_iter=max_iter, tol=float(tol),
                  engine=engine, fft=fft, window=window, dft=dft, precision=precision, upsample=upsample,
                  separable=separable, formation=formation, geometry=geometry, grid_m=grid_m, truth=truth,
                  device=device, callback=callback, huber_delta=huber_delta, penalty=penalty, rule=rule,
                  estimation=estimation, range_axis_m=range_axis_m, cross_range_axis_m=cross_range_axis_m,
-                 doppler_axis_hz=doppler, options=options)
+                 doppler_axis_hz=doppler, options=options, backprojection=bp)
 
 
 def _check_loss(spec: Method, loss: str) -> None:
@@ -530,7 +560,8 @@ def _form_model(call: _Call, data, mask, t_start: float) -> ImagingResult:
     dev_name = _device_name(call.engine, call.device)
     out_dtype = np.complex128 if precision == "double" else np.complex64
     common = dict(range_axis=grid[0], cross_range_axis=grid[1], axis_unit="m", engine=call.engine, device=dev_name,
-                  doppler_axis_hz=(geometry.doppler_axis_hz if call.grid_m is None else None), formation=formation)
+                  doppler_axis_hz=(geometry.doppler_axis_hz if call.grid_m is None else None), formation=formation,
+                  backprojection=(call.backprojection.resolve(geometry) if formation == "backprojection" else ""))
     shape = (grid[0].size, grid[1].size)
     if spec.lam == "none":  # the matched-filter image of the model
         weights = None
@@ -541,6 +572,7 @@ def _form_model(call: _Call, data, mask, t_start: float) -> ImagingResult:
                                 max_iter=call.max_iter, tol=call.tol, truth=t, options=call.options,
                                 recorder=Recorder(call.callback, t0=t_start), window=call.window,
                                 context=dict(data=a, mask=mask, geometry=geometry, grid=grid, weights=weights,
+                                             backprojection=call.backprojection,
                                              device=call.device, precision=precision, fft=call.fft))
         out = _methods.run_solve(spec, problem)
         img = out["image"]
@@ -555,7 +587,8 @@ def _form_model(call: _Call, data, mask, t_start: float) -> ImagingResult:
     else:
         from . import exact as _exact
 
-        op = _exact.ExactOperator(a.shape, mask, geometry, grid, device=call.device, precision=precision)
+        op = _exact.ExactOperator(a.shape, mask, geometry, grid, device=call.device, precision=precision,
+                                  form=call.backprojection, fft=call.fft)
     y = np.where(op.d, a.astype(np.complex128), 0)
     aty = op.adjoint(y)
     lam_abs, lmax, sigma = _linear.lam_for(aty, call.lam)

@@ -64,7 +64,7 @@ def solve_rd(problem: MethodProblem) -> dict:
 
 
 def _matched_filter(problem: MethodProblem) -> dict:
-    from . import backprojection as _bp
+    from . import bpforms as _bpforms
     from . import polar as _polar
 
     c = problem.context
@@ -75,9 +75,8 @@ def _matched_filter(problem: MethodProblem) -> dict:
                _polar.polar_device(a, mask, geometry, grid, device=c["device"], precision=c["precision"],
                                    weights=weights, fft=c["fft"]))
     else:
-        img = (_bp.backproject_numpy(a, mask, geometry, grid, weights=weights) if numpy else
-               _bp.backproject_device(a, mask, geometry, grid, device=c["device"], precision=c["precision"],
-                                      weights=weights))
+        img = _bpforms.backproject(a, mask, geometry, grid, form=c["backprojection"], engine=problem.engine,
+                                   device=c["device"], precision=c["precision"], weights=weights, fft=c["fft"])
     return {"image": img, "iterations": 0, "converged": True}
 
 

@@ -289,7 +289,9 @@ class ImagingResult:
     Huber); ``pilot_iterations``: iterations of the LAD pilot that set δ (0 without one);
     ``penalty``: the ADMM penalty rule ("fixed", "adaptive", "residual_balancing"; "" for
     other methods); ``dft``: the convention λ, ρ, objective and image are stated in;
-    ``formation``: the image formation ("rd", "polar", or "backprojection" on the exact geometry).
+    ``formation``: the image formation ("rd", "polar", or "backprojection" on the exact geometry);
+    ``backprojection``: the form back-projection took there ("exact", "interpolated",
+    "factorized"; "" for the other formations).
     ``motion``: the estimate of the motion-estimation stage (:class:`~.estimation.MotionEstimate`,
     None without one): the methods used, the residual range (N,) per pulse (metres when the axes
     are, else bins; relative to the CPI centre) and phase (N,) without its constant and linear
@@ -330,6 +332,7 @@ class ImagingResult:
     doppler_axis_hz: np.ndarray | None = None
     formation: str = "rd"
     motion: MotionEstimate | None = None
+    backprojection: str = ""
 
     # the motion estimate's fields, read flat (as before they were grouped in ``motion``)
     @property

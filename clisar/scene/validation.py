@@ -199,6 +199,13 @@ def cross_checks(scene: Scene) -> None:
 def _check_model_formation(im: ImagingSpec) -> None:
     """imaging.formation = "polar" | "backprojection": the methods and settings those models take."""
     form = im.formation
+    if form == "backprojection" and im.backprojection == "factorized":
+        if im.backprojection_kernel != "cubic":
+            raise SceneError(f"imaging.backprojection_kernel: the factorized form interpolates its range profiles with "
+                             f"the cubic kernel, got {im.backprojection_kernel!r}")
+        if float(im.backprojection_oversample) != int(im.backprojection_oversample):
+            raise SceneError(f"imaging.backprojection_oversample: the factorized form takes a whole oversampling "
+                             f"factor, got {im.backprojection_oversample!r}")
     for label in im.methods:
         spec, _ = _methods.check_label(label, "imaging.methods")
         if form not in spec.formations:
@@ -208,6 +215,10 @@ def _check_model_formation(im: ImagingSpec) -> None:
                              f"formation = \"rd\" (or \"auto\")")
         if spec.lam != "none":
             settings = im.settings(label)
+            if form == "backprojection" and im.backprojection == "factorized":
+                raise SceneError(f"imaging.backprojection: the sparse solvers on the exact model take a form within "
+                                 f"1e-3 of exact as their adjoint (auto, exact or interpolated); \"factorized\" is "
+                                 f"stated to −30 dB, and imaging.methods has {label!r}")
             if settings.get("loss", "l2") != "l2":
                 raise SceneError(f"imaging.formation: {spec.name} on the {form} model takes the l2 loss; imaging.methods "
                                  f"has {label!r}")
