@@ -66,7 +66,9 @@ def report_dict(run, device_description: str = "") -> dict:
     g = sim.geometry
     # reference_s: the full-aperture reference solve behind nmse_db, timed apart from runtime_s
     methods = {name: {k: json_number(v) for k, v in m.metrics.items()} | _rules_of(m.result)
-               | {"reference_s": json_number(m.reference.runtime_s)} for name, m in run.methods.items()}
+               | {"reference_s": json_number(m.reference.runtime_s),
+                  "impulse_response": [{k: json_number(v) for k, v in e.items()} for e in m.impulse_response]}
+               for name, m in run.methods.items()}
     return {
         "scene": sim.scene.name,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -99,8 +101,33 @@ def report_dict(run, device_description: str = "") -> dict:
         "conventions": CONVENTIONS,
         "link": _link(sim),
         "motion": _motion(sim),
+        "detection": _detection(sim),
+        "point_targets": _point_targets(sim),
         "methods": methods,
     }
+
+
+def _detection(sim) -> dict:
+    """How pd and false_alarms were measured: the CFAR's settings and the truth it was scored on."""
+    from .detection import ASSOCIATION_RADIUS_CELLS, truth_targets
+
+    im = sim.scene.imaging
+    return {"detector": "cell-averaging CFAR on |X|^2 (square law)", "pfa": json_number(im.cfar_pfa),
+            "guard_cells": int(im.cfar_guard), "train_cells": int(im.cfar_train), "edges": "truncate",
+            "association_radius_cells": ASSOCIATION_RADIUS_CELLS, "truth_targets": int(len(truth_targets(sim.truth)))}
+
+
+def _point_targets(sim) -> dict:
+    """Which truth scatterers the impulse-response measures were read at, and the rule."""
+    from .pipeline import IMPULSE_EXTENT_CELLS, ISOLATION_CELLS, MAX_POINT_TARGETS, point_targets
+
+    g = sim.geometry
+    return {"isolation_cells": ISOLATION_CELLS, "max_targets": MAX_POINT_TARGETS, "extent_cells": IMPULSE_EXTENT_CELLS,
+            "range_resolution_m": json_number(g.range_resolution_m),
+            "cross_range_resolution_m": json_number(g.cross_range_resolution_m),
+            "targets": [{"scatterer": t.scatterer, "range_m": json_number(t.range_m),
+                         "cross_range_m": json_number(t.cross_range_m), "amplitude": json_number(t.amplitude)}
+                        for t in point_targets(sim)]}
 
 
 def _step_timing(sim) -> dict:
@@ -173,7 +200,8 @@ def _rules_of(res) -> dict:
     has_lam = spec is None or spec.lam != "none"
     return {"method": res.method, "loss": res.loss if many_losses else "",
             "lam_rule": res.lam_rule if has_lam else "", "penalty": res.penalty, "dft": res.dft,
-            "formation": res.formation, "range_alignment": res.range_alignment, "autofocus": res.autofocus,
+            "formation": res.formation, "backprojection": res.backprojection, "range_alignment": res.range_alignment,
+            "autofocus": res.autofocus,
             "autofocus_s": json_number(res.autofocus_s), "autofocus_iterations": int(res.autofocus_iterations),
             "entropy_order": json_number(res.entropy_order), "autofocus_image": res.autofocus_image}
 
@@ -200,6 +228,8 @@ def method_title(name: str, m: dict) -> str:
     """A label that tells a robust-loss variant apart: "iadmm_lad (LAD loss)"."""
     loss = m.get("loss", "")
     how = {"backprojection": " by back-projection", "polar": " in polar format"}.get(m.get("formation"), "")
+    if m.get("backprojection"):
+        how += f" ({m['backprojection']})"
     if not loss or loss == "l2":
         return name + how
     return f"{name} ({'LAD' if loss == 'lad' else 'Huber'} loss){how}"
@@ -210,6 +240,45 @@ def _g(v, digits=3) -> str:
     if isinstance(v, str) or v is None:
         return str(v)
     return f"{v:.{digits}g}"
+
+
+def _detection_line(det: dict | None) -> str:
+    """The sentence of the method table's text on Pd and false alarms."""
+    if not det:
+        return ""
+    return (f" Pd, false alarms: a cell-averaging CFAR on |image|² (false-alarm probability {_g(det['pfa'])} per cell, "
+            f"{det['guard_cells']} guard and {det['train_cells']} training cells on each side, the ring cut at the "
+            f"image's edges); Pd is the fraction of the truth map's {det['truth_targets']} scatterers (its local "
+            f"maxima) with a detection peak within {det['association_radius_cells']} cell, false alarms the "
+            f"detections farther than that from every occupied truth cell.")
+
+
+def _point_target_lines(report: dict) -> list:
+    """The point-target section: which scatterers were measured, and each method's impulse response."""
+    pt = report.get("point_targets")
+    if not pt:
+        return []
+    if not pt["targets"]:
+        return ["", f"Impulse response: no truth scatterer is isolated (none without another within "
+                f"{pt['isolation_cells']} cells), so no IRW, PSLR or ISLR is measured."]
+    lines = ["", "## Point targets: impulse response", "",
+             f"Measured at the {len(pt['targets'])} strongest isolated truth scatterers (no other within "
+             f"{pt['isolation_cells']} cells in range and cross-range; at most {pt['max_targets']}), on ±"
+             f"{pt['extent_cells']} cells around each: "
+             + "; ".join(f"scatterer {t['scatterer']} at range {_g(t['range_m'], 4)} m, cross-range "
+                         f"{_g(t['cross_range_m'], 4)} m" for t in pt["targets"])
+             + f". IRW: the 3 dB width, m, and over the nominal resolution (c/2B = {_g(pt['range_resolution_m'])} m "
+             f"in range, λ/2Δθ = {_g(pt['cross_range_resolution_m'])} m in cross-range; 0.886 unweighted). PSLR, "
+             "ISLR (dB) of the range cut, the cross-range cut and the 2-D patch.", "",
+             "| method | scatterer | IRW range m (× c/2B) | IRW cross-range m (× λ/2Δθ) | PSLR range / cross / 2-D dB | "
+             "ISLR range / cross / 2-D dB |", "|---|---:|---:|---:|---:|---:|"]
+    for name, m in report["methods"].items():
+        for e in m.get("impulse_response", []):
+            lines.append(f"| {name} | {e['scatterer']} | {_g(e['irw_range_m'])} ({_g(e['irw_range_ratio'])}) | "
+                         f"{_g(e['irw_cross_range_m'])} ({_g(e['irw_cross_range_ratio'])}) | "
+                         f"{_g(e['pslr_range_db'])} / {_g(e['pslr_cross_range_db'])} / {_g(e['pslr_2d_db'])} | "
+                         f"{_g(e['islr_range_db'])} / {_g(e['islr_cross_range_db'])} / {_g(e['islr_2d_db'])} |")
+    return lines
 
 
 def report_markdown(report: dict, figures=()) -> str:
@@ -238,9 +307,10 @@ def report_markdown(report: dict, figures=()) -> str:
              "amplitude, target cells from the truth map. Entropy (lower is better focused) and contrast "
              "(higher) of |image|². λ: the sparsity weight (\"auto\": from the noise; for omp the noise "
              "threshold at which it stops). Run time: the reconstruction's wall time, setup included; reference: "
-             "the full-aperture reference solve behind the NMSE, timed apart.", "",
-             "| method | loss | λ (rule) | entropy | contrast | NMSE dB | NMSE vs truth dB | TBR dB | iterations | converged | run time s | setup s | reference s |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"]
+             "the full-aperture reference solve behind the NMSE, timed apart." + _detection_line(report.get("detection")),
+             "",
+             "| method | loss | λ (rule) | entropy | contrast | NMSE dB | NMSE vs truth dB | TBR dB | Pd | false alarms | iterations | converged | run time s | setup s | reference s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"]
 
     def f(v, fmt):
         return v if isinstance(v, str) else format(v, fmt)
@@ -248,9 +318,11 @@ def report_markdown(report: dict, figures=()) -> str:
     for name, m in report["methods"].items():
         lam = f"{_g(m['lam'])} ({m['lam_rule']})" if m.get("lam_rule") else "–"
         lines.append(f"| {name} | {m.get('loss') or '–'} | {lam} | {f(m['entropy'], '.2f')} | {f(m['contrast'], '.1f')} | "
-                     f"{f(m['nmse_db'], '.2f')} | {f(m['nmse_truth_db'], '.2f')} | {f(m['tbr_db'], '.1f')} | {m['iterations']} | "
+                     f"{f(m['nmse_db'], '.2f')} | {f(m['nmse_truth_db'], '.2f')} | {f(m['tbr_db'], '.1f')} | "
+                     f"{f(m.get('pd', math.nan), '.2f')} | {m.get('false_alarms', '–')} | {m['iterations']} | "
                      f"{m['converged']} | {f(m['runtime_s'], '.3f')} | {f(m.get('setup_s', math.nan), '.3f')} | "
                      f"{f(m.get('reference_s', math.nan), '.3f')} |")
+    lines += _point_target_lines(report)
     link = report.get("link")
     if link:
         lines += ["", "## Link budget (noise.snr_mode = radar_equation)", "",

@@ -273,6 +273,16 @@ class ImagingSpec:
                         "geometry, each pixel's true range), or auto (the default: polar where the geometry predicts "
                         "migration beyond one cell and the method runs on the polar model, else rd); omp and the robust losses "
                         "need rd", choices=("rd", "polar", "backprojection", "auto"))
+    backprojection: str = _f("auto", "formation = backprojection: its form, exact (the direct sum over frequencies), "
+                             "interpolated (range-compressed: one FFT per pulse, each pixel interpolates its profile), "
+                             "factorized (sub-apertures merged in log2 stages), or auto (interpolated where its stated "
+                             "error is below 1e-3 and the frequencies are uniform, else exact)",
+                             choices=("auto", "exact", "interpolated", "factorized"))
+    backprojection_oversample: float = _f(8.0, "formation = backprojection, the fast forms: oversampling of the range "
+                                          "profiles, 2 to 64", lo=2.0, hi=64.0)
+    backprojection_kernel: str = _f("cubic", "formation = backprojection, the fast forms: interpolation of the range "
+                                    "profiles, a 4-tap Lagrange cubic or an 8-tap windowed sinc",
+                                    choices=("cubic", "sinc"))
     range_alignment: str = _f("none", "align the pulses' range profiles before imaging: envelope correlation per pulse "
                               "(follows jitter), or the linear walk of minimum entropy of the average profile (robust)",
                               choices=("none", "correlation", "entropy"))
@@ -289,6 +299,10 @@ class ImagingSpec:
                                     choices=("auto",))
     fft: str = _f("auto", "FFT provider: auto (mkl when installed, else host, on CPU devices; vkfft on GPUs), vkfft, "
                   "host (pocketfft) or mkl (the optional extra clisar[mkl])", choices=("auto", "vkfft", "host", "mkl"))
+    cfar_pfa: float = _f(1e-4, "detection scores (pd, false_alarms): false-alarm probability per cell of the "
+                         "cell-averaging CFAR on each image's |X|², in (0, 0.1]", lo=0, lo_open=True, hi=0.1)
+    cfar_guard: int = _f(2, "detection scores: CFAR guard cells on each side of the cell under test", lo=0, hi=64)
+    cfar_train: int = _f(4, "detection scores: CFAR training cells on each side beyond the guard cells", lo=1, hi=256)
     rd: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for rd"))
     omp: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for omp"))
     admm: MethodSpec = dataclasses.field(default_factory=MethodSpec, metadata=dict(doc="overrides for admm"))
@@ -339,6 +353,9 @@ class ImagingSpec:
         out = {"method": method, "fft": self.fft}
         if self.formation != "rd":
             out["formation"] = self.formation
+        if self.formation == "backprojection" and "backprojection" in spec.formations:
+            out.update(backprojection=self.backprojection, backprojection_oversample=float(self.backprojection_oversample),
+                       backprojection_kernel=self.backprojection_kernel)
         if self.range_alignment != "none":
             out["range_alignment"] = self.range_alignment
         if self.autofocus != "none":
