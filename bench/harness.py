@@ -10,8 +10,9 @@ program caches, threads and memory never colour another's timings):
   pylops, skyfield where installed) run interleaved in the same process.
 * ``e2e``: :func:`clisar.pipeline.run` on the default scene, stage by stage (first call and
   min / median of the repeats), single against double precision.
-* ``backprojection``: back-projection terms per second, device against its NumPy twin
-  (``bench/backprojection.py``).
+* ``backprojection``: the exact, interpolated and factorized back-projection forms in
+  pixel·pulses per second with their error against exact, the presets end to end, and FISTA on
+  the exact model with each adjoint (``bench/backprojection.py``).
 * ``autofocus``: orbit-prediction and phase errors on the ISS pass, what range alignment, PGA,
   minimum-entropy and joint sparse estimation recover, and their cost (``bench/autofocus.py``);
   and the cost case alone in 5 runs, each its own process (``autofocus-cost-runs-<machine>.md``).
@@ -90,7 +91,7 @@ CASES = {
     "imaging": [Case("imaging", "imaging", "imaging", full=(),
                      quick=("--quick", "--sizes", "128", "--error-sizes", "64", "--omp-sizes", "64"))],
     "backprojection": [Case("backprojection", "backprojection", "backprojection", full=(),
-                            quick=("--size", "32", "--repeats", "1"))],
+                            quick=("--size", "32", "--repeats", "1", "--cases", "turntable"))],
     "polar": [Case("polar", "polar", "polar", full=(), quick=("--quick",))],
     "autofocus": [Case("autofocus", "autofocus", "autofocus", full=(), quick=("--quick",)),
                   Case("autofocus", "cost-runs", "autofocus", full=("--cost-runs", "5"),
@@ -297,9 +298,16 @@ def headline(suite: str, rows: list) -> list:
                                f"{r['max_metric_diff']:.2g}")
         elif suite == "backprojection":
             for r in rows:
-                if r["engine"] == "opencl":
-                    out.append(f"back-projection {r['precision']}: {r['terms_per_s']:.3g} terms/s, {r['x_numpy']:.1f}× the "
-                               f"NumPy twin, error {r['error']:.2g}")
+                if r["case"] == "turntable" and r["engine"] == "opencl":
+                    err = "" if r["error_db"] is None else f", error vs exact {r['error_db']:.1f} dB"
+                    out.append(f"back-projection {r['form']} {r['precision']}: {r['pixel_pulses_per_s']:.3g} "
+                               f"pixel·pulses/s{err}")
+                elif r["case"] == "preset" and r["form"] != "exact":
+                    out.append(f"back-projection {r['preset']} {r['form']}: {r['s']:.3g} s, NMSE vs exact "
+                               f"{r['nmse_vs_exact_db']:.1f} dB")
+                elif r["case"] == "fista":
+                    out.append(f"fista exact model, {r['form']} adjoint: {r['s']:.3g} s, NMSE vs full-aperture "
+                               f"exact {r['nmse_vs_full_exact_db']:.2f} dB")
         elif suite == "autofocus":
             for r in rows:
                 if r["case"] == "full" and r["autofocus"] == "entropy" and r["seed"] == 1:
