@@ -19,7 +19,8 @@
  * backprojection.cl does. The weights and the trigonometry run in the working precision, the
  * back-projection's sum over pulses in float64.
  *
- * Defines: REAL_DOUBLE 1 or 0 (working precision); DL (dvec.h); NB vectors per block; TAYLOR;
+ * Defines: REAL_DOUBLE 1 or 0 (working precision); DL, SPLIT_SINCOS (dvec.h); NB (2) vectors per
+ * block; TAYLOR; LANE_GATHER (optional: the profile taps gathered lane by lane, for Oclgrind);
  * TAPS 4 (Lagrange cubic, taps floor(t)-1 .. floor(t)+2) or 8 (windowed sinc, taps floor(t)-3 ..
  * floor(t)+4, window exp(BETA (sqrt(1 - (x/4)^2) - 1))).
  * Common arguments: pose (NP, 10) double: l (3), a (3), b (3), |l|; rref, xref (NWI) double: each
@@ -120,6 +121,17 @@
 /* GATHER: vr + j vi = sum over taps j of w[j] s[i + j] (indices wrapped into [0, K)), the 8 lanes'
  * samples loaded into vectors (whole-vector arithmetic, no per-lane extraction); SCATTER(k) adds
  * w[j] (cr + j ci) of lane k to its taps */
+#if defined(LANE_GATHER) && LANE_GATHER
+/* the same sum lane by lane (set for the Oclgrind simulator only, whose uninitialised-value
+ * check crashes on the vectors built from eight loads) */
+#define GATHER_LANE(k)                                                                      \
+    for (int j = 0; j < TAPS; ++j) {                                                        \
+        const real2 a_ = s[TAP_INDEX(k, j)];                                                \
+        vr.s##k += w[j].s##k * a_.x;                                                        \
+        vi.s##k += w[j].s##k * a_.y;                                                        \
+    }
+#define GATHER LANES(GATHER_LANE)
+#else
 #define GATHER                                                                              \
     for (int j = 0; j < TAPS; ++j) {                                                        \
         int8 ij_ = i + j;                                                                   \
@@ -129,11 +141,27 @@
         vr += w[j] * (realv)(a0_.x, a1_.x, a2_.x, a3_.x, a4_.x, a5_.x, a6_.x, a7_.x);       \
         vi += w[j] * (realv)(a0_.y, a1_.y, a2_.y, a3_.y, a4_.y, a5_.y, a6_.y, a7_.y);       \
     }
+#endif
 #define TAP_INDEX(k, j) (i.s##k + (j) - ((i.s##k + (j) >= K) ? K : 0))
 #define SCATTER(k)                                                                          \
     for (int j = 0; j < TAPS; ++j)                                                          \
         s[TAP_INDEX(k, j)] += w[j].s##k * (real2)(cr.s##k, ci.s##k);
 #define LANES(OP) OP(0) OP(1) OP(2) OP(3) OP(4) OP(5) OP(6) OP(7)
+
+/* one 8-pixel half of a block for pose P: (re, im) += the carrier times the interpolated profile
+ * s at the lanes' ranges */
+#define ACCUMULATE(d, re, im)                                                               \
+    {                                                                                       \
+        LANE_POSITIONS(d, P, r0, x0)                                                        \
+        LANE_WEIGHTS(f)                                                                     \
+        realv vr = (realv)(0), vi = (realv)(0);                                             \
+        GATHER                                                                              \
+        re += TO_DV(vr * c - vi * sn);                                                      \
+        im += TO_DV(vr * sn + vi * c);                                                      \
+    }
+#if NB != 2
+#error "NB must be 2 (the block's two halves)"
+#endif
 
 /* Q (NP, K) real2 profiles; out (2 NPIX) double: real parts, then imaginary parts. One block per
  * work-item. */
@@ -148,32 +176,22 @@ __kernel void backproject_interpolated(__global const real2 *Q, __global const d
     const int npix = 8 * NB * NWI;
     const double r0 = rref[g], x0 = xref[g];
     const double inv_k = 1.0 / K;
-    realv d[NB];
-    dv acc_re[NB], acc_im[NB];
-    for (int b = 0; b < NB; ++b) {
-        d[b] = VLOAD_R(NB * g + b, dx);
-        acc_re[b] = (dv)(0.0);
-        acc_im[b] = (dv)(0.0);
-    }
+    /* the two 8-pixel halves of the block as named variables, not private arrays of vectors */
+    const realv d0 = VLOAD_R(NB * g, dx), d1 = VLOAD_R(NB * g + 1, dx);
+    dv re0 = (dv)(0.0), im0 = (dv)(0.0), re1 = (dv)(0.0), im1 = (dv)(0.0);
     for (int n = 0; n < NP; ++n) {
         __global const double *P = pose + 10 * n;
         __global const real2 *s = Q + (size_t)n * (size_t)K;
 #if TAYLOR
         BLOCK_REFERENCE(P, r0, x0)
 #endif
-        for (int b = 0; b < NB; ++b) {
-            LANE_POSITIONS(d[b], P, r0, x0)
-            LANE_WEIGHTS(f)
-            realv vr = (realv)(0), vi = (realv)(0);
-            GATHER
-            acc_re[b] += TO_DV(vr * c - vi * sn);
-            acc_im[b] += TO_DV(vr * sn + vi * c);
-        }
+        ACCUMULATE(d0, re0, im0)
+        ACCUMULATE(d1, re1, im1)
     }
-    for (int b = 0; b < NB; ++b) {
-        VSTORE_DV(acc_re[b], NB * g + b, out);
-        VSTORE_DV(acc_im[b], NB * g + b, out + npix);
-    }
+    VSTORE_DV(re0, NB * g, out);
+    VSTORE_DV(re1, NB * g + 1, out);
+    VSTORE_DV(im0, NB * g, out + npix);
+    VSTORE_DV(im1, NB * g + 1, out + npix);
 }
 
 /* The transpose: each work-item owns one pulse's profile (P_n, K samples, zeroed by the caller)

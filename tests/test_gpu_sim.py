@@ -166,23 +166,64 @@ def test_polar_and_backprojection_twins(sim, small, clean):
                backproject_numpy(echo, mask, geom)) < SINGLE
 
 
-def test_fast_backprojection_twins(sim, small, clean):
-    """The interpolated back-projection (cubic and sinc), its transposed projection and the
-    factorized form on the simulated GPU against their NumPy twins."""
+def test_interpolated_backprojection_twins(sim, small, clean):
+    """The interpolated back-projection (cubic and sinc) on the simulated GPU against its NumPy
+    twin, every check on. The profiles' FFTs by the host provider here: VkFFT's batched 1-D plan
+    draws ~5e4 uninitialised-value reports inside VkFFT_main, not clisar's code (the child below
+    runs it)."""
     from clisar.imaging import fastbp
-    from clisar.imaging.ffbp import factorized_device, factorized_numpy
 
     geom, echo = small
     mask = np.random.default_rng(3).random(echo.shape[1]) > 0.4
     for kernel in ("cubic", "sinc"):
-        assert rel(fastbp.backproject_interpolated_device(echo, mask, geom, device=sim, kernel=kernel),
+        assert rel(fastbp.backproject_interpolated_device(echo, mask, geom, device=sim, kernel=kernel, fft="host"),
                    fastbp.backproject_interpolated_numpy(echo, mask, geom, kernel=kernel)) < SINGLE
-    x = np.random.default_rng(4).standard_normal((geom.range_axis_m.size, geom.cross_range_axis_m.size)) + 0j
-    assert rel(fastbp.project_interpolated_device(x, geom, None, mask, device=sim),
-               fastbp.project_interpolated_numpy(x, geom, None, mask)) < SINGLE
-    if sim.fp64:
-        assert rel(factorized_device(echo, mask, geom, device=sim, leaf=4), factorized_numpy(echo, mask, geom, leaf=4)) \
-            < SINGLE
+
+
+_FAST_BP_CHILD = """
+import sys, numpy as np
+sys.path.insert(0, "tests")
+import clisar, oclgrind_harness as H
+from clisar.imaging import fastbp
+from clisar.imaging.ffbp import factorized_device, factorized_numpy
+from synthetic import rel, turntable
+H.install()
+dev = clisar.get_device(H.oclgrind_info().index)
+pts = np.array([[0.0, 0.0, 0.0], [3.0, 1.5, 0.0], [-2.1, -2.7, 0.0], [4.2, -3.3, 0.5]])
+geom, echo = turntable(16, 16, pts, f0_hz=10e9, bandwidth_hz=0.4e9, prf_hz=20.0, rate_rad_s=np.deg2rad(4.0))
+mask = np.random.default_rng(3).random(16) > 0.4
+x = np.random.default_rng(4).standard_normal((16, 16)) + 0j
+out = {"backprojection": rel(fastbp.backproject_interpolated_device(echo, mask, geom, device=dev),
+                             fastbp.backproject_interpolated_numpy(echo, mask, geom)),
+       "projection": rel(fastbp.project_interpolated_device(x, geom, None, mask, device=dev),
+                         fastbp.project_interpolated_numpy(x, geom, None, mask))}
+if dev.fp64:
+    out["factorized"] = rel(factorized_device(echo, mask, geom, device=dev, leaf=4),
+                            factorized_numpy(echo, mask, geom, leaf=4))
+print("RESULT", repr({k: float(v) for k, v in out.items()}))
+"""
+
+
+def test_fast_backprojection_twins_in_a_child(sim):
+    """The interpolated back-projection with VkFFT, its transposed projection and the factorized
+    form on the simulated GPU against their twins, with Oclgrind's memory, race and API checks
+    but not its uninitialised-value check: its plugin crashes (a segmentation fault inside the
+    simulator) on the factorized merge kernel, and flags the projection's per-lane stores of
+    values built from vector components, as it flags the compiler's stores above. So in a child
+    process of its own, with a bounded wait; any Oclgrind report in its output fails."""
+    import ast
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "OCLGRIND_UNINITIALIZED"}
+    r = subprocess.run([sys.executable, "-c", _FAST_BP_CHILD], capture_output=True, text=True, timeout=600, env=env,
+                       cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert r.returncode == 0, r.stderr[-3000:]
+    bad = oclgrind_errors(r.stderr)
+    assert not bad, f"{len(bad)} Oclgrind report(s); the first:\n" + "\n\n".join(bad[:3])
+    got = ast.literal_eval(r.stdout.split("RESULT", 1)[1].strip())
+    assert set(got) == ({"backprojection", "projection", "factorized"} if sim.fp64 else {"backprojection", "projection"})
+    assert all(v < SINGLE for v in got.values()), got
 
 
 @pytest.mark.parametrize("formation, method", [("polar", "rd"), ("polar", "iadmm"), ("backprojection", "rd")])
@@ -190,6 +231,8 @@ def test_formations(sim, pocl, small, clean, formation, method):
     geom, echo = small
     mask = np.random.default_rng(3).random(echo.shape[1]) > 0.3
     kw = dict(method=method, formation=formation, geometry=geom)
+    if formation == "backprojection":  # the direct sum; the fast forms: the child test above
+        kw.update(backprojection="exact")
     if method != "rd":
         kw.update(lam=0.05, max_iter=5, tol=0.0)
     got = clisar.reconstruct(echo.astype(np.complex64), mask, device=sim, **kw)

@@ -144,8 +144,9 @@ def lane_defines(dev, double: bool) -> dict:
     """The defines of kernels that image 8 pixels per work-item (``kernels/dvec.h``): the working
     precision, and DL, the double vectors' lanes per builtin call (the device's native width)."""
     defines = {"REAL_DOUBLE": int(double), "DL": dev.vector_lanes("double", choices=(4, 8))}
-    if dev.info.platform == "Oclgrind":  # the simulator's uninitialised-value check aborts on sincos into private memory
-        defines["SPLIT_SINCOS"] = 1
+    if dev.info.platform == "Oclgrind":  # the simulator's uninitialised-value check aborts on sincos into private
+        defines["SPLIT_SINCOS"] = 1   # memory, and crashes on vectors built from scalar loads (fastbp.cl's gather)
+        defines["LANE_GATHER"] = 1
     return defines
 
 
