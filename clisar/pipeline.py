@@ -29,7 +29,12 @@ if TYPE_CHECKING:
 
 __all__ = ["Plan", "Simulation", "MethodResult", "RunResult", "PointTarget", "plan", "simulate", "image", "run", "score",
            "detection_measures", "point_targets", "impulse_measures", "radar_frequencies", "image_cross_range_axis_m",
-           "ISOLATION_CELLS", "MAX_POINT_TARGETS", "IMPULSE_EXTENT_CELLS"]
+           "ISOLATION_CELLS", "MAX_POINT_TARGETS", "IMPULSE_EXTENT_CELLS", "VISIBLE_AMPLITUDES_MAX"]
+
+
+#: above this many (pulse, scatterer) pairs :meth:`Simulation.arrays` leaves out the per-pulse
+#: visible amplitudes
+VISIBLE_AMPLITUDES_MAX = 1 << 25
 
 
 @dataclasses.dataclass
@@ -86,6 +91,30 @@ class Simulation:
         noise_p = self.noise_power_per_pulse if self.noise_power_per_pulse is not None else np.full(sig.size, self.noise_power)
         with np.errstate(divide="ignore"):
             return 10 * np.log10(sig / noise_p)
+
+    def arrays(self) -> dict:
+        """Every array of the simulation by the names of a run's data.npz (docs/outputs.md):
+        the echoes, mask and truth, their axes, the geometry's vectors, the scatterers and, with
+        a ``[motion]`` table, the residual histories."""
+        g = self.geometry
+        inputs = self.echo_inputs
+        out = {
+            "freqs_hz": self.freqs_hz, "echo_clean": self.clean, "mask": self.mask, "echo_noisy": self.noisy,
+            "truth": self.truth, "range_axis_m": g.range_axis_m, "cross_range_axis_m": g.cross_range_axis_m,
+            "doppler_axis_hz": g.doppler_axis_hz, "slow_time_s": g.slow_time_s, "los_m": g.los_m,
+            "rotations": g.rotations, "range_unit": g.range_unit, "cross_range_unit": g.cross_range_unit,
+            "range_unit_body": g.range_unit_body, "cross_range_unit_body": g.cross_range_unit_body,
+            "omega_eff_rad_s": g.omega_eff_rad_s, "omega_eff_ref_rad_s": g.omega_eff_ref_rad_s,
+            "scatterer_offsets_m": inputs.offsets_m, "scatterer_range_m": g.scatterer_range_m,
+            "scatterer_cross_range_m": g.scatterer_cross_range_m,
+        }
+        if self.scatterers.normals is not None:
+            out["scatterer_normals"] = self.scatterers.normals
+        if g.los_m.shape[0] * inputs.offsets_m.shape[0] <= VISIBLE_AMPLITUDES_MAX:
+            out["visible_amplitudes"] = np.asarray(inputs.effective_amplitudes(g.los_m, g.rotations))
+        if self.motion is not None:
+            out.update(self.motion.arrays())
+        return out
 
     @property
     def range_axis_m(self) -> np.ndarray:

@@ -387,30 +387,9 @@ def report_markdown(report: dict, figures=()) -> str:
 # ---------------------------------------------------------------------------------------------
 # data files
 # ---------------------------------------------------------------------------------------------
-#: above this many (pulse, scatterer) pairs the per-pulse visible amplitudes are not stored
-VISIBLE_AMPLITUDES_MAX = 1 << 25
-
-
 def _arrays(run) -> dict:
     """Every array of data.npz / data.mat (see docs/outputs.md)."""
-    sim = run.simulation
-    g = sim.geometry
-    inputs = sim.echo_inputs
-    out = {
-        "freqs_hz": sim.freqs_hz, "echo_clean": sim.clean, "mask": sim.mask, "echo_noisy": sim.noisy,
-        "truth": sim.truth, "range_axis_m": g.range_axis_m, "cross_range_axis_m": g.cross_range_axis_m,
-        "doppler_axis_hz": g.doppler_axis_hz, "slow_time_s": g.slow_time_s, "los_m": g.los_m, "rotations": g.rotations,
-        "range_unit": g.range_unit, "cross_range_unit": g.cross_range_unit, "range_unit_body": g.range_unit_body,
-        "cross_range_unit_body": g.cross_range_unit_body, "omega_eff_rad_s": g.omega_eff_rad_s,
-        "omega_eff_ref_rad_s": g.omega_eff_ref_rad_s, "scatterer_offsets_m": inputs.offsets_m,
-        "scatterer_range_m": g.scatterer_range_m, "scatterer_cross_range_m": g.scatterer_cross_range_m,
-    }
-    if sim.scatterers.normals is not None:
-        out["scatterer_normals"] = sim.scatterers.normals
-    if g.los_m.shape[0] * inputs.offsets_m.shape[0] <= VISIBLE_AMPLITUDES_MAX:
-        out["visible_amplitudes"] = np.asarray(inputs.effective_amplitudes(g.los_m, g.rotations))
-    if sim.motion is not None:
-        out.update(sim.motion.arrays())
+    out = run.simulation.arrays()
     for name, m in run.methods.items():
         out[f"image_{name}"] = m.result.image
         out[f"reference_{name}"] = m.reference.image
