@@ -23,6 +23,10 @@ Public API (everything else is internal):
   :mod:`clisar.detection`)
 * end to end: :class:`Scene`, :func:`load_scene`, :func:`simulate`, :func:`image`, :func:`run`,
   :func:`write_outputs` (modules :mod:`clisar.scene`, :mod:`clisar.pipeline`, :mod:`clisar.report`)
+* labelled data: :func:`open_run` reads a run's output folder as an ``xarray.Dataset``, as
+  ``Simulation.to_xarray()`` and ``ImagingResult.to_xarray()`` give one; the data formats a run
+  writes, ``output.formats`` (package :mod:`clisar.formats`; xarray and NetCDF need the extra
+  ``clisar[netcdf]``, imported on first use)
 * parameter sweeps on Dask: :func:`sweep`, :class:`SweepSpec`, :class:`SweepResult`, :func:`load_sweep`
   (package :mod:`clisar.sweeps`; imported on first use, as it loads dask.distributed)
 * errors: :class:`ClisarError` and its subclasses
@@ -114,6 +118,7 @@ from .target import (
 )
 from .pipeline import MethodResult, RunResult, Simulation, image, run, simulate
 from .report import write_outputs
+from .formats.labelled import open_run
 from .scene import DEFAULT_SCENE, Scene, SceneError, load_scene, scene_to_toml
 
 from ._version import __version__  # noqa: E402  (the build reads it from _version.py)
@@ -178,6 +183,7 @@ __all__ = [
     "run",
     "simulate",
     "write_outputs",
+    "open_run",
     "DEFAULT_SCENE",
     "Scene",
     "SceneError",

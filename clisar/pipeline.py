@@ -21,7 +21,7 @@ from .echo import echo_from_poses
 from .link import LinkBudget
 from .motion import MotionHistory, apply_motion_errors
 from .imaging import ImagingResult, reconstruct
-from .scene import Scene, SceneError, rekeyed
+from .scene import Scene, SceneError, rekeyed, scene_to_dict
 from .models import BUILTIN_YAW_DEG, body_orientation  # noqa: F401  (public here too)
 
 if TYPE_CHECKING:
@@ -115,6 +115,13 @@ class Simulation:
         if self.motion is not None:
             out.update(self.motion.arrays())
         return out
+
+    def to_xarray(self):
+        """The simulation as an ``xarray.Dataset`` with labelled dimensions and units
+        (:func:`clisar.formats.labelled.simulation_dataset`; needs ``clisar[netcdf]``)."""
+        from .formats.labelled import simulation_dataset
+
+        return simulation_dataset(self, scene_to_dict(self.scene))
 
     @property
     def range_axis_m(self) -> np.ndarray:

@@ -380,6 +380,14 @@ class ImagingResult:
                 f"on {(self.device or self.engine).split(' on ')[0]}: {its}{self.runtime_s:.3g} s "
                 f"(setup {self.setup_s:.3g} s){lam}{nmse}>")
 
+    def to_xarray(self, name: str | None = None):
+        """The result as an ``xarray.Dataset``: ``image`` on labelled ``range`` and ``cross_range``
+        axes with units, the history, and how it was made as attributes
+        (:func:`clisar.formats.labelled.result_dataset`; needs ``clisar[netcdf]``)."""
+        from ..formats.labelled import result_dataset
+
+        return result_dataset(self, name=name)
+
     @property
     def elapsed_s(self) -> float:
         """Deprecated alias of :attr:`runtime_s` (removed in the next release)."""
