@@ -46,7 +46,8 @@ __all__ = ["OutputFolder", "OutputError", "MANIFEST", "OUTPUT_PATTERNS"]
 #: written last into every output folder: what is in it, so a later --force knows what it may replace
 MANIFEST = "clisar-outputs.json"
 #: names of the files a run writes (for folders written before the manifest existed)
-OUTPUT_PATTERNS = ("report.json", "report.md", "scene.toml", "data.npz", "data.mat", "*.png", MANIFEST)
+OUTPUT_PATTERNS = ("report.json", "report.md", "scene.toml", "data.npz", "data.mat", "data.nc", "data.cphd",
+                   "image_*.sicd", "*.png", MANIFEST)
 
 
 class OutputError(ClisarValueError):

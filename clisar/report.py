@@ -1,4 +1,5 @@
-"""Run outputs: data files (.npz, .mat), figures (PNG), report.json / report.md, resolved scene.
+"""Run outputs: data files (.npz, .mat, and the formats of :mod:`clisar.formats`), figures (PNG),
+report.json / report.md, resolved scene.
 
 The only layer (with the CLI) that plots. The folder is written as one transaction
 (:mod:`clisar.outputs`): an existing non-empty folder is refused unless ``force``, and a failure
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import plotting
+from . import formats, plotting
 from ._io import json_number
 from .plotting import png_bytes, pyplot, target_limits
 from .scene import portable_scene, scene_to_toml
@@ -644,17 +645,20 @@ def _figures(run) -> dict:
 
 # ---------------------------------------------------------------------------------------------
 def output_files(run, *, device_description: str = "", figures: bool = True) -> dict:
-    """Every output of ``run`` as {file name: bytes}."""
+    """Every output of ``run`` as {file name: bytes}: the data files in the formats of the scene's
+    ``output.formats`` (:mod:`clisar.formats`), the report, the resolved scene and the figures."""
     report = report_dict(run, device_description)
     arrays = _arrays(run)
     scene, beside = portable_scene(run.simulation.scene)  # TLE text and a copy of the mesh: the folder re-runs anywhere
-    files = {
-        "scene.toml": scene_to_toml(scene).encode(),
-        **beside,
-        "data.npz": _npz_bytes(arrays, report),
-        "data.mat": _mat_bytes(arrays, report),
-        "report.json": (json.dumps(report, indent=2) + "\n").encode(),
-    }
+    files = {"scene.toml": scene_to_toml(scene).encode(), **beside}
+    for fmt in dict.fromkeys(run.simulation.scene.output.formats):  # output.formats, in order
+        if fmt == "npz":
+            files["data.npz"] = _npz_bytes(arrays, report)
+        elif fmt == "mat":
+            files["data.mat"] = _mat_bytes(arrays, report)
+        else:
+            files.update(formats.run_files(fmt, run, arrays, report))
+    files["report.json"] = (json.dumps(report, indent=2) + "\n").encode()
     figs = _figures(run) if figures and plotting.available() else {}
     shown = ("comparison.png", "range_profiles.png", "sky_track.png", "convergence.png", "phase_history.png")
     files["report.md"] = report_markdown(report, [n for n in shown if n in figs]).encode()

@@ -12,7 +12,8 @@ M frequencies, N pulses, K scatterers, c the complex item size: 8 in single, 16 
 * imaging, per method in turn: the problem (data, mask, the complex128 back-projection)
   (c + 1 + 16)·M·N and the solver's buffers (six to eight of c·M·N); every method's image and
   full-aperture reference stay, 2·c·M·N each;
-* outputs: the data files are built in memory, about twice the arrays they hold.
+* outputs: the data files are built in memory, about one copy of the arrays per format of
+  ``output.formats`` (two by default: data.npz and data.mat).
 
 The estimate is deliberately generous (it ignores that some of these never coexist), so a
 refused scene is truly too large; :func:`check` compares it with a fraction (default 0.8,
@@ -81,10 +82,11 @@ def estimate(scene, n_scatterers: int) -> Resources:
     parts["imaging, one method at a time"] = ((c + 1 + 16 + buffers) * mn, grid + (", robust losses" if robust else ""))
     parts[f"images and references of {len(methods)} methods"] = (2 * c * mn * len(methods), grid + ", imaging.methods")
     arrays = (3 * c + 1 + 8 + 2 * c * len(methods)) * mn + 200 * n + 24 * k
-    parts["data files built in memory"] = (2 * arrays, grid + ", imaging.methods")
+    n_formats = len(set(scene.output.formats))  # each data file holds about every array once
+    parts["data files built in memory"] = (n_formats * arrays, grid + ", imaging.methods, output.formats")
     peak = sum(b for b, _ in parts.values())
     return Resources(parts=parts, peak_bytes=int(peak), largest_buffer_bytes=int(c * mn),
-                     output_bytes=int(2 * arrays + (2 + len(methods)) * 2**20))
+                     output_bytes=int(n_formats * arrays + (2 + len(methods)) * 2**20))
 
 
 def available_memory() -> int | None:

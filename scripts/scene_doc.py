@@ -42,7 +42,7 @@ def main():
         f = next(f for f in dataclasses.fields(Scene) if f.name == key)
         top.append(f"| `{key}` | `{getattr(DEFAULT_SCENE, key)!r}` | {f.metadata['doc']} |")
     lines += top + [""]
-    for section in ("site", "radar", "target", "interval", "aperture", "noise", "motion", "imaging"):
+    for section in ("site", "radar", "target", "interval", "aperture", "noise", "motion", "imaging", "output"):
         obj = getattr(DEFAULT_SCENE, section)
         lines += [f"## [{section}]", "", type(obj).__doc__.strip().splitlines()[0], ""] + rows(obj) + [""]
     lines += ["## Presets", "", "`clisar scene init --preset NAME` writes the default scene with another radar "

@@ -117,7 +117,7 @@ def scene_to_toml(scene: Scene, *, comments: bool = True) -> str:
             lines.append(f"# {f.metadata['doc']}")
         lines.append(f"{key} = {toml_value(getattr(scene, key))}")
     lines.append("")
-    for section in ("site", "radar", "target", "interval", "aperture", "noise", "motion", "imaging"):
+    for section in ("site", "radar", "target", "interval", "aperture", "noise", "motion", "imaging", "output"):
         emit(getattr(scene, section), section)
     return "\n".join(lines).rstrip() + "\n"
 

@@ -15,13 +15,14 @@ from pathlib import Path
 
 from ..data import DEFAULT_SEARCH_START_UTC, DEFAULT_SITE, ISS_TLE
 from ..errors import SceneError
+from ..formats import DEFAULT_FORMATS, FORMATS
 from ..imaging import methods as _methods
 from ..link import MAX_DUTY_CYCLE
 from .validation import build_spec, cross_checks
 
 __all__ = ["Scene", "SiteSpec", "RadarSpec", "TargetSpec", "IntervalSpec", "ApertureSpec", "NoiseSpec", "MotionSpec",
-           "ImagingSpec", "MethodSpec", "DEFAULT_SCENE", "scene_from_dict", "scene_to_dict", "IMAGING_METHODS",
-           "METHOD_LABELS", "LAM_RULES", "method_label"]
+           "ImagingSpec", "MethodSpec", "OutputSpec", "DEFAULT_SCENE", "scene_from_dict", "scene_to_dict",
+           "IMAGING_METHODS", "METHOD_LABELS", "LAM_RULES", "method_label"]
 
 #: the built-in imaging methods (the registry of :mod:`clisar.imaging.methods` holds plug-ins too)
 IMAGING_METHODS = _methods.method_names(plugins=False)
@@ -398,6 +399,16 @@ _METHOD_TABLES = tuple(f.name for f in dataclasses.fields(ImagingSpec) if f.type
 
 
 @dataclasses.dataclass(frozen=True)
+class OutputSpec:
+    """The data files a run writes beside its report and figures."""
+
+    formats: tuple = _f(list(DEFAULT_FORMATS), "data files to write: npz (data.npz) and mat (data.mat, MATLAB/Octave), "
+                        "netcdf (data.nc, NetCDF-4 with labelled dimensions and units; the extra clisar[netcdf]), "
+                        "sicd (image_<method>.sicd) and cphd (data.cphd; both the extra clisar[sarpy]); a format "
+                        "whose extra is not installed is refused before the run", choices=FORMATS)
+
+
+@dataclasses.dataclass(frozen=True)
 class Scene:
     """A complete, reproducible run description."""
 
@@ -412,6 +423,7 @@ class Scene:
     noise: NoiseSpec = dataclasses.field(default_factory=NoiseSpec, metadata=dict(doc=NoiseSpec.__doc__))
     motion: MotionSpec = dataclasses.field(default_factory=MotionSpec, metadata=dict(doc=MotionSpec.__doc__))
     imaging: ImagingSpec = dataclasses.field(default_factory=ImagingSpec, metadata=dict(doc=ImagingSpec.__doc__))
+    output: OutputSpec = dataclasses.field(default_factory=OutputSpec, metadata=dict(doc=OutputSpec.__doc__))
 
     def replace(self, **changes) -> "Scene":
         """A copy with dotted-key changes, e.g. ``replace(**{"noise.snr_db": 10})``; validated."""

@@ -2,7 +2,8 @@
 field's choices and bounds (:func:`build_spec`, which builds any of the scene dataclasses from a
 table, naming the key path and the closest valid key), and the checks that involve several keys
 or another module's rules (:func:`cross_checks`: the TLE and its epoch, the motion errors, the
-mesh file and its SHA-256, the methods an image formation takes).
+mesh file and its SHA-256, the methods an image formation takes, the extras the output formats
+need).
 
 It imports nothing from :mod:`clisar.scene.specs` at run time: the classes and the scenes to
 check are passed in, so that the dataclasses can call it.
@@ -189,11 +190,24 @@ def cross_checks(scene: Scene) -> None:
                              "expected one of auto, vkfft, host without it")
     if scene.imaging.formation in ("polar", "backprojection"):
         _check_model_formation(scene.imaging)
+    _check_output(scene)
     a = scene.aperture
     if a.pattern == "random" and not a.missing_fraction < 1:
         raise SceneError(f"aperture.missing_fraction: expected a fraction in [0, 1), got {a.missing_fraction!r}")
     if not scene.interval.start_utc and not scene.interval.search_from_utc and t.orbit == "tle":
         raise SceneError("interval.start_utc: expected a start time or interval.search_from_utc, got neither")
+
+
+def _check_output(scene: Scene) -> None:
+    """output.formats: each format's optional extra installed (the names are the field's choices)."""
+    from ..formats import EXTRAS, missing_extra
+
+    for fmt in dict.fromkeys(scene.output.formats):
+        extra = missing_extra(fmt)
+        if extra is not None:
+            modules = " and ".join(EXTRAS[fmt][1])
+            raise SceneError(f"output.formats: {fmt!r} needs the optional extra {extra} ({modules}), which is not "
+                             f"installed: pip install '{extra}', or remove {fmt!r} from output.formats")
 
 
 def _check_model_formation(im: ImagingSpec) -> None:
