@@ -90,6 +90,7 @@ def test_open_run_labels_every_axis_with_units(source, out, npz_only, npz, small
         assert image.dtype == npz[f"image_{name}"].dtype
         np.testing.assert_array_equal(image, npz[f"image_{name}"])
         np.testing.assert_array_equal(ds.reference.sel({"method": name}).values, npz[f"reference_{name}"])
+        np.testing.assert_array_equal(ds.image.loc[name].values, image)  # as docs/outputs.md shows
     # the UTC pulse times: the reference time plus the slow time, the geometry's times to the nanosecond
     report = json.loads((out / "report.json").read_text())
     ref = np.datetime64(report["geometry"]["reference_time_utc"].rstrip("Z"), "ns")

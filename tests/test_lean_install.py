@@ -1,6 +1,7 @@
-"""The core install: with pyvkfft, dask/distributed and matplotlib unimportable (as after
-``pip install clisar`` without extras), the CLI still runs a scene end to end, writes data and
-report without figures and says how to get them, and a sweep says which extra it needs.
+"""The core install: with pyvkfft, dask/distributed, matplotlib, xarray and h5netcdf unimportable
+(as after ``pip install clisar`` without extras), the CLI still runs a scene end to end, writes data
+and report without figures and says how to get them, and a sweep or a NetCDF output says which
+extra it needs.
 
 Each case is a child process whose import system refuses the optional packages, so the test
 needs no second environment and no network."""
@@ -10,10 +11,13 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
-BLOCKED = ("pyvkfft", "distributed", "dask", "matplotlib", "mkl_fft", "bokeh")
+import clisar
+
+BLOCKED = ("pyvkfft", "distributed", "dask", "matplotlib", "mkl_fft", "bokeh", "xarray", "h5netcdf")
 
 RUNNER = textwrap.dedent(f"""
     import importlib.abc, importlib.util, sys
@@ -48,7 +52,10 @@ methods = ["rd", "iadmm"]
 
 
 def _clisar(args, cwd, timeout_s=300):
-    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    # the child imports the clisar this test process imported (a checkout's, not another install's)
+    source = str(Path(clisar.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1",
+               PYTHONPATH=os.pathsep.join(p for p in (source, os.environ.get("PYTHONPATH", "")) if p))
     try:
         return subprocess.run([sys.executable, "-c", RUNNER, *args], cwd=cwd, env=env, capture_output=True,
                               text=True, timeout=timeout_s, check=False)
@@ -94,3 +101,13 @@ def test_a_sweep_without_dask_names_its_extra(scene_file, tmp_path):
     proc = _clisar(["sweep", str(sweep), "--out", str(tmp_path / "sw"), "--workers", "0", "-q"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "sw" / "results.csv").is_file()
+
+
+def test_a_netcdf_output_without_xarray_names_its_extra(tmp_path):
+    scene = tmp_path / "nc.toml"
+    scene.write_text(SMALL_SCENE + '\n[output]\nformats = ["npz", "netcdf"]\n')
+    proc = _clisar(["run", str(scene), "--out", str(tmp_path / "out")], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "output.formats: 'netcdf' needs the optional extra clisar[netcdf]" in proc.stderr
+    assert "pip install 'clisar[netcdf]'" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "out").exists()
