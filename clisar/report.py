@@ -1,4 +1,5 @@
-"""Run outputs: data files (.npz, .mat), figures (PNG), report.json / report.md, resolved scene.
+"""Run outputs: data files (.npz, .mat, and the formats of :mod:`clisar.formats`), figures (PNG),
+report.json / report.md, resolved scene.
 
 The only layer (with the CLI) that plots. The folder is written as one transaction
 (:mod:`clisar.outputs`): an existing non-empty folder is refused unless ``force``, and a failure
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import plotting
+from . import formats, plotting
 from ._io import json_number
 from .plotting import png_bytes, pyplot, target_limits
 from .scene import portable_scene, scene_to_toml
@@ -387,30 +388,9 @@ def report_markdown(report: dict, figures=()) -> str:
 # ---------------------------------------------------------------------------------------------
 # data files
 # ---------------------------------------------------------------------------------------------
-#: above this many (pulse, scatterer) pairs the per-pulse visible amplitudes are not stored
-VISIBLE_AMPLITUDES_MAX = 1 << 25
-
-
 def _arrays(run) -> dict:
     """Every array of data.npz / data.mat (see docs/outputs.md)."""
-    sim = run.simulation
-    g = sim.geometry
-    inputs = sim.echo_inputs
-    out = {
-        "freqs_hz": sim.freqs_hz, "echo_clean": sim.clean, "mask": sim.mask, "echo_noisy": sim.noisy,
-        "truth": sim.truth, "range_axis_m": g.range_axis_m, "cross_range_axis_m": g.cross_range_axis_m,
-        "doppler_axis_hz": g.doppler_axis_hz, "slow_time_s": g.slow_time_s, "los_m": g.los_m, "rotations": g.rotations,
-        "range_unit": g.range_unit, "cross_range_unit": g.cross_range_unit, "range_unit_body": g.range_unit_body,
-        "cross_range_unit_body": g.cross_range_unit_body, "omega_eff_rad_s": g.omega_eff_rad_s,
-        "omega_eff_ref_rad_s": g.omega_eff_ref_rad_s, "scatterer_offsets_m": inputs.offsets_m,
-        "scatterer_range_m": g.scatterer_range_m, "scatterer_cross_range_m": g.scatterer_cross_range_m,
-    }
-    if sim.scatterers.normals is not None:
-        out["scatterer_normals"] = sim.scatterers.normals
-    if g.los_m.shape[0] * inputs.offsets_m.shape[0] <= VISIBLE_AMPLITUDES_MAX:
-        out["visible_amplitudes"] = np.asarray(inputs.effective_amplitudes(g.los_m, g.rotations))
-    if sim.motion is not None:
-        out.update(sim.motion.arrays())
+    out = run.simulation.arrays()
     for name, m in run.methods.items():
         out[f"image_{name}"] = m.result.image
         out[f"reference_{name}"] = m.reference.image
@@ -665,17 +645,20 @@ def _figures(run) -> dict:
 
 # ---------------------------------------------------------------------------------------------
 def output_files(run, *, device_description: str = "", figures: bool = True) -> dict:
-    """Every output of ``run`` as {file name: bytes}."""
+    """Every output of ``run`` as {file name: bytes}: the data files in the formats of the scene's
+    ``output.formats`` (:mod:`clisar.formats`), the report, the resolved scene and the figures."""
     report = report_dict(run, device_description)
     arrays = _arrays(run)
     scene, beside = portable_scene(run.simulation.scene)  # TLE text and a copy of the mesh: the folder re-runs anywhere
-    files = {
-        "scene.toml": scene_to_toml(scene).encode(),
-        **beside,
-        "data.npz": _npz_bytes(arrays, report),
-        "data.mat": _mat_bytes(arrays, report),
-        "report.json": (json.dumps(report, indent=2) + "\n").encode(),
-    }
+    files = {"scene.toml": scene_to_toml(scene).encode(), **beside}
+    for fmt in dict.fromkeys(run.simulation.scene.output.formats):  # output.formats, in order
+        if fmt == "npz":
+            files["data.npz"] = _npz_bytes(arrays, report)
+        elif fmt == "mat":
+            files["data.mat"] = _mat_bytes(arrays, report)
+        else:
+            files.update(formats.run_files(fmt, run, arrays, report))
+    files["report.json"] = (json.dumps(report, indent=2) + "\n").encode()
     figs = _figures(run) if figures and plotting.available() else {}
     shown = ("comparison.png", "range_profiles.png", "sky_track.png", "convergence.png", "phase_history.png")
     files["report.md"] = report_markdown(report, [n for n in shown if n in figs]).encode()
