@@ -454,6 +454,73 @@ class CPIGeometry:
     _u_body: np.ndarray = dataclasses.field(default=None, repr=False)
     _omega_body: np.ndarray = dataclasses.field(default=None, repr=False)
 
+    @classmethod
+    def from_arrays(cls, arrays: dict, *, prf_hz: float | None = None, frame: str = "stored",
+                    attitude: str = "stored poses") -> "CPIGeometry":
+        """The geometry of stored poses, named as in the data files (docs/outputs.md): ``freqs_hz``,
+        ``slow_time_s``, ``los_m`` and ``rotations`` are needed; ``range_unit_body``,
+        ``cross_range_unit_body``, ``range_unit``, ``cross_range_unit``, ``omega_eff_ref_rad_s``,
+        ``range_axis_m``, ``cross_range_axis_m`` and ``doppler_axis_hz`` are taken as stored where
+        given, else formed as :func:`cpi_poses` forms them with the pulse N//2 as the reference;
+        ``scatterer_offsets_m`` (optional) gives the truth projections and the migration. The
+        effective rotation per pulse is recomputed from the poses. ``prf_hz`` defaults to the pulse
+        rate of ``slow_time_s``. No UTC times (times_utc, jd, fr, reference_time_utc are None)."""
+        def get(name, shape, default=None):
+            if name not in arrays or arrays[name] is None:
+                if default is not None:
+                    return default
+                raise ClisarValueError(f"arrays: a stored geometry needs {name!r}; found {sorted(arrays)}")
+            a = np.asarray(arrays[name], dtype=np.float64)
+            fits = a.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, a.shape))
+            if not fits or not np.all(np.isfinite(a)):
+                raise ClisarValueError(f"arrays[{name!r}]: expected finite values of shape {shape} (None: any), "
+                                       f"got {a.shape}")
+            return a
+
+        t = get("slow_time_s", (None,))
+        n = t.size
+        los, rot = get("los_m", (n, 3)), get("rotations", (n, 3, 3))
+        if n < 2 or not np.all(np.diff(t) > 0):
+            raise ClisarValueError(f"arrays['slow_time_s']: expected N >= 2 increasing pulse times, got {t.size}")
+        prf = (n - 1) / (t[-1] - t[0]) if prf_hz is None else prf_hz
+        freqs, prf, fc, wavelength, bandwidth = _radar(get("freqs_hz", (None,)), prf)
+        u = np.einsum("nji,nj->ni", rot, _unit(los))  # the LOS in body axes
+        w_body = _sample_rates(u, t)
+        w_frame = np.einsum("nij,nj->ni", rot, w_body)
+        ref = n // 2
+        w_ref = get("omega_eff_ref_rad_s", (3,), w_frame[ref])
+        l_ref = get("range_unit", (3,), _unit(los[ref]))
+        omega = float(np.linalg.norm(w_ref))
+        c_ref = np.cross(l_ref, w_ref / omega if omega > 0 else np.array([0.0, 0.0, 1.0]))
+        c_ref = get("cross_range_unit", (3,), c_ref / np.linalg.norm(c_ref))
+        dtheta = _arc_length(u)
+        duration = float(t[-1] - t[0])
+        w_mean = dtheta / duration
+        dop = np.fft.fftshift(np.fft.fftfreq(n, 1.0 / prf))
+        range_res = C_M_S / (2.0 * bandwidth)
+        geom = cls(frame=frame, attitude=attitude, slow_time_s=t, times_utc=None, jd=None, fr=None,
+                   reference_time_utc=None, los_m=los, rotations=rot, ref_range_m=np.linalg.norm(los, axis=1),
+                   range_rate_m_s=range_motion(los, t)[1] if n > 2 else np.zeros(n), azimuth_deg=None,
+                   elevation_deg=None, freqs_hz=freqs, prf_hz=prf, center_freq_hz=fc, wavelength_m=wavelength,
+                   bandwidth_hz=bandwidth, omega_eff_rad_s=w_frame, omega_eff_ref_rad_s=w_ref,
+                   rotation_angle_rad=dtheta, range_unit=l_ref, cross_range_unit=c_ref,
+                   range_unit_body=get("range_unit_body", (3,), rot[ref].T @ l_ref),
+                   cross_range_unit_body=get("cross_range_unit_body", (3,), rot[ref].T @ c_ref),
+                   range_resolution_m=range_res,
+                   cross_range_resolution_m=wavelength / (2.0 * dtheta) if dtheta > 0 else math.inf,
+                   range_axis_m=get("range_axis_m", (freqs.size,),
+                                    (np.arange(freqs.size) - freqs.size // 2) * range_res),
+                   doppler_axis_hz=get("doppler_axis_hz", (n,), -dop),
+                   cross_range_axis_m=get("cross_range_axis_m", (n,), wavelength * dop / (2.0 * w_mean) if w_mean > 0
+                                          else np.full(n, np.nan)),
+                   _u_body=u, _omega_body=w_body)
+        if arrays.get("scatterer_offsets_m") is not None and np.size(arrays["scatterer_offsets_m"]):
+            offsets = _offsets(np.asarray(arrays["scatterer_offsets_m"], dtype=np.float64))
+            rng, cross = geom.project(offsets)
+            geom = dataclasses.replace(geom, scatterer_range_m=rng, scatterer_cross_range_m=cross,
+                                       migration=geom.predict_migration(offsets, warn=False))
+        return geom
+
     @property
     def n_pulses(self) -> int:
         return int(self.los_m.shape[0])
