@@ -1,5 +1,6 @@
 """``clisar reconstruct FILE``: image the sparse aperture of an .npz or .mat file (a run's data
-file, or plain arrays) and score it as a run's report does."""
+file, or plain arrays), a NetCDF file (``.nc``) or a CPHD file (``.cphd``), and score it as a run's
+report does."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 
 from .common import bad_input, device_from, metrics_table
 
-__all__ = ["DATA_KEYS", "add_cli"]
+__all__ = ["DATA_KEYS", "READERS", "add_cli", "read_input"]
 
 
 def _cmd_reconstruct(args) -> int:
@@ -36,7 +37,10 @@ def _cmd_reconstruct(args) -> int:
     except ClisarValueError as exc:
         raise bad_input(str(exc)) from None
     engine = args.engine or ("opencl" if "opencl" in spec.engines else spec.engines[0])
-    data, mask, truth, axes, arrays = _read_aperture(src)
+    data, mask, truth, axes, arrays = read_input(src)
+    geometry = _geometry_for(src, arrays, args.formation, args.backprojection)
+    if geometry is not None:
+        axes = {"geometry": geometry, "formation": args.formation, "backprojection": args.backprojection}
     # the name a run's report gives this method and data term (imaging.methods: iadmm, iadmm_lad)
     name = args.method if args.loss == "l2" else f"{args.method}_{args.loss}"
     out = Path(args.output) if args.output else _default_output(src, name)
@@ -67,6 +71,58 @@ def _cmd_reconstruct(args) -> int:
     print("\n".join(metrics_table({name: scores})))
     print(f"wrote {out}" + ("" if np.any(res.image) else " (a zero image)"))
     return 0
+
+
+#: the readers of ``clisar reconstruct`` by suffix: (module, the optional extra it needs)
+READERS = {".nc": ("clisar.formats.netcdf", "netcdf"), ".cphd": ("clisar.formats.cphd", "sarpy")}
+
+
+def read_input(src) -> tuple:
+    """(data, mask, truth, axes, arrays) of ``src`` by its suffix: .npz / .mat (:func:`_read_aperture`),
+    .nc (``clisar.formats.netcdf.read_aperture``), .cphd (``clisar.formats.cphd.read_aperture``)."""
+    import importlib
+
+    suffix = src.suffix.lower()
+    if suffix not in READERS:
+        return _read_aperture(src)
+    if not src.is_file():
+        raise bad_input(f"input: {str(src)!r} is not a file")
+    module, extra = READERS[suffix]
+    try:
+        reader = importlib.import_module(module)
+        return reader.read_aperture(src)
+    except ImportError as exc:
+        raise bad_input(f"input: reading {suffix} files needs the optional extra {extra!r} ({exc}); "
+                        f"pip install 'clisar[{extra}]'") from None
+
+
+def _geometry_for(src, arrays: dict, formation: str, backprojection: str):
+    """The CPIGeometry that ``--formation`` polar, backprojection or auto images on (None for rd):
+    a CPHD file's (``clisar.formats.cphd.read_geometry``), else rebuilt from a run's data file
+    (``freqs_hz``, ``slow_time_s``, ``los_m``, ``rotations``, the image plane and axes:
+    :meth:`clisar.CPIGeometry.from_arrays`); a file without them is refused by name."""
+    if formation == "rd":
+        if backprojection != "auto":
+            raise bad_input(f"--backprojection: sets the form of --formation backprojection, "
+                            f"got --formation {formation}")
+        return None
+    if src.suffix.lower() == ".cphd":
+        from ..formats.cphd import read_geometry
+
+        return read_geometry(src)
+    from ..errors import ClisarValueError
+    from ..geometry import CPIGeometry
+
+    needed = ("freqs_hz", "slow_time_s", "los_m", "rotations")
+    missing = [k for k in needed if k not in arrays]
+    if missing:
+        raise bad_input(f"--formation {formation}: needs the imaging geometry, and {str(src)!r} lacks "
+                        f"{', '.join(missing)} (a run's data.npz / data.mat or a CPHD file has it); use --formation rd")
+    try:
+        return CPIGeometry.from_arrays({k: np.squeeze(v) if k not in ("los_m", "rotations") else v
+                                        for k, v in arrays.items()})
+    except ClisarValueError as exc:
+        raise bad_input(f"--formation {formation}: cannot rebuild the geometry of {str(src)!r}: {exc}") from None
 
 
 def _full_aperture_reference(arrays: dict, name: str, shape: tuple, upsample: int, options: dict) -> tuple:
@@ -148,15 +204,19 @@ def _read_aperture(src):
 def add_cli(subparsers, command) -> None:
     """Register ``reconstruct``; ``command(name, **kw)`` makes the subparser with the shared options."""
     from ..fft import FFT_PROVIDERS
-    from ..imaging import DFTS, ENGINES, LAM_SCALES, LOSSES, METHODS, WINDOWS
+    from ..imaging import DFTS, ENGINES, FORMATIONS, LAM_SCALES, LOSSES, METHODS, WINDOWS
+    from ..imaging.bpforms import FORMS as BP_FORMS
 
     p = command("reconstruct", help="image a sparse aperture stored in an .npz or .mat file (a run's data.npz / "
-                "data.mat, or arrays data, mask, truth)",
+                "data.mat, or arrays data, mask, truth), a NetCDF (.nc) or a CPHD (.cphd) file",
                 description="Image the sparse aperture of a file written by `clisar run` (data.npz or data.mat: "
                 "echo_noisy, mask, truth and the image axes in metres) or of any .npz / .mat holding data "
                 "(M frequencies x N pulses, complex), optionally mask ((M, N) or (N,), 1 = observed) and truth "
-                "(the image grid's truth map); writes the image, its axes and the iteration history as .npz.")
-    p.add_argument("input", help="data.npz / data.mat of a run, or an .npz / .mat with data [mask] [truth]")
+                "(the image grid's truth map), a NetCDF file of a run (.nc, clisar[netcdf]) or a CPHD 1.x file (.cphd, "
+                "clisar[sarpy]: FX domain, monostatic, one channel); writes the image, its axes and the iteration "
+                "history as .npz.")
+    p.add_argument("input", help="data.npz / data.mat of a run, an .npz / .mat with data [mask] [truth], a run's .nc, "
+                   "or a .cphd file")
     p.add_argument("--method", default="iadmm", metavar="METHOD",
                    help=f"imaging method: {', '.join(METHODS)} or an installed plug-in's (default iadmm)")
     p.add_argument("--loss", default="l2", choices=LOSSES, help="data term of admm/iadmm/fista (lad, huber: robust to impulses)")
@@ -167,6 +227,12 @@ def add_cli(subparsers, command) -> None:
     p.add_argument("--tol", type=float, default=None, help="stopping tolerance (default: the method's)")
     p.add_argument("--upsample", type=int, default=1, help="image grid refinement (2: twice the cells per axis)")
     p.add_argument("--window", default="none", choices=WINDOWS, help="range-Doppler window (rd only)")
+    p.add_argument("--formation", default="rd", choices=FORMATIONS,
+                   help="image formation: rd (range-Doppler, the Fourier model), polar (the true k-space samples), "
+                   "backprojection (the exact geometry), auto (polar where migration exceeds a cell); all but rd need "
+                   "the geometry: a CPHD file, or a run's data.npz / data.mat")
+    p.add_argument("--backprojection", default="auto", choices=BP_FORMS,
+                   help="form of --formation backprojection (auto: the fastest within 1e-3 of exact)")
     p.add_argument("--engine", default=None, choices=ENGINES, help="opencl (the device) or numpy (the reference); "
                    "default: the device where the method runs there")
     p.add_argument("--fft", default="auto", choices=FFT_PROVIDERS, help="FFT provider (auto: mkl or host on CPUs, vkfft on GPUs)")

@@ -1,0 +1,1 @@
+"""Run outputs in exchange formats (optional extras)."""
