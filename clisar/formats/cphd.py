@@ -11,11 +11,14 @@ the reference pulse ``n0 = N//2`` and placed on the Earth: the scene reference p
 target's centre and the antenna of pulse n sits at ``SRP + M·(−R_nᵀ·l_n)``, with ``l_n``, ``R_n``
 clisar's line of sight and body rotation and ``M`` the body → ECF rotation at n0. A
 stationary-scene processor thus sees the target's rotation as the radar's motion, and the ranges
-``|ARP_n − SRP|`` are clisar's ``|l_n|``. For a TLE scene, ``M = Q_ITRS←TEME(t_n0)·R_n0``, the
-SRP is the target's ECF position at n0 and ARP at n0 is the radar site; a turntable scene is placed
-at latitude 0, longitude 0 (``TURNTABLE_ORIGIN``): the radar at the ellipsoid, the line of sight
-rising to the north at ``TURNTABLE_ELEVATION_DEG``, the turntable's x axis east. The true
-(non-stationary) geometry is kept as added PVPs: ``TargetPosECF`` (the target's centre in ECF,
+``|ARP_n − SRP|`` are clisar's ``|l_n|``. For a TLE scene, ``M = F·Q_ITRS←TEME(t_n0)·R_n0`` and
+the SRP is the target's ECF position at n0; a turntable scene is placed at latitude 0, longitude 0
+(``TURNTABLE_ORIGIN``): the radar at the ellipsoid, the line of sight rising to the north at
+``TURNTABLE_ELEVATION_DEG``, the turntable's x axis east. ``F`` turns the arrangement by 180° about
+the horizontal axis at the SRP perpendicular to the line of sight when the radar is below the SRP's
+horizon (a ground radar looking up): the antenna then looks down at the target from beyond it
+(``2·SRP − site`` at n0), its grazing angle the true elevation, as SICD's and CPHD's angles
+require. The true geometry is kept as added PVPs: ``TargetPosECF`` (the target's centre in ECF,
 per pulse) and ``RadarPosECF`` (the site).
 
 clisar's own metadata ride in ``ProductInfo/Parameter``: ``clisar.geometry`` (JSON: the image
@@ -25,11 +28,13 @@ scene, TOML) and the truth map as the added support array ``clisar.truth``.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import math
 import os
 import tempfile
+import warnings
 
 import numpy as np
 
@@ -56,7 +61,17 @@ def _sarpy():
     try:
         import sarpy.io.phase_history.cphd  # noqa: F401 (the module the functions below use)
     except ImportError as exc:
-        raise ClisarError(f"CPHD files need the optional package sarpy ({exc}); pip install 'clisar[sarpy]'") from None
+        raise ClisarError(f"CPHD and SICD files need the optional package sarpy ({exc}); "
+                          f"pip install 'clisar[sarpy]'") from None
+
+
+@contextlib.contextmanager
+def _quiet():
+    """sarpy 2 announces that its CPHD and SICD classes are deprecated in favour of sarkit: a
+    notice about sarpy's future, not about the files; not shown."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"Call to deprecated class", category=DeprecationWarning)
+        yield
 
 
 def run_files(run, arrays: dict, report: dict) -> dict[str, bytes]:
@@ -68,8 +83,12 @@ def run_files(run, arrays: dict, report: dict) -> dict[str, bytes]:
 # writing
 # ---------------------------------------------------------------------------------------------
 def _body_to_ecf(run) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(M, SRP, radar, F) for the run: the body → ECF rotation at the reference pulse, the target's
-    centre there (ECF, m) and the radar's ECF position."""
+    """(M, SRP, radar, targets) for the run: the body → ECF rotation of the stationary scene, the
+    target's centre at the reference pulse (ECF, m), the radar's true ECF position (3,) and the
+    target's true ECF positions (N, 3). Where the radar at the reference pulse is below the SRP's
+    horizon (a ground radar looking up at a satellite), the arrangement is turned by 180° about the
+    horizontal axis at the SRP perpendicular to the line of sight: the radar then looks down at
+    the target from beyond it, at the true elevation as its grazing angle."""
     from ..orbit import Site
     from ..orbit.frames import teme_to_itrs
 
@@ -83,15 +102,24 @@ def _body_to_ecf(run) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         # turntable x → east, y (the line of sight) → rising north at e, z (the spin axis) ⟂ both
         frame_to_ecf = np.column_stack([east, math.cos(e) * north + math.sin(e) * up,
                                         -math.sin(e) * north + math.cos(e) * up])
+        targets = site.position_itrs_m + g.los_m @ frame_to_ecf.T
     else:
         s = run.simulation.scene.site
         site = Site(s.latitude_deg, s.longitude_deg, s.height_m)
         jd, fr = np.full(3, g.jd[n0]), np.full(3, g.fr[n0])
-        frame_to_ecf = teme_to_itrs(jd, fr, np.eye(3)).T  # columns: the TEME axes in ITRS
+        frame_to_ecf = teme_to_itrs(jd, fr, np.eye(3)).T  # columns: the TEME axes in ITRS at n0
+        targets = site.position_itrs_m + teme_to_itrs(g.jd, g.fr, g.los_m)
     radar = site.position_itrs_m
     m = frame_to_ecf @ g.rotations[n0]
     srp = radar + frame_to_ecf @ g.los_m[n0]
-    return m, srp, radar, frame_to_ecf
+    lat, lon, _ = _lat_lon_h(srp)
+    up = Site(lat, lon, 0.0).enu_matrix[2]
+    los = (srp - radar) / np.linalg.norm(srp - radar)
+    if np.dot(radar - srp, up) < 0:
+        axis = np.cross(up, los)
+        axis /= np.linalg.norm(axis)
+        m = (2.0 * np.outer(axis, axis) - np.eye(3)) @ m  # the rotation by 180° about the axis
+    return m, srp, radar, targets
 
 
 def _el(parent, tag: str, text=None, **attrib):
@@ -137,7 +165,7 @@ def _vectors(run, arrays: dict) -> tuple[dict, dict]:
 
     sim = run.simulation
     g = sim.geometry
-    m_rot, srp, radar, frame_to_ecf = _body_to_ecf(run)
+    m_rot, srp, radar, targets = _body_to_ecf(run)
     n = g.n_pulses
     body_los = np.einsum("nji,nj->ni", g.rotations, g.los_m)  # R_nᵀ l_n
     arp = srp - body_los @ m_rot.T
@@ -160,7 +188,7 @@ def _vectors(run, arrays: dict) -> tuple[dict, dict]:
            "FX1": np.full(n, fx1), "FX2": np.full(n, fx2), "TOA1": np.full(n, -toa), "TOA2": np.full(n, toa),
            "TDTropoSRP": np.zeros(n), "SC0": np.full(n, freqs[0]), "SCSS": np.full(n, step),
            "SIGNAL": observed.astype(np.int64),
-           "TargetPosECF": radar + g.los_m @ frame_to_ecf.T, "RadarPosECF": np.tile(radar, (n, 1))}
+           "TargetPosECF": targets, "RadarPosECF": np.tile(radar, (n, 1))}
     return pvp, {"m": m_rot, "srp": srp, "fx1": fx1, "fx2": fx2, "toa": toa, "observed": observed}
 
 
@@ -394,7 +422,7 @@ def cphd_bytes(run, arrays: dict, report: dict) -> bytes:
     meta = CPHDType.from_xml_string(xml)
     with tempfile.TemporaryDirectory(prefix="clisar-cphd-") as tmp:
         path = os.path.join(tmp, "data.cphd")
-        with CPHDWriter1(path, meta) as writer:
+        with _quiet(), CPHDWriter1(path, meta) as writer:
             writer.write_file({CHANNEL: vectors}, {CHANNEL: np.ascontiguousarray(sim.noisy.T, np.complex64)},
                               {_TRUTH: np.asarray(sim.truth, np.float64)})
         with open(path, "rb") as fh:
@@ -416,7 +444,8 @@ def _open(path):
     if not os.path.isfile(path):
         raise _bad(path, "is not a file")
     try:
-        reader = open_phase_history(os.fspath(path))
+        with _quiet():
+            reader = open_phase_history(os.fspath(path))
     except Exception as exc:  # sarpy reports unreadable files with assorted exceptions
         raise _bad(path, f"cannot be read as CPHD ({type(exc).__name__}: {exc})") from None
     meta = reader.cphd_meta
