@@ -198,7 +198,6 @@ def _metadata(run, arrays: dict, m_rot: np.ndarray) -> dict:
     mig = g.migration
     return {"version": 1, "frame": g.frame, "attitude": g.attitude, "body_to_ecf": m_rot.tolist(),
             "slow_time_start_s": float(g.slow_time_s[0]), "prf_hz": float(g.prf_hz),
-            "freqs_hz": [float(f) for f in run.simulation.freqs_hz],
             "range_unit_body": g.range_unit_body.tolist(), "cross_range_unit_body": g.cross_range_unit_body.tolist(),
             "omega_eff_ref_body_rad_s": (g.rotations[g.n_pulses // 2].T @ g.omega_eff_ref_rad_s).tolist(),
             "range_axis_m": g.range_axis_m.tolist(), "cross_range_axis_m": g.cross_range_axis_m.tolist(),
@@ -552,8 +551,6 @@ def _geometry(path, meta, pvp, shape):
                   "rotations": np.broadcast_to(np.eye(3), (n, 3, 3))}
         return CPIGeometry.from_arrays(stored, frame="ECF", attitude="stationary scene (CPHD)")
     rot = np.asarray(own["body_to_ecf"], np.float64)
-    if own.get("freqs_hz") is not None and len(own["freqs_hz"]) == m:
-        freqs = np.asarray(own["freqs_hz"], np.float64)  # the run's own values, to the last bit
     stored = {"freqs_hz": freqs, "slow_time_s": t + own["slow_time_start_s"], "los_m": (srp - arp) @ rot,
               "rotations": np.broadcast_to(np.eye(3), (n, 3, 3)), "range_unit": own["range_unit_body"],
               "cross_range_unit": own["cross_range_unit_body"], "range_unit_body": own["range_unit_body"],
