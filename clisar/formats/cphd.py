@@ -28,50 +28,24 @@ scene, TOML) and the truth map as the added support array ``clisar.truth``.
 
 from __future__ import annotations
 
-import contextlib
 import datetime
 import json
-import math
 import os
 import tempfile
-import warnings
 
 import numpy as np
 
-from ..constants import C_M_S
-from ..errors import ClisarError, ClisarValueError
+from ..errors import ClisarValueError
+from ._nga import (FX_OVERSAMPLING, TURNTABLE_ELEVATION_DEG, TURNTABLE_ORIGIN, ascii_text, collection_start,
+                   lat_lon_h, quiet, require_sarpy, stationary_vectors)
 
 __all__ = ["run_files", "read_aperture", "read_geometry", "cphd_bytes", "TURNTABLE_ORIGIN",
            "TURNTABLE_ELEVATION_DEG", "CHANNEL", "FX_OVERSAMPLING"]
 
-#: (latitude_deg, longitude_deg, height_m) of the radar of a turntable scene written as CPHD
-TURNTABLE_ORIGIN = (0.0, 0.0, 0.0)
-#: elevation of a turntable scene's line of sight (rising to the north), degrees
-TURNTABLE_ELEVATION_DEG = 45.0
 #: the channel's identifier
 CHANNEL = "clisar"
-#: 1/(SCSS·(TOA2 − TOA1)): the saved TOA swath is the central 1/1.25 of the unambiguous window
-FX_OVERSAMPLING = 1.25
 _NS = "http://api.nsgreg.nga.mil/schema/cphd/1.0.1"
-_TURNTABLE_EPOCH = "2000-01-01T12:00:00.000000Z"  # CollectionStart of a turntable scene (no UTC)
 _TRUTH = "clisar.truth"
-
-
-def _sarpy():
-    try:
-        import sarpy.io.phase_history.cphd  # noqa: F401 (the module the functions below use)
-    except ImportError as exc:
-        raise ClisarError(f"CPHD and SICD files need the optional package sarpy ({exc}); "
-                          f"pip install 'clisar[sarpy]'") from None
-
-
-@contextlib.contextmanager
-def _quiet():
-    """sarpy 2 announces that its CPHD and SICD classes are deprecated in favour of sarkit: a
-    notice about sarpy's future, not about the files; not shown."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=r"Call to deprecated class", category=DeprecationWarning)
-        yield
 
 
 def run_files(run, arrays: dict, report: dict) -> dict[str, bytes]:
@@ -82,46 +56,6 @@ def run_files(run, arrays: dict, report: dict) -> dict[str, bytes]:
 # ---------------------------------------------------------------------------------------------
 # writing
 # ---------------------------------------------------------------------------------------------
-def _body_to_ecf(run) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(M, SRP, radar, targets) for the run: the body → ECF rotation of the stationary scene, the
-    target's centre at the reference pulse (ECF, m), the radar's true ECF position (3,) and the
-    target's true ECF positions (N, 3). Where the radar at the reference pulse is below the SRP's
-    horizon (a ground radar looking up at a satellite), the arrangement is turned by 180° about the
-    horizontal axis at the SRP perpendicular to the line of sight: the radar then looks down at
-    the target from beyond it, at the true elevation as its grazing angle."""
-    from ..orbit import Site
-    from ..orbit.frames import teme_to_itrs
-
-    g = run.simulation.geometry
-    n0 = g.n_pulses // 2
-    if g.frame == "turntable":
-        lat, lon, h = TURNTABLE_ORIGIN
-        site = Site(lat, lon, h)
-        e = math.radians(TURNTABLE_ELEVATION_DEG)
-        east, north, up = site.enu_matrix
-        # turntable x → east, y (the line of sight) → rising north at e, z (the spin axis) ⟂ both
-        frame_to_ecf = np.column_stack([east, math.cos(e) * north + math.sin(e) * up,
-                                        -math.sin(e) * north + math.cos(e) * up])
-        targets = site.position_itrs_m + g.los_m @ frame_to_ecf.T
-    else:
-        s = run.simulation.scene.site
-        site = Site(s.latitude_deg, s.longitude_deg, s.height_m)
-        jd, fr = np.full(3, g.jd[n0]), np.full(3, g.fr[n0])
-        frame_to_ecf = teme_to_itrs(jd, fr, np.eye(3)).T  # columns: the TEME axes in ITRS at n0
-        targets = site.position_itrs_m + teme_to_itrs(g.jd, g.fr, g.los_m)
-    radar = site.position_itrs_m
-    m = frame_to_ecf @ g.rotations[n0]
-    srp = radar + frame_to_ecf @ g.los_m[n0]
-    lat, lon, _ = _lat_lon_h(srp)
-    up = Site(lat, lon, 0.0).enu_matrix[2]
-    los = (srp - radar) / np.linalg.norm(srp - radar)
-    if np.dot(radar - srp, up) < 0:
-        axis = np.cross(up, los)
-        axis /= np.linalg.norm(axis)
-        m = (2.0 * np.outer(axis, axis) - np.eye(3)) @ m  # the rotation by 180° about the axis
-    return m, srp, radar, targets
-
-
 def _el(parent, tag: str, text=None, **attrib):
     from lxml import etree
 
@@ -152,46 +86,6 @@ _PVPS = (("TxTime", 1, "F8"), ("TxPos", 3, "X=F8;Y=F8;Z=F8;"), ("TxVel", 3, "X=F
 _ADDED = (("TargetPosECF", 3, "X=F8;Y=F8;Z=F8;"), ("RadarPosECF", 3, "X=F8;Y=F8;Z=F8;"))
 
 
-def _lat_lon_h(ecf) -> tuple[float, float, float]:
-    from sarpy.geometry.geocoords import ecf_to_geodetic
-
-    lat, lon, h = ecf_to_geodetic(np.asarray(ecf, np.float64))
-    return float(lat), float(lon), float(h)
-
-
-def _vectors(run, arrays: dict) -> tuple[dict, dict]:
-    """(the PVP values by name, the scalars the XML states)."""
-    from ..geometry import time_derivatives
-
-    sim = run.simulation
-    g = sim.geometry
-    m_rot, srp, radar, targets = _body_to_ecf(run)
-    n = g.n_pulses
-    body_los = np.einsum("nji,nj->ni", g.rotations, g.los_m)  # R_nᵀ l_n
-    arp = srp - body_los @ m_rot.T
-    vel = time_derivatives(arp, g.slow_time_s)[0]
-    rng = np.linalg.norm(g.los_m, axis=1)
-    t = g.slow_time_s - g.slow_time_s[0]
-    freqs = np.asarray(sim.freqs_hz, np.float64)
-    step = (freqs[-1] - freqs[0]) / (freqs.size - 1)
-    radar_spec = sim.scene.radar
-    step_s = radar_spec.step_interval_s or 1.0 / (g.prf_hz * freqs.size)
-    u = (arp - srp) / rng[:, None]
-    fx1, fx2 = freqs[0] - 0.5 * step, freqs[-1] + 0.5 * step
-    # aFRR2 = 2/(c·γ), γ the stepped burst's frequency rate Δf/T_step; aFRR1 = f_c·aFRR2 (CPHD 6.3)
-    a_frr2 = 2.0 / (C_M_S * step / step_s)
-    toa = 0.5 / (FX_OVERSAMPLING * step)
-    observed = sim.mask.any(axis=0)
-    pvp = {"TxTime": t, "TxPos": arp, "TxVel": vel, "RcvTime": t + 2.0 * rng / C_M_S, "RcvPos": arp, "RcvVel": vel,
-           "SRPPos": np.tile(srp, (n, 1)), "aFDOP": -2.0 / C_M_S * np.einsum("ni,ni->n", vel, u),
-           "aFRR1": np.full(n, 0.5 * (fx1 + fx2) * a_frr2), "aFRR2": np.full(n, a_frr2),
-           "FX1": np.full(n, fx1), "FX2": np.full(n, fx2), "TOA1": np.full(n, -toa), "TOA2": np.full(n, toa),
-           "TDTropoSRP": np.zeros(n), "SC0": np.full(n, freqs[0]), "SCSS": np.full(n, step),
-           "SIGNAL": observed.astype(np.int64),
-           "TargetPosECF": targets, "RadarPosECF": np.tile(radar, (n, 1))}
-    return pvp, {"m": m_rot, "srp": srp, "fx1": fx1, "fx2": fx2, "toa": toa, "observed": observed}
-
-
 def _metadata(run, arrays: dict, m_rot: np.ndarray) -> dict:
     """What clisar needs beyond the CPHD's vectors: the image plane and axes, as the run had them."""
     g = run.simulation.geometry
@@ -207,13 +101,6 @@ def _metadata(run, arrays: dict, m_rot: np.ndarray) -> dict:
             "reference_time_utc": None if g.reference_time_utc is None else str(g.reference_time_utc) + "Z"}
 
 
-def _collection_start(g) -> str:
-    if g.reference_time_utc is None:
-        return _TURNTABLE_EPOCH
-    start = g.reference_time_utc + np.timedelta64(int(round(g.slow_time_s[0] * 1e9)), "ns")
-    return str(start.astype("datetime64[us]")) + "Z"
-
-
 def _xml(run, arrays: dict, report: dict, pvp: dict, info: dict, refgeom: dict | None) -> bytes:
     from lxml import etree
 
@@ -226,7 +113,7 @@ def _xml(run, arrays: dict, report: dict, pvp: dict, info: dict, refgeom: dict |
     root = etree.Element(f"{{{_NS}}}CPHD", nsmap={None: _NS})
     cid = _el(root, "CollectionID")
     _el(cid, "CollectorName", "clisar simulated radar")
-    _el(cid, "CoreName", _ascii(sim.scene.name or "clisar"))
+    _el(cid, "CoreName", ascii_text(sim.scene.name or "clisar"))
     _el(cid, "CollectType", "MONOSTATIC")
     _el(_el(cid, "RadarMode"), "ModeType", "SPOTLIGHT")
     _el(cid, "Classification", "UNCLASSIFIED")
@@ -235,7 +122,7 @@ def _xml(run, arrays: dict, report: dict, pvp: dict, info: dict, refgeom: dict |
     _el(glob, "DomainType", "FX")
     _el(glob, "SGN", "-1")
     tl = _el(glob, "Timeline")
-    _el(tl, "CollectionStart", _collection_start(g))
+    _el(tl, "CollectionStart", collection_start(g))
     _el(tl, "TxTime1", float(pvp["TxTime"][0]))
     _el(tl, "TxTime2", float(pvp["TxTime"][-1]))
     band = _el(glob, "FxBand")
@@ -246,7 +133,7 @@ def _xml(run, arrays: dict, report: dict, pvp: dict, info: dict, refgeom: dict |
     _el(swath, "TOAMax", info["toa"])
 
     srp = info["srp"]
-    lat, lon, h = _lat_lon_h(srp)
+    lat, lon, h = lat_lon_h(srp)
     sc = _el(root, "SceneCoordinates")
     _el(sc, "EarthModel", "WGS_84")
     iarp = _el(sc, "IARP")
@@ -269,7 +156,7 @@ def _xml(run, arrays: dict, report: dict, pvp: dict, info: dict, refgeom: dict |
         _el(xy, "Y", s * half)
     corners = _el(sc, "ImageAreaCornerPoints")
     for i, (x, y) in enumerate(((half, half), (half, -half), (-half, -half), (-half, half)), start=1):
-        c_lat, c_lon, _ = _lat_lon_h(srp + x * east + y * north)  # clockwise seen from above
+        c_lat, c_lon, _ = lat_lon_h(srp + x * east + y * north)  # clockwise seen from above
         p = _el(corners, "IACP", index=i)
         _el(p, "Lat", c_lat)
         _el(p, "Lon", c_lon)
@@ -378,16 +265,10 @@ def _xml(run, arrays: dict, report: dict, pvp: dict, info: dict, refgeom: dict |
     _el(created, "DateTime", datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"))
     scene, _ = portable_scene(sim.scene)
     for name, text in (("clisar.geometry", json.dumps(_metadata(run, arrays, info["m"]))),
-                       ("clisar.scene", _ascii(scene_to_toml(scene, comments=False))),
+                       ("clisar.scene", ascii_text(scene_to_toml(scene, comments=False))),
                        ("clisar.conventions", CONVENTIONS)):
         _el(prod, "Parameter", text, name=name)
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8")
-
-
-def _ascii(text: str) -> str:
-    """``text`` with every non-ASCII character as a ``\\uXXXX`` escape (TOML and JSON read it back in
-    their strings): sarpy sizes the XML block by characters, not by bytes."""
-    return text.encode("ascii", "backslashreplace").decode("ascii")
 
 
 def _reference_geometry(xml: bytes, pvp_array: np.ndarray) -> dict:
@@ -401,7 +282,7 @@ def _reference_geometry(xml: bytes, pvp_array: np.ndarray) -> dict:
 
 def cphd_bytes(run, arrays: dict, report: dict) -> bytes:
     """The run's CPHD file (see the module's docstring) as bytes."""
-    _sarpy()
+    require_sarpy()
     from sarpy.io.phase_history.cphd import CPHDWriter1
     from sarpy.io.phase_history.cphd1_elements.CPHD import CPHDType
 
@@ -410,7 +291,7 @@ def cphd_bytes(run, arrays: dict, report: dict) -> bytes:
     if not np.array_equal(mask, np.broadcast_to(mask.any(axis=0), mask.shape)):
         raise ClisarValueError("mask: CPHD marks whole vectors (pulses) as missing (the SIGNAL PVP); this run's mask "
                                "leaves single samples out, which a CPHD file cannot state")
-    pvp, info = _vectors(run, arrays)
+    pvp, info = stationary_vectors(run)
     xml = _xml(run, arrays, report, pvp, info, None)
     meta = CPHDType.from_xml_string(xml)
     dtype = meta.PVP.get_vector_dtype()
@@ -421,7 +302,7 @@ def cphd_bytes(run, arrays: dict, report: dict) -> bytes:
     meta = CPHDType.from_xml_string(xml)
     with tempfile.TemporaryDirectory(prefix="clisar-cphd-") as tmp:
         path = os.path.join(tmp, "data.cphd")
-        with _quiet(), CPHDWriter1(path, meta) as writer:
+        with quiet(), CPHDWriter1(path, meta) as writer:
             writer.write_file({CHANNEL: vectors}, {CHANNEL: np.ascontiguousarray(sim.noisy.T, np.complex64)},
                               {_TRUTH: np.asarray(sim.truth, np.float64)})
         with open(path, "rb") as fh:
@@ -437,13 +318,13 @@ def _bad(path, message: str) -> ClisarValueError:
 
 def _open(path):
     """(reader, meta) of a CPHD file clisar can image, or an error naming what it cannot."""
-    _sarpy()
+    require_sarpy()
     from sarpy.io.phase_history.converter import open_phase_history
 
     if not os.path.isfile(path):
         raise _bad(path, "is not a file")
     try:
-        with _quiet():
+        with quiet():
             reader = open_phase_history(os.fspath(path))
     except Exception as exc:  # sarpy reports unreadable files with assorted exceptions
         raise _bad(path, f"cannot be read as CPHD ({type(exc).__name__}: {exc})") from None

@@ -23,7 +23,7 @@ import tempfile
 import numpy as np
 
 from ..constants import C_M_S
-from .cphd import _ascii, _collection_start, _quiet, _sarpy, _vectors
+from ._nga import ascii_text, collection_start, quiet, require_sarpy, stationary_vectors
 
 __all__ = ["run_files", "sicd_bytes", "ARP_POLY_ORDER"]
 
@@ -70,7 +70,7 @@ def _meta(run, label: str, report: dict):
     g = sim.geometry
     res = run.methods[label].result
     m, n = res.image.shape
-    pvp, info = _vectors(run, {})
+    pvp, info = stationary_vectors(run)
     m_rot, srp = info["m"], info["srp"]
     t = pvp["TxTime"]
     duration = g.n_pulses / g.prf_hz  # N pulse intervals: IPPPoly(TEnd) − 1 is the last pulse's index
@@ -111,7 +111,7 @@ def _meta(run, label: str, report: dict):
     autofocus = "GLOBAL" if getattr(res, "autofocus", "none") not in ("none", "", None) else "NO"
     sicd = SICDType(
         CollectionInfo=CollectionInfoType(CollectorName="clisar simulated radar",
-                                          CoreName=_ascii(sim.scene.name or "clisar"), CollectType="MONOSTATIC",
+                                          CoreName=ascii_text(sim.scene.name or "clisar"), CollectType="MONOSTATIC",
                                           RadarMode=RadarModeType(ModeType="SPOTLIGHT"), Classification="UNCLASSIFIED",
                                           Parameters=params),
         ImageCreation=ImageCreationType(Application=f"clisar {__version__}",
@@ -122,7 +122,7 @@ def _meta(run, label: str, report: dict):
                                 FullImage=(m, n), SCPPixel=(m // 2, n // 2)),
         GeoData=GeoDataType(EarthModel="WGS_84", SCP=SCPType(ECF=srp)),
         Grid=grid,
-        Timeline=TimelineType(CollectStart=np.datetime64(_collection_start(g).rstrip("Z"), "us"),
+        Timeline=TimelineType(CollectStart=np.datetime64(collection_start(g).rstrip("Z"), "us"),
                               CollectDuration=duration,
                               IPP=[IPPSetType(TStart=0.0, TEnd=duration, IPPStart=0, IPPEnd=n - 1,
                                               IPPPoly=Poly1DType(Coefs=[0.0, g.prf_hz]), index=1)]),
@@ -152,7 +152,7 @@ def _meta(run, label: str, report: dict):
 
 def sicd_bytes(run, label: str, report: dict) -> bytes:
     """The SICD file of method ``label``'s image (see the module's docstring) as bytes."""
-    _sarpy()
+    require_sarpy()
     from sarpy.io.complex.sicd import SICDWriter
 
     sicd, col_sign = _meta(run, label, report)
@@ -161,7 +161,7 @@ def sicd_bytes(run, label: str, report: dict) -> bytes:
         image = image[:, ::-1]
     with tempfile.TemporaryDirectory(prefix="clisar-sicd-") as tmp:
         path = os.path.join(tmp, f"image_{label}.sicd")
-        with _quiet(), SICDWriter(path, sicd) as writer:
+        with quiet(), SICDWriter(path, sicd) as writer:
             writer.write_chip(np.ascontiguousarray(image), start_indices=(0, 0))
         with open(path, "rb") as fh:
             return fh.read()
