@@ -256,3 +256,31 @@ def test_bad_inputs_refused(written, tmp_path, capsys):
     partial = dataclasses.replace(r, simulation=dataclasses.replace(r.simulation, mask=mask))
     with pytest.raises(ClisarValueError, match="mask: CPHD marks whole vectors"):
         cphd.run_files(partial, {}, {})
+
+
+def test_turntable_scene_placed_on_the_earth(device, tmp_path):
+    """A turntable has no Earth positions: its files stand at the documented place, valid, and
+    back-projection on the file's geometry is the run's."""
+    from sarpy.consistency.cphd_consistency import CphdConsistency
+    from sarpy.io.complex.converter import open_complex
+
+    scene = SCENE.replace(**{"target.orbit": "turntable", "target.turntable_rate_deg_s": 2.0, "radar.prf_hz": 40.0,
+                             "imaging.methods": ["rd"]})
+    r = run(scene, device=device)
+    files = {**cphd.run_files(r, _arrays(r), report_dict(r)), **sicd.run_files(r, _arrays(r), report_dict(r))}
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    checker = CphdConsistency.from_file(str(tmp_path / "data.cphd"), check_signal_data=True)
+    checker.check()
+    assert checker.failures() == {}
+    assert open_complex(str(tmp_path / "image_rd.sicd")).sicd_meta.is_valid(recursive=True)
+    _, pvp = _pvps(tmp_path / "data.cphd")
+    site = Site(*cphd.TURNTABLE_ORIGIN).position_itrs_m
+    np.testing.assert_allclose(pvp["RadarPosECF"][0], site, atol=1e-6)
+    sim = r.simulation
+    data, mask, _, _, _ = cphd.read_aperture(tmp_path / "data.cphd")
+    want = reconstruct(sim.noisy, sim.mask, method="rd", formation="backprojection", geometry=sim.geometry,
+                       device=device)
+    got = reconstruct(data, mask, method="rd", formation="backprojection",
+                      geometry=cphd.read_geometry(tmp_path / "data.cphd"), device=device)
+    assert _rel(got.image, want.image) <= 1e-5

@@ -1,4 +1,4 @@
-"""A run's phase history as CPHD 1.0.1 (the NGA Compensated Phase History Data standard), written
+"""A run's phase history as CPHD 1.x (the NGA Compensated Phase History Data standard), written
 and read with sarpy (``pip install 'clisar[sarpy]'``); docs/formats.md, "CPHD and SICD".
 
 What is written: one channel, FX domain, monostatic. Vector n is pulse n, sample m frequency
@@ -255,7 +255,9 @@ def _xml(run, arrays: dict, report: dict, pvp: dict, info: dict, refgeom: dict |
     _el(mono, "SideOfTrack", mono_ref.get("SideOfTrack", "L"))
     for tag in ("SlantRange", "GroundRange", "DopplerConeAngle", "GrazeAngle", "IncidenceAngle", "AzimuthAngle",
                 "TwistAngle", "SlopeAngle", "LayoverAngle"):
-        _el(mono, tag, float(mono_ref.get(tag, 1.0)))
+        value = float(mono_ref.get(tag, 1.0))
+        # an angle of 360 − ε, taken modulo 360, may round to 360.0, which the schema excludes
+        _el(mono, tag, min(value, float(np.nextafter(360.0, 0.0))) if tag.endswith("Angle") else value)
 
     prod = _el(root, "ProductInfo")
     from .. import __version__
