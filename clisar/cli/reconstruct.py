@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 
+from ..formats import DATA_KEYS  # the array names read, first found wins (re-exported)
 from .common import bad_input, device_from, metrics_table
 
 __all__ = ["DATA_KEYS", "READERS", "add_cli", "read_input"]
@@ -163,11 +164,6 @@ def _default_output(src, name: str):
     return src.with_suffix(f".{name}.npz")
 
 
-#: array names read by ``clisar reconstruct``, first found wins: the run outputs' names, then plain ones
-DATA_KEYS = ("echo_noisy", "data")
-
-
-
 def _read_aperture(src):
     """(data, mask, truth, axes, arrays) from a ``clisar run`` data.npz / data.mat
     (``echo_noisy``, ``mask``, ``truth``, ``range_axis_m``, ``cross_range_axis_m``, and the
@@ -186,19 +182,9 @@ def _read_aperture(src):
                 arrays = {k: f[k] for k in f.files}
     except Exception as exc:  # NumPy and SciPy report unreadable files with assorted exceptions
         raise bad_input(f"input: cannot read {str(src)!r} as .npz or .mat ({type(exc).__name__}: {exc})") from None
-    key = next((k for k in DATA_KEYS if k in arrays), None)
-    if key is None:
-        raise bad_input(f"input: {str(src)!r} holds no array named {' or '.join(map(repr, DATA_KEYS))} "
-                         f"(M frequencies x N pulses); found {sorted(arrays)}")
-    data = np.asarray(arrays[key])
-    mask = np.asarray(arrays["mask"]) if "mask" in arrays else np.ones(data.shape[-1], bool)
-    if mask.ndim == 2 and mask.shape[0] == 1 and data.shape[-1] == mask.shape[1] and data.shape[0] != 1:
-        mask = mask[0]  # MATLAB stores a vector as a 1 × N matrix
-    truth = np.asarray(arrays["truth"]) if "truth" in arrays else None
-    axes = {}
-    if "range_axis_m" in arrays and "cross_range_axis_m" in arrays:
-        axes = dict(range_axis_m=np.ravel(arrays["range_axis_m"]), cross_range_axis_m=np.ravel(arrays["cross_range_axis_m"]))
-    return data, mask, truth, axes, arrays
+    from ..formats import aperture
+
+    return aperture(arrays, str(src))  # its errors are the CLI's bad input (ClisarValueError)
 
 
 def add_cli(subparsers, command) -> None:

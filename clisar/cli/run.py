@@ -104,7 +104,9 @@ def _run_scene(scene, args) -> int:
     from .. import plotting
 
     figs = "figures" if plotting.available() else f"no figures: {plotting.INSTALL_HINT}"
-    say(f"\nwrote {len(files)} files to {args.out}/ (report.md, report.json, {figs}, data.npz, data.mat, scene.toml)")
+    data = [name for name in files if name.startswith("data.")] + \
+        ([f"{n} SICD images"] if (n := sum(name.endswith(".sicd") for name in files)) else [])
+    say(f"\nwrote {len(files)} files to {args.out}/ (report.md, report.json, {figs}, {', '.join(data)}, scene.toml)")
     return 0
 
 
