@@ -57,6 +57,24 @@ typedef float8 realv;
 #define TO_REALV(x) D2F(x)
 #define TO_DV(x) F2D(x)
 #endif
+/* sn = sin(2 pi cyc), c = cos(2 pi cyc) for realv cycles cyc in [-1/2, 1/2]. Single precision:
+ * the polynomials of turns.h (plain arithmetic and select(), fully vectorised), cheaper than the
+ * builtin sincos on CPU drivers, within float32's rounding. Double: the builtin (a double8
+ * function argument would change the ABI without AVX-512). BUILTIN_CARRIER: the builtin in
+ * single precision too. */
+#include "turns.h"
+#if REAL_DOUBLE || (defined(BUILTIN_CARRIER) && BUILTIN_CARRIER)
+#define CARRIER_R(cyc, sn, c) SINCOS_R((real)(CLISAR_TWO_PI_D) * (cyc), sn, c)
+#else
+#define CARRIER_R(cyc, sn, c)                                                               \
+    {                                                                                       \
+        SINCOS_TURNS_BODY(float8, int8, cyc, c)                                             \
+        const int8 qi_ = convert_int8(q) & 3, odd_ = (qi_ & 1) != 0;                        \
+        const float8 c0_ = select(cp, sp, odd_), s0_ = select(sp, cp, odd_);                \
+        c = select(c0_, -c0_, (qi_ == 1) | (qi_ == 2));                                     \
+        sn = select(s0_, -s0_, qi_ >= 2);                                                   \
+    }
+#endif
 /* dr = |l + q| - |l| for the lanes' pixels q = r a + x b, pose P = l (3), a (3), b (3), |l| (body
  * frame rotated to the pulse; metres), formed in float64 without cancellation as
  * (2 l.q + q.q) / (|l + q| + |l|): exact to ~1e-15 m at any range, GEO included. A macro, not a

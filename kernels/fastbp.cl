@@ -74,7 +74,7 @@
     realv cyc_ = cyc0 + inc_ * k2c;                                                         \
     cyc_ -= RCALL(rint, cyc_);                                                              \
     realv c, sn;                                                                            \
-    SINCOS_R((real)(TWO_PI) * cyc_, sn, c);                                                 \
+    CARRIER_R(cyc_, sn, c);                                                 \
     i += select((int8)(0), (int8)(K), i < 0);                                               \
     i -= select((int8)(0), (int8)(K), i >= K);
 #else
@@ -90,7 +90,7 @@
     dv cyc_ = K2C * dr_;                                                                    \
     cyc_ -= RINT_DV(cyc_);                                                                  \
     realv c, sn;                                                                            \
-    SINCOS_R(TO_REALV(TWO_PI * cyc_), sn, c);                                               \
+    CARRIER_R(TO_REALV(cyc_), sn, c);                                               \
     i += select((int8)(0), (int8)(K), i < 0);                                               \
     i -= select((int8)(0), (int8)(K), i >= K);
 #endif
