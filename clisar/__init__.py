@@ -15,6 +15,9 @@ Public API (everything else is internal):
 * targets: :class:`Target`, :func:`load_target`, :func:`extract_scatterers`, :func:`echo_inputs`,
   visibility models (module :mod:`clisar.target`); the built-in satellite :func:`satellite_mesh`
   (module :mod:`clisar.models`)
+* scattering from a mesh: physical optics :func:`physical_optics_rcs`, :func:`facet_amplitudes`
+  (module :mod:`clisar.optics`); shooting and bouncing rays with polarisation :func:`sbr_rcs`,
+  :func:`sbr_scattering_centres` (module :mod:`clisar.sbr`)
 * imaging: :func:`reconstruct` (rd, omp, admm, iadmm, fista, sbl, and plug-ins registered with
   :func:`register_method`) with :class:`ImagingResult`;
   metrics :func:`entropy`, :func:`contrast`, :func:`tbr`, :func:`nmse`, :func:`impulse_response`; FFT plans :func:`fft_plan`
@@ -60,6 +63,7 @@ from .geometry import (
 from .noise import ClassASample, NoisyEcho, add_noise, awgn, class_a_noise, class_a_sample, noise_power_for_snr
 from .link import LinkBudget, antenna_gain_db, noise_equivalent_rcs_m2, radar_snr_db
 from .optics import facet_amplitudes, physical_optics_rcs
+from .sbr import sbr_rcs, sbr_scattering_centres
 from .imaging import (
     EstimationSettings,
     History,
@@ -148,6 +152,8 @@ __all__ = [
     "radar_snr_db",
     "facet_amplitudes",
     "physical_optics_rcs",
+    "sbr_rcs",
+    "sbr_scattering_centres",
     "sweep",
     "SweepSpec",
     "SweepResult",

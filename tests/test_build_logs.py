@@ -20,8 +20,9 @@ import pytest
 from clisar import device as device_mod
 
 #: the modules that build programs, each with a ``_program_variants(dev)``
-MODULES = ("clisar.echo", "clisar.noise", "clisar.optics", "clisar.imaging.problem", "clisar.imaging.polar",
-           "clisar.imaging.backprojection", "clisar.imaging.fastbp", "clisar.imaging.ffbp", "clisar.imaging.autofocus")
+MODULES = ("clisar.echo", "clisar.noise", "clisar.optics", "clisar.sbr", "clisar.imaging.problem",
+           "clisar.imaging.polar", "clisar.imaging.backprojection", "clisar.imaging.fastbp", "clisar.imaging.ffbp",
+           "clisar.imaging.autofocus")
 
 _SCRIPT = r"""
 import importlib, json, sys, warnings
