@@ -14,11 +14,11 @@ mean over 50 random directions) and a 0.2 m × 1 m cylinder broadside (2πaL²/�
 
 SBR (clisar.sbr): rays per second of the device tracer on the built-in satellite (one aspect, rays
 of the silhouette grid at 2 GHz and 10 rays per wavelength, 1 GHz and 5 with ``--quick`` — the
-10 GHz grid is 2·10⁷ rays — up to 3 bounces, and first hits only), of its brute-force NumPy twin on a coarse grid, and first hits
-per second of trimesh's ray casters on the same rays (Embree where embreex is installed, else
-"not installed"; rtree's triangle caster); then a plate, a dihedral and both trihedrals at
-boresight at 10 GHz against their closed forms. ``--sbr-only`` runs this section alone (written
-as ``optics-sbr-*``).
+10 GHz grid is 2·10⁷ rays — up to 3 bounces, and first hits only), of its brute-force NumPy twin
+on a coarse grid, and first hits per second of trimesh's ray casters on the same rays (Embree
+where embreex is installed, else "not installed"; rtree's triangle caster on 20 000 of them);
+then a plate, a dihedral and both trihedrals at boresight at 10 GHz against their closed forms.
+``--sbr-only`` runs this section alone (written as ``optics-sbr-*``).
 """
 
 from __future__ import annotations
@@ -120,8 +120,9 @@ def _sheets(quads=(), tris=()):
     return clisar.Target.from_mesh(trimesh.Trimesh(np.array(v, float), f, process=False), origin="file")
 
 
-def _first_hits_peer(mesh, grid, backend):
-    """Seconds trimesh's ``backend`` caster takes for the first hits of ``grid``'s rays (None: absent)."""
+def _first_hits_peer(mesh, grid, backend, rays):
+    """Seconds trimesh's ``backend`` caster takes for the first hits of ``grid``'s rays ``rays``
+    (None: not installed)."""
     if backend == "embree":
         try:
             from trimesh.ray.ray_pyembree import RayMeshIntersector
@@ -129,8 +130,8 @@ def _first_hits_peer(mesh, grid, backend):
             return None
     else:
         from trimesh.ray.ray_triangle import RayMeshIntersector
-    origins = grid.origins()
-    dirs = np.tile(-grid.direction, (grid.n_rays, 1))
+    origins = grid.origins(rays)
+    dirs = np.tile(-grid.direction, (rays.size, 1))
     caster = RayMeshIntersector(mesh)
     t0 = time.perf_counter()
     caster.intersects_first(origins, dirs)
@@ -170,10 +171,12 @@ def sbr_rows(dev, quick, repeats):
     t = time.perf_counter() - t0
     rows.append(dict(kind="sbr", engine="numpy", what="trace ≤ 3 bounces (brute force)", rays=twin.grid.n_rays,
                      hits=twin.ray.size, first_s=t, min_s=t, rate=twin.grid.n_rays / t))
-    for backend in ("embree", "triangle"):
-        t = _first_hits_peer(sat.mesh, grid, backend)
-        rows.append(dict(kind="sbr", engine=f"trimesh {backend}", what="first hits", rays=grid.n_rays, hits=None,
-                         first_s=t, min_s=t, rate=None if t is None else grid.n_rays / t))
+    every = np.arange(grid.n_rays)
+    sample = np.sort(np.random.default_rng(0).choice(grid.n_rays, min(grid.n_rays, 20000), replace=False))
+    for backend, rays in (("embree", every), ("triangle", sample)):  # rtree's caster: a sample of the rays
+        t = _first_hits_peer(sat.mesh, grid, backend, rays)
+        rows.append(dict(kind="sbr", engine=f"trimesh {backend}", what="first hits", rays=rays.size, hits=None,
+                         first_s=t, min_s=t, rate=None if t is None else rays.size / t))
     for name, tgt, direction, want in _reflectors():
         for rpw in (5, 10):
             t0 = time.perf_counter()
