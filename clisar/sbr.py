@@ -57,7 +57,9 @@ uniform grid of tubes on a flat facet sums to that facet's exact PO integral (le
 by its edges). ``sbr_rcs`` sums S_rt over the rays, at each frequency (λ = c/f, the tubes stay
 those of the band centre). Single bounce, k̂ = −d̂: P_rt = (n̂·d̂)(ê_r·ê_t), so HH = VV, no
 cross-polarisation, and P·ΔS = δ_h·δ_v: a facet's tubes add up to (√(4π)/λ)·cos θ·∫e^{j2k d̂·r}dS,
-:mod:`clisar.optics`'s amplitude, wherever nothing shadows the facet.
+:mod:`clisar.optics`'s amplitude, wherever nothing shadows the facet. With a reflector's reference
+point at the origin (every path L = 0) image theory fixes the signs: a plate returns +, a trihedral
+(E → +E after three reflections) −, a dihedral + for the field across its seam and − along it.
 
 Limits (stated, not modelled): the currents of the first hits of a multiple-bounce path are
 not radiated (only the exit aperture's, as in SBR); edge diffraction, creeping waves and
