@@ -200,15 +200,24 @@ out = {"backprojection": rel(fastbp.backproject_interpolated_device(echo, mask, 
 if dev.fp64:
     out["factorized"] = rel(factorized_device(echo, mask, geom, device=dev, leaf=4),
                             factorized_numpy(echo, mask, geom, leaf=4))
+# shooting and bouncing rays: a trihedral's triple bounces, the device tracer against its twin
+import test_sbr as T
+from clisar.sbr import trace_rays
+tri, d, f = T.square_trihedral(0.05), np.array([0.8, 1.0, 0.6]), np.array([10e9])
+ref = trace_rays(tri, d, T.LAM / 2, method="numpy").total(f)
+for precision in ("double", "single") if dev.fp64 else ("single",):
+    got = trace_rays(tri, d, T.LAM / 2, device=dev, precision=precision).total(f)
+    out["sbr_" + precision] = float(np.linalg.norm(got - ref) / np.linalg.norm(ref))
 print("RESULT", repr({k: float(v) for k, v in out.items()}))
 """
 
 
-def test_fast_backprojection_twins_in_a_child(sim):
-    """The interpolated back-projection with VkFFT, its transposed projection and the factorized
-    form on the simulated GPU against their twins, with Oclgrind's memory, race and API checks
-    but not its uninitialised-value check: its plugin crashes (a segmentation fault inside the
-    simulator) on the factorized merge kernel, and flags the projection's per-lane stores of
+def test_fast_backprojection_and_sbr_twins_in_a_child(sim):
+    """The interpolated back-projection with VkFFT, its transposed projection, the factorized
+    form and the shooting-and-bouncing-rays tracer on the simulated GPU against their twins, with
+    Oclgrind's memory, race and API checks but not its uninitialised-value check: its plugin
+    crashes (a segmentation fault inside the simulator) on the factorized merge kernel and the
+    tracer, and flags the projection's per-lane stores of
     values built from vector components, as it flags the compiler's stores above. So in a child
     process of its own, with a bounded wait; any Oclgrind report in its output fails."""
     import ast
@@ -222,7 +231,8 @@ def test_fast_backprojection_twins_in_a_child(sim):
     bad = oclgrind_errors(r.stderr)
     assert not bad, f"{len(bad)} Oclgrind report(s); the first:\n" + "\n\n".join(bad[:3])
     got = ast.literal_eval(r.stdout.split("RESULT", 1)[1].strip())
-    assert set(got) == ({"backprojection", "projection", "factorized"} if sim.fp64 else {"backprojection", "projection"})
+    want = {"backprojection", "projection", "sbr_single"} | ({"factorized", "sbr_double"} if sim.fp64 else set())
+    assert set(got) == want
     assert all(v < SINGLE for v in got.values()), got
 
 
