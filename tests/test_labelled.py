@@ -278,3 +278,22 @@ def test_open_run_errors(small, out, tmp_path, monkeypatch):
     for to_xarray in (small.simulation.to_xarray, small.methods["rd"].result.to_xarray):
         with pytest.raises(clisar.ClisarError, match=r"xarray is needed for labelled datasets: pip install"):
             to_xarray()
+
+
+def test_clisar_reconstruct_images_data_nc_as_data_npz(out, small, device, tmp_path):
+    """``clisar reconstruct RUN/data.nc`` (the suffix picks the reader) gives the run's image, as
+    ``RUN/data.npz`` does, and with ``--formation backprojection`` the geometry rebuilt from the
+    stored poses images the same as from data.npz."""
+    got = {}
+    for src in ("data.nc", "data.npz"):
+        for formation, loss in (("rd", "lad"), ("backprojection", "l2")):  # the exact model takes l2
+            dst = tmp_path / f"{src}.{formation}.npz"
+            args = ["reconstruct", str(out / src), "--method", "iadmm", "--loss", loss, "--formation", formation,
+                    "-o", str(dst), "--device", device.info.index, "-q"]
+            assert cli.main(args) == 0
+            with np.load(dst) as f:
+                got[src, formation] = f["image"]
+    want = small.methods["iadmm_lad"].result.image
+    assert np.linalg.norm(got["data.nc", "rd"] - want) <= 1e-5 * np.linalg.norm(want)
+    np.testing.assert_array_equal(got["data.nc", "rd"], got["data.npz", "rd"])
+    np.testing.assert_array_equal(got["data.nc", "backprojection"], got["data.npz", "backprojection"])
