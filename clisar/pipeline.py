@@ -23,6 +23,7 @@ from .motion import MotionHistory, apply_motion_errors
 from .imaging import ImagingResult, reconstruct
 from .scene import Scene, SceneError, rekeyed, scene_to_dict
 from .models import BUILTIN_YAW_DEG, body_orientation  # noqa: F401  (public here too)
+from .sbr_scene import SbrCentres
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable
@@ -53,7 +54,10 @@ class Simulation:
     "total"``); ``timings_s``: seconds per stage;
     ``warnings``: what the run warned about; ``motion``: with a ``[motion]`` table, the residual
     range and phase histories (:class:`clisar.motion.MotionHistory`) that ``noisy`` carries and
-    ``clean`` (the reference) does not.
+    ``clean`` (the reference) does not; ``sbr`` and ``truth_single_bounce``: with
+    ``target.amplitude = "sbr"``, the equivalent scattering centres (:class:`clisar.sbr_scene.SbrCentres`,
+    the scatterers the echo summed and ``truth`` holds) and the truth map of their single-bounce
+    returns alone.
     """
 
     scene: Scene
@@ -74,6 +78,10 @@ class Simulation:
     noise_power_per_pulse: np.ndarray | None = None  # (N,) then: the noise-equivalent RCS at each pulse, m² (thermal)
     #: [motion] errors: the residual range and phase histories the observed echo carries (clean stays error-free)
     motion: MotionHistory | None = None
+    #: target.amplitude = sbr: the equivalent scattering centres (the scatterers the echo summed)
+    sbr: SbrCentres | None = None
+    #: target.amplitude = sbr: the truth map of the centres of one bounce only (``truth`` holds them all)
+    truth_single_bounce: np.ndarray | None = None
 
     def __repr__(self) -> str:
         m, n = self.clean.shape
@@ -114,6 +122,9 @@ class Simulation:
             out["visible_amplitudes"] = np.asarray(inputs.effective_amplitudes(g.los_m, g.rotations))
         if self.motion is not None:
             out.update(self.motion.arrays())
+        if self.sbr is not None:
+            out["scatterer_bounces"] = self.sbr.bounces
+            out["truth_single_bounce"] = self.truth_single_bounce
         return out
 
     def to_xarray(self):
@@ -326,7 +337,19 @@ class Plan:
         return [f"scene {sc.name!r}: {r.n_freqs} frequencies × {r.n_pulses} pulses ({r.precision}), "
                 f"{self.scatterers.offsets_m.shape[0]} scatterers ({sc.target.scatterers}, visibility "
                 f"{sc.target.visibility}), methods {', '.join(sc.imaging.methods)}",
-                "memory and disk:"] + self.resources.lines()
+                *self._sbr_lines(), "memory and disk:"] + self.resources.lines()
+
+    def _sbr_lines(self) -> list:
+        sc = self.scene
+        if sc.target.amplitude != "sbr":
+            return []
+        est = _sbr_estimate(sc, self.target)
+        band = resources.sbr_band_rays()
+        return [f"shooting and bouncing rays: about {est['sbr_rays']:.3g} rays per aspect "
+                f"(target.rays_per_wavelength = {sc.target.rays_per_wavelength:g}, up to {sc.target.max_bounces} "
+                f"bounces), traced in bands of at most {band:.3g} rays ({band * 320 / 2**20:.0f} MiB), at one aspect "
+                f"per {math.degrees(sbr_step_rad(sc)):.3g}° of the CPI's rotation (target.sbr_aspect_step_deg), "
+                f"polarization {sc.radar.polarization}"]
 
 
 def _scatterers(scene: Scene, body) -> target.Scatterers:
@@ -339,7 +362,7 @@ def _scatterers(scene: Scene, body) -> target.Scatterers:
 def _extract(scene: Scene, body, range_res: float) -> target.Scatterers:
     t = scene.target
     # physical optics replaces the amplitudes per pulse once the geometry is known
-    amplitude = "uniform" if t.amplitude == "physical_optics" else t.amplitude
+    amplitude = "uniform" if t.amplitude in ("physical_optics", "sbr") else t.amplitude
     return target.extract_scatterers(
         body, t.scatterers, amplitude=amplitude, specular_exponent=t.specular_exponent, seed=scene.seed,
         **({"spacing_m": t.spacing_m} if t.spacing_m else {"range_resolution_m": range_res}))
@@ -356,12 +379,27 @@ def plan(scene: Scene, *, device=None, memory_fraction=None, check: bool = True)
         body = _target(scene)
         scat = _scatterers(scene, body)
     caught = [str(w.message) for w in wlist] + _size_warnings(scene, body)
-    res = resources.estimate(scene, scat.offsets_m.shape[0])
+    extra = _sbr_estimate(scene, body) if scene.target.amplitude == "sbr" else {}
+    res = resources.estimate(scene, scat.offsets_m.shape[0], **extra)
     if check:
         dev = get_device(device if device is not None else (scene.device or None))
         resources.check(res, device=dev, fraction=memory_fraction)
     return Plan(scene=scene, target=body, scatterers=scat, resources=res, target_s=time.perf_counter() - t0,
                 warnings=caught)
+
+
+def _sbr_estimate(scene: Scene, body) -> dict:
+    """{sbr_rays: rays per aspect, sbr_centres: the centres' count, at most one per cube c/(8B)
+    of the mesh's surface per bounce} for :func:`clisar.resources.estimate`."""
+    from .sbr_scene import ray_estimate
+
+    if getattr(body, "mesh", None) is None:
+        raise SceneError("target.model: target.amplitude = sbr traces rays on a mesh with faces; this target is a "
+                         "point cloud")
+    t = scene.target
+    rays = ray_estimate(body, C_M_S / scene.radar.carrier_hz, t.rays_per_wavelength)
+    area = float(body.mesh.area)
+    return {"sbr_rays": rays, "sbr_centres": int(math.ceil(area / sbr_cell_m(scene) ** 2)) * t.max_bounces}
 
 
 def _size_warnings(scene: Scene, body) -> list:
@@ -433,8 +471,11 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
 
     step("visibility")
     t1 = time.perf_counter()
+    centres = None
     if t.amplitude == "physical_optics":
         inputs = _physical_optics_inputs(scene, scat, body, geom, dev)
+    elif t.amplitude == "sbr":
+        inputs, geom, centres = _sbr_inputs(scene, body, geom, dev)
     else:
         inputs = target.echo_inputs(scat, geom.los_m, geom.rotations, visibility=t.visibility, target=body)
     timings["visibility"] = time.perf_counter() - t1
@@ -476,13 +517,17 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
     timings["noise"] = time.perf_counter() - t1
 
     truth, dropped = _truth_map(geom, inputs)
+    single = None
+    if centres is not None:  # the SBR centres' single-bounce returns alone: physical optics with shadowing
+        single = _truth_map(geom, dataclasses.replace(inputs, amplitudes=inputs.amplitudes * (centres.bounces == 1)))[0]
     caught += _window_warnings(geom, scene)
     timings["simulate"] = time.perf_counter() - t0
     timings["setup"] = builder.build_s - built0  # OpenCL program builds (echo, noise, optics)
     return Simulation(scene=scene, freqs_hz=freqs, geometry=geom, scatterers=scat, echo_inputs=inputs,
                       clean=clean, mask=mask, noisy=noisy, noise_power=power, truth=truth,
                       timings_s=timings, warnings=caught, pass_track=track, truth_dropped=dropped,
-                      link=budget, noise_power_per_pulse=per_pulse, motion=history)
+                      link=budget, noise_power_per_pulse=per_pulse, motion=history, sbr=centres,
+                      truth_single_bounce=single)
 
 
 def _step_kwargs(r, geom: geometry.CPIGeometry) -> dict:
@@ -547,6 +592,67 @@ def _physical_optics_inputs(scene: Scene, scat, body, geom, dev) -> target.EchoI
         visibility = "physical_optics+occlusion"
     return target.EchoInputs(offsets_m=scat.offsets_m, amplitudes=amps, normals=None, specular_exponent=None,
                              visibility=visibility)
+
+
+def scene_horizontal_body(scene: Scene, geom: geometry.CPIGeometry) -> np.ndarray:
+    """(N, 3) the scene's H at each pulse in body axes: ĥ = (û × d̂)/|û × d̂| with d̂ the direction
+    towards the radar and û the site's zenith (the WGS84 normal, TEME at each pulse), or the
+    turntable's rotation axis z; where d̂ is along û (the zenith) the tracer's own body H."""
+    los = geom.los_m
+    d = -los / np.linalg.norm(los, axis=1, keepdims=True)
+    if scene.target.orbit == "turntable":
+        up = np.tile([0.0, 0.0, 1.0], (d.shape[0], 1))
+    else:
+        s = scene.site
+        site = orbit.Site(s.latitude_deg, s.longitude_deg, s.height_m)
+        up = orbit.itrs_to_teme(geom.jd, geom.fr, np.tile(site.enu_matrix[2], (d.shape[0], 1)))
+    h = np.cross(up, d)
+    norm = np.linalg.norm(h, axis=1)
+    d_body = np.einsum("nji,nj->ni", geom.rotations, d)
+    h_body = np.einsum("nji,nj->ni", geom.rotations, h / np.where(norm > 1e-9, norm, 1.0)[:, None])
+    from .sbr import hv_basis
+
+    return np.where((norm > 1e-9)[:, None], h_body, hv_basis(d_body)[0])
+
+
+def sbr_cell_m(scene: Scene) -> float:
+    """The cube of the SBR centres: an eighth of the range resolution, c/(8B)."""
+    return C_M_S / (8 * scene.radar.bandwidth_hz)
+
+
+def sbr_step_rad(scene: Scene) -> float:
+    """``target.sbr_aspect_step_deg``, or (0) the step that keeps the interpolation within 1 %."""
+    from .sbr_scene import aspect_step_rad
+
+    if scene.target.sbr_aspect_step_deg:
+        return math.radians(scene.target.sbr_aspect_step_deg)
+    return aspect_step_rad(C_M_S / scene.radar.carrier_hz, sbr_cell_m(scene))
+
+
+def _sbr_inputs(scene: Scene, body, geom, dev) -> tuple:
+    """(inputs, geometry, centres): the SBR centres of the CPI (:mod:`clisar.sbr_scene`) as the
+    echo engine's scatterers, per-pulse complex amplitudes at the band centre, and the geometry
+    with their projections (truth map, windows)."""
+    from .sbr_scene import sbr_centres
+
+    r, t = scene.radar, scene.target
+    d_body = np.einsum("nji,nj->ni", geom.rotations, -geom.los_m)
+    device = get_device(dev)
+    with rekeyed({"target": "target.model", "polarization": "radar.polarization"}):
+        centres = sbr_centres(body, d_body, scene_horizontal_body(scene, geom), r.carrier_hz,
+                              polarization=r.polarization, cell_m=sbr_cell_m(scene), step_rad=sbr_step_rad(scene),
+                              max_bounces=t.max_bounces, rays_per_wavelength=t.rays_per_wavelength,
+                              band_rays=resources.sbr_band_rays(), device=device,
+                              precision="double" if device.fp64 else "single")
+    if centres.offsets_m.shape[0] == 0:
+        raise SceneError("target.model: no ray hits the target during the CPI (target.amplitude = sbr); expected a "
+                         "target in view of the radar")
+    rng, cross = geom.project(centres.offsets_m)
+    geom = dataclasses.replace(geom, scatterer_range_m=rng, scatterer_cross_range_m=cross,
+                               migration=geom.predict_migration(centres.offsets_m, warn=False))
+    inputs = target.EchoInputs(offsets_m=centres.offsets_m, amplitudes=centres.amplitudes, normals=None,
+                               specular_exponent=None, visibility="sbr", n_aspects=int(centres.nodes.size))
+    return inputs, geom, centres
 
 
 def _nmse_db(img, reference) -> float:

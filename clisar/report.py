@@ -104,8 +104,48 @@ def report_dict(run, device_description: str = "") -> dict:
         "motion": _motion(sim),
         "detection": _detection(sim),
         "point_targets": _point_targets(sim),
+        "sbr": _sbr(sim),
         "methods": methods,
     }
+
+
+#: the multi-bounce returns report.json lists (the strongest) and the figure marks
+SBR_LISTED = 20
+
+
+def _sbr(sim) -> dict | None:
+    """target.amplitude = sbr: how the rays were traced and the strongest returns of two or more
+    bounces (mean |amplitude| over the CPI, where they image, and the single-bounce truth there)."""
+    c = sim.sbr
+    if c is None:
+        return None
+    t, g = sim.scene.target, sim.geometry
+    amp = np.abs(c.amplitudes).mean(axis=0)
+    multi = np.flatnonzero(c.bounces >= 2)
+    multi = multi[np.argsort(-amp[multi], kind="stable")][:SBR_LISTED]
+    peak = float(amp.max()) if amp.size else 0.0
+    r_axis, x_axis = g.range_axis_m, g.cross_range_axis_m
+
+    def cell(v, axis):
+        return int(np.clip(np.rint((v - axis[0]) / (axis[1] - axis[0])), 0, axis.size - 1)) if axis.size > 1 else 0
+
+    top = sim.truth.max() if np.any(sim.truth) else 1.0
+    returns = []
+    for k in multi:
+        rr, xx = float(g.scatterer_range_m[k]), float(g.scatterer_cross_range_m[k])
+        single = float(sim.truth_single_bounce[cell(rr, r_axis), cell(xx, x_axis)])
+        returns.append({"bounces": int(c.bounces[k]), "range_m": json_number(rr), "cross_range_m": json_number(xx),
+                        "offset_m": [json_number(v) for v in c.offsets_m[k]], "amplitude": json_number(amp[k]),
+                        "db_below_peak": json_number(20 * math.log10(peak / amp[k]) if amp[k] > 0 else math.inf),
+                        "single_bounce_truth_there": json_number(single / top)})
+    counts = np.bincount(c.bounces, minlength=t.max_bounces + 1)
+    return {"polarization": sim.scene.radar.polarization, "rays_per_wavelength": json_number(t.rays_per_wavelength),
+            "max_bounces": int(t.max_bounces), "aspects": int(c.nodes.size),
+            "aspect_step_deg": json_number(math.degrees(c.step_rad)), "cell_m": json_number(c.cell_m),
+            "rays_per_aspect": json_number(float(c.rays.mean())), "hits_per_aspect": json_number(float(c.hits.mean())),
+            "bands": int(c.bands), "band_rays": int(c.band_rays), "trace_s": json_number(c.trace_s),
+            "centres": int(c.bounces.size), "centres_by_bounces": {str(b): int(counts[b]) for b in range(1, counts.size)},
+            "multi_bounce_returns": returns}
 
 
 def _detection(sim) -> dict:
@@ -282,6 +322,32 @@ def _point_target_lines(report: dict) -> list:
     return lines
 
 
+def _sbr_lines(sb: dict | None) -> list:
+    """The shooting-and-bouncing-rays section of report.md."""
+    if not sb:
+        return []
+    by = ", ".join(f"{n} of {b} bounce{'s' if b != '1' else ''}" for b, n in sb["centres_by_bounces"].items())
+    lines = ["", "## Shooting and bouncing rays: returns of multiple bounces", "",
+             f"The scatterers are the equivalent scattering centres of the rays' paths (target.amplitude = sbr, "
+             f"polarization {sb['polarization']}): about {_g(sb['rays_per_aspect'])} rays per aspect "
+             f"({_g(sb['rays_per_wavelength'])} per wavelength, up to {sb['max_bounces']} bounces) traced at "
+             f"{sb['aspects']} aspects at most {_g(sb['aspect_step_deg'])}° apart ({_g(sb['trace_s'])} s), merged in "
+             f"{_g(sb['cell_m'])} m cubes into {sb['centres']} centres: {by}. A return of multiple bounces comes from "
+             "a ray reflected between parts of the target (a corner between the body and a panel, a dihedral or "
+             "trihedral): it images at half its path length along the line of sight and between its first and last "
+             "hit across it, so it can lie where the single-bounce truth has nothing (docs/radar.md)."]
+    rows = sb["multi_bounce_returns"]
+    if not rows:
+        return lines + ["", "No ray bounced more than once."]
+    lines += ["", f"The strongest returns of multiple bounces (marked × on the SBR truth map; single-bounce truth "
+              "there: relative to the truth's peak):", "",
+              "| bounces | range m | cross-range m | amplitude √m² | dB below the strongest centre | single-bounce truth there |",
+              "|---:|---:|---:|---:|---:|---:|"]
+    lines += [f"| {e['bounces']} bounces | {_g(e['range_m'])} | {_g(e['cross_range_m'])} | {_g(e['amplitude'])} | "
+              f"{_g(e['db_below_peak'])} | {_g(e['single_bounce_truth_there'])} |" for e in rows[:10]]
+    return lines
+
+
 def report_markdown(report: dict, figures=()) -> str:
     """report.md: the run in words and one table, with the ``figures`` (file names) embedded."""
     g = report["geometry"]
@@ -375,6 +441,7 @@ def report_markdown(report: dict, figures=()) -> str:
                       f"{f(m['entropy_uncorrected'], '.3f')} | {f(m['nmse_db'], '.2f')} | {f(m['nmse_db_uncorrected'], '.2f')} | "
                       f"{f(m['nmse_truth_db'], '.2f')} | {f(m['nmse_truth_db_uncorrected'], '.2f')} | "
                       f"{f(m['phase_error_rms_rad'], '.3f')} | {f(m['autofocus_s'], '.3f')} |" for n, m in rows]
+    lines += _sbr_lines(report.get("sbr"))
     if report["warnings"]:
         lines += ["", "Warnings:", ""] + [f"- {w}" for w in report["warnings"]]
     for name in figures:
@@ -635,7 +702,31 @@ def figures(run) -> dict:
         out["phase_history.png"] = _phase_history(plt, sim, estimated)
     if sim.geometry.azimuth_deg is not None:
         out["sky_track.png"] = _sky_track(plt, sim)
+    if sim.sbr is not None:
+        out["truth_sbr.png"] = _sbr_truths(plt, sim, limits, aspect)
     return out
+
+
+def _sbr_truths(plt, sim, limits, aspect):
+    """truth_sbr.png: the single-bounce truth map and the SBR truth map side by side, the
+    strongest returns of multiple bounces marked (× two bounces, + three or more)."""
+    g, c = sim.geometry, sim.sbr
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 1.4 + 5.0 * min(max(aspect, 0.25), 1.5)), squeeze=False)
+    _panel(axes[0, 0], sim, sim.truth_single_bounce, "single-bounce truth (the centres of one bounce)", limits)
+    _panel(axes[0, 1], sim, sim.truth, f"SBR truth (up to {sim.scene.target.max_bounces} bounces), multiple "
+           "bounces marked", limits)
+    amp = np.abs(c.amplitudes).mean(axis=0)
+    multi = np.flatnonzero(c.bounces >= 2)
+    multi = multi[np.argsort(-amp[multi], kind="stable")][:SBR_LISTED]
+    for marker, sel in (("x", c.bounces[multi] == 2), ("+", c.bounces[multi] >= 3)):
+        k = multi[sel]
+        if k.size:
+            axes[0, 1].scatter(g.scatterer_cross_range_m[k], g.scatterer_range_m[k], marker=marker, s=40, c="red",
+                               linewidths=1.2, label=f"{'2' if marker == 'x' else '3+'} bounces")
+    if multi.size:
+        axes[0, 1].legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    return fig
 
 
 def _figures(run) -> dict:

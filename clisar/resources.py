@@ -9,6 +9,9 @@ M frequencies, N pulses, K scatterers, c the complex item size: 8 in single, 16 
 * echo: the clean, observed and noisy echoes 3·c·M·N, the mask M·N, the truth map 8·M·N;
 * visibility: (1 + 8)·N·K for ``visibility = "occlusion"`` (the per-pulse mask and amplitudes),
   32·N·K for ``amplitude = "physical_optics"`` (complex per-pulse amplitudes and their device copy);
+  for ``amplitude = "sbr"`` the same for its K centres (estimated as the mesh's area over the
+  cube c/(8B) squared, per bounce) and one band of rays, 320 bytes a ray: an aspect of more rays
+  than :func:`sbr_band_rays` allows is traced band by band, never refused for its ray count;
 * imaging, per method in turn: the problem (data, mask, the complex128 back-projection)
   (c + 1 + 16)·M·N and the solver's buffers (six to eight of c·M·N); every method's image and
   full-aperture reference stay, 2·c·M·N each;
@@ -27,7 +30,7 @@ import os
 
 from .errors import ClisarValueError
 
-__all__ = ["Resources", "ResourceError", "estimate", "check", "available_memory", "DEFAULT_FRACTION"]
+__all__ = ["Resources", "ResourceError", "estimate", "check", "available_memory", "sbr_band_rays", "DEFAULT_FRACTION"]
 
 DEFAULT_FRACTION = 0.8
 _GIB = 2.0**30
@@ -60,8 +63,18 @@ class Resources:
         return out
 
 
-def estimate(scene, n_scatterers: int) -> Resources:
-    """The :class:`Resources` of ``scene`` with ``n_scatterers`` point scatterers."""
+def sbr_band_rays(fraction=None) -> int:
+    """Rays ``target.amplitude = "sbr"`` traces and sums at once: a tenth of ``fraction`` of the
+    available memory at 320 bytes a ray, within [2¹⁹, 2²³] (the tracer's launches are 2¹⁹ rays)."""
+    avail = available_memory()
+    if avail is None:
+        return 1 << 22
+    return int(min(1 << 23, max(1 << 19, 0.1 * _fraction(fraction) * avail // 320)))
+
+
+def estimate(scene, n_scatterers: int, *, sbr_rays: int = 0, sbr_centres: int = 0) -> Resources:
+    """The :class:`Resources` of ``scene`` with ``n_scatterers`` point scatterers (with
+    ``target.amplitude = "sbr"``: ``sbr_rays`` rays per aspect, about ``sbr_centres`` centres)."""
     m, n, k = scene.radar.n_freqs, scene.radar.n_pulses, int(n_scatterers)
     c = 16 if scene.radar.precision == "double" else 8
     mn = m * n
@@ -75,7 +88,12 @@ def estimate(scene, n_scatterers: int) -> Resources:
     if scene.target.amplitude == "physical_optics":
         parts["per-pulse physical-optics amplitudes"] = (32 * n * k, "radar.n_pulses × facets (target.model), "
                                                                       "target.amplitude")
-    if scene.target.visibility == "occlusion":
+    if scene.target.amplitude == "sbr":
+        band = min(int(sbr_rays), sbr_band_rays())
+        parts["SBR rays traced at once (one band)"] = (320 * band, "target.rays_per_wavelength, target.model")
+        parts["per-pulse SBR centre amplitudes"] = (32 * n * int(sbr_centres), "radar.n_pulses × centres "
+                                                    "(target.model, radar.bandwidth_hz, target.max_bounces)")
+    elif scene.target.visibility == "occlusion":
         parts["per-pulse visibility (occlusion)"] = (9 * n * k, "radar.n_pulses × scatterers (target.scatterers, "
                                                                 "target.spacing_m), target.visibility")
     buffers = (8 if robust else 6) * c + 1

@@ -94,7 +94,7 @@ if TYPE_CHECKING:
     from .target import Target
 
 __all__ = ["POLARIZATIONS", "Bvh", "RayGrid", "RayPaths", "ScatteringCentres", "build_bvh", "hv_basis", "ray_grid",
-           "sbr_rcs", "sbr_scattering_centres", "trace_rays"]
+           "sbr_rcs", "sbr_scattering_centres", "trace_grid", "trace_rays"]
 
 #: accepted ``polarization`` values
 POLARIZATIONS = ("HH", "VV", "HV", "VH", "full")
@@ -495,9 +495,19 @@ def trace_rays(target: Target, direction_body: npt.ArrayLike, spacing_m: float, 
     precision = _checks.choice("precision", precision, ("single", "double"))
     verts = np.asarray(target.mesh.vertices, dtype=np.float64)
     grid = ray_grid(verts, d, spacing)
-    eps = 1e-9 * max(1.0, float(np.ptp(verts, axis=0).max()))
     if grid.n_rays > 2 ** 31 - 1:
         raise ClisarValueError(f"spacing_m: {grid.n_rays} rays per aspect; expected fewer than 2**31 (coarser rays)")
+    return trace_grid(target, grid, max_bounces=max_bounces, method=method, device=device, precision=precision)
+
+
+def trace_grid(target: Target, grid: RayGrid, *, max_bounces: int = 3, method: str = "device", device: Any = None,
+               precision: str = "double") -> RayPaths:
+    """:func:`trace_rays` for a given :class:`RayGrid`, such as a band of rows of an aspect's
+    grid (``dataclasses.replace(grid, y0_m=..., ny=...)``), so that a caller bounds the rays
+    traced at once."""
+    method = _checks.choice("method", method, ("device", "numpy"))
+    verts = np.asarray(target.mesh.vertices, dtype=np.float64)
+    eps = 1e-9 * max(1.0, float(np.ptp(verts, axis=0).max()))
     if method == "numpy":
         return _trace_numpy(np.asarray(target.mesh.triangles, dtype=np.float64), grid, max_bounces, eps)
     from .device import device_for_precision

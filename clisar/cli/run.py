@@ -113,7 +113,11 @@ def _run_scene(scene, args) -> int:
 def _cmd_demo(args) -> int:
     from ..scene import DEFAULT_SCENE
 
-    return _run_scene(DEFAULT_SCENE, args)
+    scene = DEFAULT_SCENE
+    if args.amplitude is not None:  # physical optics sums facets; the other models keep the default edges
+        scene = scene.replace(**{"target.amplitude": args.amplitude},
+                              **({"target.scatterers": "facets"} if args.amplitude == "physical_optics" else {}))
+    return _run_scene(scene, args)
 
 
 def _cmd_run(args) -> int:
@@ -160,6 +164,11 @@ def add_cli(subparsers, command) -> None:
     p = command("demo", help="run the built-in default scene (ISS pass, built-in satellite, 60%% of pulses "
                 "missing, Class A noise at -10 dB; rd, omp, admm, iadmm, iadmm_lad) and write the report")
     run_options(p)
+    p.add_argument("--amplitude", default=None, choices=("uniform", "area", "specular", "physical_optics", "sbr"),
+                   help="the target's amplitude model (target.amplitude; default: the scene's, uniform): sbr traces "
+                   "shooting and bouncing rays on the built-in satellite, so the image holds its multiple-bounce "
+                   "returns and the report shows the single-bounce and SBR truth maps side by side (about 25 s more "
+                   "on 2 cores); physical_optics sums the facets' PO returns")
     p.set_defaults(func=_cmd_demo)
 
     p = command("run", help="run a scene file and write the report")

@@ -66,6 +66,11 @@ class RadarSpec:
     prf_hz: float = _f(50.0, "burst repetition frequency, Hz", lo=0, hi=1e7, lo_open=True)
     n_pulses: int = _f(128, "bursts (pulses) in the CPI N (at least 2: the rotation is measured between pulses); the CPI spans (N - 1)/PRF between the first and last pulse", lo=2, hi=1_000_000)
     precision: str = _f("single", "echo precision", choices=("single", "double"))
+    polarization: str = _f("HH", "channel: XY transmits X and receives Y (HV: transmit H, receive V); H is horizontal "
+                           "in the site's local horizon, across the line of sight (turntable: in the plane of the "
+                           "turntable), V completes the right-handed triad with the line of sight (docs/radar.md); "
+                           "HV and VH need target.amplitude = sbr (single-bounce models return HH = VV); full (the "
+                           "four channels) is not simulated yet", choices=("HH", "VV", "HV", "VH", "full"))
     peak_power_w: float = _f(0.0, "noise.snr_mode = radar_equation: peak transmit power P_t, W (0: not given)", lo=0,
                              hi=1e10)
     antenna_gain_db: float = _f(0.0, "radar_equation: antenna gain G, dBi, transmit = receive (0: from "
@@ -121,10 +126,22 @@ class TargetSpec:
     scatterers: str = _f("edges", "scatterer extraction", choices=("edges", "vertices", "surface", "facets"))
     spacing_m: float = _f(0.0, "contour sample spacing, metres; 0: half the range resolution", lo=0)
     amplitude: str = _f("uniform", "amplitude model: uniform (every scatterer 1 m²), area, specular, or "
-                        "physical_optics (scatterers = facets: each lit facet's PO return per pulse, in √m²)",
-                        choices=("uniform", "area", "specular", "physical_optics"))
+                        "physical_optics (scatterers = facets: each lit facet's PO return per pulse, in √m²), or "
+                        "sbr (shooting and bouncing rays: the scatterers are the ray paths' equivalent scattering "
+                        "centres, multiple bounces and polarisation included; docs/radar.md)",
+                        choices=("uniform", "area", "specular", "physical_optics", "sbr"))
     specular_exponent: float = _f(2.0, "amplitude = specular: cos^n lobe exponent", lo=0, lo_open=True)
-    visibility: str = _f("backface", "visibility per pulse", choices=("none", "backface", "occlusion"))
+    visibility: str = _f("backface", "visibility per pulse (amplitude = sbr: not applied, the rays shadow)",
+                         choices=("none", "backface", "occlusion"))
+    rays_per_wavelength: float = _f(10.0, "amplitude = sbr: rays per band-centre wavelength along each axis of the "
+                                    "silhouette (tube side λ_c/this; the cost grows as its square)", lo=0, lo_open=True,
+                                    hi=100)
+    max_bounces: int = _f(3, "amplitude = sbr: reflections followed per ray (1: physical optics with shadowing)",
+                          lo=1, hi=10)
+    sbr_aspect_step_deg: float = _f(0.0, "amplitude = sbr: the aspect grid's step, degrees (the rays are traced at "
+                                    "grid aspects and the centres' amplitudes interpolated between them); 0: from the "
+                                    "band, 5.96°·B/f_c, which keeps the interpolation error within 1 % (0.24° for "
+                                    "the default 400 MHz at 10 GHz; docs/radar.md)", lo=0, hi=10)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,189 @@
+"""Scenes with target.amplitude = "sbr" (clisar.sbr_scene and the pipeline): a dihedral on a
+turntable images its fold where the single-bounce truth has nothing, the aspect grid's
+interpolation against the direct computation, HH against VV, the scene's H/V basis independent
+of how the mesh sits in its body frame, the keys' checks, the dry run's ray estimate and the
+report's multi-bounce returns."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+import clisar
+from clisar import cli, pipeline
+from clisar.scene import DEFAULT_SCENE, SceneError, scene_to_toml
+from clisar.sbr_scene import aspect_grid, aspect_step_rad, ray_estimate, sbr_centres
+
+C = 299792458.0
+SEAM = np.array([1.0, 0.5, 0.0])  # the dihedral's fold, body frame
+
+
+def dihedral_mesh(seam=SEAM, a=0.3, b=0.3):
+    """A 90° dihedral of two a × b plates, fold along z through ``seam``, opening towards −y
+    (the turntable's radar at t = 0)."""
+    u1, u2 = np.array([math.sqrt(0.5), -math.sqrt(0.5), 0]), np.array([-math.sqrt(0.5), -math.sqrt(0.5), 0])
+    z = np.array([0, 0, b])
+    v = np.array([seam, seam + a * u1, seam + a * u1 + z, seam + z, seam + a * u2, seam + a * u2 + z])
+    return trimesh.Trimesh(v, [[0, 1, 2], [0, 2, 3], [0, 4, 5], [0, 5, 3]], process=False)
+
+
+def scene_for(path, **changes):
+    dihedral_mesh().export(path)
+    return DEFAULT_SCENE.replace(**{
+        "target.orbit": "turntable", "target.model": str(path), "target.origin": "file", "target.amplitude": "sbr",
+        "target.turntable_rate_deg_s": 10.0, "radar.n_freqs": 32, "radar.bandwidth_hz": 1.5e9, "radar.n_pulses": 64,
+        "radar.prf_hz": 40.0, "aperture.pattern": "none", "noise.model": "none", "imaging.methods": ["rd"],
+        **changes})
+
+
+@pytest.fixture(scope="module")
+def dihedral_run(tmp_path_factory, device):
+    sc = scene_for(tmp_path_factory.mktemp("sbr") / "dihedral.stl")
+    return pipeline.run(sc, device=device)
+
+
+def test_the_fold_images_where_the_single_bounce_truth_has_nothing(dihedral_run):
+    sim = dihedral_run.simulation
+    g = sim.geometry
+    want_r, want_x = (v[0] for v in g.project(SEAM[None]))
+    i, j = np.unravel_index(np.argmax(sim.truth), sim.truth.shape)
+    assert abs(g.range_axis_m[i] - want_r) <= 0.5 * g.range_pixel_m
+    assert abs(g.cross_range_axis_m[j] - want_x) <= 0.5 * g.cross_range_pixel_m
+    # the plates seen at 45° return little on their own; the fold's two-bounce return dominates
+    assert sim.truth_single_bounce[i, j] < 0.01 * sim.truth[i, j]
+    assert sim.truth_single_bounce.max() < 0.05 * sim.truth.max()
+    strongest = int(np.argmax(np.abs(sim.sbr.amplitudes).mean(axis=0)))
+    assert sim.sbr.bounces[strongest] == 2
+    img = np.abs(dihedral_run.methods["rd"].result.image)
+    assert np.unravel_index(np.argmax(img), img.shape) == (i, j)
+    assert sim.sbr.nodes.size >= 3 and sim.sbr.nodes[-1] == g.los_m.shape[0] - 1
+
+
+def test_report_lists_the_multi_bounce_returns(dihedral_run):
+    from clisar.report import report_dict, report_markdown
+
+    rep = json.loads(json.dumps(report_dict(dihedral_run)))
+    sbr = rep["sbr"]
+    top = sbr["multi_bounce_returns"][0]
+    g = dihedral_run.simulation.geometry
+    want_r, want_x = (v[0] for v in g.project(SEAM[None]))
+    assert top["bounces"] == 2
+    assert abs(top["range_m"] - want_r) <= g.range_pixel_m and abs(top["cross_range_m"] - want_x) <= g.cross_range_pixel_m
+    assert sbr["aspects"] == dihedral_run.simulation.sbr.nodes.size and sbr["polarization"] == "HH"
+    assert all(e["bounces"] >= 2 for e in sbr["multi_bounce_returns"])
+    text = report_markdown(rep)
+    assert "multiple bounces" in text and "2 bounces" in text
+
+
+def _band_total(centres, directions, freq_hz):
+    """(N,) the return at ``freq_hz``: Σ_k a_nk e^{j2k d̂_n·o_k}."""
+    k2 = 4 * math.pi * freq_hz / C
+    return np.sum(centres.amplitudes * np.exp(1j * k2 * (directions @ centres.offsets_m.T)), axis=1)
+
+
+def test_interpolation_between_grid_aspects_is_within_one_percent(device):
+    """Every pulse between the grid's aspects against the same centres traced at that pulse."""
+    body = clisar.Target.from_mesh(dihedral_mesh(), origin="file")
+    ang = np.deg2rad(np.linspace(-4, 4, 81))
+    d = np.stack([np.sin(ang), -np.cos(ang), 0.08 + 0 * ang], axis=1)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    h = np.cross([0, 0, 1.0], d)
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    f, cell = 10e9, C / (8 * 1.5e9)
+    step = aspect_step_rad(C / f, cell)
+    assert step == pytest.approx(0.1039 * 1.5e9 / f, rel=1e-3)
+    kw = dict(polarization="HH", cell_m=cell, device=device, rays_per_wavelength=10)
+    grid = sbr_centres(body, d, h, f, step_rad=step, **kw)
+    direct = sbr_centres(body, d, h, f, step_rad=1e-9, **kw)  # every pulse a grid aspect
+    assert direct.nodes.size == d.shape[0] and 2 < grid.nodes.size <= d.shape[0] // 4
+    between = np.setdiff1d(np.arange(d.shape[0]), grid.nodes)
+    a, b = _band_total(grid, d, f)[between], _band_total(direct, d, f)[between]
+    assert np.max(np.abs(a - b) / np.abs(b)) < 0.01
+    # the grid aspects themselves are the direct computation
+    np.testing.assert_allclose(_band_total(grid, d, f)[grid.nodes], _band_total(direct, d, f)[grid.nodes], rtol=1e-9)
+
+
+def test_aspect_grid_steps_and_weights():
+    ang = np.deg2rad(np.linspace(0, 3, 31))  # 0.1° a pulse
+    d = np.stack([np.cos(ang), np.sin(ang), 0 * ang], axis=1)
+    nodes, seg, w = aspect_grid(d, np.deg2rad(1.0))
+    assert nodes.tolist() == [0, 10, 20, 30]
+    assert seg[15] == 1 and w[15] == pytest.approx(0.5)
+    assert seg[30] == 2 and w[30] == pytest.approx(1.0)
+    nodes, _, _ = aspect_grid(d, np.deg2rad(0.01))  # wider than the step: every pulse
+    assert nodes.size == 31
+
+
+def test_dihedral_hh_and_vv_are_180_degrees_apart(tmp_path, device):
+    """The fold across H (horizontal: across the vertical seam) returns +, along V −."""
+    out = {}
+    for pol in ("HH", "VV", "HV"):
+        sc = scene_for(tmp_path / "d.stl", **{"radar.polarization": pol, "radar.n_pulses": 16})
+        sim = pipeline.simulate(sc, device=device)
+        two = sim.sbr.bounces == 2
+        out[pol] = sim.sbr.amplitudes[:, two].sum(axis=1)
+    ratio = out["VV"] / out["HH"]
+    np.testing.assert_allclose(ratio, -1, atol=0.05)
+    assert np.max(np.abs(out["HV"])) < 0.02 * np.min(np.abs(out["HH"]))
+
+
+def test_the_scene_basis_does_not_depend_on_the_body_frame(device):
+    """The same physical dihedral (fold tilted 30° about the line of sight, so HV is strong)
+    expressed in two body frames gives the same HV and HH: the tracer's basis (body θ̂/φ̂)
+    differs between them, and the rotation Qᵀ S Q undoes it."""
+    mesh = dihedral_mesh(seam=np.zeros(3))
+    tilt = trimesh.transformations.rotation_matrix(math.radians(30), [0, 1, 0])
+    mesh.apply_transform(tilt)
+    other = trimesh.transformations.rotation_matrix(math.radians(50), [1, 0.3, 0])
+    mesh2 = mesh.copy()
+    mesh2.apply_transform(other)
+    r0 = other[:3, :3]
+    ang = np.deg2rad(np.linspace(-1, 1, 3))
+    d = np.stack([np.sin(ang), -np.cos(ang), 0 * ang], axis=1)
+    h = np.cross([0, 0, 1.0], d)
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    f = 10e9
+    got = {}
+    for pol in ("HV", "HH"):
+        kw = dict(polarization=pol, cell_m=0.05, step_rad=1e-9, device=device, rays_per_wavelength=12)
+        one = sbr_centres(clisar.Target.from_mesh(mesh, origin="file"), d, h, f, **kw)
+        two = sbr_centres(clisar.Target.from_mesh(mesh2, origin="file"), d @ r0.T, h @ r0.T, f, **kw)
+        got[pol] = _band_total(one, d, f), _band_total(two, d @ r0.T, f)
+    hv, hh = got["HV"], got["HH"]
+    assert np.min(np.abs(hv[0])) > 0.5 * np.max(np.abs(hh[0]))  # sin 60° against cos 60°
+    np.testing.assert_allclose(hv[1], hv[0], rtol=0.03)
+    np.testing.assert_allclose(hh[1], hh[0], rtol=0.03, atol=0.03 * np.max(np.abs(hv[0])))
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"radar.polarization": "full"}, "radar.polarization: \"full\".*not simulated yet.*HH, VV, HV or VH"),
+    ({"radar.polarization": "HV", "target.amplitude": "uniform"}, "radar.polarization: HV is a cross-polarised"),
+    ({"target.rays_per_wavelength": 0}, "target.rays_per_wavelength"),
+    ({"target.max_bounces": 0}, "target.max_bounces"),
+    ({"target.sbr_aspect_step_deg": -1}, "target.sbr_aspect_step_deg"),
+    ({"target.amplitude": "rays"}, "target.amplitude: expected one of .*'sbr'"),
+])
+def test_bad_keys_are_refused_by_name(changes, match):
+    with pytest.raises(SceneError, match=match):
+        DEFAULT_SCENE.replace(**changes)
+
+
+def test_dry_run_estimates_the_rays(tmp_path, capsys):
+    sc = scene_for(tmp_path / "d.stl", **{"target.rays_per_wavelength": 200 / 3})
+    path = tmp_path / "scene.toml"
+    path.write_text(scene_to_toml(sc))
+    assert cli.main(["run", str(path), "--dry-run", "-o", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "rays per aspect" in out and "SBR rays traced at once" in out and "fits this machine" in out
+    rays = float(out.split("about ")[1].split(" rays per aspect")[0])
+    body = clisar.Target.from_mesh(dihedral_mesh(), origin="file")
+    assert rays == pytest.approx(ray_estimate(body, C / 10e9, 200 / 3), rel=1e-3)
+    assert rays >= 0.3 * 0.3 * math.sqrt(2) / (C / 10e9 / (200 / 3)) ** 2  # at least the face-on silhouette
+
+
+def test_demo_accepts_amplitude_sbr(tmp_path, capsys):
+    assert cli.main(["demo", "--amplitude", "sbr", "--dry-run", "-o", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "rays per aspect" in out and "polarization HH" in out
