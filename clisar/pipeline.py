@@ -89,7 +89,7 @@ class Simulation:
         noise = self.scene.noise
         how = "no noise" if noise.model == "none" else f"{noise.model} noise, power {self.noise_power:.3g}"
         return (f"<Simulation {self.scene.name!r}: {m} frequencies × {n} pulses ({observed} observed), "
-                f"{self.scatterers.offsets_m.shape[0]} scatterers, {how}, {len(self.warnings)} warnings>")
+                f"{self.echo_inputs.offsets_m.shape[0]} scatterers, {how}, {len(self.warnings)} warnings>")
 
     @property
     def snr_per_pulse_db(self) -> np.ndarray:
@@ -116,7 +116,7 @@ class Simulation:
             "scatterer_offsets_m": inputs.offsets_m, "scatterer_range_m": g.scatterer_range_m,
             "scatterer_cross_range_m": g.scatterer_cross_range_m,
         }
-        if self.scatterers.normals is not None:
+        if self.scatterers.normals is not None and self.sbr is None:  # SBR: the echo's scatterers are its centres
             out["scatterer_normals"] = self.scatterers.normals
         if g.los_m.shape[0] * inputs.offsets_m.shape[0] <= VISIBLE_AMPLITUDES_MAX:
             out["visible_amplitudes"] = np.asarray(inputs.effective_amplitudes(g.los_m, g.rotations))
@@ -334,9 +334,11 @@ class Plan:
     def lines(self) -> list:
         """A human-readable plan (``clisar run --dry-run``)."""
         sc, r = self.scene, self.scene.radar
-        return [f"scene {sc.name!r}: {r.n_freqs} frequencies × {r.n_pulses} pulses ({r.precision}), "
+        what = ("the scatterers are the rays' centres (target.amplitude = sbr)" if sc.target.amplitude == "sbr" else
                 f"{self.scatterers.offsets_m.shape[0]} scatterers ({sc.target.scatterers}, visibility "
-                f"{sc.target.visibility}), methods {', '.join(sc.imaging.methods)}",
+                f"{sc.target.visibility})")
+        return [f"scene {sc.name!r}: {r.n_freqs} frequencies × {r.n_pulses} pulses ({r.precision}), "
+                f"{what}, methods {', '.join(sc.imaging.methods)}",
                 *self._sbr_lines(), "memory and disk:"] + self.resources.lines()
 
     def _sbr_lines(self) -> list:

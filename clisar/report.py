@@ -92,7 +92,7 @@ def report_dict(run, device_description: str = "") -> dict:
             "migration_range_cells": None if g.migration is None else json_number(g.migration.range_cells),
             "migration_cross_range_cells": None if g.migration is None else json_number(g.migration.cross_range_cells),
         },
-        "target": {"scatterers": int(sim.scatterers.offsets_m.shape[0]), "visibility": sim.echo_inputs.visibility,
+        "target": {"scatterers": int(sim.echo_inputs.offsets_m.shape[0]), "visibility": sim.echo_inputs.visibility,
                    "outside_window": int(sim.truth_dropped)},
         "aperture": {"observed_pulses": int(sim.mask.any(axis=0).sum()), "missing_fraction": json_number(1 - sim.mask.any(axis=0).mean())},
         "noise": {"model": sim.scene.noise.model, "snr_db": json_number(sim.scene.noise.snr_db), "noise_power": json_number(sim.noise_power)},

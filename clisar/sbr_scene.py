@@ -153,18 +153,25 @@ def _aspect_centres(target, direction, freq_hz, cell_m, spacing_m, max_bounces, 
         key = (key << 5) + paths.bounces
         centre = (idx + 0.5) * cell_m
         amp = paths.amplitudes(np.array([freq_hz]))[:, 0] * np.exp(-1j * k2 * (centre @ direction))[:, None, None]
-        u, inv = np.unique(key, return_inverse=True)
-        total = np.zeros((u.size, 2, 2), np.complex128)
-        np.add.at(total, inv.ravel(), amp)
+        u, total = _summed(key, amp)
         keys.append(u)
         amps.append(total)
     if not keys:
         return np.zeros(0, np.int64), np.zeros((0, 2, 2), np.complex128), grid.n_rays, 0, bands
-    key = np.concatenate(keys)
-    u, inv = np.unique(key, return_inverse=True)
-    total = np.zeros((u.size, 2, 2), np.complex128)
-    np.add.at(total, inv.ravel(), np.concatenate(amps))
+    u, total = _summed(np.concatenate(keys), np.concatenate(amps))
     return u, total, grid.n_rays, hits, bands
+
+
+def _summed(key: np.ndarray, amp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(unique keys (U,), the sums (U, 2, 2) of ``amp`` (R, 2, 2) per key)."""
+    u, inv = np.unique(key, return_inverse=True)
+    inv = inv.ravel()
+    flat = amp.reshape(-1, 4)
+    total = np.empty((u.size, 4), np.complex128)
+    for c in range(4):
+        total[:, c] = (np.bincount(inv, flat[:, c].real, minlength=u.size)
+                       + 1j * np.bincount(inv, flat[:, c].imag, minlength=u.size))
+    return u, total.reshape(-1, 2, 2)
 
 
 def _decode(keys: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
