@@ -75,6 +75,16 @@ def test_report_lists_the_multi_bounce_returns(dihedral_run):
     assert all(e["bounces"] >= 2 for e in sbr["multi_bounce_returns"])
     text = report_markdown(rep)
     assert "multiple bounces" in text and "2 bounces" in text
+    from clisar import plotting
+
+    if plotting.available():
+        from clisar.report import figures
+
+        figs = figures(dihedral_run)
+        assert "truth_sbr.png" in figs
+        marked = figs["truth_sbr.png"].axes[1].collections  # the × of the two-bounce returns
+        assert marked and marked[0].get_offsets().shape[0] == len(sbr["multi_bounce_returns"])
+        plotting.pyplot().close("all")
 
 
 def _band_total(centres, directions, freq_hz):
@@ -187,3 +197,17 @@ def test_demo_accepts_amplitude_sbr(tmp_path, capsys):
     assert cli.main(["demo", "--amplitude", "sbr", "--dry-run", "-o", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     assert "rays per aspect" in out and "polarization HH" in out
+
+
+def test_scene_h_is_horizontal_at_the_site_and_across_the_line_of_sight():
+    """H of a TLE scene, taken back to the site's east-north-up axes by the other frame rotation
+    (TEME → ITRS), is (cos az, −sin az, 0): horizontal, ⟂ the line of sight."""
+    from clisar.orbit import Site, teme_to_itrs
+
+    sc = DEFAULT_SCENE.replace(**{"radar.n_pulses": 8, "noise.model": "none", "imaging.methods": ["rd"]})
+    geom = pipeline.simulate(sc).geometry
+    h_frame = np.einsum("nij,nj->ni", geom.rotations, pipeline.scene_horizontal_body(sc, geom))
+    s = sc.site
+    enu = teme_to_itrs(geom.jd, geom.fr, h_frame) @ Site(s.latitude_deg, s.longitude_deg, s.height_m).enu_matrix.T
+    az = np.deg2rad(geom.azimuth_deg)
+    np.testing.assert_allclose(enu, np.stack([np.cos(az), -np.sin(az), 0 * az], axis=1), atol=1e-6)
