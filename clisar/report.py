@@ -751,7 +751,8 @@ def output_files(run, *, device_description: str = "", figures: bool = True) -> 
             files.update(formats.run_files(fmt, run, arrays, report))
     files["report.json"] = (json.dumps(report, indent=2) + "\n").encode()
     figs = _figures(run) if figures and plotting.available() else {}
-    shown = ("comparison.png", "range_profiles.png", "sky_track.png", "convergence.png", "phase_history.png")
+    shown = ("comparison.png", "truth_sbr.png", "range_profiles.png", "sky_track.png", "convergence.png",
+             "phase_history.png")
     files["report.md"] = report_markdown(report, [n for n in shown if n in figs]).encode()
     files.update(figs)
     return files
