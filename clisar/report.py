@@ -144,7 +144,8 @@ def _sbr(sim) -> dict | None:
             "aspect_step_deg": json_number(math.degrees(c.step_rad)), "cell_m": json_number(c.cell_m),
             "rays_per_aspect": json_number(float(c.rays.mean())), "hits_per_aspect": json_number(float(c.hits.mean())),
             "bands": int(c.bands), "band_rays": int(c.band_rays), "trace_s": json_number(c.trace_s),
-            "centres": int(c.bounces.size), "centres_by_bounces": {str(b): int(counts[b]) for b in range(1, counts.size)},
+            "centres": int(c.bounces.size),
+            "centres_by_bounces": {str(b): int(counts[b]) for b in range(1, counts.size)},
             "multi_bounce_returns": returns}
 
 
@@ -341,7 +342,8 @@ def _sbr_lines(sb: dict | None) -> list:
         return lines + ["", "No ray bounced more than once."]
     lines += ["", f"The strongest returns of multiple bounces (marked × on the SBR truth map; single-bounce truth "
               "there: relative to the truth's peak):", "",
-              "| bounces | range m | cross-range m | amplitude √m² | dB below the strongest centre | single-bounce truth there |",
+              "| bounces | range m | cross-range m | amplitude √m² | dB below the strongest centre | "
+              "single-bounce truth there |",
               "|---:|---:|---:|---:|---:|---:|"]
     lines += [f"| {e['bounces']} bounces | {_g(e['range_m'])} | {_g(e['cross_range_m'])} | {_g(e['amplitude'])} | "
               f"{_g(e['db_below_peak'])} | {_g(e['single_bounce_truth_there'])} |" for e in rows[:10]]

@@ -70,7 +70,8 @@ def test_report_lists_the_multi_bounce_returns(dihedral_run):
     g = dihedral_run.simulation.geometry
     want_r, want_x = (v[0] for v in g.project(SEAM[None]))
     assert top["bounces"] == 2
-    assert abs(top["range_m"] - want_r) <= g.range_pixel_m and abs(top["cross_range_m"] - want_x) <= g.cross_range_pixel_m
+    assert abs(top["range_m"] - want_r) <= g.range_pixel_m
+    assert abs(top["cross_range_m"] - want_x) <= g.cross_range_pixel_m
     assert sbr["aspects"] == dihedral_run.simulation.sbr.nodes.size and sbr["polarization"] == "HH"
     assert all(e["bounces"] >= 2 for e in sbr["multi_bounce_returns"])
     text = report_markdown(rep)

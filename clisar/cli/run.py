@@ -96,7 +96,8 @@ def _run_scene(scene, args) -> int:
         progress.close()
     g = result.simulation.geometry
     say(f"\n{g.los_m.shape[0]} pulses × {result.simulation.freqs_hz.size} frequencies, "
-        f"{result.simulation.echo_inputs.offsets_m.shape[0]} scatterers; resolution {g.range_resolution_m:.3f} m (range) × "
+        f"{result.simulation.echo_inputs.offsets_m.shape[0]} scatterers; "
+        f"resolution {g.range_resolution_m:.3f} m (range) × "
         f"{g.cross_range_resolution_m:.3f} m (cross-range)")
     say("\n".join(metrics_table({name: m.metrics for name, m in result.methods.items()})))
     for warning in result.simulation.warnings:
