@@ -93,12 +93,14 @@ if TYPE_CHECKING:
 
     from .target import Target
 
-__all__ = ["POLARIZATIONS", "Bvh", "RayGrid", "RayPaths", "ScatteringCentres", "build_bvh", "hv_basis", "ray_grid",
+__all__ = ["CHANNELS", "POLARIZATIONS", "Bvh", "RayGrid", "RayPaths", "ScatteringCentres", "build_bvh", "hv_basis", "ray_grid",
            "sbr_rcs", "sbr_scattering_centres", "trace_grid", "trace_rays"]
 
 #: accepted ``polarization`` values
 POLARIZATIONS = ("HH", "VV", "HV", "VH", "full")
-_CHANNEL = {"HH": (0, 0), "HV": (1, 0), "VH": (0, 1), "VV": (1, 1)}  # (receive, transmit)
+#: each single channel's (receive, transmit) indices into the [receive, transmit] matrix
+CHANNELS = {"HH": (0, 0), "HV": (1, 0), "VH": (0, 1), "VV": (1, 1)}
+_CHANNEL = CHANNELS
 _EDGE = 1e-9  # barycentric tolerance: a ray along an edge shared by two triangles hits one of them
 _RECORD = 14  # reals per ray written by the kernel (kernels/sbr.cl)
 _CHUNK = 1 << 19  # rays per kernel launch

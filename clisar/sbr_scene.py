@@ -212,7 +212,7 @@ def sbr_centres(target: Target, directions_body: np.ndarray, h_body: np.ndarray,
         grid_amp[a, np.searchsorted(keys, p[0])] = p[1]
     offsets, bounces = _decode(keys, cell_m)
     q = basis_rotation(d, h_body)
-    r, t = sbr._CHANNEL[polarization]
+    r, t = sbr.CHANNELS[polarization]
     amps = np.zeros((d.shape[0], keys.size), np.complex128)
     if nodes.size == 1:
         lo, hi, w = np.zeros(d.shape[0], np.int64), np.zeros(d.shape[0], np.int64), np.zeros(d.shape[0])

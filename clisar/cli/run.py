@@ -168,7 +168,7 @@ def add_cli(subparsers, command) -> None:
     p.add_argument("--amplitude", default=None, choices=("uniform", "area", "specular", "physical_optics", "sbr"),
                    help="the target's amplitude model (target.amplitude; default: the scene's, uniform): sbr traces "
                    "shooting and bouncing rays on the built-in satellite, so the image holds its multiple-bounce "
-                   "returns and the report shows the single-bounce and SBR truth maps side by side (about 25 s more "
+                   "returns and the report shows the single-bounce and SBR truth maps side by side (about 50 s more "
                    "on 2 cores); physical_optics sums the facets' PO returns")
     p.set_defaults(func=_cmd_demo)
 
