@@ -93,8 +93,8 @@ if TYPE_CHECKING:
 
     from .target import Target
 
-__all__ = ["CHANNELS", "POLARIZATIONS", "Bvh", "RayGrid", "RayPaths", "ScatteringCentres", "build_bvh", "hv_basis", "ray_grid",
-           "sbr_rcs", "sbr_scattering_centres", "trace_grid", "trace_rays"]
+__all__ = ["CHANNELS", "POLARIZATIONS", "Bvh", "RayGrid", "RayPaths", "ScatteringCentres", "build_bvh", "hv_basis",
+           "ray_grid", "sbr_rcs", "sbr_scattering_centres", "trace_grid", "trace_rays"]
 
 #: accepted ``polarization`` values
 POLARIZATIONS = ("HH", "VV", "HV", "VH", "full")
