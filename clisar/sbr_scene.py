@@ -130,7 +130,7 @@ def _band_grids(grid: sbr.RayGrid, band_rays: int):
         yield dataclasses.replace(grid, y0_m=grid.y0_m + j0 * grid.dy_m, ny=min(rows, grid.ny - j0))
 
 
-def _aspect_centres(target, direction, freq_hz, cell_m, spacing_m, max_bounces, band_rays, trace):
+def _aspect_centres(target, direction, freq_hz, cell_m, spacing_m, band_rays, trace):
     """(keys (U,), amplitudes (U, 2, 2), rays, hits, bands) of one aspect, band by band."""
     verts = np.asarray(target.mesh.vertices, dtype=np.float64)
     grid = sbr.ray_grid(verts, direction, spacing_m)
@@ -198,6 +198,8 @@ def sbr_centres(target: Target, directions_body: np.ndarray, h_body: np.ndarray,
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
     if getattr(target, "mesh", None) is None:
         raise ClisarValueError("target: SBR needs a mesh with faces; this target is a point cloud")
+    if not 1 <= int(max_bounces) < 32:
+        raise ClisarValueError(f"max_bounces: expected 1 to 31 (a centre's key holds 5 bits), got {max_bounces!r}")
     t0 = time.perf_counter()
     spacing = C_M_S / freq_hz / rays_per_wavelength
     nodes, seg, weight = aspect_grid(d, step_rad)
@@ -205,7 +207,7 @@ def sbr_centres(target: Target, directions_body: np.ndarray, h_body: np.ndarray,
     def trace(grid):
         return sbr.trace_grid(target, grid, max_bounces=max_bounces, method=method, device=device, precision=precision)
 
-    per = [_aspect_centres(target, d[i], freq_hz, cell_m, spacing, max_bounces, band_rays, trace) for i in nodes]
+    per = [_aspect_centres(target, d[i], freq_hz, cell_m, spacing, band_rays, trace) for i in nodes]
     keys = np.unique(np.concatenate([p[0] for p in per]))
     grid_amp = np.zeros((nodes.size, keys.size, 2, 2), np.complex128)
     for a, p in enumerate(per):
