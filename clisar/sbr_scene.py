@@ -21,8 +21,11 @@ diagonal) and an error ε per ray need Δ ≤ √(8ε)·λ/(2π·√3·cell) (:f
 per-ray bound leaves out rays that change cubes and the tube grid moving with the aspect, and
 rays of one centre may cancel; so the default is ε = 0.25 %, which measured (tests/test_sbr_scene.py:
 a dihedral at 10 rays per wavelength, every pulse between grid aspects against the same centres
-traced at that pulse) at most 1 % of the total return (ε = 1 % measured 1.3 %). With the scene's
-cell c/(8B) this is Δ = 0.104·B/f_c rad = 5.96°·B/f_c (0.24° for 400 MHz at 10 GHz).
+traced at that pulse) at most 1 % of the total return (ε = 1 % measured 1.6 %). With the scene's
+cell c/(8B) this is Δ = 0.104·B/f_c rad = 5.96°·B/f_c (0.24° for 400 MHz at 10 GHz). This bounds
+the interpolation only: on a large target the direct answer itself jitters from pulse to pulse
+(rays assigned whole to cubes while the tube grid slides; ~10 % on the built-in satellite at 10
+rays per wavelength, docs/radar.md).
 
 H and V of the scene. The tracer's basis is the body's (ĥ_b = φ̂, v̂_b = θ̂ of the body axes,
 :func:`clisar.sbr.hv_basis`). A scene gives its own horizontal ĥ_s (unit, ⟂ d̂) per pulse and
