@@ -234,9 +234,11 @@ def sbr_centres(target: Target, directions_body: np.ndarray, h_body: np.ndarray,
 
 
 def ray_estimate(target: Target, wavelength_m: float, rays_per_wavelength: float) -> int:
-    """The most rays one aspect traces, over the body axes and their diagonals (the silhouette's
-    bounding rectangle at spacing λ/``rays_per_wavelength``), for a plan made before the geometry."""
+    """The most rays one aspect traces, over the body axes, the diagonals of the faces and of the
+    cube (the silhouette's bounding rectangle at spacing λ/``rays_per_wavelength``), for a plan
+    made before the geometry (an estimate: another aspect may need somewhat more)."""
     verts = np.asarray(target.mesh.vertices, dtype=np.float64)
     spacing = wavelength_m / rays_per_wavelength
-    dirs = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, 1, 1)]
+    dirs = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1),
+            (1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, 1, 1)]
     return max(sbr.ray_grid(verts, np.array(v, float), spacing).n_rays for v in dirs)
