@@ -379,9 +379,9 @@ def plan(scene: Scene, *, device=None, memory_fraction=None, check: bool = True)
     with warnings.catch_warnings(record=True) as wlist:
         warnings.simplefilter("always")
         body = _target(scene)
+        extra = _sbr_estimate(scene, body) if scene.target.amplitude == "sbr" else {}  # a mesh with faces first
         scat = _scatterers(scene, body)
     caught = [str(w.message) for w in wlist] + _size_warnings(scene, body)
-    extra = _sbr_estimate(scene, body) if scene.target.amplitude == "sbr" else {}
     res = resources.estimate(scene, scat.offsets_m.shape[0], **extra)
     if check:
         dev = get_device(device if device is not None else (scene.device or None))

@@ -212,3 +212,32 @@ def test_scene_h_is_horizontal_at_the_site_and_across_the_line_of_sight():
     enu = teme_to_itrs(geom.jd, geom.fr, h_frame) @ Site(s.latitude_deg, s.longitude_deg, s.height_m).enu_matrix.T
     az = np.deg2rad(geom.azimuth_deg)
     np.testing.assert_allclose(enu, np.stack([np.cos(az), -np.sin(az), 0 * az], axis=1), atol=1e-6)
+
+
+def test_rays_beyond_the_budget_are_split_into_bands_not_refused(device, tmp_path):
+    from clisar import resources
+
+    body = clisar.Target.from_mesh(dihedral_mesh(), origin="file")
+    d = np.array([[0.1, -1.0, 0.05]])
+    h = np.cross([0, 0, 1.0], d)
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    # (a cube that does not divide the fold's coordinates: a ray exactly on a cube's face may
+    # fall on either side when its position is rounded differently)
+    kw = dict(polarization="HH", cell_m=0.047, step_rad=0.01, device=device)
+    whole = sbr_centres(body, d, h, 10e9, **kw)
+    split = sbr_centres(body, d, h, 10e9, band_rays=1000, **kw)
+    assert whole.bands == 1 and split.bands > 10 and split.rays[0] == whole.rays[0]
+    np.testing.assert_array_equal(split.offsets_m, whole.offsets_m)
+    np.testing.assert_allclose(split.amplitudes, whole.amplitudes, rtol=1e-12, atol=1e-15)
+    # the plan counts one band, however many rays an aspect has
+    sc = scene_for(tmp_path / "d.stl")
+    res = resources.estimate(sc, 10, sbr_rays=10 ** 12, sbr_centres=100)
+    assert res.parts["SBR rays traced at once (one band)"][0] == 320 * resources.sbr_band_rays()
+    resources.check(res)
+
+
+def test_a_point_cloud_is_refused_for_sbr_by_its_key(tmp_path):
+    trimesh.PointCloud(np.random.default_rng(1).normal(size=(20, 3))).export(tmp_path / "p.ply")
+    sc = scene_for(tmp_path / "d.stl", **{"target.model": str(tmp_path / "p.ply")})
+    with pytest.raises(SceneError, match="target.model: target.amplitude = sbr traces rays on a mesh with faces"):
+        pipeline.plan(sc)
