@@ -51,13 +51,15 @@ from .errors import ClisarValueError
 if TYPE_CHECKING:
     from .target import Target
 
-__all__ = ["SbrCentres", "aspect_grid", "aspect_step_rad", "basis_rotation", "sbr_centres", "ray_estimate",
-           "RAY_BYTES", "DEFAULT_BAND_RAYS"]
+__all__ = ["FULL_CHANNELS", "SbrCentres", "aspect_grid", "aspect_step_rad", "basis_rotation", "sbr_centres",
+           "ray_estimate", "RAY_BYTES", "DEFAULT_BAND_RAYS"]
 
 #: host bytes per traced ray while a band of rays is summed into centres (exit data, amplitudes, keys)
 RAY_BYTES = 320
 #: rays traced and summed at once unless the caller's memory budget says otherwise
 DEFAULT_BAND_RAYS = 1 << 22
+#: the channels of polarization "full", in the order of their arrays echo_hh, echo_hv, echo_vh, echo_vv
+FULL_CHANNELS = ("HH", "HV", "VH", "VV")
 _BITS = 18  # bits per cell index in a centre's key (±131 072 cells per axis)
 
 
@@ -110,7 +112,8 @@ class SbrCentres:
     (A, K, 2, 2) [receive, transmit] in the tracer's body basis at the grid aspects ``nodes``
     (pulse indices); ``cell_m``, ``step_rad`` (the grid's largest allowed step); ``rays`` (A,)
     rays traced per aspect, ``hits`` (A,) those that hit; ``bands`` the ray bands traced (a band
-    holds at most ``band_rays`` rays); ``trace_s`` the time spent tracing and summing."""
+    holds at most ``band_rays`` rays); ``trace_s`` the time spent tracing and summing; ``channels``
+    with polarization "full", every channel's (N, K) amplitudes by name."""
 
     offsets_m: np.ndarray
     bounces: np.ndarray
@@ -124,6 +127,8 @@ class SbrCentres:
     bands: int
     band_rays: int
     trace_s: float
+    #: polarization "full": {"HH", "HV", "VH", "VV": (N, K)} every channel at every pulse (``amplitudes`` is HH)
+    channels: dict | None = None
 
 
 def _band_grids(grid: sbr.RayGrid, band_rays: int):
@@ -193,10 +198,11 @@ def sbr_centres(target: Target, directions_body: np.ndarray, h_body: np.ndarray,
     """The :class:`SbrCentres` of ``target`` seen along ``directions_body`` (N, 3) (towards the
     radar, body frame) with the scene's horizontal ``h_body`` (N, 3) at each pulse, at the
     frequency ``freq_hz`` (the tubes of λ/``rays_per_wavelength``), in one channel
-    ``polarization`` ("HH", "VV", "HV", "VH" of the scene's basis, module docstring). Rays are
+    ``polarization`` ("HH", "VV", "HV", "VH" of the scene's basis, module docstring; "full": all
+    four from the same trace, in ``channels``, with ``amplitudes`` the HH channel). Rays are
     traced ``band_rays`` at a time (the memory of one band is about :data:`RAY_BYTES` per ray)."""
-    if polarization not in ("HH", "VV", "HV", "VH"):
-        raise ClisarValueError(f"polarization: expected one of HH, VV, HV, VH, got {polarization!r}")
+    if polarization not in ("HH", "VV", "HV", "VH", "full"):
+        raise ClisarValueError(f"polarization: expected one of HH, VV, HV, VH, full, got {polarization!r}")
     d = np.asarray(directions_body, dtype=np.float64)
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
     if getattr(target, "mesh", None) is None:
@@ -217,20 +223,26 @@ def sbr_centres(target: Target, directions_body: np.ndarray, h_body: np.ndarray,
         grid_amp[a, np.searchsorted(keys, p[0])] = p[1]
     offsets, bounces = _decode(keys, cell_m)
     q = basis_rotation(d, h_body)
-    r, t = sbr.CHANNELS[polarization]
-    amps = np.zeros((d.shape[0], keys.size), np.complex128)
     if nodes.size == 1:
         lo, hi, w = np.zeros(d.shape[0], np.int64), np.zeros(d.shape[0], np.int64), np.zeros(d.shape[0])
     else:
         lo, hi, w = seg, seg + 1, weight
-    for i in range(2):
-        for j in range(2):
-            coef = q[:, i, r] * q[:, j, t]  # S_s[r, t] = Σ_ij Q[i, r] S_b[i, j] Q[j, t]
-            amps += coef[:, None] * ((1 - w)[:, None] * grid_amp[lo, :, i, j] + w[:, None] * grid_amp[hi, :, i, j])
+
+    def channel(name):
+        r, t = sbr.CHANNELS[name]
+        amps = np.zeros((d.shape[0], keys.size), np.complex128)
+        for i in range(2):
+            for j in range(2):
+                coef = q[:, i, r] * q[:, j, t]  # S_s[r, t] = Σ_ij Q[i, r] S_b[i, j] Q[j, t]
+                amps += coef[:, None] * ((1 - w)[:, None] * grid_amp[lo, :, i, j] + w[:, None] * grid_amp[hi, :, i, j])
+        return amps
+
+    channels = {name: channel(name) for name in FULL_CHANNELS} if polarization == "full" else None
+    amps = channels["HH"] if channels is not None else channel(polarization)
     return SbrCentres(offsets_m=offsets, bounces=bounces, amplitudes=amps, grid_amplitudes=grid_amp, nodes=nodes,
                       cell_m=float(cell_m), step_rad=float(step_rad), rays=np.array([p[2] for p in per]),
                       hits=np.array([p[3] for p in per]), bands=int(sum(p[4] for p in per)), band_rays=int(band_rays),
-                      trace_s=time.perf_counter() - t0)
+                      trace_s=time.perf_counter() - t0, channels=channels)
 
 
 def ray_estimate(target: Target, wavelength_m: float, rays_per_wavelength: float) -> int:
