@@ -23,7 +23,7 @@ from .motion import MotionHistory, apply_motion_errors
 from .imaging import ImagingResult, reconstruct
 from .scene import Scene, SceneError, rekeyed, scene_to_dict
 from .models import BUILTIN_YAW_DEG, body_orientation  # noqa: F401  (public here too)
-from .sbr_scene import SbrCentres
+from .sbr_scene import FULL_CHANNELS, SbrCentres
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable
@@ -57,7 +57,9 @@ class Simulation:
     ``clean`` (the reference) does not; ``sbr`` and ``truth_single_bounce``: with
     ``target.amplitude = "sbr"``, the equivalent scattering centres (:class:`clisar.sbr_scene.SbrCentres`,
     the scatterers the echo summed and ``truth`` holds) and the truth map of their single-bounce
-    returns alone.
+    returns alone; ``channels_clean`` and ``channels_noisy``: with ``radar.polarization = "full"``,
+    the four channels' echoes by name ("hh", "hv", "vh", "vv"), of which the HH channel is
+    ``clean`` and ``noisy`` (what the methods image and the report scores).
     """
 
     scene: Scene
@@ -82,6 +84,10 @@ class Simulation:
     sbr: SbrCentres | None = None
     #: target.amplitude = sbr: the truth map of the centres of one bounce only (``truth`` holds them all)
     truth_single_bounce: np.ndarray | None = None
+    #: radar.polarization = "full": {"hh", "hv", "vh", "vv": (M, N)} each channel's clean echo (hh is ``clean``)
+    channels_clean: dict | None = None
+    #: radar.polarization = "full": each channel observed with noise (hh is ``noisy``; seeds: :func:`channel_seed`)
+    channels_noisy: dict | None = None
 
     def __repr__(self) -> str:
         m, n = self.clean.shape
@@ -125,6 +131,9 @@ class Simulation:
         if self.sbr is not None:
             out["scatterer_bounces"] = self.sbr.bounces
             out["truth_single_bounce"] = self.truth_single_bounce
+        for ch, echo in (self.channels_noisy or {}).items():
+            out[f"echo_{ch}"] = echo
+            out[f"echo_{ch}_clean"] = self.channels_clean[ch]
         return out
 
     def to_xarray(self):
@@ -485,38 +494,57 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
     step("echo")
     t1 = time.perf_counter()
     stepped = _step_kwargs(r, geom)  # {} for instantaneous bursts
-    clean = echo_from_poses(freqs_hz=freqs, los_m=geom.los_m, rotations=geom.rotations, compensate=True,
-                            precision=r.precision, device=dev, **stepped, **inputs.kwargs())
-    tracked = clean  # what the radar's range tracker leaves: the clean echo, or its predicted compensation's
-    if stepped and predicted_los is not None:
+
+    def echoes(inp):  # (clean, tracked): the tracked echo is what the radar's range tracker leaves
+        clean = echo_from_poses(freqs_hz=freqs, los_m=geom.los_m, rotations=geom.rotations, compensate=True,
+                                precision=r.precision, device=dev, **stepped, **inp.kwargs())
+        if not (stepped and predicted_los is not None):
+            return clean, clean
         # the tracker compensates each step from the predicted orbit: within a burst only the
         # prediction's error couples range and velocity (the clean reference stays error-free)
         _, rate, accel = geometry.range_motion(predicted_los, geom.slow_time_s)
-        tracked = echo_from_poses(freqs_hz=freqs, los_m=geom.los_m, rotations=geom.rotations, compensate=True,
-                                  precision=r.precision, device=dev, **stepped, ref_range_rate_m_s=rate,
-                                  ref_range_accel_m_s2=accel, ref_range_m=np.linalg.norm(geom.los_m, axis=1),
-                                  **inputs.kwargs())
+        return clean, echo_from_poses(freqs_hz=freqs, los_m=geom.los_m, rotations=geom.rotations, compensate=True,
+                                      precision=r.precision, device=dev, **stepped, ref_range_rate_m_s=rate,
+                                      ref_range_accel_m_s2=accel, ref_range_m=np.linalg.norm(geom.los_m, axis=1),
+                                      **inp.kwargs())
+
+    def observe(tracked, seed, level, convention):  # (noisy, noise power): the observed samples plus noise
+        received = tracked if history is None else apply_motion_errors(tracked, freqs, history.residual_range_m,
+                                                                       history.phase_rad)
+        observed = np.where(mask, received, 0)
+        if nz.model == "none":
+            return observed, 0.0
+        out = noise.add_noise(observed, mask=mask, model=nz.model,
+                              **({"A": nz.A, "gamma": nz.gamma} if nz.model == "class_a" else {}),
+                              convention=convention, seed=seed, precision=r.precision, device=dev, **level)
+        return out.echo, float(out.noise_power)
+
+    clean, tracked = echoes(inputs)
     timings["echo"] = time.perf_counter() - t1
 
     step("noise")
     t1 = time.perf_counter()
     mask = _mask(scene, clean.shape)
-    received = tracked if history is None else apply_motion_errors(tracked, freqs, history.residual_range_m,
-                                                                   history.phase_rad)
-    observed = np.where(mask, received, 0)
     nz = scene.noise
     budget = link_budget(scene) if nz.snr_mode == "radar_equation" else None
     per_pulse = None if budget is None else budget.noise_equivalent_rcs_m2(geom.ref_range_m)
-    if nz.model == "none":
-        noisy, power = observed, 0.0
-    else:
-        level = {"snr_db": nz.snr_db} if budget is None else {"noise_power": per_pulse}
-        out = noise.add_noise(observed, mask=mask, model=nz.model,
-                              **({"A": nz.A, "gamma": nz.gamma} if nz.model == "class_a" else {}),
-                              convention=nz.power_convention, seed=scene.seed, precision=r.precision, device=dev,
-                              **level)
-        noisy, power = out.echo, float(out.noise_power)
+    level = {"snr_db": nz.snr_db} if budget is None else {"noise_power": per_pulse}
+    noisy, power = observe(tracked, scene.seed, level, nz.power_convention)
     timings["noise"] = time.perf_counter() - t1
+
+    channels_clean = channels_noisy = None
+    if centres is not None and centres.channels is not None:  # polarization "full": HH above, then the others
+        t1 = time.perf_counter()
+        channels_clean, channels_noisy = {"hh": clean}, {"hh": noisy}
+        # the receiver's noise of the HH channel (its total power per sample, or the link budget's)
+        level = {"noise_power": power} if budget is None else level
+        convention = "total" if budget is None else nz.power_convention
+        for name in FULL_CHANNELS[1:]:
+            ch_clean, ch_tracked = echoes(dataclasses.replace(inputs, amplitudes=centres.channels[name]))
+            ch = name.lower()
+            channels_clean[ch] = ch_clean
+            channels_noisy[ch] = observe(ch_tracked, channel_seed(scene.seed, name), level, convention)[0]
+        timings["channels"] = time.perf_counter() - t1
 
     truth, dropped = _truth_map(geom, inputs)
     single = None
@@ -529,7 +557,16 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
                       clean=clean, mask=mask, noisy=noisy, noise_power=power, truth=truth,
                       timings_s=timings, warnings=caught, pass_track=track, truth_dropped=dropped,
                       link=budget, noise_power_per_pulse=per_pulse, motion=history, sbr=centres,
-                      truth_single_bounce=single)
+                      truth_single_bounce=single, channels_clean=channels_clean, channels_noisy=channels_noisy)
+
+
+def channel_seed(seed: int, channel: str) -> int:
+    """The noise seed of one channel of ``radar.polarization = "full"``: the scene's ``seed`` for
+    HH (so echo_hh is echo_noisy), and for HV, VH, VV (the 1st, 2nd, 3rd after it in
+    :data:`clisar.sbr_scene.FULL_CHANNELS`) the first 32-bit word of
+    ``numpy.random.SeedSequence([seed, i])``: independent streams, fixed by the scene's seed."""
+    i = FULL_CHANNELS.index(channel)
+    return int(seed) if i == 0 else int(np.random.SeedSequence([int(seed), i]).generate_state(1, np.uint32)[0])
 
 
 def _step_kwargs(r, geom: geometry.CPIGeometry) -> dict:

@@ -323,6 +323,10 @@ def _point_target_lines(report: dict) -> list:
     return lines
 
 
+def _polarization(pol: str) -> str:
+    return "full: the four channels in the data files, the methods image HH" if pol == "full" else pol
+
+
 def _sbr_lines(sb: dict | None) -> list:
     """The shooting-and-bouncing-rays section of report.md."""
     if not sb:
@@ -330,7 +334,7 @@ def _sbr_lines(sb: dict | None) -> list:
     by = ", ".join(f"{n} of {b} bounce{'s' if b != '1' else ''}" for b, n in sb["centres_by_bounces"].items())
     lines = ["", "## Shooting and bouncing rays: returns of multiple bounces", "",
              f"The scatterers are the equivalent scattering centres of the rays' paths (target.amplitude = sbr, "
-             f"polarization {sb['polarization']}): about {_g(sb['rays_per_aspect'])} rays per aspect "
+             f"polarization {_polarization(sb['polarization'])}): about {_g(sb['rays_per_aspect'])} rays per aspect "
              f"({_g(sb['rays_per_wavelength'])} per wavelength, up to {sb['max_bounces']} bounces) traced at "
              f"{sb['aspects']} aspects at most {_g(sb['aspect_step_deg'])}° apart ({_g(sb['trace_s'])} s), merged in "
              f"{_g(sb['cell_m'])} m cubes into {sb['centres']} centres: {by}. A return of multiple bounces comes from "

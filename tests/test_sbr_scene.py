@@ -4,6 +4,8 @@ interpolation against the direct computation, HH against VV, the scene's H/V bas
 of how the mesh sits in its body frame, the keys' checks, the dry run's ray estimate and the
 report's multi-bounce returns."""
 
+import dataclasses
+import importlib.util
 import json
 import math
 
@@ -169,7 +171,10 @@ def test_the_scene_basis_does_not_depend_on_the_body_frame(device):
 
 
 @pytest.mark.parametrize("changes, match", [
-    ({"radar.polarization": "full"}, "radar.polarization: \"full\".*not simulated yet.*HH, VV, HV or VH"),
+    ({"radar.polarization": "full"}, "radar.polarization: \"full\" \\(the four channels\\) needs target.amplitude = "
+     "\"sbr\".*'uniform'"),
+    ({"radar.polarization": "full", "target.amplitude": "physical_optics", "target.scatterers": "facets"},
+     "radar.polarization: \"full\".*'physical_optics'"),
     ({"radar.polarization": "HV", "target.amplitude": "uniform"}, "radar.polarization: HV is a cross-polarised"),
     ({"target.rays_per_wavelength": 0}, "target.rays_per_wavelength"),
     ({"target.max_bounces": 0}, "target.max_bounces"),
@@ -241,3 +246,98 @@ def test_a_point_cloud_is_refused_for_sbr_by_its_key(tmp_path):
     sc = scene_for(tmp_path / "d.stl", **{"target.model": str(tmp_path / "p.ply")})
     with pytest.raises(SceneError, match="target.model: target.amplitude = sbr traces rays on a mesh with faces"):
         pipeline.plan(sc)
+
+
+@pytest.fixture(scope="module")
+def full_runs(tmp_path_factory, device):
+    """A dihedral scene with radar.polarization = "full" and AWGN, and the four single-channel
+    runs of the same scene (same seed)."""
+    path = tmp_path_factory.mktemp("full") / "d.stl"
+    runs = {}
+    for pol in ("full", "HH", "HV", "VH", "VV"):
+        sc = scene_for(path, **{"radar.polarization": pol, "radar.n_pulses": 16, "noise.model": "awgn",
+                                "noise.snr_db": 10.0})
+        runs[pol] = pipeline.simulate(sc, device=device)
+    return runs
+
+
+def test_full_polarization_simulates_the_four_channels(full_runs):
+    sim = full_runs["full"]
+    clean, noisy = sim.channels_clean, sim.channels_noisy
+    assert list(clean) == list(noisy) == ["hh", "hv", "vh", "vv"]
+    # the primary echo is HH: the same as the HH run, noise and all
+    assert clean["hh"] is sim.clean and noisy["hh"] is sim.noisy
+    np.testing.assert_array_equal(sim.noisy, full_runs["HH"].noisy)
+    for ch in ("HH", "HV", "VH", "VV"):  # one trace, every channel exactly the single-channel run's
+        one = full_runs[ch]
+        np.testing.assert_array_equal(sim.sbr.channels[ch], one.sbr.amplitudes)
+        np.testing.assert_array_equal(clean[ch.lower()], one.clean)
+        assert noisy[ch.lower()].shape == one.clean.shape and noisy[ch.lower()].dtype == one.clean.dtype
+    # the fold: VV is HH turned by 180° (the two-bounce centres and the whole echo)
+    two = sim.sbr.bounces == 2
+    hh, vv = (sim.sbr.channels[c][:, two].sum(axis=1) for c in ("HH", "VV"))
+    np.testing.assert_allclose(vv / hh, -1, atol=0.05)
+    corr = np.vdot(clean["hh"], clean["vv"]) / np.vdot(clean["hh"], clean["hh"])
+    assert abs(corr + 1) < 0.05
+    # seam angle 0°: HV and VH are small, and equal (reciprocity)
+    peak = np.abs(clean["hh"]).max()
+    assert np.abs(clean["hv"]).max() < 0.02 * peak and np.abs(clean["vh"]).max() < 0.02 * peak
+    np.testing.assert_allclose(clean["hv"], clean["vh"], atol=1e-3 * peak)
+    # each channel's noise: HH's power, from its own seed (independent of the others')
+    n = {c: noisy[c] - clean[c] for c in noisy}
+    p_hh = np.mean(np.abs(n["hh"]) ** 2)
+    assert p_hh == pytest.approx(sim.noise_power, rel=0.15)
+    for a in ("hv", "vh", "vv"):
+        assert np.mean(np.abs(n[a]) ** 2) == pytest.approx(p_hh, rel=0.2)
+        for b in ("hh", "hv", "vh", "vv"):
+            if a != b:
+                assert abs(np.vdot(n[a], n[b])) < 0.2 * p_hh * n[a].size
+    seeds = [pipeline.channel_seed(sim.scene.seed, c) for c in ("HH", "HV", "VH", "VV")]
+    assert seeds[0] == sim.scene.seed and len(set(seeds)) == 4
+    assert "channels" in sim.timings_s
+
+
+def test_full_polarization_writes_the_four_channels(full_runs, tmp_path, device):
+    from clisar.report import report_dict, report_markdown, write_outputs
+
+    sim = full_runs["full"]
+    res = pipeline.RunResult(simulation=sim, methods=pipeline.image(sim, device=device), timings_s={})
+    write_outputs(res, tmp_path / "run", figures=False)
+    with np.load(tmp_path / "run" / "data.npz", allow_pickle=False) as f:
+        for ch in ("hh", "hv", "vh", "vv"):
+            np.testing.assert_array_equal(f[f"echo_{ch}"], sim.channels_noisy[ch])
+            np.testing.assert_array_equal(f[f"echo_{ch}_clean"], sim.channels_clean[ch])
+        np.testing.assert_array_equal(f["echo_noisy"], f["echo_hh"])
+    import scipy.io
+
+    mat = scipy.io.loadmat(tmp_path / "run" / "data.mat")
+    np.testing.assert_array_equal(mat["echo_vh"], sim.channels_noisy["vh"])
+    if importlib.util.find_spec("xarray") is not None:  # data.nc's variables
+        ds = sim.to_xarray()
+        assert ds["echo_hv"].dims == ("frequency", "pulse") and "HV channel" in ds["echo_hv"].attrs["long_name"]
+        np.testing.assert_array_equal(ds["echo_vv_clean"].values, sim.channels_clean["vv"])
+    assert "full: the four channels" in report_markdown(json.loads(json.dumps(report_dict(res))))
+    single = full_runs["VV"].arrays()
+    assert not any(k.startswith(("echo_hh", "echo_vv")) for k in single)
+
+
+def test_full_polarization_of_a_tilted_dihedral_is_reciprocal(device):
+    """The fold tilted 30° about the line of sight: HV is strong, and HV = VH; one trace of
+    "full" gives each channel of the single-channel traces."""
+    mesh = dihedral_mesh(seam=np.zeros(3))
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(math.radians(30), [0, 1, 0]))
+    body = clisar.Target.from_mesh(mesh, origin="file")
+    ang = np.deg2rad(np.linspace(-1, 1, 3))
+    d = np.stack([np.sin(ang), -np.cos(ang), 0 * ang], axis=1)
+    h = np.cross([0, 0, 1.0], d)
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    kw = dict(cell_m=0.05, step_rad=1e-9, device=device, rays_per_wavelength=12)
+    full = sbr_centres(body, d, h, 10e9, polarization="full", **kw)
+    assert list(full.channels) == ["HH", "HV", "VH", "VV"] and full.amplitudes is full.channels["HH"]
+    hv, vh = (_band_total(dataclasses.replace(full, amplitudes=full.channels[c]), d, 10e9) for c in ("HV", "VH"))
+    hh = _band_total(full, d, 10e9)
+    assert np.min(np.abs(hv)) > 0.5 * np.max(np.abs(hh))
+    np.testing.assert_allclose(vh, hv, rtol=0.01)  # (the tracer's discretisation: 6·10⁻⁴ measured)
+    one = sbr_centres(body, d, h, 10e9, polarization="VH", **kw)
+    np.testing.assert_array_equal(full.channels["VH"], one.amplitudes)
+    assert one.channels is None

@@ -69,8 +69,9 @@ class RadarSpec:
     polarization: str = _f("HH", "channel: XY transmits X and receives Y (HV: transmit H, receive V); H is horizontal "
                            "in the site's local horizon, across the line of sight (turntable: in the plane of the "
                            "turntable), V completes the right-handed triad with the line of sight (docs/radar.md); "
-                           "HV and VH need target.amplitude = sbr (single-bounce models return HH = VV); full (the "
-                           "four channels) is not simulated yet", choices=("HH", "VV", "HV", "VH", "full"))
+                           "HV, VH and full need target.amplitude = sbr (single-bounce models return HH = VV); full: "
+                           "the four channels from one trace, echo_hh, echo_hv, echo_vh, echo_vv in the data files, "
+                           "the methods image HH", choices=("HH", "VV", "HV", "VH", "full"))
     peak_power_w: float = _f(0.0, "noise.snr_mode = radar_equation: peak transmit power P_t, W (0: not given)", lo=0,
                              hi=1e10)
     antenna_gain_db: float = _f(0.0, "radar_equation: antenna gain G, dBi, transmit = receive (0: from "

@@ -158,9 +158,10 @@ def cross_checks(scene: Scene) -> None:
     if t.amplitude == "physical_optics" and t.scatterers != "facets":
         raise SceneError(f"target.scatterers: target.amplitude = physical_optics sums the return of each facet; "
                          f"expected scatterers = \"facets\", got {t.scatterers!r}")
-    if r.polarization == "full":
-        raise SceneError("radar.polarization: \"full\" (the four channels in one run) is not simulated yet; expected "
-                         "one channel, HH, VV, HV or VH (run the scene once per channel)")
+    if r.polarization == "full" and t.amplitude != "sbr":
+        raise SceneError(f"radar.polarization: \"full\" (the four channels) needs target.amplitude = \"sbr\", "
+                         f"the only model with polarisation (target.amplitude = {t.amplitude!r} returns HH = VV and "
+                         "no cross-polarisation); expected HH or VV, or target.amplitude = \"sbr\"")
     if r.polarization in ("HV", "VH") and t.amplitude != "sbr":
         raise SceneError(f"radar.polarization: {r.polarization} is a cross-polarised channel, which only "
                          f"target.amplitude = \"sbr\" models (target.amplitude = {t.amplitude!r} returns HH = VV and "
