@@ -59,7 +59,9 @@ class Simulation:
     the scatterers the echo summed and ``truth`` holds) and the truth map of their single-bounce
     returns alone; ``channels_clean`` and ``channels_noisy``: with ``radar.polarization = "full"``,
     the four channels' echoes by name ("hh", "hv", "vh", "vv"), of which the HH channel is
-    ``clean`` and ``noisy`` (what the methods image and the report scores).
+    ``clean`` and ``noisy`` (the primary echo); ``channels_truth`` then holds each channel's truth
+    map, built like ``truth`` from that channel's amplitudes (hh is ``truth``). :func:`image`
+    images the channels of ``imaging.channels``.
     """
 
     scene: Scene
@@ -88,6 +90,8 @@ class Simulation:
     channels_clean: dict | None = None
     #: radar.polarization = "full": each channel observed with noise (hh is ``noisy``; seeds: :func:`channel_seed`)
     channels_noisy: dict | None = None
+    #: radar.polarization = "full": each channel's truth map (hh is ``truth``)
+    channels_truth: dict | None = None
 
     def __repr__(self) -> str:
         m, n = self.clean.shape
@@ -175,6 +179,7 @@ class MethodResult:
     ``impulse_response``: one dict per point target of :func:`point_targets` (the scatterer,
     its position and its :func:`clisar.impulse_response` measures; see
     :func:`impulse_measures`), empty where the target has no isolated scatterer.
+    ``channel``: the channel imaged ("hh", "hv", "vh", "vv"; a single-channel scene's own).
     """
 
     name: str
@@ -182,6 +187,7 @@ class MethodResult:
     reference: ImagingResult
     metrics: dict
     impulse_response: list = dataclasses.field(default_factory=list)
+    channel: str = "hh"
 
     def __repr__(self) -> str:
         x = self.metrics
@@ -547,6 +553,10 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
         timings["channels"] = time.perf_counter() - t1
 
     truth, dropped = _truth_map(geom, inputs)
+    channels_truth = None
+    if channels_clean is not None:
+        channels_truth = {"hh": truth} | {name.lower(): _truth_map(geom, dataclasses.replace(
+            inputs, amplitudes=centres.channels[name]))[0] for name in FULL_CHANNELS[1:]}
     single = None
     if centres is not None:  # the SBR centres' single-bounce returns alone: physical optics with shadowing
         single = _truth_map(geom, dataclasses.replace(inputs, amplitudes=inputs.amplitudes * (centres.bounces == 1)))[0]
@@ -557,7 +567,8 @@ def simulate(scene: Scene, *, device: Any = None, progress: Callable[[str], None
                       clean=clean, mask=mask, noisy=noisy, noise_power=power, truth=truth,
                       timings_s=timings, warnings=caught, pass_track=track, truth_dropped=dropped,
                       link=budget, noise_power_per_pulse=per_pulse, motion=history, sbr=centres,
-                      truth_single_bounce=single, channels_clean=channels_clean, channels_noisy=channels_noisy)
+                      truth_single_bounce=single, channels_clean=channels_clean, channels_noisy=channels_noisy,
+                      channels_truth=channels_truth)
 
 
 def channel_seed(seed: int, channel: str) -> int:
@@ -867,50 +878,76 @@ def _scores(res: ImagingResult, ref: ImagingResult, truth: np.ndarray, image: np
 
 def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any = None,
           progress: Callable[[str], None] | None = None) -> dict[str, MethodResult]:
-    """Reconstruct ``sim.noisy`` with each method and score it.
+    """Reconstruct ``sim.noisy`` with each method and score it, and so each other channel of
+    ``imaging.channels`` (radar.polarization = "full").
 
-    ``methods``: ``imaging.methods`` entries (default: the scene's). Returns {name: MethodResult}.
+    ``methods``: ``imaging.methods`` entries (default: the scene's). Returns {name: MethodResult},
+    the primary channel's under the method's label, another channel's as ``<label>_<channel>``
+    (scored against the same method on that channel's clean echo and that channel's truth map).
     ``progress`` gets "reference solves" (every method's full-aperture reference, first), then
-    "imaging <name>" per method.
+    "imaging <name>" per result.
     """
     scene = sim.scene
-    names = list(methods) if methods is not None else list(scene.imaging.methods)
+    labels = list(methods) if methods is not None else list(scene.imaging.methods)
     dev = device if device is not None else (scene.device or None)
     step = progress or (lambda stage: None)
     full = np.ones(sim.mask.shape, bool)
     axes = dict(geometry=sim.geometry)
     out, refs = {}, {}
-    targets = point_targets(sim) if names else []
-    if names:  # their own stage: each method's full-aperture noise-free image (the NMSE reference)
+    # (name, label, channel, noisy echo, clean echo, truth map) of each result
+    jobs = []
+    for ch in _imaged_channels(sim):
+        if sim.channels_noisy is None or ch == "hh":  # the primary echo: the methods' own names
+            jobs += [(label, label, ch, sim.noisy, sim.clean, sim.truth) for label in labels]
+        else:
+            jobs += [(f"{label}_{ch}", label, ch, sim.channels_noisy[ch], sim.channels_clean[ch],
+                      sim.channels_truth[ch]) for label in labels]
+    targets = point_targets(sim) if jobs else []
+    if jobs:  # their own stage: each method's full-aperture noise-free image (the NMSE reference)
         step("reference solves")
-    for name in names:
-        plain = {k: v for k, v in scene.imaging.settings(name).items() if k not in ("autofocus", "range_alignment")}
-        refs[name] = reconstruct(sim.clean, full, device=dev, **plain, **axes)
-    for name in names:
-        settings = scene.imaging.settings(name)
+    for name, label, _, _, clean, _ in jobs:
+        plain = {k: v for k, v in scene.imaging.settings(label).items() if k not in ("autofocus", "range_alignment")}
+        refs[name] = reconstruct(clean, full, device=dev, **plain, **axes)
+    for name, label, channel, echo, _, truth in jobs:
+        settings = scene.imaging.settings(label)
         step(f"imaging {name}")
         plain = {k: v for k, v in settings.items() if k not in ("autofocus", "range_alignment")}
         ref = refs[name]
         # the reference as "truth": the history then holds the relative error per iteration
-        res = reconstruct(sim.noisy, sim.mask, device=dev, truth=(ref.image if np.any(ref.image) else None), **settings,
+        res = reconstruct(echo, sim.mask, device=dev, truth=(ref.image if np.any(ref.image) else None), **settings,
                           **axes)
         # one scoring rule: where motion is estimated the image is known up to a shift (a phase
         # up to a linear term, a range up to a constant), so every image this method's row
         # compares, the uncorrected one too, is registered to the reference; otherwise none is
         estimating = len(plain) != len(settings)
         img = _scored_image(res, ref, estimating)
-        scores = _scores(res, ref, sim.truth, img)
+        scores = _scores(res, ref, truth, img)
         # the detection and impulse-response measures, on the image the other scores read
-        scores.update(detection_measures(img, sim.truth, scene.imaging))
+        scores.update(detection_measures(img, truth, scene.imaging))
         responses = impulse_measures(img, sim.geometry, targets)
         scores.update(_impulse_means(responses))
         if estimating:  # the same method without the estimation, and the estimate's error
-            unc = reconstruct(sim.noisy, sim.mask, device=dev, **plain, **axes)
-            raw = _scores(unc, ref, sim.truth, _scored_image(unc, ref, True))
+            unc = reconstruct(echo, sim.mask, device=dev, **plain, **axes)
+            raw = _scores(unc, ref, truth, _scored_image(unc, ref, True))
             scores.update({f"{k}_uncorrected": raw[k] for k in ("entropy", "contrast", "nmse_db", "nmse_truth_db")})
             scores["phase_error_rms_rad"] = _phase_error(res, sim)
-        out[name] = MethodResult(name=name, result=res, reference=ref, metrics=scores, impulse_response=responses)
+        out[name] = MethodResult(name=name, result=res, reference=ref, metrics=scores, impulse_response=responses,
+                                 channel=channel)
     return out
+
+
+def _primary_channel(scene: Scene) -> str:
+    """The channel of the primary echo (``clean``, ``noisy``): HH with polarization "full"."""
+    pol = scene.radar.polarization
+    return "hh" if pol == "full" else pol.lower()
+
+
+def _imaged_channels(sim: Simulation) -> list:
+    """The channels :func:`image` images: ``imaging.channels``; a single-channel scene's own channel
+    (its default ["hh"] stands for it)."""
+    if sim.channels_noisy is None:
+        return [_primary_channel(sim.scene)]
+    return list(sim.scene.imaging.channels)
 
 
 def residual_phase_truth(res: ImagingResult, sim: Simulation) -> np.ndarray | None:

@@ -67,7 +67,7 @@ def report_dict(run, device_description: str = "") -> dict:
     g = sim.geometry
     # reference_s: the full-aperture reference solve behind nmse_db, timed apart from runtime_s
     methods = {name: {k: json_number(v) for k, v in m.metrics.items()} | _rules_of(m.result)
-               | {"reference_s": json_number(m.reference.runtime_s),
+               | {"reference_s": json_number(m.reference.runtime_s), "channel": m.channel,
                   "impulse_response": [{k: json_number(v) for k, v in e.items()} for e in m.impulse_response]}
                for name, m in run.methods.items()}
     return {
@@ -139,7 +139,8 @@ def _sbr(sim) -> dict | None:
                         "db_below_peak": json_number(20 * math.log10(peak / amp[k]) if amp[k] > 0 else math.inf),
                         "single_bounce_truth_there": json_number(single / top)})
     counts = np.bincount(c.bounces, minlength=t.max_bounces + 1)
-    return {"polarization": sim.scene.radar.polarization, "rays_per_wavelength": json_number(t.rays_per_wavelength),
+    return {"polarization": sim.scene.radar.polarization, "channels": _channels_imaged(sim),
+            "rays_per_wavelength": json_number(t.rays_per_wavelength),
             "max_bounces": int(t.max_bounces), "aspects": int(c.nodes.size),
             "aspect_step_deg": json_number(math.degrees(c.step_rad)), "cell_m": json_number(c.cell_m),
             "rays_per_aspect": json_number(float(c.rays.mean())), "hits_per_aspect": json_number(float(c.hits.mean())),
@@ -323,8 +324,16 @@ def _point_target_lines(report: dict) -> list:
     return lines
 
 
-def _polarization(pol: str) -> str:
-    return "full: the four channels in the data files, the methods image HH" if pol == "full" else pol
+def _channels_imaged(sim) -> list:
+    """The channels the methods imaged (imaging.channels with polarization "full")."""
+    pol = sim.scene.radar.polarization
+    return list(sim.scene.imaging.channels) if pol == "full" else [pol.lower()]
+
+
+def _polarization(pol: str, channels=("hh",)) -> str:
+    if pol != "full":
+        return pol
+    return f"full: the four channels in the data files, the methods image {', '.join(c.upper() for c in channels)}"
 
 
 def _sbr_lines(sb: dict | None) -> list:
@@ -332,9 +341,10 @@ def _sbr_lines(sb: dict | None) -> list:
     if not sb:
         return []
     by = ", ".join(f"{n} of {b} bounce{'s' if b != '1' else ''}" for b, n in sb["centres_by_bounces"].items())
+    pol = _polarization(sb["polarization"], sb.get("channels", ("hh",)))
     lines = ["", "## Shooting and bouncing rays: returns of multiple bounces", "",
              f"The scatterers are the equivalent scattering centres of the rays' paths (target.amplitude = sbr, "
-             f"polarization {_polarization(sb['polarization'])}): about {_g(sb['rays_per_aspect'])} rays per aspect "
+             f"polarization {pol}): about {_g(sb['rays_per_aspect'])} rays per aspect "
              f"({_g(sb['rays_per_wavelength'])} per wavelength, up to {sb['max_bounces']} bounces) traced at "
              f"{sb['aspects']} aspects at most {_g(sb['aspect_step_deg'])}° apart ({_g(sb['trace_s'])} s), merged in "
              f"{_g(sb['cell_m'])} m cubes into {sb['centres']} centres: {by}. A return of multiple bounces comes from "

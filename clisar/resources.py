@@ -98,7 +98,9 @@ def estimate(scene, n_scatterers: int, *, sbr_rays: int = 0, sbr_centres: int = 
                                                                 "target.spacing_m), target.visibility")
     buffers = (8 if robust else 6) * c + 1
     parts["imaging, one method at a time"] = ((c + 1 + 16 + buffers) * mn, grid + (", robust losses" if robust else ""))
-    parts[f"images and references of {len(methods)} methods"] = (2 * c * mn * len(methods), grid + ", imaging.methods")
+    # radar.polarization = "full": every method on each channel of imaging.channels
+    images = len(methods) * (len(scene.imaging.channels) if scene.radar.polarization == "full" else 1)
+    parts[f"images and references of {len(methods)} methods"] = (2 * c * mn * images, grid + ", imaging.methods")
     arrays = (3 * c + 1 + 8 + 2 * c * len(methods)) * mn + 200 * n + 24 * k
     n_formats = len(set(scene.output.formats))  # each data file holds about every array once
     parts["data files built in memory"] = (n_formats * arrays, grid + ", imaging.methods, output.formats")

@@ -341,3 +341,62 @@ def test_full_polarization_of_a_tilted_dihedral_is_reciprocal(device):
     one = sbr_centres(body, d, h, 10e9, polarization="VH", **kw)
     np.testing.assert_array_equal(full.channels["VH"], one.amplitudes)
     assert one.channels is None
+
+
+@pytest.fixture(scope="module")
+def channels_run(tmp_path_factory, device):
+    """The full-polarisation dihedral imaged on HH and VV by rd and omp."""
+    sc = scene_for(tmp_path_factory.mktemp("channels") / "d.stl", **{
+        "radar.polarization": "full", "radar.n_pulses": 32, "imaging.channels": ["hh", "vv"],
+        "imaging.methods": ["rd", "omp"]})
+    return pipeline.run(sc, device=device)
+
+
+def test_full_polarization_images_each_channel_asked_for(channels_run, device):
+    res, sim = channels_run, channels_run.simulation
+    assert list(res.methods) == ["rd", "omp", "rd_vv", "omp_vv"]
+    assert [m.channel for m in res.methods.values()] == ["hh", "hh", "vv", "vv"]
+    for label in ("rd", "omp"):
+        hh, vv = np.abs(res.methods[label].result.image), np.abs(res.methods[f"{label}_vv"].result.image)
+        # the fold: VV is HH turned by 180°, the same peak in the same cell
+        assert np.unravel_index(np.argmax(vv), vv.shape) == np.unravel_index(np.argmax(hh), hh.shape)
+        assert vv.max() == pytest.approx(hh.max(), rel=0.1)
+        # the VV result is the method on echo_vv (its reference on echo_vv_clean), scored against it
+        settings = sim.scene.imaging.settings(label)
+        alone = clisar.reconstruct(sim.channels_noisy["vv"], sim.mask, geometry=sim.geometry, device=device, **settings)
+        np.testing.assert_array_equal(res.methods[f"{label}_vv"].result.image, alone.image)
+        full = np.ones(sim.mask.shape, bool)
+        ref = clisar.reconstruct(sim.channels_clean["vv"], full, geometry=sim.geometry, device=device, **settings)
+        np.testing.assert_array_equal(res.methods[f"{label}_vv"].reference.image, ref.image)
+        m = res.methods[f"{label}_vv"].metrics
+        assert m["nmse_db"] == pytest.approx(pipeline.score(alone.image, reference=ref.image)["nmse_db"])
+        truth = sim.channels_truth["vv"]
+        assert m["nmse_truth_db"] == pytest.approx(pipeline.score(alone.image, truth=truth)["nmse_truth_db"])
+    # VV's truth map: the same cells as HH's (|VV| = |HH| at the fold)
+    np.testing.assert_allclose(sim.channels_truth["vv"], sim.truth, rtol=0.1, atol=0.1 * sim.truth.max())
+
+
+def test_each_channel_is_named_in_the_report_and_the_data_files(channels_run, tmp_path):
+    from clisar.report import report_dict, report_markdown, write_outputs
+
+    write_outputs(channels_run, tmp_path / "run", figures=False)
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert {n: m["channel"] for n, m in report["methods"].items()} == {
+        "rd": "hh", "omp": "hh", "rd_vv": "vv", "omp_vv": "vv"}
+    assert "| rd_vv |" in report_markdown(json.loads(json.dumps(report_dict(channels_run))))
+    with np.load(tmp_path / "run" / "data.npz", allow_pickle=False) as f:
+        for name, m in channels_run.methods.items():
+            np.testing.assert_array_equal(f[f"image_{name}"], m.result.image)
+            np.testing.assert_array_equal(f[f"reference_{name}"], m.reference.image)
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"imaging.channels": ["vv"]}, "imaging.channels: radar.polarization = 'HH' makes the one channel 'hh'; 'vv'"),
+    ({"radar.polarization": "VV", "imaging.channels": ["hh", "vv"]}, "imaging.channels: .*'hh' needs"),
+    ({"radar.polarization": "full", "imaging.channels": ["hh", "xx"]}, "imaging.channels: expected one of"),
+    ({"radar.polarization": "full", "imaging.channels": []}, "imaging.channels: expected at least one"),
+    ({"radar.polarization": "full", "imaging.channels": ["vv", "vv"]}, "imaging.channels: each channel at most once"),
+])
+def test_bad_channels_are_refused_by_name(tmp_path, changes, match):
+    with pytest.raises(SceneError, match=match):
+        scene_for(tmp_path / "d.stl", **changes)

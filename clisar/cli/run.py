@@ -81,7 +81,8 @@ def _run_scene(scene, args) -> int:
             return 2
         return 0
     # the stages, the reference solves (when there are methods), each method, writing
-    progress = _Progress(args.quiet, total=len(STAGES) + bool(scene.imaging.methods) + len(scene.imaging.methods) + 1)
+    results = len(scene.imaging.methods) * (len(scene.imaging.channels) if scene.radar.polarization == "full" else 1)
+    progress = _Progress(args.quiet, total=len(STAGES) + bool(scene.imaging.methods) + results + 1)
     try:
         note(f"clisar {__version__}: scene {scene.name!r} on {dev.info.describe()}")
         if args.verbose:

@@ -71,7 +71,8 @@ class RadarSpec:
                            "turntable), V completes the right-handed triad with the line of sight (docs/radar.md); "
                            "HV, VH and full need target.amplitude = sbr (single-bounce models return HH = VV); full: "
                            "the four channels from one trace, echo_hh, echo_hv, echo_vh, echo_vv in the data files, "
-                           "the methods image HH", choices=("HH", "VV", "HV", "VH", "full"))
+                           "the methods image the channels of imaging.channels",
+                           choices=("HH", "VV", "HV", "VH", "full"))
     peak_power_w: float = _f(0.0, "noise.snr_mode = radar_equation: peak transmit power P_t, W (0: not given)", lo=0,
                              hi=1e10)
     antenna_gain_db: float = _f(0.0, "radar_equation: antenna gain G, dBi, transmit = receive (0: from "
@@ -275,6 +276,10 @@ class ImagingSpec:
                        "methods to run, in order; an entry method_loss runs the method with that data term "
                        "and the method's settings (iadmm_lad: iadmm with the LAD loss, beside the l2 iadmm); a plug-in's "
                        "method (entry-point group clisar.methods) by its name", choices=_method_labels)
+    channels: tuple = _f(["hh"], "channels to image with every method (hh, hv, vh, vv): with radar.polarization = "
+                         "full any of the four, the results of a channel other than hh named <method>_<channel>; with "
+                         "a single channel only that one, the primary echo (the default [\"hh\"] stands for it)",
+                         choices=("hh", "hv", "vh", "vv"))
     lam: float | str = _f("auto", "sparsity weight λ: \"auto\" (from the noise: 0.8·√(ln N) noise scales of the "
                           "back-projected residual; omp stops at its noise threshold), \"min_entropy\" (the "
                           "sharpest image of a λ sweep; biased to over-sparse images) or a number read through "

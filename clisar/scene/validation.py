@@ -162,6 +162,7 @@ def cross_checks(scene: Scene) -> None:
         raise SceneError(f"radar.polarization: \"full\" (the four channels) needs target.amplitude = \"sbr\", "
                          f"the only model with polarisation (target.amplitude = {t.amplitude!r} returns HH = VV and "
                          "no cross-polarisation); expected HH or VV, or target.amplitude = \"sbr\"")
+    _check_channels(scene.imaging.channels, r.polarization)
     if r.polarization in ("HV", "VH") and t.amplitude != "sbr":
         raise SceneError(f"radar.polarization: {r.polarization} is a cross-polarised channel, which only "
                          f"target.amplitude = \"sbr\" models (target.amplitude = {t.amplitude!r} returns HH = VV and "
@@ -216,6 +217,22 @@ def _check_output(scene: Scene) -> None:
             modules = " and ".join(EXTRAS[fmt][1])
             raise SceneError(f"output.formats: {fmt!r} needs the optional extra {extra} ({modules}), which is not "
                              f"installed: pip install '{extra}', or remove {fmt!r} from output.formats")
+
+
+def _check_channels(channels: tuple, polarization: str) -> None:
+    """imaging.channels: each channel once; with a single-channel radar.polarization only that
+    channel (or the default ["hh"], which stands for the primary echo)."""
+    twice = sorted({c for c in channels if channels.count(c) > 1})
+    if twice:
+        raise SceneError(f"imaging.channels: each channel at most once, got {', '.join(map(repr, twice))} twice")
+    if polarization == "full":
+        return
+    own = polarization.lower()
+    other = [c for c in channels if c != own]
+    if other and tuple(channels) != ("hh",):
+        raise SceneError(f"imaging.channels: radar.polarization = {polarization!r} makes the one channel {own!r}; "
+                         f"{', '.join(map(repr, other))} needs radar.polarization = \"full\" (the four channels), "
+                         f"expected [{own!r}]")
 
 
 def _check_model_formation(im: ImagingSpec) -> None:
