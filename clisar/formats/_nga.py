@@ -40,8 +40,9 @@ def quiet():
 
 
 def ascii_text(text: str) -> str:
-    """``text`` with every non-ASCII character as a ``\\uXXXX`` escape (TOML and JSON read it back in
-    their strings): sarpy sizes the XML block by characters, not by bytes."""
+    """``text`` with every non-ASCII character as a backslash-u escape of four hex digits (``é`` →
+    ``\\u00e9``; TOML and JSON read it back in their strings): sarpy sizes the XML block by
+    characters, not by bytes."""
     return text.encode("ascii", "backslashreplace").decode("ascii")
 
 
