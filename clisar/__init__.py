@@ -67,7 +67,9 @@ from .sbr import sbr_rcs, sbr_scattering_centres
 from .imaging import (
     EstimationSettings,
     History,
+    ImagingPlan,
     ImagingResult,
+    ImagingResults,
     Method,
     MethodProblem,
     MotionEstimate,
@@ -162,6 +164,8 @@ __all__ = [
     "fft_plan",
     "History",
     "ImagingResult",
+    "ImagingPlan",
+    "ImagingResults",
     "reconstruct",
     "register_method",
     "Method",

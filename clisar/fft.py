@@ -25,7 +25,9 @@ Convention (both providers, checked by the tests against NumPy): ``forward`` is
 ``numpy.fft.fft2(x, norm="ortho")`` (kernel ``exp(-j·2π·k·n/L)``) and ``inverse`` is
 ``numpy.fft.ifft2(x, norm="ortho")``, in place on a C-contiguous (rows, cols) array of complex64
 or complex128. Plans with ``ndim=1`` transform each row instead (``numpy.fft.fft(x, axis=-1,
-norm="ortho")``), a batch of contiguous 1-D transforms.
+norm="ortho")``), a batch of contiguous 1-D transforms. A plan with ``batch=B`` transforms a
+(B, rows, cols) array: B independent transforms of the last two axes (or of every row), one
+call (VkFFT's batched plan; pocketfft/MKL over the leading axis, optionally only some problems).
 """
 
 from __future__ import annotations
@@ -97,37 +99,45 @@ class FFTPlan(abc.ABC):
 
     provider = ""
 
-    def __init__(self, device: Device, shape: tuple, dtype: npt.DTypeLike, ndim: int = 2):
+    def __init__(self, device: Device, shape: tuple, dtype: npt.DTypeLike, ndim: int = 2, batch: int = 1):
         self.device = device
         self.shape = tuple(shape)
         self.dtype = np.dtype(dtype)
         self.ndim = int(ndim)
+        self.batch = int(batch)
+        #: the shape of the arrays the plan transforms: (rows, cols), or (batch, rows, cols)
+        self.array_shape = self.shape if self.batch == 1 else (self.batch,) + self.shape
         self.plan_s = 0.0
 
     def _check(self, a) -> None:
-        if tuple(a.shape) != self.shape or a.dtype != self.dtype or not a.flags.c_contiguous:
+        shape = tuple(a.shape)
+        if shape == (1,) + self.shape and self.batch == 1:
+            shape = self.shape  # a batch of one
+        if shape != self.array_shape or a.dtype != self.dtype or not a.flags.c_contiguous:
             raise ClisarValueError(
-                f"array: this {self.provider} plan transforms C-contiguous {self.shape} {self.dtype} arrays, "
+                f"array: this {self.provider} plan transforms C-contiguous {self.array_shape} {self.dtype} arrays, "
                 f"got shape {tuple(a.shape)} dtype {a.dtype} (c_contiguous={a.flags.c_contiguous})"
             )
 
     @abc.abstractmethod
-    def forward(self, a: cl_array.Array) -> cl_array.Array:
-        """Forward unitary transform of ``a`` in place; returns ``a``."""
+    def forward(self, a: cl_array.Array, runs=None) -> cl_array.Array:
+        """Forward unitary transform of ``a`` in place; returns ``a``. ``runs``: for a batched
+        plan, the (start, stop) ranges of problems to transform (None: all); a provider may
+        transform more (VkFFT transforms the whole batch)."""
 
     @abc.abstractmethod
-    def inverse(self, a: cl_array.Array) -> cl_array.Array:
-        """Inverse unitary transform of ``a`` in place; returns ``a``."""
+    def inverse(self, a: cl_array.Array, runs=None) -> cl_array.Array:
+        """Inverse unitary transform of ``a`` in place; returns ``a`` (``runs`` as for forward)."""
 
     def __repr__(self) -> str:
-        return f"<FFTPlan {self.provider} {self.shape} {self.dtype} {self.ndim}-D plan {self.plan_s:.3f} s>"
+        return f"<FFTPlan {self.provider} {self.array_shape} {self.dtype} {self.ndim}-D plan {self.plan_s:.3f} s>"
 
 
 class _VkFFTPlan(FFTPlan):
     provider = "vkfft"
 
-    def __init__(self, device, shape, dtype, ndim=2):
-        super().__init__(device, shape, dtype, ndim)
+    def __init__(self, device, shape, dtype, ndim=2, batch=1):
+        super().__init__(device, shape, dtype, ndim, batch)
         try:
             from pyvkfft.opencl import VkFFTApp
         except ImportError as exc:  # pyvkfft is the optional extra clisar[gpu]
@@ -135,23 +145,23 @@ class _VkFFTPlan(FFTPlan):
                               "or use fft='host'") from None
         t0 = time.perf_counter()
         try:
-            self._app = VkFFTApp(self.shape, self.dtype, queue=device.queue, ndim=self.ndim, inplace=True,
+            self._app = VkFFTApp(self.array_shape, self.dtype, queue=device.queue, ndim=self.ndim, inplace=True,
                                  norm="ortho")
         except Exception as exc:  # VkFFT reports unsupported sizes/devices with assorted exception types
             raise DeviceError(
-                f"fft: VkFFT cannot plan a {self.shape} {self.dtype} transform on {device.info.describe()}: {exc}; "
+                f"fft: VkFFT cannot plan a {self.array_shape} {self.dtype} transform on {device.info.describe()}: {exc}; "
                 f"use fft='host'"
             ) from None
         self.plan_s = time.perf_counter() - t0
 
-    def forward(self, a):
+    def forward(self, a, runs=None):
         self._check(a)
-        self._app.fft(a, queue=self.device.queue)
+        self._app.fft(a if a.shape == self.array_shape else a.reshape(self.array_shape), queue=self.device.queue)
         return a
 
-    def inverse(self, a):
+    def inverse(self, a, runs=None):
         self._check(a)
-        self._app.ifft(a, queue=self.device.queue)
+        self._app.ifft(a if a.shape == self.array_shape else a.reshape(self.array_shape), queue=self.device.queue)
         return a
 
 
@@ -167,15 +177,15 @@ class _HostPlan(FFTPlan):
 
     provider = "host"
 
-    def __init__(self, device, shape, dtype, ndim=2):
-        super().__init__(device, shape, dtype, ndim)
+    def __init__(self, device, shape, dtype, ndim=2, batch=1):
+        super().__init__(device, shape, dtype, ndim, batch)
         self._axes = (-2, -1) if self.ndim == 2 else (-1,)
         self.workers = _host_workers()
         t0 = time.perf_counter()
         self._load()
         # host libraries cache twiddle factors (pocketfft) or commit descriptors (MKL) per shape
         # on first use: pay that here, not in a solver loop
-        scratch = np.zeros(self.shape, self.dtype)
+        scratch = np.zeros(self.array_shape, self.dtype)
         self._transform(scratch, True)
         self._transform(scratch, False)
         self.plan_s = time.perf_counter() - t0
@@ -192,24 +202,28 @@ class _HostPlan(FFTPlan):
         if not np.shares_memory(out, view):  # scipy writes in place for contiguous complex input
             view[...] = out
 
-    def _run(self, a, forward: bool):
+    def _run(self, a, forward: bool, runs=None):
         import pyopencl as cl
 
         self._check(a)
         queue = self.device.queue
         view, _ = cl.enqueue_map_buffer(queue, a.base_data, cl.map_flags.READ | cl.map_flags.WRITE,
-                                        a.offset, self.shape, self.dtype, is_blocking=True)
+                                        a.offset, self.array_shape, self.dtype, is_blocking=True)
         try:
-            self._transform(view, forward)
+            if runs is None or self.batch == 1:
+                self._transform(view, forward)
+            else:  # only the problems still iterating (each run is a contiguous block of them)
+                for start, stop in runs:
+                    self._transform(view[start:stop], forward)
         finally:
             view.base.release(queue)
         return a
 
-    def forward(self, a):
-        return self._run(a, True)
+    def forward(self, a, runs=None):
+        return self._run(a, True, runs)
 
-    def inverse(self, a):
-        return self._run(a, False)
+    def inverse(self, a, runs=None):
+        return self._run(a, False, runs)
 
 
 class _MklPlan(_HostPlan):
@@ -243,12 +257,13 @@ _PLANS_LOCK = threading.Lock()
 
 
 def fft_plan(device: Any = None, shape: tuple[int, int] | None = None, dtype: npt.DTypeLike = np.complex64,
-             fft: str = "auto", ndim: int = 2) -> FFTPlan:
+             fft: str = "auto", ndim: int = 2, batch: int = 1) -> FFTPlan:
     """The cached plan for an in-place unitary FFT of a (rows, cols) array of ``dtype``.
 
     ``fft``: ``"auto"`` | ``"vkfft"`` | ``"host"`` | ``"mkl"`` (see the module docstring). ``ndim``: 2 (the
-    2-D transform) or 1 (a 1-D transform of every row). complex128 with ``"vkfft"`` needs
-    cl_khr_fp64 on the device.
+    2-D transform) or 1 (a 1-D transform of every row). ``batch``: B > 1 plans B transforms of
+    a (B, rows, cols) array in one call. complex128 with ``"vkfft"`` needs cl_khr_fp64 on the
+    device.
     """
     dev = get_device(device)
     provider = resolve_provider(dev, fft)
@@ -257,17 +272,19 @@ def fft_plan(device: Any = None, shape: tuple[int, int] | None = None, dtype: np
     shape = (int(shape[0]), int(shape[1]))
     if ndim not in (1, 2) or isinstance(ndim, bool):
         raise ClisarValueError(f"ndim: expected 1 (along rows) or 2, got {ndim!r}")
+    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ClisarValueError(f"batch: expected a positive integer (problems per call), got {batch!r}")
     dt = np.dtype(dtype)
     if dt not in _DTYPES:
         raise ClisarTypeError(f"dtype: expected complex64 or complex128, got {dt}")
     if provider == "vkfft" and dt == np.complex128 and not dev.fp64:
         raise PrecisionError(f"dtype: complex128 FFTs with fft='vkfft' need cl_khr_fp64, which {dev.info.describe()} lacks; use complex64 or fft='host'")
-    key = (dev.context.int_ptr, dev.queue.int_ptr, shape, dt.str, provider, int(ndim))
+    key = (dev.context.int_ptr, dev.queue.int_ptr, shape, dt.str, provider, int(ndim), int(batch))
     with _PLANS_LOCK:
         plan = _PLANS.get(key)
         if plan is None:
             cls = {"vkfft": _VkFFTPlan, "host": _HostPlan, "mkl": _MklPlan}[provider]
-            plan = cls(dev, shape, dt, int(ndim))
+            plan = cls(dev, shape, dt, int(ndim), int(batch))
             _PLANS[key] = plan
     if plan.device is not dev:  # an emulated twin shares the queue: return a view bound to it
         twin = object.__new__(type(plan))

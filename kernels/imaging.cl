@@ -610,3 +610,354 @@ void sbl_update(__global real *W, __global real *X, __global real *Alpha, __glob
 {
     REDUCING_PASS(SBL4, SBL1)
 }
+
+/* ==========================================================================================
+ * Batched solves (clisar/imaging/batch.py): B problems of one grid side by side. Launched with
+ * global size (gsize, B) and local size (WG, 1): problem p = get_global_id(1) works on offset
+ * p*n of every grid buffer (the mask at p*dstride: 0 when one mask serves every problem), takes
+ * its scalars from kp[p*NKP + ...] and writes its NSUM partial sums per work-group at
+ * partial[(p*G + group)*NSUM] (G = get_num_groups(0)). The bodies are the single kernels'.
+ *
+ * A problem whose state[p*NSTATE + ST_ACTIVE] is 0 returns at once: converged problems stop
+ * changing while the others continue. The control kernels (one work-item per problem) reduce
+ * the partial sums in `acc` (double where the device has it, as the host does for a single
+ * solve), record the history row, apply the stopping test and the penalty rule, and write the
+ * next iteration's scalars: an iteration is launches only, and the host reads the small state
+ * array back every few iterations.
+ * ======================================================================================== */
+#ifdef cl_khr_fp64
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+typedef double acc;
+#define ACC_NAN ((double)NAN)
+#else
+typedef float acc;
+#define ACC_NAN NAN
+#endif
+
+#define NKP 12
+#define KP_A 0      /* fourier_update: a (ADMM 1/(1+rho); FISTA 1) */
+#define KP_B 1      /* fourier_update: bw (ADMM rho/(1+rho); FISTA 0) */
+#define KP_T 2      /* soft threshold */
+#define KP_ALPHA 3  /* over-relaxation */
+#define KP_KAPPA 4  /* penalty change rho_old/rho_new (1: none) */
+#define KP_P1 5     /* robust prox parameters p1, p2, p3, hd (see robust_update) */
+#define KP_P2 6
+#define KP_P3 7
+#define KP_HD 8
+#define KP_BETA 9   /* FISTA momentum */
+
+#define NSTATE 4
+#define ST_ACTIVE 0
+#define ST_ITER 1
+#define ST_CONVERGED 2
+
+#define NCTL 32
+#define C_RHO 0
+#define C_LAM 1
+#define C_TOL 2
+#define C_FLOOR 3
+#define C_SCALE 4
+#define C_TNORM2 5
+#define C_MU 6
+#define C_TAU 7
+#define C_RHO_MIN 8
+#define C_RHO_MAX 9
+#define C_ADAPTIVE 10
+#define C_FREEZE 11
+#define C_FLOOR_AT 12
+#define C_EVERY 13
+#define C_RELATIVE 14
+#define C_NOBS 15
+#define C_NALL 16
+#define C_ALPHA 17
+#define C_DELTA 18
+#define C_LOSS_UNIT 19
+#define C_PEN_UNIT 20
+#define C_FT 21
+#define C_VL1 22
+#define C_MAXIT 23
+
+#define NHIST 5     /* objective, primal, dual, penalty, nmse (the solver's units) */
+
+#define BATCH_PROLOGUE                                                                       \
+    const int p = get_global_id(1);                                                          \
+    if (state[p * NSTATE + ST_ACTIVE] == 0)                                                  \
+        return;                                                                              \
+    const size_t off = 2 * (size_t)n * p;                                                    \
+    partial += (size_t)p * get_num_groups(0) * NSUM;                                         \
+    kp += p * NKP;
+
+__kernel __attribute__((reqd_work_group_size(WG, 1, 1)))
+void batch_fourier_update(__global real *W, __global const real *Y, __global const uchar *D, const int dstride,
+                          __global const real *kp, __global const int *state,
+                          const int n, const int nq, const int qa, const int ql, const int qs,
+                          __global real *partial)
+{
+    BATCH_PROLOGUE
+    W += off;
+    Y += off;
+    D += (size_t)dstride * p;
+    const real a = kp[KP_A], bw = kp[KP_B], e = 1;
+    REDUCING_PASS(FOURIER4, FOURIER1)
+}
+
+__kernel __attribute__((reqd_work_group_size(WG, 1, 1)))
+void batch_admm_shrink(__global real *W, __global real *Z, __global real *U, __global const real *T,
+                       const int has_truth, __global const real *kp, __global const int *state,
+                       const int n, const int nq, const int qa, const int ql, const int qs,
+                       __global real *partial)
+{
+    BATCH_PROLOGUE
+    W += off;
+    Z += off;
+    U += off;
+    T += has_truth ? off : 0;
+    const real t = kp[KP_T], alpha = kp[KP_ALPHA];
+    REDUCING_PASS(SHRINK4, SHRINK1)
+}
+
+__kernel __attribute__((reqd_work_group_size(WG, 1, 1)))
+void batch_robust_update(__global real *W, __global const real *Y, __global const uchar *D, const int dstride,
+                         __global real *R, __global real *U1, __global const real *kp, __global const int *state,
+                         const int n, const int nq, const int qa, const int ql, const int qs,
+                         __global real *partial)
+{
+    BATCH_PROLOGUE
+    W += off;
+    Y += off;
+    R += off;
+    U1 += off;
+    D += (size_t)dstride * p;
+    const real alpha = kp[KP_ALPHA], p1 = kp[KP_P1], p2 = kp[KP_P2], p3 = kp[KP_P3], hd = kp[KP_HD];
+    REDUCING_PASS(ROBUST4, ROBUST1)
+}
+
+__kernel __attribute__((reqd_work_group_size(WG, 1, 1)))
+void batch_huber_gradient(__global real *W, __global const real *Y, __global const uchar *D, const int dstride,
+                          __global const real *kp, __global const int *state,
+                          const int n, const int nq, const int qa, const int ql, const int qs,
+                          __global real *partial)
+{
+    BATCH_PROLOGUE
+    W += off;
+    Y += off;
+    D += (size_t)dstride * p;
+    const real hd = kp[KP_HD];
+    REDUCING_PASS(HUBER4, HUBER1)
+}
+
+__kernel __attribute__((reqd_work_group_size(WG, 1, 1)))
+void batch_fista_shrink(__global real *W, __global real *X, __global const real *T, const int has_truth,
+                        __global const real *kp, __global const int *state,
+                        const int n, const int nq, const int qa, const int ql, const int qs,
+                        __global real *partial)
+{
+    BATCH_PROLOGUE
+    W += off;
+    X += off;
+    T += has_truth ? off : 0;
+    const real t = kp[KP_T], beta = kp[KP_BETA];
+    REDUCING_PASS(FISTA4, FISTA1)
+}
+
+/* The penalty change of every problem whose rule changed rho in the last control pass
+ * (kappa != 1): W += (1 - kappa) U, U *= kappa, and U1 *= kappa when has_u1 (robust ADMM).
+ * Launched like the reducing kernels (global (gsize, B)); work-item g handles the reals
+ * e = g*ea, g*ea + es, ... below min(n2, g*ea + el), and a problem with kappa = 1 returns at
+ * once, so the pass costs nothing on the (most) iterations where no penalty changes. */
+__kernel __attribute__((reqd_work_group_size(WG, 1, 1)))
+void batch_rescale(__global real *W, __global real *U, __global real *U1, const int has_u1,
+                   __global const real *kp, __global const int *state,
+                   const int n2, const int ea, const int el, const int es)
+{
+    const int p = get_global_id(1);
+    const real kappa = kp[p * NKP + KP_KAPPA];
+    if (kappa == (real)1 || state[p * NSTATE + ST_ACTIVE] == 0)
+        return;
+    const size_t off = (size_t)n2 * p;
+    W += off;
+    U += off;
+    U1 += has_u1 ? off : 0;
+    const int e0 = get_global_id(0) * ea;
+    const int eend = min(n2, e0 + el);
+    for (int e = e0; e < eend; e += es) {
+        real u = U[e];
+        W[e] += ((real)1 - kappa) * u;
+        U[e] = kappa * u;
+        if (has_u1)
+            U1[e] *= kappa;
+    }
+}
+
+/* Problem p's NSUM sums of one slot, added over its work-groups in order (as the host adds them). */
+inline void group_sums(__global const real *partial, const int groups, const int p, acc *out)
+{
+    for (int k = 0; k < NSUM; ++k)
+        out[k] = 0;
+    __global const real *q = partial + (size_t)p * groups * NSUM;
+    for (int g = 0; g < groups; ++g)
+        for (int k = 0; k < NSUM; ++k)
+            out[k] += (acc)q[g * NSUM + k];
+}
+
+/* The adaptive penalty rule of AdmmOptions.next_rho (clisar/imaging/admm.py). */
+inline acc next_rho(__global const acc *c, const int k, const acc rho, acc r, acc s, const acc r_scale,
+                    const acc s_scale, const acc floor)
+{
+    if (c[C_ADAPTIVE] == 0 || k > (int)c[C_FREEZE])
+        return rho;
+    if (k == (int)c[C_FLOOR_AT])
+        return fmin(fmax(rho, floor), c[C_RHO_MAX]);
+    if (k % (int)c[C_EVERY])
+        return rho;
+    if (c[C_RELATIVE] != 0) {
+        r = r / fmax(r_scale, (acc)1e-300);
+        s = s / fmax(s_scale, (acc)1e-300);
+    }
+    if (r > c[C_MU] * s)
+        return fmin(rho * c[C_TAU], c[C_RHO_MAX]);
+    if (s > c[C_MU] * r)
+        return fmax(rho / c[C_TAU], c[C_RHO_MIN]);
+    return rho;
+}
+
+/* Iteration k's bookkeeping common to every control kernel: the history row, then stop
+ * (converged, or the last iteration). Returns 1 when the problem goes on. */
+inline int record_and_test(__global acc *hist, __global int *st, __global const acc *c, const int p, const int k,
+                           const acc obj, const acc pri, const acc dual, const acc pen, const acc nm,
+                           const int converged)
+{
+    __global acc *h = hist + ((size_t)p * (int)c[C_MAXIT] + (k - 1)) * NHIST;
+    h[0] = obj;
+    h[1] = pri;
+    h[2] = dual;
+    h[3] = pen;
+    h[4] = nm;
+    st[ST_ITER] = k;
+    if (converged) {
+        st[ST_CONVERGED] = 1;
+        st[ST_ACTIVE] = 0;
+        return 0;
+    }
+    if (k >= (int)c[C_MAXIT]) {
+        st[ST_ACTIVE] = 0;
+        return 0;
+    }
+    return 1;
+}
+
+/* ADMM (l2) after batch_fourier_update (slot 0) and batch_admm_shrink (slot 1), as
+ * admm.solve_device does on the host. */
+__kernel void batch_admm_control(__global const real *partial0, __global const real *partial1, const int groups,
+                                 __global acc *ctl, __global real *kp, __global int *state, __global acc *hist,
+                                 const int nb)
+{
+    const int p = get_global_id(0);
+    if (p >= nb || state[p * NSTATE + ST_ACTIVE] == 0)
+        return;
+    __global acc *c = ctl + p * NCTL;
+    __global int *st = state + p * NSTATE;
+    __global real *q = kp + p * NKP;
+    acc fs[NSUM], ss[NSUM];
+    group_sums(partial0, groups, p, fs);
+    group_sums(partial1, groups, p, ss);
+    const int k = st[ST_ITER] + 1;
+    const acc rho = c[C_RHO], lam = c[C_LAM], tol = c[C_TOL], fl = c[C_FLOOR], sc = c[C_SCALE];
+    const acc c2 = rho / ((acc)1 + rho);
+    const acc r = sqrt(ss[0]), s = rho * sqrt(ss[1]);
+    const acc nx = sqrt(ss[2]), nz = sqrt(ss[3]), nu = sqrt(ss[4]);
+    const acc obj = (acc)0.5 * c2 * c2 * fs[0] + lam * ss[5];
+    const acc nm = c[C_TNORM2] > 0 ? ss[6] / c[C_TNORM2] : ACC_NAN;
+    const int conv = r <= tol * fmax(nx, nz) + fl && s <= tol * rho * nu + fl;
+    q[KP_KAPPA] = 1;
+    if (!record_and_test(hist, st, c, p, k, obj * sc * sc, r * sc, s * sc, rho, nm, conv))
+        return;
+    const acc nobs = c[C_NOBS], nall = c[C_NALL];
+    const acc floor = (nobs / nall) * fmax((acc)1 - ss[7] / fmax(nobs, (acc)1), (acc)0.02);
+    const acc nr = next_rho(c, k, rho, r, s, fmax(nx, nz), rho * nu, floor);
+    if (nr != rho) {
+        q[KP_KAPPA] = (real)(rho / nr);
+        c[C_RHO] = nr;
+    }
+    q[KP_A] = (real)((acc)1 / ((acc)1 + nr));
+    q[KP_B] = (real)(nr / ((acc)1 + nr));
+    q[KP_T] = (real)(lam / nr);
+}
+
+/* The robust ADMM (LAD: C_DELTA < 0; Huber: its delta) after batch_robust_update (slot 0) and
+ * batch_admm_shrink (slot 1), as robust.solve_device does on the host. */
+__kernel void batch_robust_control(__global const real *partial0, __global const real *partial1, const int groups,
+                                   __global acc *ctl, __global real *kp, __global int *state, __global acc *hist,
+                                   const int nb)
+{
+    const int p = get_global_id(0);
+    if (p >= nb || state[p * NSTATE + ST_ACTIVE] == 0)
+        return;
+    __global acc *c = ctl + p * NCTL;
+    __global int *st = state + p * NSTATE;
+    __global real *q = kp + p * NKP;
+    acc fs[NSUM], ss[NSUM];
+    group_sums(partial0, groups, p, fs);
+    group_sums(partial1, groups, p, ss);
+    const int k = st[ST_ITER] + 1;
+    const acc rho = c[C_RHO], lam = c[C_LAM], tol = c[C_TOL], fl = c[C_FLOOR], sc = c[C_SCALE];
+    const acc pu = c[C_PEN_UNIT];
+    const acc r = sqrt(fs[0] + ss[0]), s = rho * sqrt(fs[1] + ss[1]);
+    const acc r_scale = fmax(fmax(sqrt(fs[2] + ss[2]), sqrt(fs[3] + ss[3])), sqrt(fs[6]));
+    const acc s_scale = rho * sqrt(fs[4] + ss[4]);
+    const acc nm = c[C_TNORM2] > 0 ? ss[6] / c[C_TNORM2] : ACC_NAN;
+    const int conv = r <= tol * r_scale + fl && s <= tol * s_scale + rho * fl;
+    q[KP_KAPPA] = 1;
+    if (!record_and_test(hist, st, c, p, k, (fs[5] + lam * ss[5]) * c[C_LOSS_UNIT], r * sc, s * sc * pu, rho * pu,
+                         nm, conv))
+        return;
+    const acc nr = next_rho(c, k, rho, r, s, r_scale, s_scale, (acc)0);
+    if (nr != rho) {
+        q[KP_KAPPA] = (real)(rho / nr);
+        c[C_RHO] = nr;
+    }
+    const acc dn = c[C_DELTA];
+    if (dn < 0) {
+        q[KP_P1] = (real)((acc)1 / nr);
+        q[KP_P2] = (real)((acc)1 / nr);
+        q[KP_P3] = 0;
+        q[KP_HD] = -1;
+    } else {
+        q[KP_P1] = (real)(dn / nr);
+        q[KP_P2] = (real)(dn * ((acc)1 + nr) / nr);
+        q[KP_P3] = (real)(nr / ((acc)1 + nr));
+        q[KP_HD] = (real)dn;
+    }
+    q[KP_T] = (real)(lam / nr);
+}
+
+/* FISTA (l2: C_DELTA < 0; Huber: its delta) after the data step (slot 0) and
+ * batch_fista_shrink (slot 1), as fista.solve_device does on the host. */
+__kernel void batch_fista_control(__global const real *partial0, __global const real *partial1, const int groups,
+                                  __global acc *ctl, __global real *kp, __global int *state, __global acc *hist,
+                                  const int nb)
+{
+    const int p = get_global_id(0);
+    if (p >= nb || state[p * NSTATE + ST_ACTIVE] == 0)
+        return;
+    __global acc *c = ctl + p * NCTL;
+    __global int *st = state + p * NSTATE;
+    __global real *q = kp + p * NKP;
+    acc fs[NSUM], ss[NSUM];
+    group_sums(partial0, groups, p, fs);
+    group_sums(partial1, groups, p, ss);
+    const int k = st[ST_ITER] + 1;
+    const acc lam = c[C_LAM], sc = c[C_SCALE];
+    const acc step = sqrt(ss[0]);
+    const acc data_term = c[C_DELTA] < 0 ? (acc)0.5 * fs[0] : fs[0];
+    const acc obj = (data_term + lam * c[C_VL1]) * sc * sc;
+    const acc nm = c[C_TNORM2] > 0 ? ss[4] / c[C_TNORM2] : ACC_NAN;
+    c[C_VL1] = ss[3];
+    const int conv = step <= c[C_TOL] * sqrt(ss[1]) + c[C_FLOOR];
+    if (!record_and_test(hist, st, c, p, k, obj, step * sc, ACC_NAN, (acc)1, nm, conv))
+        return;
+    const acc t = c[C_FT];
+    const acc t_next = (acc)0.5 * ((acc)1 + sqrt((acc)1 + (acc)4 * t * t));
+    q[KP_BETA] = (real)((t - (acc)1) / t_next);
+    c[C_FT] = t_next;
+}

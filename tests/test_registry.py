@@ -11,6 +11,7 @@ import pytest
 import clisar
 from clisar import imaging as im
 from clisar.errors import ClisarValueError
+from clisar.imaging import calls as calls_mod
 from clisar.imaging import estimation, methods
 from clisar.scene import DEFAULT_SCENE, SceneError
 
@@ -83,7 +84,7 @@ def test_motion_estimation_runs_once_before_the_solver(monkeypatch):
         calls.append(kw["formation"])
         return real(*args, **kw)
 
-    monkeypatch.setattr(im, "estimate_motion", counting)
+    monkeypatch.setattr(calls_mod, "estimate_motion", counting)
     res = im.reconstruct(y, mask, method="iadmm", autofocus="pga", engine="numpy")
     assert calls == ["rd"] and res.motion is not None and res.motion.autofocus == "pga"
     assert res.autofocus == "pga" and res.phase_estimate_rad is res.motion.phase_estimate_rad

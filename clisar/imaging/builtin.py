@@ -23,7 +23,8 @@ from . import sbl as _sbl
 from .methods import MethodProblem, register_method
 from .problem import KERNEL_SETS
 
-__all__ = ["solve_rd", "solve_omp", "solve_admm", "solve_fista", "solve_sbl", "sbl_noise_var", "SBL_NOISE"]
+__all__ = ["solve_rd", "solve_omp", "solve_admm", "solve_fista", "solve_sbl", "sbl_noise_var", "SBL_NOISE",
+           "device_problem"]
 
 _LASSO_LOSSES = ("l2", "lad", "huber")
 _ADMM_OPTIONS = ("rho", "alpha")
@@ -123,21 +124,41 @@ def solve_admm(problem: MethodProblem) -> dict:
             z, k, conv = _robust.solve_numpy(prob.y, prob.d, lam, opts, delta=delta, max_iter=max_iter, tol=tol,
                                              truth=prob.truth, recorder=rec)
             return {"image": z, "iterations": k, "converged": conv}
-        lad = problem.loss == "lad"
+        _, b = device_problem(problem)
         zn, k, conv = _robust.solve_device(
-            problem.ops, prob.y / s, prob.d, lam if lad else lam / s, opts.scaled(s) if lad else opts,
-            delta_n=None if lad else delta / s, max_iter=max_iter, tol=tol, floor_n=_floor(problem) / s,
-            truth_n=_truth_n(problem), recorder=rec, scale=s, loss_unit=(s if lad else s * s),
-            penalty_unit=(1.0 / s if lad else 1.0))
+            problem.ops, b.y_n, b.d, b.lam_n, b.opts, delta_n=b.delta_n, max_iter=max_iter, tol=tol, floor_n=b.floor_n,
+            truth_n=b.truth_n, recorder=rec, scale=s, loss_unit=b.loss_unit, penalty_unit=b.penalty_unit)
         return {"image": zn.astype(np.complex128) * s, "iterations": k, "converged": conv}
     if problem.engine == "numpy":
         z, k, conv = _admm.solve_numpy(prob.y, prob.d, lam, opts, max_iter=max_iter, tol=tol, truth=prob.truth,
                                        recorder=rec)
         return {"image": z, "iterations": k, "converged": conv}
-    zn, k, conv = _admm.solve_device(problem.ops, _device_data(problem) / s, prob.d, lam / s, opts, max_iter=max_iter,
-                                     tol=tol, floor_n=_floor(problem) / s, truth_n=_truth_n(problem), recorder=rec,
-                                     scale=s)
+    _, b = device_problem(problem)
+    zn, k, conv = _admm.solve_device(problem.ops, b.y_n, b.d, b.lam_n, b.opts, max_iter=max_iter, tol=tol,
+                                     floor_n=b.floor_n, truth_n=b.truth_n, recorder=rec, scale=s)
     return {"image": zn.astype(np.complex128) * s, "iterations": k, "converged": conv}
+
+
+def device_problem(problem: MethodProblem):
+    """(family, :class:`~.batch.BatchProblem`) of a built-in ADMM or FISTA solve on the
+    range-Doppler model: the normalised data, λ, δ, penalty options and floors that the single
+    device solvers and the batched ones (:mod:`.batch`) take."""
+    from .batch import BatchProblem
+
+    prob, s = problem.prepared, problem.prepared.scale
+    common = dict(d=prob.d, floor_n=_floor(problem) / s, scale=s, truth_n=_truth_n(problem))
+    if problem.method.name == "fista":
+        delta = problem.delta
+        return "fista", BatchProblem(y_n=_device_data(problem) / s, lam_n=problem.lam / s,
+                                     delta_n=None if delta is None else delta / s, **common)
+    if problem.loss == "l2":
+        return "admm", BatchProblem(y_n=_device_data(problem) / s, lam_n=problem.lam / s, opts=problem.penalty,
+                                    **common)
+    lad = problem.loss == "lad"
+    return "robust", BatchProblem(y_n=prob.y / s, lam_n=problem.lam if lad else problem.lam / s,
+                                  opts=problem.penalty.scaled(s) if lad else problem.penalty,
+                                  delta_n=None if lad else problem.delta / s, loss_unit=(s if lad else s * s),
+                                  penalty_unit=(1.0 / s if lad else 1.0), **common)
 
 
 register_method("admm", label="ADMM", losses=_LASSO_LOSSES, formations=("rd", "polar", "backprojection"),
@@ -168,10 +189,9 @@ def solve_fista(problem: MethodProblem) -> dict:
                                         truth=prob.truth, recorder=rec, delta=delta)
         return {"image": x, "iterations": k, "converged": conv}
     s = prob.scale
-    xn, k, conv = _fista.solve_device(problem.ops, _device_data(problem) / s, prob.d, lam / s,
-                                      max_iter=problem.max_iter, tol=problem.tol, floor_n=_floor(problem) / s,
-                                      truth_n=_truth_n(problem), recorder=rec, scale=s,
-                                      delta_n=None if delta is None else delta / s)
+    _, b = device_problem(problem)
+    xn, k, conv = _fista.solve_device(problem.ops, b.y_n, b.d, b.lam_n, max_iter=problem.max_iter, tol=problem.tol,
+                                      floor_n=b.floor_n, truth_n=b.truth_n, recorder=rec, scale=s, delta_n=b.delta_n)
     return {"image": xn.astype(np.complex128) * s, "iterations": k, "converged": conv}
 
 

@@ -97,6 +97,16 @@ class Problem:
         return np.fft.ifft2(np.where(self.d, y, 0).astype(np.complex128), norm="ortho")
 
 
+def sq_norm(a: np.ndarray) -> float:
+    """‖a‖² as an elementwise sum: BLAS reductions (``np.linalg.norm``, ``np.vdot``) wake a
+    thread pool that, on a busy machine or beside the OpenCL runtime's threads, costs
+    milliseconds per call on arrays this small."""
+    v = np.ascontiguousarray(a)
+    if np.iscomplexobj(v):
+        v = v.view(v.real.dtype)
+    return float(np.sum(v * v, dtype=np.float64))
+
+
 def _as_complex(name: str, value, dtype=None, check_finite=True) -> np.ndarray:
     a = np.asarray(value)
     if a.dtype == np.bool_ or not (np.issubdtype(a.dtype, np.number)):
@@ -205,7 +215,7 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
         raise ClisarValueError("separable: True needs a per-pulse mask (every range row observed on each observed pulse) "
                                f"and upsample=1; got upsample={up} and a mask that varies along range; pass None or False")
     return Problem(y=yy, d=dd, data_shape=(m, n), image_shape=(r, c), dtype=np.dtype(y.dtype), scale=scale,
-                   aty_norm=float(np.linalg.norm(aty)), truth=t, range_axis=ra, cross_range_axis=ca, axis_unit=unit,
+                   aty_norm=math.sqrt(sq_norm(aty)), truth=t, range_axis=ra, cross_range_axis=ca, axis_unit=unit,
                    separable=bool(separable), gain=gain, doppler_axis=da)
 
 
@@ -470,7 +480,7 @@ def objective(prob: Problem, image_unshifted: np.ndarray, lam: float, loss: str 
     r = np.where(prob.d, np.fft.fft2(x, norm="ortho") - prob.y, 0)
     mag = np.abs(r)
     if loss == "l2":
-        data = 0.5 * float(np.vdot(r, r).real)
+        data = 0.5 * sq_norm(r)
     elif loss == "lad":
         data = float(mag.sum())
     else:
@@ -510,7 +520,7 @@ KERNEL_SETS = {
 _SCATTER_ITEMS = 64  # work-items of omp_scatter, whatever the support size (see the kernel)
 
 
-def _ops_defines(dev, double: bool, wg: int) -> dict:
+def ops_defines(dev, double: bool, wg: int) -> dict:
     """imaging.cl's defines: precision, work-group size WG, and VL lanes per vector load or store
     (the device's native width in that precision)."""
     return {"REAL_DOUBLE": int(double), "WG": wg, "VL": dev.vector_lanes("double" if double else "float", choices=(4, 8))}
@@ -524,8 +534,31 @@ def _gpu_group(dev) -> int:
 
 def _program_variants(dev) -> list[tuple[str, dict]]:
     """(source, defines) of the imaging programs ``dev`` builds: both layouts, each precision."""
-    return [("imaging.cl", _ops_defines(dev, double, wg)) for double in ((False, True) if dev.fp64 else (False,))
+    return [("imaging.cl", ops_defines(dev, double, wg)) for double in ((False, True) if dev.fp64 else (False,))
             for wg in (1, _gpu_group(dev))]
+
+
+def work_split(dev, n: int, layout: str) -> tuple:
+    """(groups, wg, gsize, (n, nq, qa, ql, qs)) of imaging.cl's reducing kernels over ``n``
+    complex elements (see the kernel file's work split): "cpu" contiguous chunks, one
+    work-item per group; "gpu" interleaved work-items in groups of the device's size."""
+    if n >= 2**30:  # the kernels index interleaved pairs with 32-bit ints
+        raise ClisarValueError(f"data: an image grid of {n} pixels exceeds the device kernels' limit of 2^30 pixels")
+    nq = n // 4
+    cu = max(1, dev.info.compute_units)
+    if layout == "cpu":
+        wg = 1
+        groups = max(1, min(8 * cu, -(-nq // 64)))
+        chunk = max(1, -(-nq // groups))
+        groups = max(1, -(-nq // chunk))
+        qa, ql, qs = chunk, chunk, 1
+        gsize = groups
+    else:
+        wg = _gpu_group(dev)
+        groups = max(1, min(-(-max(nq, 1) // wg), 16 * cu))
+        gsize = groups * wg
+        qa, ql, qs = 1, nq, gsize
+    return groups, wg, gsize, (np.int32(n), np.int32(nq), np.int32(qa), np.int32(ql), np.int32(qs))
 
 
 class DeviceOps:
@@ -564,32 +597,15 @@ class DeviceOps:
         if layout not in ("cpu", "gpu"):
             raise ClisarValueError(f"layout: expected 'cpu' or 'gpu', got {layout!r}")
         n = self.shape[0] * self.shape[1]
-        if n >= 2**30:  # the kernels index interleaved pairs with 32-bit ints
-            raise ClisarValueError(f"data: an image grid of {self.shape} ({n} pixels) exceeds the device kernels' limit of 2^30 pixels")
-        nq = n // 4
-        cu = max(1, dev.info.compute_units)
-        if layout == "cpu":
-            wg = 1
-            groups = max(1, min(8 * cu, -(-nq // 64)))
-            chunk = max(1, -(-nq // groups))
-            groups = max(1, -(-nq // chunk))
-            qa, ql, qs = chunk, chunk, 1
-            gsize = groups
-        else:
-            wg = _gpu_group(dev)
-            groups = max(1, min(-(-max(nq, 1) // wg), 16 * cu))
-            gsize = groups * wg
-            qa, ql, qs = 1, nq, gsize
         self.layout = layout
-        self.groups, self.wg, self.gsize = groups, wg, gsize
-        self._args = (np.int32(n), np.int32(nq), np.int32(qa), np.int32(ql), np.int32(qs))
+        self.groups, self.wg, self.gsize, self._args = work_split(dev, n, layout)
         self.n = n
-        self._defines = _ops_defines(dev, self.double, wg)
+        self._defines = ops_defines(dev, self.double, self.wg)
         self.k: dict = {}
-        self._partial = [cla.zeros(self.queue, groups * NSUM, self.real) for _ in range(2)]
-        self._host_partial = [np.empty(groups * NSUM, self.real) for _ in range(2)]
-        self._best_val = cla.zeros(self.queue, groups, self.real)
-        self._best_idx = cla.zeros(self.queue, groups, np.int32)
+        self._partial = [cla.zeros(self.queue, self.groups * NSUM, self.real) for _ in range(2)]
+        self._host_partial = [np.empty(self.groups * NSUM, self.real) for _ in range(2)]
+        self._best_val = cla.zeros(self.queue, self.groups, self.real)
+        self._best_idx = cla.zeros(self.queue, self.groups, np.int32)
         for name in (KERNEL_NAMES if kernels is None else kernels):
             self._warm(name)
         self.setup_s = time.perf_counter() - t0

@@ -129,7 +129,7 @@ def solve_numpy(y, d, lam, opts: AdmmOptions, *, delta=None, max_iter, tol, trut
     return z, k, converged
 
 
-def _prox_params(rho: float, delta_n: float | None) -> tuple:
+def prox_params(rho: float, delta_n: float | None) -> tuple:
     """(p1, p2, p3, hd) of the ``robust_update`` kernel for penalty ρ (normalised units)."""
     if delta_n is None:
         return 1.0 / rho, 1.0 / rho, 0.0, -1.0
@@ -157,7 +157,7 @@ def solve_device(ops, y_n, d, lam_n, opts: AdmmOptions, *, delta_n=None, max_ite
     k = 0
     for k in range(1, max_iter + 1):
         ops.plan.forward(W)  # F(Z - U2)
-        ops.robust_update(W, Y, D, R, U1, a, *_prox_params(rho, delta_n), slot=0)
+        ops.robust_update(W, Y, D, R, U1, a, *prox_params(rho, delta_n), slot=0)
         ops.plan.inverse(W)  # X
         ops.admm_shrink(W, Z, U2, T, lam_n / rho, a, slot=1)
         fs, ss = ops.sums(0, 1)
