@@ -228,3 +228,20 @@ def test_runs_of_active_problems():
     assert _batch._runs(np.zeros(3, bool)) == []
     assert _batch.split(5, 10, 25) == [(0, 2), (2, 4), (4, 5)]
     assert _batch.split(3, 10, 1) == [(0, 1), (1, 2), (2, 3)]
+
+
+def test_per_problem_lam_grid_in_one_batch():
+    data, masks, truths = _scene(15, b=2)
+    grid = [0.02, 0.05, 0.1]
+    stacked = np.repeat(data, 3, axis=0)
+    res = clisar.ImagingPlan((M, N), method="iadmm").solve(stacked, np.repeat(masks, 3, axis=0),
+                                                          lam=np.tile(grid, 2))
+    assert len(res.chunks) == 1
+    for i, r in enumerate(res):
+        s = clisar.reconstruct(data[i // 3], masks[i // 3], lam=grid[i % 3])
+        assert r.lam_rel == pytest.approx(grid[i % 3]) and r.iterations == s.iterations
+        np.testing.assert_array_equal(r.image, s.image)
+    with pytest.raises(ClisarValueError, match="lam: expected one number or one per problem"):
+        clisar.ImagingPlan((M, N)).solve(stacked, np.repeat(masks, 3, axis=0), lam=[0.1, 0.2])
+    with pytest.raises(ClisarValueError, match="lam: method 'rd' takes no sparsity weight"):
+        clisar.ImagingPlan((M, N), method="rd").solve(data, masks, lam=0.1)

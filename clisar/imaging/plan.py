@@ -164,36 +164,40 @@ class ImagingPlan:
         return max(1, self.budget_bytes() // max(self.memory_bytes(1), 1))
 
     # -- solving ---------------------------------------------------------------------------
-    def solve(self, data, mask, *, truth=None, callback=None):
+    def solve(self, data, mask, *, truth=None, callback=None, lam=None):
         """Solve one problem ((M, N) data: an :class:`ImagingResult`) or a batch ((B, M, N):
         :class:`ImagingResults`); ``truth`` and ``callback`` as :func:`clisar.reconstruct`'s
-        (a batch's callback receives each row with its ``problem`` index)."""
-        return self._solve(data, mask, truth, callback, time.perf_counter())
+        (a batch's callback receives each row with its ``problem`` index). ``lam``: None (the
+        plan's), or numbers (one, or (B,) per problem: a λ grid in one batch) read through the
+        plan's ``lam_scale``."""
+        return self._solve(data, mask, truth, callback, time.perf_counter(), lam)
 
-    def _solve(self, data, mask, truth, callback, t_start):
+    def _solve(self, data, mask, truth, callback, t_start, lam=None):
         if callback is not None and not callable(callback):
             raise ClisarValueError(f"callback: expected a callable(record) or None, got {type(callback).__name__}")
         a = data if isinstance(data, np.ndarray) else np.asarray(data)
+        lams = _lams(lam, a.shape[0] if a.ndim == 3 else None, self._call)
         if a.ndim != 3:
             if a.ndim == 2 and self.shape is not None:
                 self._check_shape(a.shape, a.shape)
-            return self._single(a, mask, truth, callback, t_start)
+            call = self._call if lams is None else dataclasses.replace(self._call, lam=lams[0])
+            return self._single(a, mask, truth, callback, t_start, call)
         if self.shape is not None:
             self._check_shape(a.shape[1:], a.shape)
         if a.shape[0] == 0:
             raise ClisarValueError(f"data: expected at least one problem, got a batch of shape {a.shape}")
         b = a.shape[0]
-        return self._batch(a, _batch_masks(mask, b, a.shape[1:]), _batch_truths(truth, b), callback, t_start)
+        return self._batch(a, _batch_masks(mask, b, a.shape[1:]), _batch_truths(truth, b), callback, t_start, lams)
 
     def _check_shape(self, got, full):
         if tuple(got) != self.shape:
             raise ClisarValueError(f"data: this plan images ({self.shape[0]}, {self.shape[1]}) data (or a batch "
                                    f"(B, {self.shape[0]}, {self.shape[1]})), got shape {tuple(full)}")
 
-    def _single(self, data, mask, truth, callback, t_start):
+    def _single(self, data, mask, truth, callback, t_start, call=None):
         from .calls import estimated, form_image, form_rd
 
-        call = self._call
+        call = self._call if call is None else call
         if truth is not None or callback is not None:
             call = dataclasses.replace(call, truth=call.truth if truth is None else truth,
                                        callback=call.callback if callback is None else callback)
@@ -204,18 +208,19 @@ class ImagingPlan:
             return form_rd(call, data, mask, t_start, workspace=ws)
         return form_image(call, data, mask, t_start)
 
-    def _batch(self, data, masks, truths, callback, t_start):
+    def _batch(self, data, masks, truths, callback, t_start, lams=None):
         call = self._call
         family = _family(call)
+        calls = [call if lams is None else dataclasses.replace(call, lam=lams[i]) for i in range(data.shape[0])]
         if family is None:  # problem by problem, through this plan
             res = []
             for i in range(data.shape[0]):
                 cb = None if callback is None else _indexed(callback, i)
-                res.append(self._single(data[i], masks[i], truths[i], cb, time.perf_counter()))
+                res.append(self._single(data[i], masks[i], truths[i], cb, time.perf_counter(), calls[i]))
             return ImagingResults(res, time.perf_counter() - t_start, [(i, i + 1) for i in range(len(res))])
-        return self._batched(family, data, masks, truths, callback, t_start)
+        return self._batched(family, data, masks, truths, callback, t_start, calls)
 
-    def _batched(self, family, data, masks, truths, callback, t_start):
+    def _batched(self, family, data, masks, truths, callback, t_start, calls):
         from .calls import rd_result, rd_stage
 
         call = self._call
@@ -225,7 +230,7 @@ class ImagingPlan:
         ws = self._workspace if call.engine == "opencl" else None
         for i in range(b):
             t_i = time.perf_counter()
-            ci = dataclasses.replace(call, truth=call.truth if truths[i] is None else truths[i], callback=None)
+            ci = dataclasses.replace(calls[i], truth=call.truth if truths[i] is None else truths[i], callback=None)
             st = rd_stage(ci, data[i], masks[i], t_i, workspace=ws)
             stages.append((i, ci, st, t_i))
         # the problems a single solve would not iterate: the zero image, as _Job.solve returns it
@@ -302,6 +307,25 @@ def _family(call) -> str | None:
     if spec.name == "fista":
         return "fista"
     return "admm" if call.loss == "l2" else "robust"
+
+
+def _lams(lam, b, call) -> list | None:
+    """Per-problem λ values of a solve (None: the plan's), checked like reconstruct's ``lam``."""
+    if lam is None:
+        return None
+    if call.spec.lam == "none":
+        raise ClisarValueError(f"lam: method {call.method!r} takes no sparsity weight, got lam={lam!r}")
+    arr = np.atleast_1d(np.asarray(lam, dtype=object))
+    if arr.ndim != 1 or (b is None and arr.size != 1) or (b is not None and arr.size not in (1, b)):
+        raise ClisarValueError(f"lam: expected one number or one per problem ({b if b is not None else 1}), got "
+                               f"{np.shape(lam)}")
+    out = []
+    for v in arr:
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v) \
+                or v < 0:
+            raise ClisarValueError(f"lam: expected finite numbers >= 0 (read through lam_scale), got {v!r}")
+        out.append(float(v))
+    return out * (b if b is not None and len(out) == 1 else 1)
 
 
 def _history(rows: np.ndarray, wall: np.ndarray, units: dict, offset: float) -> History:
