@@ -28,7 +28,7 @@ from .sbr_scene import FULL_CHANNELS, SbrCentres
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable
 
-__all__ = ["Plan", "Simulation", "MethodResult", "RunResult", "PointTarget", "plan", "simulate", "image", "run", "score",
+__all__ = ["Plan", "Simulation", "MethodResult", "RunResult", "PointTarget", "plan", "simulate", "image", "image_many", "run", "score",
            "detection_measures", "point_targets", "impulse_measures", "radar_frequencies", "image_cross_range_axis_m",
            "ISOLATION_CELLS", "MAX_POINT_TARGETS", "IMPULSE_EXTENT_CELLS", "VISIBLE_AMPLITUDES_MAX"]
 
@@ -885,54 +885,199 @@ def image(sim: Simulation, methods: Iterable[str] | None = None, *, device: Any 
     the primary channel's under the method's label, another channel's as ``<label>_<channel>``
     (scored against the same method on that channel's clean echo and that channel's truth map).
     ``progress`` gets "reference solves" (every method's full-aperture reference, first), then
-    "imaging <name>" per result.
+    "imaging <name>" per result. The solves go through :func:`image_many`: the channels imaged
+    with identical settings are solved as one batch.
     """
-    scene = sim.scene
-    labels = list(methods) if methods is not None else list(scene.imaging.methods)
-    dev = device if device is not None else (scene.device or None)
-    step = progress or (lambda stage: None)
-    full = np.ones(sim.mask.shape, bool)
-    axes = dict(geometry=sim.geometry)
-    out, refs = {}, {}
-    # (name, label, channel, noisy echo, clean echo, truth map) of each result
-    jobs = []
-    for ch in _imaged_channels(sim):
-        if sim.channels_noisy is None or ch == "hh":  # the primary echo: the methods' own names
-            jobs += [(label, label, ch, sim.noisy, sim.clean, sim.truth) for label in labels]
+    return image_many([sim], methods, device=device, progress=progress)[0]
+
+
+#: the settings of the motion estimation: a method with any of them keeps an uncorrected solve
+_ESTIMATION_KEYS = ("autofocus", "range_alignment")
+
+
+def _same(a, b) -> bool:
+    """Equality of two settings values or axes (arrays compared element by element)."""
+    if a is b:
+        return True
+    if isinstance(a, dict) or isinstance(b, dict):
+        return (isinstance(a, dict) and isinstance(b, dict) and a.keys() == b.keys()
+                and all(_same(a[k], b[k]) for k in a))
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        if a is None or b is None:
+            return False
+        a, b = np.asarray(a), np.asarray(b)
+        return a.shape == b.shape and a.dtype == b.dtype and bool(np.array_equal(a, b))
+    try:
+        return type(a) is type(b) and bool(a == b)
+    except (TypeError, ValueError):
+        return False
+
+
+def _same_axes(g1: geometry.CPIGeometry, g2: geometry.CPIGeometry) -> bool:
+    """The axes an imaging plan takes from ``geometry=`` are equal for both geometries."""
+    return g1 is g2 or all(_same(getattr(g1, k, None), getattr(g2, k, None))
+                           for k in ("range_axis_m", "cross_range_axis_m", "doppler_axis_hz"))
+
+
+class _Problem:
+    """One solve of :func:`image_many`: sim ``s``, result ``name``, data, mask, NMSE truth."""
+
+    __slots__ = ("s", "name", "data", "mask", "truth", "result")
+
+    def __init__(self, s, name, data, mask, truth=None):
+        self.s, self.name, self.data, self.mask, self.truth, self.result = s, name, data, mask, truth, None
+
+
+def _grouped_problems(items, sims) -> list:
+    """``items`` ((settings, device, stackable, problem) in order) grouped into the batches one
+    plan solves: equal settings, device, data shape and dtype, NMSE truth given or not, and equal
+    geometry axes. A problem not ``stackable`` is solved alone (with its own sim's geometry)."""
+    groups: list = []  # [settings, device, [problems]]
+    open_groups: list = []  # the groups of stackable problems
+    for settings, dev, stackable, p in items:
+        if stackable:
+            for g in open_groups:
+                q = g[2][0]
+                if (_same(g[0], settings) and (g[1] is dev or _same(g[1], dev))
+                        and q.data.shape == p.data.shape and q.data.dtype == p.data.dtype
+                        and (q.truth is None) == (p.truth is None)
+                        and _same_axes(sims[q.s].geometry, sims[p.s].geometry)):
+                    g[2].append(p)
+                    break
+            else:
+                groups.append([settings, dev, [p]])
+                open_groups.append(groups[-1])
         else:
-            jobs += [(f"{label}_{ch}", label, ch, sim.channels_noisy[ch], sim.channels_clean[ch],
-                      sim.channels_truth[ch]) for label in labels]
-    targets = point_targets(sim) if jobs else []
-    if jobs:  # their own stage: each method's full-aperture noise-free image (the NMSE reference)
+            groups.append([settings, dev, [p]])
+    return groups
+
+
+def _formation(settings: dict, dev, geom: geometry.CPIGeometry) -> str:
+    """The formation a reconstruct call with ``settings`` on data of ``geom`` images on ("auto"
+    resolved by the geometry's migration)."""
+    from .imaging.calls import checked_call
+
+    return checked_call(**{"precision": None, **settings}, device=dev, geometry=geom).formation
+
+
+def _solve_group(settings: dict, dev, problems: list, sims) -> None:
+    """Solve one group of :func:`_grouped_problems` through one :class:`clisar.ImagingPlan` (the
+    geometry of the first problem's sim, whose axes every problem of the group shares): one
+    problem as a single solve, more as a batch. Sets each problem's ``result``."""
+    from .imaging import ImagingPlan
+
+    first = problems[0]
+    options = {"precision": None, **settings}  # reconstruct's default: the precision of the data
+    plan = ImagingPlan(first.data.shape, device=dev, geometry=sims[first.s].geometry, **options)
+    if len(problems) == 1:
+        first.result = plan.solve(first.data, first.mask, truth=first.truth)
+        return
+    truth = None if first.truth is None else np.stack([p.truth for p in problems])
+    masks = np.stack([p.mask for p in problems])
+    results = plan.solve(np.stack([p.data for p in problems]), masks, truth=truth)
+    for p, res in zip(problems, results):
+        p.result = res
+
+
+def image_many(sims: Iterable[Simulation], methods: Iterable[str] | None = None, *, device: Any = None,
+               progress: Callable[[str], None] | None = None) -> list[dict[str, MethodResult]]:
+    """:func:`image` of several simulations at once: one {name: MethodResult} per simulation,
+    each exactly what :func:`image` of it alone returns (times aside).
+
+    The solves are batched (:class:`clisar.ImagingPlan`): the full-aperture reference solves of
+    every simulation and channel with identical settings (method, loss, λ, ... and device), data
+    of the same shape and dtype and the same geometry axes (range, cross-range and Doppler) are
+    one ``plan.solve``, and so are the main solves on the noisy echoes. A method on the polar or
+    exact model (``imaging.formation`` other than "rd": the geometry of each simulation matters)
+    and a method that estimates motion (autofocus, range alignment; its uncorrected solve too)
+    are solved simulation by simulation. ``progress`` gets "reference solves" once, then
+    "imaging <name>" per result (of the first simulation that has it, then the next).
+    """
+    sims = list(sims)
+    step = progress or (lambda stage: None)
+    # per sim: the labels, the device and the jobs (name, label, channel, noisy, clean, truth map)
+    runs = []
+    for sim in sims:
+        scene = sim.scene
+        labels = list(methods) if methods is not None else list(scene.imaging.methods)
+        dev = device if device is not None else (scene.device or None)
+        jobs = []
+        for ch in _imaged_channels(sim):
+            if sim.channels_noisy is None or ch == "hh":  # the primary echo: the methods' own names
+                jobs += [(label, label, ch, sim.noisy, sim.clean, sim.truth) for label in labels]
+            else:
+                jobs += [(f"{label}_{ch}", label, ch, sim.channels_noisy[ch], sim.channels_clean[ch],
+                          sim.channels_truth[ch]) for label in labels]
+        runs.append((dev, jobs))
+
+    def plain_of(settings):
+        return {k: v for k, v in settings.items() if k not in _ESTIMATION_KEYS}
+
+    def rd(settings, dev, sim):  # the range-Doppler model: the plan takes only the axes from the geometry
+        return settings.get("formation", "rd") == "rd" or _formation(settings, dev, sim.geometry) == "rd"
+
+    # their own stage: each method's full-aperture noise-free image (the NMSE reference)
+    refs: list = [{} for _ in sims]
+    items = []
+    for s, (sim, (dev, jobs)) in enumerate(zip(sims, runs)):
+        full = np.ones(sim.mask.shape, bool)
+        for name, label, _, _, clean, _ in jobs:
+            p = _Problem(s, name, clean, full)
+            refs[s][name] = p
+            plain = plain_of(sim.scene.imaging.settings(label))
+            items.append((plain, dev, rd(plain, dev, sim), p))
+    if items:
         step("reference solves")
-    for name, label, _, _, clean, _ in jobs:
-        plain = {k: v for k, v in scene.imaging.settings(label).items() if k not in ("autofocus", "range_alignment")}
-        refs[name] = reconstruct(clean, full, device=dev, **plain, **axes)
-    for name, label, channel, echo, _, truth in jobs:
-        settings = scene.imaging.settings(label)
-        step(f"imaging {name}")
-        plain = {k: v for k, v in settings.items() if k not in ("autofocus", "range_alignment")}
-        ref = refs[name]
-        # the reference as "truth": the history then holds the relative error per iteration
-        res = reconstruct(echo, sim.mask, device=dev, truth=(ref.image if np.any(ref.image) else None), **settings,
-                          **axes)
-        # one scoring rule: where motion is estimated the image is known up to a shift (a phase
-        # up to a linear term, a range up to a constant), so every image this method's row
-        # compares, the uncorrected one too, is registered to the reference; otherwise none is
-        estimating = len(plain) != len(settings)
-        img = _scored_image(res, ref, estimating)
-        scores = _scores(res, ref, truth, img)
-        # the detection and impulse-response measures, on the image the other scores read
-        scores.update(detection_measures(img, truth, scene.imaging))
-        responses = impulse_measures(img, sim.geometry, targets)
-        scores.update(_impulse_means(responses))
-        if estimating:  # the same method without the estimation, and the estimate's error
-            unc = reconstruct(echo, sim.mask, device=dev, **plain, **axes)
-            raw = _scores(unc, ref, truth, _scored_image(unc, ref, True))
-            scores.update({f"{k}_uncorrected": raw[k] for k in ("entropy", "contrast", "nmse_db", "nmse_truth_db")})
-            scores["phase_error_rms_rad"] = _phase_error(res, sim)
-        out[name] = MethodResult(name=name, result=res, reference=ref, metrics=scores, impulse_response=responses,
-                                 channel=channel)
+    for settings, dev, problems in _grouped_problems(items, sims):
+        _solve_group(settings, dev, problems, sims)
+    refs = [{name: p.result for name, p in r.items()} for r in refs]
+
+    # the main solves, with the reference as "truth": the history then holds the relative error
+    # per iteration
+    mains: list = [{} for _ in sims]
+    items = []
+    for s, (sim, (dev, jobs)) in enumerate(zip(sims, runs)):
+        for name, label, _, echo, _, _ in jobs:
+            ref = refs[s][name]
+            p = _Problem(s, name, echo, sim.mask, ref.image if np.any(ref.image) else None)
+            mains[s][name] = p
+            settings = sim.scene.imaging.settings(label)
+            estimating = len(plain_of(settings)) != len(settings)
+            items.append((settings, dev, not estimating and rd(settings, dev, sim), p))
+    groups = _grouped_problems(items, sims)
+    group_of = {id(p): g for g in groups for p in g[2]}
+
+    out = []
+    for s, (sim, (dev, jobs)) in enumerate(zip(sims, runs)):
+        scene = sim.scene
+        targets = point_targets(sim) if jobs else []
+        results = {}
+        for name, label, channel, echo, _, truth in jobs:
+            settings = scene.imaging.settings(label)
+            step(f"imaging {name}")
+            p = mains[s][name]
+            if p.result is None:  # its group is solved now, with its first problem
+                _solve_group(*group_of[id(p)], sims)
+            res, ref = p.result, refs[s][name]
+            plain = plain_of(settings)
+            # one scoring rule: where motion is estimated the image is known up to a shift (a phase
+            # up to a linear term, a range up to a constant), so every image this method's row
+            # compares, the uncorrected one too, is registered to the reference; otherwise none is
+            estimating = len(plain) != len(settings)
+            img = _scored_image(res, ref, estimating)
+            scores = _scores(res, ref, truth, img)
+            # the detection and impulse-response measures, on the image the other scores read
+            scores.update(detection_measures(img, truth, scene.imaging))
+            responses = impulse_measures(img, sim.geometry, targets)
+            scores.update(_impulse_means(responses))
+            if estimating:  # the same method without the estimation, and the estimate's error
+                unc = reconstruct(echo, sim.mask, device=dev, **plain, geometry=sim.geometry)
+                raw = _scores(unc, ref, truth, _scored_image(unc, ref, True))
+                scores.update({f"{k}_uncorrected": raw[k] for k in ("entropy", "contrast", "nmse_db", "nmse_truth_db")})
+                scores["phase_error_rms_rad"] = _phase_error(res, sim)
+            results[name] = MethodResult(name=name, result=res, reference=ref, metrics=scores,
+                                         impulse_response=responses, channel=channel)
+        out.append(results)
     return out
 
 
