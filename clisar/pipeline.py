@@ -354,7 +354,7 @@ class Plan:
                 f"{sc.target.visibility})")
         return [f"scene {sc.name!r}: {r.n_freqs} frequencies × {r.n_pulses} pulses ({r.precision}), "
                 f"{what}, methods {', '.join(sc.imaging.methods)}",
-                *self._sbr_lines(), "memory and disk:"] + self.resources.lines()
+                *self._sbr_lines(), "memory and disk:"] + self.resources.lines() + imaging_plan_lines(sc)
 
     def _sbr_lines(self) -> list:
         sc = self.scene
@@ -1078,6 +1078,55 @@ def image_many(sims: Iterable[Simulation], methods: Iterable[str] | None = None,
             results[name] = MethodResult(name=name, result=res, reference=ref, metrics=scores,
                                          impulse_response=responses, channel=channel)
         out.append(results)
+    return out
+
+
+def _memory_settings(settings: dict) -> dict:
+    """A method's settings as a plan for its memory estimate takes them without a geometry (the
+    range-Doppler grid of the data: polar and exact-model keys left out)."""
+    return {k: v for k, v in settings.items() if k != "formation" and not k.startswith("backprojection")}
+
+
+def imaging_plan_bytes(scene: Scene, runs: int = 1) -> dict:
+    """{label: (bytes, batch bytes)} for each ``imaging.methods`` entry: the device memory of its
+    :class:`clisar.ImagingPlan` (:meth:`~clisar.ImagingPlan.memory_bytes`) for one problem, and
+    for the batch of ``runs`` runs of the scene (each images every channel of
+    ``imaging.channels``: that many problems a run). A method whose plan cannot be set up
+    without the data is left out."""
+    from .errors import ClisarError
+    from .imaging import ImagingPlan
+
+    shape = (scene.radar.n_freqs, scene.radar.n_pulses)
+    precision = "double" if scene.radar.precision == "double" else "single"
+    per_run = len(scene.imaging.channels) if scene.radar.polarization == "full" else 1
+    out = {}
+    for label in scene.imaging.methods:
+        try:
+            settings = {"precision": precision, **_memory_settings(scene.imaging.settings(label))}
+            p = ImagingPlan(shape, **settings)
+            out[label] = (int(p.memory_bytes(1)), int(p.memory_bytes(max(1, runs) * per_run)))
+        except ClisarError:
+            continue
+    return out
+
+
+def imaging_plan_lines(scene: Scene, runs: int = 1, *, what: str | None = None) -> list:
+    """The dry run's lines of :func:`imaging_plan_bytes`: per method, one problem's device memory
+    and that of the batch (``what`` names it; default one run's channels)."""
+    sizes = imaging_plan_bytes(scene, runs)
+    if not sizes:
+        return []
+    per_run = len(scene.imaging.channels) if scene.radar.polarization == "full" else 1
+    if what is None:
+        what = f"{per_run} channels of a run" if per_run > 1 else "one run"
+    width = max(len(k) for k in sizes)
+    batch = max(1, runs) * per_run
+    if batch == 1:
+        return ["imaging plans (device memory per method, one problem):"] + [
+            f"  {k:<{width}}  {resources._size(one):>10}" for k, (one, _) in sizes.items()]
+    out = [f"imaging plans (device memory per method: one problem; the batch of {what}):"]
+    out += [f"  {k:<{width}}  {resources._size(one):>10}   (batch of {batch}: {resources._size(b)})"
+            for k, (one, b) in sizes.items()]
     return out
 
 

@@ -328,6 +328,15 @@ def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
     code, out, err = _run(capsys, "run", str(scene), "--out", str(tmp_path / "out"), "--dry-run")
     assert code == 0, err
     assert "32 frequencies × 32 pulses" in out and "total (estimate)" in out and "fits this machine" in out
+    # each method's imaging plan: the device memory of one problem
+    from clisar.pipeline import imaging_plan_bytes
+    from clisar.scene import load_scene
+
+    plans = out[out.index("imaging plans (device memory per method, one problem):"):].splitlines()
+    sizes = imaging_plan_bytes(load_scene(scene))
+    assert sizes and all(b > 0 for b, _ in sizes.values())
+    for label in sizes:
+        assert any(line.split()[:1] == [label] and "MiB" in line for line in plans[1:]), (label, plans)
     _nothing_written(tmp_path)
 
 

@@ -215,7 +215,17 @@ def test_each_worker_builds_its_context_once_and_reuses_programs_and_plans(two_w
     for worker, recs in by_worker.items():
         recs.sort(key=lambda r: r["started_utc"])
         assert len({r["reuse_before"]["context_id"] for r in recs}) == 1, worker
-        for prev, rec in zip(recs, recs[1:]):  # same shapes: nothing new to build after the first case
+        # the cases of a group are imaged together: the group's first case starts where the
+        # worker's previous group ended, and every case of a group ends in the same state
+        groups = {}
+        for rec in recs:
+            groups.setdefault(rec["group"], []).append(rec)
+        firsts = [g[0] for g in groups.values()]
+        for g in groups.values():
+            assert len({json.dumps(r["reuse_after"], sort_keys=True) for r in g}) == 1, worker
+            assert len(g) == g[0]["group_cases"]
+        lasts = [g[-1] for g in groups.values()]
+        for prev, rec in zip(lasts, firsts[1:]):  # same shapes: nothing new to build after the first group
             assert rec["reuse_before"] == prev["reuse_after"] == rec["reuse_after"], worker
 
 
@@ -424,6 +434,16 @@ def test_cli_dry_run_lists_the_cases(tmp_path):
                         "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 0 and "8 cases" in r.stdout and r.stdout.count("to run") == 8
     assert not (tmp_path / "o").exists()
+    # the groups and the imaging plans' memory of one problem and of a group's batch, per method
+    lines = r.stdout.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("imaging plans"))
+    assert "groups of cases imaged together" in r.stdout and "a group of" in lines[head]
+    spec = load_sweep(tmp_path / "s.toml")
+    for label in spec.base.imaging.methods:
+        assert any(line.split()[:1] == [label] and "(batch of" in line for line in lines[head + 1:]), lines
+    r = subprocess.run([sys.executable, "-m", "clisar.cli", "sweep", str(tmp_path / "s.toml"), "--dry-run",
+                        "--no-batch", "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 0 and "one case per task" in r.stdout and "imaging plans" not in r.stdout
 
 
 def test_workers_can_be_pinned_to_a_device(client, tmp_path):
@@ -752,3 +772,123 @@ def test_a_ctrl_c_that_something_swallowed_still_stops_the_sweep(interruptible):
         with pytest.raises(KeyboardInterrupt):
             latch.check()
     assert signal.getsignal(signal.SIGINT) is before
+
+
+# ---------------------------------------------------------------------------------------------
+# groups of cases (batch_cases): imaged together, the same results as one case per task
+# ---------------------------------------------------------------------------------------------
+def _assert_same_results(a, b, out_a=None, out_b=None):
+    """Two sweeps of the same cases: equal status, metrics (times aside), errors and arrays."""
+    assert a.records.keys() == b.records.keys()
+    for cid, ra in a.records.items():
+        rb = b.records[cid]
+        assert ra["status"] == rb["status"], cid
+        if ra["status"] != "ok":
+            assert ra["error"]["type"] == rb["error"]["type"] and ra["error"]["message"] == rb["error"]["message"]
+            continue
+        assert _no_timing(ra["metrics"]) == _no_timing(rb["metrics"]), cid
+        assert ra["warnings"] == rb["warnings"]
+        if out_a is None or "data_file" not in ra:
+            continue
+        with np.load(out_a / ra["data_file"]) as fa, np.load(out_b / rb["data_file"]) as fb:
+            assert sorted(fa.files) == sorted(fb.files)
+            for key in fa.files:
+                if "wall_s" in key or key == "case_json":
+                    continue
+                if key.startswith("history_") and key.endswith("_objective"):
+                    # a batched solve's objective history: its single solve's to a bit or two
+                    np.testing.assert_allclose(fa[key], fb[key], rtol=1e-14, atol=0, err_msg=key)
+                else:
+                    np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
+
+
+def test_grouped_cases_equal_one_case_per_task_in_process(tmp_path):
+    spec = sweep_from_dict({**BASE, "imaging": {"methods": ["rd", "omp", "admm", "iadmm_lad"]},
+                            "sweep": {"seeds": 3, "axes": {"noise.snr_db": [0.0, 10.0]},
+                                      "save": ["images", "echo", "history"]}})
+    single = sweep(spec, tmp_path / "single", workers=0, batch_cases=False)
+    grouped = sweep(spec, tmp_path / "grouped", workers=0)
+    assert {r["group_cases"] for r in single.records.values()} == {1}
+    assert {r["group_cases"] for r in grouped.records.values()} == {6}
+    assert len({r["group"] for r in grouped.records.values()}) == 1
+    _assert_same_results(grouped, single, tmp_path / "grouped", tmp_path / "single")
+    # the table is the same too (the times aside)
+    rows_a, rows_b = _read_csv(tmp_path / "grouped" / "results.csv"), _read_csv(tmp_path / "single" / "results.csv")
+    drop = ("worker", "pid", "started_utc", "finished_utc", "case_s", "data_file")
+    for ra, rb in zip(rows_a, rows_b):
+        assert {k: v for k, v in ra.items() if not k.endswith(("_s", *drop))} == \
+               {k: v for k, v in rb.items() if not k.endswith(("_s", *drop))}
+
+
+def test_grouped_dask_run_equals_one_case_per_task(two_worker_run, tmp_path):
+    spec, res = two_worker_run
+    assert max(r["group_cases"] for r in res.records.values()) > 1  # the fixture's run was grouped
+    single = sweep(spec, tmp_path / "single", workers=0, batch_cases=False)
+    _assert_same_results(res, single, res.out, tmp_path / "single")
+
+
+def test_groups_are_bounded_and_split(tmp_path):
+    from clisar.pipeline import imaging_plan_bytes
+    from clisar.sweeps.runner import case_groups
+
+    spec = sweep_from_dict({**BASE, "sweep": {"seeds": 40, "axes": {"radar.n_pulses": [32, 16]}}})
+    cases = spec.expand()
+    groups = case_groups(cases, 1)
+    assert sorted(i for g in groups for i in g) == list(range(len(cases)))
+    assert [len(g) for g in groups] == [16, 16, 8, 16, 16, 8]  # at most 16, one shape a group
+    for g in groups:
+        assert len({cases[i].scene.radar.n_pulses for i in g}) == 1
+    assert max(len(g) for g in case_groups(cases, 2)) == 10  # two workers: two groups each, or more
+    three = sum(b for _, b in imaging_plan_bytes(cases[0].scene, 3).values())  # every method's batch of 3
+    assert three < sum(b for _, b in imaging_plan_bytes(cases[0].scene, 4).values())
+    small = case_groups(cases, 1, memory_bytes=three)
+    assert sorted(i for g in small for i in g) == list(range(len(cases)))
+    assert max(len(g) for g in small if cases[g[0]].scene.radar.n_pulses == 32) == 3
+    for g in small:  # each group's batch within the budget, and one more case would not be
+        sizes = [sum(b for _, b in imaging_plan_bytes(cases[g[0]].scene, k).values()) for k in (len(g), len(g) + 1)]
+        assert sizes[0] <= three < sizes[1] or len(g) < 3
+    assert all(len(g) == 1 for g in case_groups(cases, 1, memory_bytes=1))  # never refused: alone
+
+
+def test_a_case_that_fails_in_a_group_fails_alone(tmp_path, monkeypatch):
+    broken = tmp_path / "broken.stl"
+    broken.write_text("solid nothing\nthis is not a mesh\n")
+    spec = sweep_from_dict({**BASE, "sweep": {"seeds": 3, "axes": {"target.model": ["builtin", str(broken)]}}})
+    single = sweep(spec, tmp_path / "single", workers=0, batch_cases=False)
+    grouped = sweep(spec, tmp_path / "grouped", workers=0)
+    assert len(grouped.ok) == 3 and len(grouped.failed) == 3
+    assert max(r["group_cases"] for r in grouped.records.values()) == 6
+    _assert_same_results(grouped, single)
+    for case in grouped.failed:
+        assert str(broken) in grouped.records[case.case_id]["error"]["message"]
+    # a case whose imaging fails: the batch raises, each case is imaged alone, and that case fails
+    from clisar import pipeline
+
+    image_many = pipeline.image_many
+
+    def failing(sims, *a, **kw):
+        raise RuntimeError("the batch failed")
+
+    def image_or_fail(sim, *a, **kw):
+        if sim.scene.seed == 2:
+            raise RuntimeError("seed 2 cannot be imaged")
+        return image_many([sim], *a, **kw)[0]
+
+    monkeypatch.setattr(pipeline, "image_many", failing)
+    monkeypatch.setattr(pipeline, "image", image_or_fail)
+    res = sweep(spec, tmp_path / "faulty", workers=0)
+    bad = [c for c in res.failed if c.params["target.model"] == "builtin"]
+    assert [c.seed for c in bad] == [2] and res.records[bad[0].case_id]["error"]["message"] == "seed 2 cannot be imaged"
+    for case in res.ok:
+        assert _no_timing(res.records[case.case_id]["metrics"]) == _no_timing(single.records[case.case_id]["metrics"])
+    assert len(res.ok) == 2
+
+
+def test_cli_no_batch_runs_one_case_per_task(tmp_path):
+    spec = {**BASE, "sweep": {"name": "nb", "seeds": 2}}
+    (tmp_path / "s.toml").write_text(sweep_to_toml(sweep_from_dict(spec)))
+    r = subprocess.run([sys.executable, "-m", "clisar.cli", "sweep", str(tmp_path / "s.toml"), "--workers", "0",
+                        "--no-batch", "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    recs = [json.loads(p.read_text()) for p in (tmp_path / "o" / "cases").glob("*.json")]
+    assert len(recs) == 2 and {r["group_cases"] for r in recs} == {1}

@@ -29,7 +29,10 @@ def add_cli(subparsers, command=None) -> None:
     p.add_argument("--no-retry", action="store_true", help="keep cases recorded as failed instead of re-running them")
     p.add_argument("--force", action="store_true", help="add this sweep's cases to a folder that holds another "
                    "sweep (other name or base scene); the old spec is kept under DIR/history/")
-    p.add_argument("--dry-run", action="store_true", help="list the cases (and which are finished) and stop")
+    p.add_argument("--no-batch", action="store_true", help="run one case per task instead of groups of cases "
+                   "imaged together (same results; see docs/sweep.md, \"Groups of cases\")")
+    p.add_argument("--dry-run", action="store_true", help="list the cases (and which are finished), the groups "
+                   "and their imaging plans' memory, and stop")
     p.add_argument("--example", action="store_true", help="print an example sweep file and stop")
     p.set_defaults(func=_cmd_sweep)
 
@@ -135,6 +138,8 @@ def _cmd_sweep(args) -> int:
             done = store.finished(c, spec.save) is not None if out.is_dir() else False
             say(f"{c.index:>5}  {c.case_id}  {'finished' if done else 'to run  '}  {c.label}")
         say(f"{len(cases)} cases; results would go to {out}/")
+        for line in _group_lines(cases, args):
+            say(line)
         return 0
     console = _Console(args.quiet)
     workers = args.workers
@@ -142,7 +147,7 @@ def _cmd_sweep(args) -> int:
         try:
             result = sweep(spec, out, client=args.scheduler, workers=workers, device=args.device,
                            retry_failed=not args.no_retry, progress=console, force=args.force, summary=True,
-                           dashboard=args.dashboard)
+                           dashboard=args.dashboard, batch_cases=not args.no_batch)
         finally:
             console.close()
     except KeyboardInterrupt:
@@ -155,3 +160,32 @@ def _cmd_sweep(args) -> int:
         f"{result.skipped} were already finished)")
     say(f"wrote {out}/results.csv, {out}/summary.md and {len([f for f in files if f.suffix == '.png'])} plots")
     return 0 if n_err == 0 else 3
+
+
+def _group_lines(cases, args) -> list:
+    """The dry run's account of the groups (:func:`clisar.sweeps.runner.case_groups`) a sweep
+    would run, with each kind of group's imaging-plan memory per method."""
+    from ..pipeline import imaging_plan_lines
+    from .runner import CPU_WORKERS, case_groups
+
+    if args.no_batch:
+        return ["one case per task (--no-batch)"]
+    workers = args.workers if args.workers is not None else (1 if args.scheduler is None else 2)
+    if args.workers is None and args.scheduler is None:
+        from ..device import devices
+
+        workers = sum(1 for i in devices() if i.type.upper() == "GPU") or CPU_WORKERS
+    groups = case_groups(cases, max(1, workers))
+    sizes = sorted({len(g) for g in groups}, reverse=True)
+    out = [f"{len(groups)} groups of cases imaged together on {max(1, workers)} worker"
+           f"{'s' * (max(1, workers) != 1)} (sizes {', '.join(map(str, sizes))}; --no-batch: one case per task)"]
+    seen = set()
+    for g in groups:
+        scene = cases[g[0]].scene
+        key = (scene.radar.n_freqs, scene.radar.n_pulses, tuple(scene.imaging.methods), len(g))
+        if key in seen:
+            continue
+        seen.add(key)
+        out += imaging_plan_lines(scene, len(g), what=f"a group of {len(g)} cases, {scene.radar.n_freqs} × "
+                                                      f"{scene.radar.n_pulses}")
+    return out

@@ -26,14 +26,15 @@ from ..errors import ClisarValueError
 from ..scene import scene_to_dict
 from .spec import Case, SweepSpec, load_sweep, scene_files, sweep_from_dict
 from .store import SweepStore, table_rows
-from .worker import CaseTask, WorkerSetup, run_case
+from .worker import CaseTask, WorkerSetup, run_case, run_group
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
     from distributed import Client
 
-__all__ = ["sweep", "SweepResult", "local_cluster_plan", "TABLE_EVERY_S"]
+__all__ = ["sweep", "SweepResult", "local_cluster_plan", "case_groups", "TABLE_EVERY_S", "GROUP_MAX_CASES",
+           "GROUP_MEMORY_BYTES"]
 
 #: LocalCluster workers on a machine without GPUs. An OpenCL CPU device spreads each kernel over
 #: every core, yet two workers measured 2.2-2.9x the cases per minute of one on a 2-core Xeon with
@@ -43,6 +44,14 @@ CPU_WORKERS = 2
 
 #: results.csv is rewritten at least this often (seconds) while a sweep runs, and at its end
 TABLE_EVERY_S = 30.0
+
+#: batch_cases: at most this many cases in a group (one worker's batch), so that a worker's
+#: group does not leave the others idle at the end of a sweep
+GROUP_MAX_CASES = 16
+#: batch_cases: the imaging plans' device memory of a group's batch (every method's
+#: ``ImagingPlan.memory_bytes`` of the group's problems, summed) stays within this many bytes
+#: (a group larger is split; a case larger alone runs alone)
+GROUP_MEMORY_BYTES = 1 << 30
 
 
 @dataclasses.dataclass
@@ -106,7 +115,8 @@ def local_cluster_plan(device=None, workers=None, *, check_only=False) -> tuple[
 def sweep(spec: SweepSpec | os.PathLike | str | dict, out: os.PathLike | str | None = None, *,
           client: Client | str | None = None, workers: int | None = None, device: str | None = None,
           retry_failed: bool = True, progress: Callable[[dict], None] | None = None, dashboard: str | None = None,
-          force: bool = False, summary: bool = False) -> SweepResult:
+          force: bool = False, summary: bool = False, batch_cases: bool = True,
+          batch_max_cases: int = GROUP_MAX_CASES, batch_memory_bytes: int = GROUP_MEMORY_BYTES) -> SweepResult:
     """Run every case of a sweep; resume from ``out`` when it holds an earlier run.
 
     ``spec``: a :class:`SweepSpec`, a sweep TOML file, or its dictionary. ``out``: results
@@ -124,7 +134,10 @@ def sweep(spec: SweepSpec | os.PathLike | str | dict, out: os.PathLike | str | N
     ``force``: add this sweep's cases to a folder that holds a sweep with another name or base
     scene (its spec is archived under ``history/``; its records stay). ``summary``: also write
     summary.md, summary.csv and plots/ (see :func:`clisar.sweeps.write_summary`) before the
-    folder is released.
+    folder is released. ``batch_cases``: run the cases in groups (:func:`case_groups`: equal data
+    shape and imaging methods, at most ``batch_max_cases`` cases and ``batch_memory_bytes`` of
+    imaging-plan memory a group), each group one task that images its cases together
+    (:func:`clisar.pipeline.image_many`) with the same results; False: one task per case.
 
     Nothing is written before the spec is valid and the cluster is up; the folder is locked
     while the sweep runs, so two sweeps never write into one folder at once.
@@ -139,6 +152,11 @@ def sweep(spec: SweepSpec | os.PathLike | str | dict, out: os.PathLike | str | N
                                "them in this process")
     if client is None:
         local_cluster_plan(device, workers, check_only=True)
+    if isinstance(batch_max_cases, bool) or not isinstance(batch_max_cases, int) or batch_max_cases < 1:
+        raise ClisarValueError(f"batch_max_cases: expected an integer >= 1, got {batch_max_cases!r}")
+    if (isinstance(batch_memory_bytes, bool) or not isinstance(batch_memory_bytes, (int, float))
+            or not batch_memory_bytes > 0):
+        raise ClisarValueError(f"batch_memory_bytes: expected a positive number of bytes, got {batch_memory_bytes!r}")
     cases = spec.expand()
     save = list(spec.save)
     store = SweepStore(out) if out is not None else None
@@ -180,7 +198,11 @@ def sweep(spec: SweepSpec | os.PathLike | str | dict, out: os.PathLike | str | N
         try:
             try:
                 notify({"kind": "start", "total": len(cases), "skipped": skipped, "todo": len(todo), **where})
-                run_all(todo, tasks, finish)
+                grouping = None
+                if batch_cases:
+                    grouping = functools.partial(case_groups, todo, max_cases=batch_max_cases,
+                                                 memory_bytes=batch_memory_bytes)
+                run_all(todo, tasks, finish, grouping)
             finally:
                 # whatever happened (Ctrl-C included), the table shows every case, finished or pending
                 if store is not None:
@@ -261,9 +283,61 @@ def _files_of(case: Case, contents: dict) -> dict:
     return {k: {"name": Path(p).name, "path": p, "data": contents[p]} for k, p in scene_files(case.scene).items()}
 
 
-def _run_serial(todo, tasks, finish):
-    for case, task in zip(todo, tasks):
-        finish(case, *run_case(task))
+def case_groups(cases: list, workers: int = 1, *, max_cases: int = GROUP_MAX_CASES,
+                memory_bytes: int = GROUP_MEMORY_BYTES) -> list:
+    """The cases (:class:`~clisar.sweeps.spec.Case`) in groups a worker runs together: lists of
+    indices into ``cases``, in sweep order of each group's first case.
+
+    Cases are grouped when their scenes give data of the same shape (radar.n_freqs,
+    radar.n_pulses, radar.precision) for the same imaging methods and channels on the same
+    device. A group holds at most ``max_cases`` cases, with several ``workers`` at most half a
+    worker's share of the cases with its key (so every worker gets two groups or more, and none
+    waits at the end for another's large group), and no more than fit
+    ``memory_bytes``: the sum over its methods of the imaging plan's device memory for the
+    group's problems (:func:`clisar.pipeline.imaging_plan_bytes`). A case whose plans cannot be
+    estimated, or whose estimate alone exceeds the budget, forms a group by itself."""
+    from ..pipeline import imaging_plan_bytes
+
+    keyed: dict = {}
+    for i, case in enumerate(cases):
+        sc = case.scene
+        channels = tuple(sc.imaging.channels) if sc.radar.polarization == "full" else ()
+        key = (sc.radar.n_freqs, sc.radar.n_pulses, sc.radar.precision, sc.radar.polarization, channels,
+               tuple(sc.imaging.methods), sc.device)
+        keyed.setdefault(key, []).append(i)
+    groups = []
+    for members in keyed.values():
+        size = _group_size(cases[members[0]].scene, max_cases, memory_bytes, imaging_plan_bytes)
+        if workers > 1:
+            size = min(size, -(-len(members) // (2 * workers)))
+        size = max(1, size)
+        groups += [members[j:j + size] for j in range(0, len(members), size)]
+    return sorted(groups, key=lambda g: g[0])
+
+
+def _group_size(scene, max_cases: int, budget: float, plan_bytes) -> int:
+    """The most cases of ``scene``'s kind (at most ``max_cases``) whose imaging plans fit ``budget``."""
+    try:
+        if len(plan_bytes(scene, 1)) < len(scene.imaging.methods):  # some plan needs the data: alone
+            return 1
+        best = 1
+        for k in range(2, max_cases + 1):
+            if sum(b for _, b in plan_bytes(scene, k).values()) > budget:
+                break
+            best = k
+        return best
+    except Exception:  # an estimate that fails: the case runs alone, where its own error shows
+        return 1
+
+
+def _run_serial(todo, tasks, finish, grouping=None):
+    if grouping is None:
+        for case, task in zip(todo, tasks):
+            finish(case, *run_case(task))
+        return
+    for group in grouping(1):
+        for i, (record, arrays) in zip(group, run_group([tasks[i] for i in group])):
+            finish(todo[i], record, arrays)
 
 
 @contextlib.contextmanager
@@ -310,7 +384,7 @@ def _executor(todo, client, workers, device, dashboard):
             own_cluster.close()
 
 
-def _run_dask(client, device, todo, tasks, finish):
+def _run_dask(client, device, todo, tasks, finish, grouping=None):
     from distributed import as_completed
 
     by_key, futures = {}, []
@@ -322,20 +396,32 @@ def _run_dask(client, device, todo, tasks, finish):
                 shared[info["path"]] = client.scatter(info["data"], hash=True)
             info["data"] = shared[info["path"]]
     try:
-        for case, task in zip(todo, tasks):
+        if grouping is None:
+            groups = [[i] for i in range(len(todo))]
+        else:
+            groups = grouping(max(1, len(client.scheduler_info().get("workers", {}))))
+        for group in groups:
             # the key names what the result holds, so concurrent sweeps of the same case on one
             # scheduler share a task only when they ask for the same arrays on the same device
-            variant = hashlib.sha256(repr((task["save"], device)).encode()).hexdigest()[:8]
-            fut = client.submit(run_case, task, key=f"clisar-case-{case.case_id}-{variant}", pure=False)
-            by_key[fut.key] = case
+            if len(group) == 1:
+                case, task = todo[group[0]], tasks[group[0]]
+                variant = hashlib.sha256(repr((task["save"], device)).encode()).hexdigest()[:8]
+                fut = client.submit(run_case, task, key=f"clisar-case-{case.case_id}-{variant}", pure=False)
+            else:
+                variant = hashlib.sha256(repr(([tasks[i]["save"] for i in group], device)).encode()).hexdigest()[:8]
+                ids = hashlib.sha256(" ".join(todo[i].case_id for i in group).encode()).hexdigest()[:16]
+                fut = client.submit(run_group, [tasks[i] for i in group], key=f"clisar-group-{ids}-{variant}",
+                                    pure=False)
+            by_key[fut.key] = group
             futures.append(fut)
         for fut in as_completed(futures):
-            case = by_key[fut.key]
+            group = by_key[fut.key]
             try:
-                record, arrays = fut.result()
+                results = fut.result() if len(group) > 1 else [fut.result()]
             except Exception as exc:  # the worker died (KilledWorker) or the task was lost: record it
-                record, arrays = _lost(case, exc), {}
-            finish(case, record, arrays)
+                results = [(_lost(todo[i], exc), {}) for i in group]
+            for i, (record, arrays) in zip(group, results):
+                finish(todo[i], record, arrays)
             fut.release()
     except BaseException:
         if futures:
