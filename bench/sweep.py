@@ -1,6 +1,7 @@
 """Sweep throughput: cases per minute on 1 and 2 Dask workers, and the sweep machinery's cost.
 
     python bench/sweep.py [--quick] [--device SEL] [--cases N]
+    python bench/sweep.py --batch [--cases N] [--device SEL]
 
 Two case sizes: ``small`` (the built-in satellite on a turntable, 32 × 32 samples, rd and admm:
 ~0.1 s of work, so the machinery shows) and ``pass`` (the default ISS pass at 64 × 64, rd, omp,
@@ -14,6 +15,11 @@ timed sweep, and its start is reported apart. Per case:
   case (scheduling, transfer of the record and arrays, storing, waiting);
 * error: the largest difference of any metric (times excluded: run time, setup) between this mode and the
   in-process run of the same cases. 0 means identical results.
+
+``--batch``: groups of cases (``batch_cases``) against one case per task, on a LocalCluster
+of 2 workers started and warmed up once: the paper's quick scene at 128 × 128 (``batch128``,
+rd, omp, admm, iadmm, iadmm_lad), ``--cases`` seeds (default 200), the ungrouped sweep first,
+then the grouped one; error is the largest metric difference between the two (times excluded).
 
 The machine is a shared 2-core CPU where an OpenCL CPU device already uses both cores: two
 workers compete for them, so their throughput shows the cost of that contention, not a gain.
@@ -41,6 +47,8 @@ from paper import QUICK_SCENE  # noqa: E402
 SMALL = clisar.Scene().replace(**{"target.orbit": "turntable", "radar.n_freqs": 32, "radar.n_pulses": 32,
                                   "radar.bandwidth_hz": 0.25e9, "imaging.methods": ["rd", "admm"]})
 SIZES = {"small": SMALL, "pass": QUICK_SCENE}
+#: --batch: the quick scene at 128 pulses × 128 frequencies
+BATCH128 = QUICK_SCENE.replace(**{"radar.n_freqs": 128, "radar.n_pulses": 128})
 
 
 def _spec(base, seeds, save=("metrics",)) -> SweepSpec:
@@ -113,6 +121,40 @@ def bench_size(size: str, base, n_cases: int, device, log) -> list:
     return rows
 
 
+def bench_batch(base, n_cases: int, device, log, workers: int = 2) -> list:
+    """One case per task against groups of cases, the same seeds, on one warm LocalCluster."""
+    from distributed import Client, LocalCluster
+
+    rows = []
+    seeds = range(1, n_cases + 1)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
+        client = Client(cluster)
+        client.register_plugin(WorkerSetup(ignore_interrupt=True))
+        start_s = time.perf_counter() - t0
+        try:
+            t0 = time.perf_counter()
+            warm = range(30_000, 30_000 + 2 * workers)  # one group per worker and single cases
+            sweep(_spec(base, warm), client=client, device=device, batch_cases=False)
+            sweep(_spec(base, warm), client=client, device=device)
+            warm_s = time.perf_counter() - t0
+            single = sweep(_spec(base, seeds), tmp / "single", client=client, device=device, batch_cases=False)
+            rows.append(_row("batch128", "one case per task", workers, single, None, start_s, warm_s))
+            log(f"  one case per task: {rows[-1]['cases_per_min']:.2f} cases/min")
+            grouped = sweep(_spec(base, seeds), tmp / "grouped", client=client, device=device)
+            groups = sorted({r["group_cases"] for r in grouped.records.values()})
+            rows.append(_row("batch128", f"groups ({'/'.join(map(str, groups))} cases)", workers, grouped,
+                             single.records, start_s, warm_s))
+            log(f"  groups: {rows[-1]['cases_per_min']:.2f} cases/min, max metric difference "
+                f"{rows[-1]['max_metric_diff']:.3g}")
+        finally:
+            client.close()
+            cluster.close()
+    return rows
+
+
 def markdown(meta, rows, wall_s) -> str:
     md = ["# Sweep throughput\n",
           *_common.provenance_lines(meta, f"this run {wall_s:.0f} s"),
@@ -137,9 +179,17 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default=None)
     ap.add_argument("--cases", type=int, default=None, help="cases per size (default 48 small, 16 pass; quick 8, 4)")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--batch", action="store_true", help="groups of cases against one case per task, 128 x 128")
     args = ap.parse_args(argv)
     dev = clisar.get_device(args.device)
     t0 = time.perf_counter()
+    if args.batch:
+        n = args.cases or 200
+        rows = bench_batch(BATCH128, n, args.device, print)
+        meta = _common.provenance(dev) | {"case": dict(cases=n, size="128 x 128", batch=True)}
+        text = markdown(meta, rows, time.perf_counter() - t0)
+        text = text.replace("# Sweep throughput\n", "# Sweep throughput: groups of cases against one case per task\n", 1)
+        return _common.publish("sweep-batch", dev, meta, rows, text)
     counts = {"small": 8, "pass": 4} if args.quick else {"small": 48, "pass": 16}
     rows = []
     for size, base in SIZES.items():
