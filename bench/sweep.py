@@ -180,16 +180,21 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", type=int, default=None, help="cases per size (default 48 small, 16 pass; quick 8, 4)")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--batch", action="store_true", help="groups of cases against one case per task, 128 x 128")
+    ap.add_argument("--formation", default=None, help="--batch: imaging.formation of the cases (default the "
+                    "scene's, auto: at 128 x 128 admm and iadmm image on the polar model there, case by case)")
     args = ap.parse_args(argv)
     dev = clisar.get_device(args.device)
     t0 = time.perf_counter()
     if args.batch:
         n = args.cases or 200
-        rows = bench_batch(BATCH128, n, args.device, print)
-        meta = _common.provenance(dev) | {"case": dict(cases=n, size="128 x 128", batch=True)}
+        base = BATCH128 if args.formation is None else BATCH128.replace(**{"imaging.formation": args.formation})
+        rows = bench_batch(base, n, args.device, print)
+        meta = _common.provenance(dev) | {"case": dict(cases=n, size="128 x 128", batch=True,
+                                                       formation=base.imaging.formation)}
         text = markdown(meta, rows, time.perf_counter() - t0)
         text = text.replace("# Sweep throughput\n", "# Sweep throughput: groups of cases against one case per task\n", 1)
-        return _common.publish("sweep-batch", dev, meta, rows, text)
+        name = "sweep-batch" if args.formation is None else f"sweep-batch-{args.formation}"
+        return _common.publish(name, dev, meta, rows, text)
     counts = {"small": 8, "pass": 4} if args.quick else {"small": 48, "pass": 16}
     rows = []
     for size, base in SIZES.items():
