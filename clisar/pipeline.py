@@ -1123,9 +1123,9 @@ def imaging_plan_lines(scene: Scene, runs: int = 1, *, what: str | None = None) 
     batch = max(1, runs) * per_run
     if batch == 1:
         return ["imaging plans (device memory per method, one problem):"] + [
-            f"  {k:<{width}}  {resources._size(one):>10}" for k, (one, _) in sizes.items()]
+            f"  {k:<{width}}  {resources.size_text(one):>10}" for k, (one, _) in sizes.items()]
     out = [f"imaging plans (device memory per method: one problem; the batch of {what}):"]
-    out += [f"  {k:<{width}}  {resources._size(one):>10}   (batch of {batch}: {resources._size(b)})"
+    out += [f"  {k:<{width}}  {resources.size_text(one):>10}   (batch of {batch}: {resources.size_text(b)})"
             for k, (one, b) in sizes.items()]
     return out
 

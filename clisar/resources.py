@@ -30,7 +30,8 @@ import os
 
 from .errors import ClisarValueError
 
-__all__ = ["Resources", "ResourceError", "estimate", "check", "available_memory", "sbr_band_rays", "DEFAULT_FRACTION"]
+__all__ = ["Resources", "ResourceError", "estimate", "check", "available_memory", "sbr_band_rays", "size_text",
+           "DEFAULT_FRACTION"]
 
 DEFAULT_FRACTION = 0.8
 _GIB = 2.0**30
@@ -42,6 +43,11 @@ class ResourceError(ClisarValueError):
 
 def _size(n: float) -> str:
     return f"{n / _GIB:.2f} GiB" if n >= 0.1 * _GIB else f"{n / 2**20:.1f} MiB"
+
+
+def size_text(n: float) -> str:
+    """``n`` bytes as the dry run prints them (MiB, or GiB from a tenth of one)."""
+    return _size(n)
 
 
 @dataclasses.dataclass
