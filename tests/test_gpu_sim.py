@@ -144,6 +144,25 @@ def test_reconstruct(sim, clean, method, loss, fft):
     assert rel(dev.image, ref.image) < ITER_TOL
 
 
+# batched solves: the batch_* and control kernels in the GPU layout, VkFFT's batched plans, the
+# device-side stopping test read every few iterations, against the NumPy twin and single solves
+@pytest.mark.parametrize("method, loss", [("iadmm", "l2"), ("iadmm", "lad"), ("fista", "huber")])
+def test_batched_solves(sim, clean, method, loss):
+    rows = [scene(16, 16, 4, seed=s, frac=0.6, noise=0.01, dtype=np.complex64) for s in (1, 2, 3)]
+    data = np.stack([r[0] for r in rows])
+    masks = np.stack([np.broadcast_to(r[1], (16, 16)) for r in rows])
+    kw = dict(method=method, loss=loss, lam=0.05, max_iter=12, tol=1e-3, **({"huber_delta": 0.05} if loss == "huber" else {}))
+    # the host FFT here, every check on (VkFFT's batched plans draw uninitialised-value reports
+    # inside VkFFT_main; the child below runs them, with the stopping state read every 4 iterations)
+    ref = clisar.ImagingPlan((16, 16), engine="numpy", **kw).solve(data, masks)
+    got = clisar.ImagingPlan((16, 16), device=sim, fft="host", **kw).solve(data, masks)
+    singles = [im.reconstruct(data[i], masks[i], device=sim, fft="host", **kw) for i in range(3)]
+    for g, r, s in zip(got, ref, singles):
+        assert g.iterations == s.iterations and abs(g.iterations - r.iterations) <= 1
+        assert rel(g.image, s.image) < ITER_TOL
+        assert rel(g.image, r.image) < 1e-4
+
+
 # ---------------------------------------------------------------------------------------------
 # the other formations: polar format and back-projection
 # ---------------------------------------------------------------------------------------------
@@ -208,13 +227,24 @@ ref = trace_rays(tri, d, T.LAM / 2, method="numpy").total(f)
 for precision in ("double", "single") if dev.fp64 else ("single",):
     got = trace_rays(tri, d, T.LAM / 2, device=dev, precision=precision).total(f)
     out["sbr_" + precision] = float(np.linalg.norm(got - ref) / np.linalg.norm(ref))
+# batched solves with VkFFT's batched plans, the stopping state read every 4 iterations
+from synthetic import scene
+rows = [scene(16, 16, 4, seed=s, frac=0.6, noise=0.01, dtype=np.complex64) for s in (1, 2, 3)]
+data = np.stack([r[0] for r in rows])
+masks = np.stack([np.broadcast_to(r[1], (16, 16)) for r in rows])
+kw = dict(method="iadmm", loss="lad", lam=0.05, max_iter=12, tol=1e-3)
+got = clisar.ImagingPlan((16, 16), device=dev, fft="vkfft", check_every=4, **kw).solve(data, masks)
+one = [clisar.reconstruct(data[i], masks[i], device=dev, fft="vkfft", **kw) for i in range(3)]
+out["batched_iterations_differ"] = sum(g.iterations != s.iterations for g, s in zip(got, one))
+out["batched"] = max(rel(g.image, s.image) for g, s in zip(got, one))
 print("RESULT", repr({k: float(v) for k, v in out.items()}))
 """
 
 
-def test_fast_backprojection_and_sbr_twins_in_a_child(sim):
+def test_fast_backprojection_sbr_and_batches_in_a_child(sim):
     """The interpolated back-projection with VkFFT, its transposed projection, the factorized
-    form and the shooting-and-bouncing-rays tracer on the simulated GPU against their twins, with
+    form, the shooting-and-bouncing-rays tracer and batched solves on VkFFT's batched plans (the
+    stopping state read every 4 iterations, against single solves) on the simulated GPU, with
     Oclgrind's memory, race and API checks but not its uninitialised-value check: its plugin
     crashes (a segmentation fault inside the simulator) on the factorized merge kernel and the
     tracer, and flags the projection's per-lane stores of
@@ -231,7 +261,8 @@ def test_fast_backprojection_and_sbr_twins_in_a_child(sim):
     bad = oclgrind_errors(r.stderr)
     assert not bad, f"{len(bad)} Oclgrind report(s); the first:\n" + "\n\n".join(bad[:3])
     got = ast.literal_eval(r.stdout.split("RESULT", 1)[1].strip())
-    want = {"backprojection", "projection", "sbr_single"} | ({"factorized", "sbr_double"} if sim.fp64 else set())
+    want = {"backprojection", "projection", "sbr_single", "batched", "batched_iterations_differ"} | (
+        {"factorized", "sbr_double"} if sim.fp64 else set())
     assert set(got) == want
     assert all(v < SINGLE for v in got.values()), got
 
