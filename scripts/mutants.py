@@ -333,6 +333,26 @@ MUTANTS = (
     M("bpforms-auto-inverted", "clisar/imaging/bpforms.py", "kernel) <= _fast.AUTO_MAX_ERROR",
       "kernel) >= _fast.AUTO_MAX_ERROR",
       ("tests/test_fastbp.py",), "backprojection=\"auto\" taking the exact form where the fast one is within its bound"),
+    # -- imaging plans and batched solves ------------------------------------------------------------
+    M("batch-no-freeze", "kernels/imaging.cl", "    if (state[p * NSTATE + ST_ACTIVE] == 0)",
+      "    if (state[p * NSTATE + ST_ACTIVE] < 0)", ("tests/test_plan.py",),
+      "batched kernels that keep updating a problem after it stopped"),
+    M("batch-shared-first-mask", "kernels/imaging.cl", "    D += (size_t)dstride * p;\n    const real a = kp[KP_A]",
+      "    const real a = kp[KP_A]", ("tests/test_plan.py",), "the ADMM x-update of every problem with the first problem's mask"),
+    M("batch-dual-test-no-rho", "kernels/imaging.cl", "s <= tol * rho * nu + fl;", "s <= tol * nu + fl;",
+      ("tests/test_plan.py",), "the batched ADMM's dual stopping test without its penalty factor"),
+    M("batch-rescale-sign", "kernels/imaging.cl", "        W[e] += ((real)1 - kappa) * u;", "        W[e] += (kappa - (real)1) * u;",
+      ("tests/test_plan.py",), "the x-update input not following a rescaled dual (W = Z - kappa U)"),
+    M("batch-fista-momentum", "kernels/imaging.cl", "    q[KP_BETA] = (real)((t - (acc)1) / t_next);",
+      "    q[KP_BETA] = (real)(t / t_next);", ("tests/test_plan.py",), "FISTA's momentum (t - 1)/t' off by one in batches"),
+    M("batch-host-fft-last-run", "clisar/imaging/batch.py", "    stops = np.concatenate([idx[cuts], [idx[-1]]]) + 1",
+      "    stops = np.concatenate([idx[cuts], [idx[-1]]])", ("tests/test_plan.py",),
+      "the host FFT skipping the last problem of each run of active problems"),
+    M("plan-truth-of-first-problem", "clisar/imaging/plan.py", "truth=call.truth if truths[i] is None else truths[i], callback=None)",
+      "truth=call.truth if truths[0] is None else truths[0], callback=None)", ("tests/test_plan.py",),
+      "every problem of a batch scored against the first problem's truth"),
+    M("plan-pulse-masks-shared", "clisar/imaging/plan.py", "        return [mk[i] for i in range(b)]",
+      "        return [mk[0] for i in range(b)]", ("tests/test_plan.py",), "(B, N) per-problem pulse masks read as one"),
 )
 
 
