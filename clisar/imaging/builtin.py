@@ -231,7 +231,7 @@ def sbl_noise_var(problem: MethodProblem) -> float | None:
     if value == "rule":
         prob = problem.prepared
         n_obs = int(prob.d.sum())
-        sigma = _rules.noise_scale(prob.y, prob.d, "l2")
+        sigma = _rules.noise_scale(prob.y, prob.d, "l2", aty_abs=prob.aty_abs)
         return max(sigma * sigma * prob.d.size / max(n_obs, 1), 1e-30 * prob.scale ** 2)
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value > 0 \
             or not np.isfinite(value):

@@ -527,7 +527,8 @@ def rd_stage(call: _Call, data, mask, t_start: float, workspace=None) -> RdStage
     lmax = prob.scale if spec.lam != "lasso" or loss == "l2" else _rules.lam_max(prob.y, prob.d, loss, delta_u)
     job.lmax = lmax
     needs_noise = lam == "auto" or (not isinstance(lam, str) and call.lam_scale == "noise")
-    sigma = _rules.noise_scale(prob.y, prob.d, loss, sigma_r) if needs_noise and spec.lam != "none" else math.nan
+    sigma = _rules.noise_scale(prob.y, prob.d, loss, sigma_r, aty_abs=prob.aty_abs) \
+        if needs_noise and spec.lam != "none" else math.nan
 
     overrides = call.penalty.overrides()
     tries = None

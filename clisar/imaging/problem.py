@@ -82,6 +82,8 @@ class Problem:
     separable: bool = False
     gain: float = 1.0
     doppler_axis: np.ndarray | None = None
+    #: |A^H y| (R, C) float64, kept for the noise rule (which reads its median)
+    aty_abs: np.ndarray | None = None
 
     @property
     def y_rc(self) -> np.ndarray:
@@ -186,7 +188,8 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
     yy[:m, :n] = np.where(mk, y / gain if gain != 1.0 else y, 0)
     dd[:m, :n] = mk
     aty = np.fft.ifft2(yy.astype(np.complex128), norm="ortho")
-    scale = float(np.abs(aty).max())
+    aty_abs = np.abs(aty)
+    scale = float(aty_abs.max())
     t = None
     if truth is not None:
         tt = _as_complex("truth", truth, y.dtype)
@@ -216,7 +219,7 @@ def prepare(data, mask, *, upsample=1, truth=None, precision=None, range_axis_m=
                                f"and upsample=1; got upsample={up} and a mask that varies along range; pass None or False")
     return Problem(y=yy, d=dd, data_shape=(m, n), image_shape=(r, c), dtype=np.dtype(y.dtype), scale=scale,
                    aty_norm=math.sqrt(sq_norm(aty)), truth=t, range_axis=ra, cross_range_axis=ca, axis_unit=unit,
-                   separable=bool(separable), gain=gain, doppler_axis=da)
+                   separable=bool(separable), gain=gain, doppler_axis=da, aty_abs=aty_abs)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -78,11 +78,13 @@ def residual_scale(res_obs: np.ndarray) -> float:
     return float(np.median(np.abs(res_obs))) / math.sqrt(math.log(2.0))
 
 
-def noise_scale(y, d, loss: str, sigma_r: float | None = None) -> float:
-    """σ_ψ of the module docstring; ``sigma_r``: the residual scale for Huber."""
+def noise_scale(y, d, loss: str, sigma_r: float | None = None, *, aty_abs: np.ndarray | None = None) -> float:
+    """σ_ψ of the module docstring; ``sigma_r``: the residual scale for Huber; ``aty_abs``:
+    |A^H y| when the caller has it (the l2 rule reads its median)."""
     n, n_obs = d.size, int(d.sum())
     if loss == "l2":
-        return float(np.median(np.abs(_adjoint(y, d)))) / math.sqrt(math.log(2.0))
+        mag = np.abs(_adjoint(y, d)) if aty_abs is None else aty_abs
+        return float(np.median(mag)) / math.sqrt(math.log(2.0))
     unit = math.sqrt(n_obs / n)
     return unit if loss == "lad" else float(sigma_r) * unit
 
