@@ -136,13 +136,19 @@ class ImagingPlan:
             self._batch_ops[key] = ops
         return ops
 
-    def memory_bytes(self, batch: int = 1, *, truth: bool = True) -> int:
+    def __repr__(self) -> str:
+        shape = "any shape" if self.shape is None else f"{self.shape[0]}×{self.shape[1]}"
+        return (f"<ImagingPlan {self.method} loss={self.loss} {shape} precision={self.precision or 'from data'} "
+                f"engine={self._call.engine}>")
+
+    def memory_bytes(self, batch: int = 1, *, truth: bool = True, shape: tuple | None = None) -> int:
         """Device memory (bytes) of a batch of ``batch`` problems of this plan (its buffers,
-        masks, truths, partial sums and histories; a single solve: ``batch=1``)."""
+        masks, truths, partial sums and histories; a single solve: ``batch=1``); ``shape``: the
+        data's (M, N) for a plan made for any shape."""
         from .batch import batch_bytes
 
         call = self._call
-        m, n = self.shape if self.shape is not None else (128, 128)
+        m, n = shape or self.shape or (128, 128)
         grid = (call.upsample * m, call.upsample * n)
         dtype = np.complex128 if self.precision == "double" else np.complex64
         family = _family(call) or "robust"
@@ -247,7 +253,8 @@ class ImagingPlan:
         for item in todo:
             ndim = 2 if item[2].ops is None else item[2].ops.plan.ndim
             forms.setdefault(ndim, []).append(item)
-        per = self.memory_bytes(1, truth=any(t is not None for t in truths) or call.truth is not None)
+        per = self.memory_bytes(1, truth=any(t is not None for t in truths) or call.truth is not None,
+                                shape=data.shape[1:])
         from .batch import split
 
         for ndim, items in forms.items():
