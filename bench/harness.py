@@ -270,6 +270,17 @@ def headline(suite: str, rows: list) -> list:
                 if peer and r["method"] in ("admm", "iadmm", "omp"):
                     out.append(f"{r['size']}² {r['method']}: {1e3 * r['wall_s']:.1f} ms, {peer['wall_s'] / r['wall_s']:.1f}× the NumPy "
                                f"reference, NMSE {r['nmse']:.2g} (reference {peer['nmse']:.2g})")
+            br = [r for r in rows if r.get("section") == "batch_ratios"]
+            for key in dict.fromkeys((r["grid"], r["loss"]) for r in br):  # the largest batch of each grid and loss
+                r = max((q for q in br if (q["grid"], q["loss"]) == key), key=lambda q: q["batch"])
+                ext = " (loops extrapolated)" if r.get("loops_extrapolated") else ""
+                if "d_over_a" in r:
+                    out.append(f"batched iadmm {r['loss']} {r['grid']}², B = {r['batch']}: ImagingPlan {r['d_pps']:.3g} problems/s, "
+                               f"{r['d_over_a']:.2f}× the loop of reconstruct, {r['d_over_b']:.2f}× the SciPy batch, "
+                               f"{r['d_over_best_scipy']:.2f}× the fastest SciPy ({r['best_scipy']}){ext}")
+                else:
+                    out.append(f"batched iadmm {r['loss']} {r['grid']}², B = {r['batch']}: SciPy batch {r['b_pps']:.3g} problems/s, "
+                               f"{r['b_over_c']:.2f}× its B = 1 loop, loop of reconstruct {r['a_pps']:.3g}/s{ext} (no ImagingPlan)")
         elif suite == "geometry":
             for r in rows:
                 if r.get("min_s") is not None:

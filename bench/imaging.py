@@ -1,6 +1,7 @@
 """Imaging benchmark: ADMM against its peers like for like, error against run time, OMP.
 
     python bench/imaging.py [--device SEL] [--sizes 256,512,1024,2048] [--quick]
+                            [--batch-grids 128,256] [--batch-sizes 1,8,64,256] [--sections ...]
 
 Scene (``peers.masked_scene``): K on-grid point targets on an S × S grid through the unitary
 2-D DFT, 30 % observed (70 % missing) either per pulse (whole columns, "pulse" mask) or per
@@ -24,6 +25,23 @@ Sections (one process, so ratios compare like with like on the same machine):
 3. Error against run time: every method and engine at 128² and 256², run to its stopping
    rule, with NMSE (plain and gain-corrected), entropy, contrast and TBR.
 4. OMP against pylops' OMP at equal NMSE (pylops' inner iterations chosen to reach clisar's).
+5. Batched throughput: problems per second for batches of B ∈ {1, 8, 64, 256} independent
+   problems at 128² and 256² (``--batch-grids``, ``--batch-sizes``; ``--quick``: 64², B ∈ {1, 4}),
+   iadmm with the ℓ2 and the LAD loss, each problem to its stopping rule, on the acceptance scene
+   (``batch_peers.batch_scene``: a different random 60 % missing-pulse mask and Class A noise at
+   −10 dB SNR per problem). Against (a) a loop of ``reconstruct``, (b) the same algorithm
+   vectorised over the batch in NumPy/SciPy (``batch_peers.scipy_iadmm_batch``: per-problem λ, ρ
+   and stopping, each problem's λ and penalty settings from clisar's rules), (b') the same in
+   cache-sized chunks (about 1 MiB per array: on a CPU the whole batch's working set falls out of
+   cache and (b) slows down), (c) that SciPy solve with B = 1 in a loop, and (d) clisar's batched
+   ``ImagingPlan`` where this clisar has it (skipped with a note otherwise). Mean NMSE and
+   iterations of each, the images' agreement with the loop of reconstruct, the FFT share of (b)
+   (measured) and (d) (estimated), and the ratios (d)/(a), (d)/(b), (d)/(the fastest SciPy),
+   (b)/(c). The loops run at most ``--batch-loop-cap`` (16) problems and extrapolate their
+   per-problem time beyond.
+
+``--sections`` runs some sections only (e.g. ``--sections batch``); such a run writes
+``imaging-<sections>-<machine>.{json,md}``, never over the full run's files.
 
 Plan creation (VkFFT kernel compilation, host FFT warm-up, kernel builds) is timed apart in
 the first call of each configuration. Timings on a shared machine are noisy: the table reports
@@ -48,6 +66,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import _common  # noqa: E402
+import batch_peers  # noqa: E402
 import peers  # noqa: E402
 
 import clisar  # noqa: E402
@@ -319,6 +338,271 @@ def section_omp(dev, sizes):
     return rows
 
 
+BATCH_LOOP_CAP = 16  # problems the loop baselines run; larger batches extrapolate their per-problem time
+BATCH_EQUAL_IMAGE = 1e-3  # mean relative image difference to the loop of reconstruct under which images agree
+BATCH_EQUAL_ITERS = 3  # iteration counts within this of the loop's agree
+BATCH_SEED = 11
+
+
+def _agreement(images, iters, ref_images, ref_iters):
+    """(mean ‖x − x_ref‖/‖x_ref‖, max |Δiterations|) over the problems both ran."""
+    n = min(len(ref_images), len(images))
+    rel = [float(np.linalg.norm(images[b] - ref_images[b]) / max(np.linalg.norm(ref_images[b]), 1e-300)) for b in range(n)]
+    dits = [abs(int(iters[b]) - int(ref_iters[b])) for b in range(n)]
+    return float(np.mean(rel)), int(max(dits)), n
+
+
+def _db_mean(nmses) -> float:
+    return float(np.mean([10 * math.log10(max(float(e), 1e-300)) for e in nmses]))
+
+
+def _batch_fft_pair_ms(dev, batch, shape, loss, provider):
+    """(ms per forward + inverse pair over the whole batch, how it was measured). ℓ2 runs the
+    separable form (1-D FFTs along the pulses): a (B, M, N) batch of them is the (B·M, N) 1-D
+    plan of the current API exactly. LAD runs 2-D FFTs: a (B, M, N) plan where clisar.fft
+    takes a batch, else SciPy over the (B, M, N) array (every core, in place)."""
+    import pyopencl.array as cla
+    import scipy.fft as sfft
+
+    m, n = shape
+    ndim = 1 if loss == "l2" else 2
+    dt = np.complex64
+    plan, how = None, ""
+    try:
+        plan = cfft.fft_plan(dev, (batch, m, n), dt, provider, ndim=ndim)
+        how = f"clisar plan '{provider}' ({batch}, {m}, {n}) {ndim}-D"
+        buf_shape = (batch, m, n)
+    except Exception:  # noqa: BLE001 — this tree's fft_plan takes (rows, cols) only
+        if ndim == 1:
+            plan = cfft.fft_plan(dev, (batch * m, n), dt, provider, ndim=1)
+            how = f"clisar plan '{provider}' ({batch}·{m}, {n}) 1-D (the same transforms; fft_plan takes no batch here)"
+            buf_shape = (batch * m, n)
+    if plan is not None:
+        d = cla.zeros(dev.queue, buf_shape, dt)
+        fn = lambda: (plan.forward(d), plan.inverse(d), dev.queue.finish())  # noqa: E731
+    else:
+        a = np.zeros((batch, m, n), dt)
+        how = f"scipy.fft over ({batch}, {m}, {n}) 2-D (clisar.fft.fft_plan takes no batch here)"
+
+        def fn():
+            sfft.fftn(a, axes=(-2, -1), norm="ortho", overwrite_x=True, workers=WORKERS)
+            sfft.ifftn(a, axes=(-2, -1), norm="ortho", overwrite_x=True, workers=WORKERS)
+    fn()
+    return 1e3 * min(float(np.median([_min_time(fn, 1) for _ in range(3)])) for _ in range(2)), how
+
+
+def _loop_reconstruct(dev, data, masks, truths, loss, count, tol, max_iter, repeats):
+    """Loop (a): one ``reconstruct`` per problem for the first ``count`` problems; the first call
+    (kernel builds, plans) timed apart on problem 0. Returns per-problem minimum times, the
+    results of the last repeat and the first call's time."""
+    kw = dict(method="iadmm", loss=loss, tol=tol, max_iter=max_iter, device=dev)
+    t0 = time.perf_counter()
+    reconstruct(data[0], masks[0], truth=truths[0], **kw)
+    first = time.perf_counter() - t0
+    times, results = [], []
+    for b in range(count):
+        best, res = None, None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            res = reconstruct(data[b], masks[b], truth=truths[b], **kw)
+            el = time.perf_counter() - t0
+            best = el if best is None else min(best, el)
+        times.append(best)
+        results.append(res)
+    return times, results, first
+
+
+def _loop_scipy(data, masks, params, loss, count, tol, max_iter, repeats):
+    """Loop (c): the SciPy solve with B = 1, problem by problem (one warm-up solve first)."""
+    batch_peers.scipy_iadmm_batch(data[:1], masks[:1], params[:1], loss=loss, tol=tol, max_iter=max_iter)
+    times, images, iters = [], [], []
+    for b in range(count):
+        best, out = None, None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            out = batch_peers.scipy_iadmm_batch(data[b:b + 1], masks[b:b + 1], params[b:b + 1], loss=loss, tol=tol,
+                                                max_iter=max_iter)
+            el = time.perf_counter() - t0
+            best = el if best is None else min(best, el)
+        times.append(best)
+        images.append(out[0][0])
+        iters.append(int(out[1][0]))
+    return times, images, iters
+
+
+def _batch_chunk(grid) -> int:
+    """Problems per chunk of the chunked SciPy batch: about 1 MiB per complex64 array (the
+    fastest chunk on the 2-core machine: 8 at 128², 2-4 at 256²)."""
+    return max(1, (1 << 20) // (grid * grid * 8))
+
+
+def _loop_seconds(times, batch):
+    """Seconds for ``batch`` problems from per-problem times: their sum when every problem was
+    run, else the mean per problem × batch (extrapolated)."""
+    if batch <= len(times):
+        return float(sum(times[:batch])), False
+    return float(np.mean(times)) * batch, True
+
+
+def section_batch(dev, grids, batches, quick, *, repeats=2, loop_cap=BATCH_LOOP_CAP, losses=("l2", "lad")):
+    """Batched throughput: problems per second for batches of B independent iadmm problems
+    (ℓ2 and LAD) on the acceptance scene (``batch_peers.batch_scene``): (a) a loop of
+    ``reconstruct``, (b) the same algorithm vectorised over the batch in NumPy/SciPy, (c) that
+    SciPy solve with B = 1 in a loop, (d) clisar's batched ``ImagingPlan`` where this clisar
+    has it. Every implementation runs to its stopping rule (iadmm's defaults)."""
+    spec = registered()["iadmm"]
+    tol, max_iter = spec.tol, spec.max_iter
+    plan_cls = getattr(clisar, "ImagingPlan", None)
+    if plan_cls is None:
+        print("batch: clisar.ImagingPlan is absent in this clisar: (d) the batched plan is skipped", flush=True)
+    provider = cfft.resolve_provider(dev, "auto")
+    rows = []
+    bmax = max(batches)
+    for grid in grids:
+        t0 = time.perf_counter()
+        data, masks, truths = batch_peers.batch_scene(grid, bmax, seed=BATCH_SEED, device=dev)
+        print(f"batch {grid}²: scene of {bmax} problems in {time.perf_counter() - t0:.1f} s", flush=True)
+        for loss in losses:
+            params = [batch_peers.clisar_parameters(data[b], masks[b], loss, tol=tol) for b in range(bmax)]
+            count = min(bmax, loop_cap)
+            ta, res_a, first_a = _loop_reconstruct(dev, data, masks, truths, loss, count, tol, max_iter, repeats)
+            img_a = [r.image for r in res_a]
+            its_a = [r.iterations for r in res_a]
+            lam_ok = max(abs(r.lam / params[b]["lam"] - 1) for b, r in enumerate(res_a))
+            tc, img_c, its_c = _loop_scipy(data, masks, params, loss, count, tol, max_iter, repeats)
+            for batch in batches:
+                n_loop = min(batch, count)
+                common = dict(section="batch", grid=grid, batch=batch, loss=loss, tol=tol, max_iter=max_iter)
+
+                def add(impl, seconds, nmses, iters, conv, *, extrapolated=False, timed=None, images=None, **extra):
+                    row = dict(common, impl=impl, wall_s=float(seconds), problems_per_s=float(batch / seconds),
+                               ms_per_problem=float(1e3 * seconds / batch), problems_timed=int(timed or batch),
+                               extrapolated=bool(extrapolated), mean_nmse_db=_db_mean(nmses),
+                               mean_iterations=float(np.mean(iters)), max_iterations=int(max(iters)),
+                               converged=float(np.mean(conv)), **extra)
+                    if images is not None:
+                        rel, dits, n = _agreement(images, iters, img_a, its_a)
+                        row.update(vs_loop_rel_diff=rel, vs_loop_max_diter=dits, vs_loop_problems=n,
+                                   agrees=bool(rel < BATCH_EQUAL_IMAGE and dits <= BATCH_EQUAL_ITERS))
+                    rows.append(row)
+                    share = row.get("fft_share")
+                    agree = (f"  vs loop: image diff {row['vs_loop_rel_diff']:.1e}, Δit ≤ {row['vs_loop_max_diter']}"
+                             if "vs_loop_rel_diff" in row else "")
+                    print(f"batch {grid}² {loss:3s} B={batch:<4d} {impl:34s} {row['problems_per_s']:9.2f} problems/s "
+                          f"({row['ms_per_problem']:8.2f} ms each{', extrapolated' if extrapolated else ''})  it "
+                          f"{row['mean_iterations']:6.1f}  NMSE {row['mean_nmse_db']:6.2f} dB"
+                          + (f"  FFT {100 * share:.0f} %" if share is not None else "") + agree, flush=True)
+                    return row
+
+                # (a) the loop of reconstruct
+                sec, ext = _loop_seconds(ta, batch)
+                ra = add("clisar loop of reconstruct", sec, [r.nmse for r in res_a[:n_loop]], its_a[:n_loop],
+                         [r.converged for r in res_a[:n_loop]], extrapolated=ext, timed=n_loop, first_call_s=first_a,
+                         lam_rel_diff_vs_scipy_params=float(lam_ok))
+                # (b) the SciPy batch: a short warm-up (FFT plans, allocation), then the minimum of the repeats
+                batch_peers.scipy_iadmm_batch(data[:batch], masks[:batch], params[:batch], loss=loss, tol=tol, max_iter=2)
+                best = None
+                for _ in range(repeats):
+                    timer = batch_peers._Timer()
+                    t0 = time.perf_counter()
+                    out = batch_peers.scipy_iadmm_batch(data[:batch], masks[:batch], params[:batch], loss=loss, tol=tol,
+                                                        max_iter=max_iter, timer=timer)
+                    el = time.perf_counter() - t0
+                    if best is None or el < best[0]:
+                        best = (el, out, timer.fft_s)
+                el, (img_b, its_b, conv_b, _), fft_b = best
+                rb = add("numpy/scipy batched (same algorithm)", el,
+                         [metrics.nmse(img_b[b], truths[b]) for b in range(batch)], its_b, conv_b, images=img_b,
+                         fft_share=float(fft_b / el), fft_s=float(fft_b))
+                # (b') the SciPy batch in cache-sized chunks (about 1 MiB per array), where that is not the whole batch
+                chunk = _batch_chunk(grid)
+                rbc = None
+                if chunk < batch:
+                    best = None
+                    for _ in range(repeats):
+                        timer = batch_peers._Timer()
+                        t0 = time.perf_counter()
+                        out = batch_peers.scipy_iadmm_chunked(data[:batch], masks[:batch], params[:batch], chunk, loss=loss,
+                                                              tol=tol, max_iter=max_iter, timer=timer)
+                        el = time.perf_counter() - t0
+                        if best is None or el < best[0]:
+                            best = (el, out, timer.fft_s)
+                    el, (img_bc, its_bc, conv_bc, _), fft_bc = best
+                    rbc = add(f"numpy/scipy batched, chunks of {chunk}", el,
+                              [metrics.nmse(img_bc[b], truths[b]) for b in range(batch)], its_bc, conv_bc, images=img_bc,
+                              fft_share=float(fft_bc / el), fft_s=float(fft_bc), chunk=chunk)
+                # (c) the SciPy solve one problem at a time
+                sec, ext = _loop_seconds(tc, batch)
+                rc = add("numpy/scipy loop of B = 1 solves", sec, [metrics.nmse(img_c[b], truths[b]) for b in range(n_loop)],
+                         its_c[:n_loop], [True] * n_loop, extrapolated=ext, timed=n_loop, images=img_c[:n_loop])
+                # (d) clisar's batched plan
+                rd = None
+                if plan_cls is not None:
+                    rd = _batch_plan_row(dev, plan_cls, data, masks, truths, batch, grid, loss, tol, max_iter, repeats,
+                                         provider, add)
+                ratio = dict(section="batch_ratios", grid=grid, batch=batch, loss=loss,
+                             b_over_c=rb["problems_per_s"] / rc["problems_per_s"],
+                             b_vs_a_rel_diff=rb.get("vs_loop_rel_diff"), b_vs_a_max_diter=rb.get("vs_loop_max_diter"),
+                             a_pps=ra["problems_per_s"], b_pps=rb["problems_per_s"], c_pps=rc["problems_per_s"],
+                             loops_extrapolated=bool(ra["extrapolated"]))
+                scipy_best = max((q for q in (rb, rbc, rc) if q is not None), key=lambda q: q["problems_per_s"])
+                ratio.update(best_scipy=scipy_best["impl"], best_scipy_pps=scipy_best["problems_per_s"])
+                if rbc is not None:
+                    ratio.update(chunked_over_c=rbc["problems_per_s"] / rc["problems_per_s"], chunk=rbc["chunk"])
+                if rd is not None:
+                    ratio.update(d_over_best_scipy=rd["problems_per_s"] / scipy_best["problems_per_s"])
+                    ratio.update(d_over_a=rd["problems_per_s"] / ra["problems_per_s"],
+                                 d_over_b=rd["problems_per_s"] / rb["problems_per_s"], d_pps=rd["problems_per_s"],
+                                 d_vs_a_rel_diff=rd.get("vs_loop_rel_diff"), d_vs_a_max_diter=rd.get("vs_loop_max_diter"))
+                rows.append(ratio)
+                print(f"  ratios {grid}² {loss} B={batch}: (b)/(c) {ratio['b_over_c']:.2f}×"
+                      + (f", (d)/(a) {ratio['d_over_a']:.2f}×, (d)/(b) {ratio['d_over_b']:.2f}×, (d)/best SciPy "
+                         f"{ratio['d_over_best_scipy']:.2f}×" if rd is not None else ", (d) skipped"), flush=True)
+        del data, masks, truths
+    return rows
+
+
+def _batch_plan_row(dev, plan_cls, data, masks, truths, batch, grid, loss, tol, max_iter, repeats, provider, add):
+    """(d): ``ImagingPlan((M, N), method="iadmm", loss=loss, tol=tol, max_iter=max_iter)`` and
+    ``plan.solve(data, masks, truth=truths)`` on the batch; plan creation and the first solve
+    timed apart, then the minimum of the repeats. None (with a printed traceback) if it fails."""
+    import inspect
+    import traceback
+
+    m, n = data.shape[1:]
+    try:
+        kw = dict(method="iadmm", loss=loss, tol=tol, max_iter=max_iter)
+        if "device" in inspect.signature(plan_cls).parameters:
+            kw["device"] = dev
+        t0 = time.perf_counter()
+        plan = plan_cls((m, n), **kw)
+        plan_s = time.perf_counter() - t0
+        d, mk, tr = data[:batch], masks[:batch], truths[:batch]
+        t0 = time.perf_counter()
+        plan.solve(d, mk, truth=tr)
+        first = time.perf_counter() - t0
+        best = None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            res = list(plan.solve(d, mk, truth=tr))
+            el = time.perf_counter() - t0
+            if best is None or el < best[0]:
+                best = (el, res)
+        el, res = best
+        its = [int(r.iterations) for r in res]
+        prov = getattr(res[0], "fft", provider) or provider
+        pair_ms, how = _batch_fft_pair_ms(dev, batch, (m, n), loss, prov if prov in ("host", "mkl", "vkfft") else provider)
+        mean_it = float(np.mean(its))
+        return add("clisar ImagingPlan batched", el, [r.nmse for r in res], its, [r.converged for r in res],
+                   images=[r.image for r in res], plan_s=plan_s, first_call_s=first,
+                   fft_share=min(1.0, 1e-3 * pair_ms * mean_it / el), fft_share_max_iterations=min(1.0, 1e-3 * pair_ms * max(its) / el),
+                   fft_pair_ms=pair_ms, fft_pair_how=how)
+    except Exception:  # noqa: BLE001 — the plan is new: report and keep the section's other rows
+        traceback.print_exc()
+        print(f"batch {grid}² {loss} B={batch}: (d) ImagingPlan failed (traceback above); skipped", flush=True)
+        return None
+
+
 def markdown(meta, rows) -> str:
     out = [f"# Imaging benchmark ({meta['device']}, {meta['platform_version']})", "",
            f"Machine: {meta['machine']}; date {meta['date_utc']}; packages: "
@@ -389,7 +673,58 @@ def markdown(meta, rows) -> str:
             eq = {True: "yes", False: "NO"}.get(r.get("equal_accuracy"), "")
             out.append(f"| {r['size']}² | {r['atoms']} | {r['impl']} | {r['dtype']} | {1e3 * r['wall_s']:.1f} | {r['nmse']:.4e} | {ratio} | {eq} |")
         out.append("")
+    out += _batch_markdown(rows)
     return "\n".join(out) + "\n"
+
+
+def _batch_markdown(rows) -> list:
+    bt = [r for r in rows if r["section"] == "batch"]
+    if not bt:
+        return []
+    out = ["## Batched throughput (iadmm, each problem to its stopping rule)", "",
+           f"B independent problems (`batch_peers.batch_scene`): K on-grid point targets, a different random 60 % "
+           f"missing-pulse mask per problem, Class A noise (A = 0.1, Γ = 0.01) at −10 dB SNR, complex64; iadmm's "
+           f"defaults (tol {bt[0]['tol']:g}, max_iter {bt[0]['max_iter']}), ℓ2 in the separable form, LAD in the 2-D "
+           "form. (a) a loop of `reconstruct`; (b) the same algorithm vectorised over the batch in NumPy/SciPy "
+           "(`batch_peers.scipy_iadmm_batch`: per-problem λ, ρ and stopping, scipy.fft on every core, in place; each "
+           "problem's λ and penalty settings from clisar's own rules, computed beforehand and not timed); (b') the "
+           "same in consecutive chunks of about 1 MiB per array (`scipy_iadmm_chunked`), where that is not the whole "
+           "batch; (c) that "
+           "SciPy solve with B = 1 in a loop; (d) `clisar.ImagingPlan(...).solve` on the batch. Warmed up (first "
+           "call, plan creation timed apart), minimum of the repeats; problems/s = B / time. The loops run the first "
+           f"{BATCH_LOOP_CAP} problems at most: for larger B their time is the mean per problem × B (\"extrap.\"), "
+           "their NMSE and iterations those of the problems run. NMSE: mean over the problems of the NMSE in dB "
+           "against the truth. vs (a): mean relative image difference to the loop of reconstruct and the largest "
+           "iteration-count difference, over the problems both ran. FFT share: (b) measured around its FFT calls; (d) "
+           "estimated as the batch's FFT pair time × mean iterations ÷ solve time (assumes the plan transforms only "
+           "the problems still running; how the pair was timed is in the JSON rows).", "",
+           "| grid | loss | B | implementation | problems/s | ms/problem | mean it. | NMSE dB | FFT share | vs (a): image diff, Δit | agrees |",
+           "|---|---|---:|---|---:|---:|---:|---:|---:|---|---|"]
+    for r in bt:
+        share = f"{100 * r['fft_share']:.0f} %" if r.get("fft_share") is not None else ""
+        vs = f"{r['vs_loop_rel_diff']:.1e}, {r['vs_loop_max_diter']}" if "vs_loop_rel_diff" in r else ""
+        ag = {True: "yes", False: "NO"}.get(r.get("agrees"), "")
+        ext = f" (extrap. from {r['problems_timed']})" if r["extrapolated"] else ""
+        out.append(f"| {r['grid']}² | {r['loss']} | {r['batch']} | {r['impl']} | {r['problems_per_s']:.2f}{ext} | "
+                   f"{r['ms_per_problem']:.2f} | {r['mean_iterations']:.1f} | {r['mean_nmse_db']:.2f} | {share} | {vs} | {ag} |")
+    out.append("")
+    rt = [r for r in rows if r["section"] == "batch_ratios"]
+    if rt:
+        out += ["Ratios of problems per second: (d)/(a) the batched plan against the loop of reconstruct, (d)/(b) "
+                "against the SciPy batch, (d)/best SciPy against the fastest of (b), (b') (the SciPy batch in chunks of "
+                "about 1 MiB per array, which keeps the working set in cache) and (c); (b)/(c) and (b')/(c) what "
+                "batching gives SciPy.", "",
+                "| grid | loss | B | (d)/(a) | (d)/(b) | (d)/best SciPy | (b)/(c) | (b')/(c) |",
+                "|---|---|---:|---:|---:|---:|---:|---:|"]
+        for r in rt:
+            d_a = f"**{r['d_over_a']:.2f}×**" if "d_over_a" in r else "– (no ImagingPlan)"
+            d_b = f"**{r['d_over_b']:.2f}×**" if "d_over_b" in r else "–"
+            d_s = f"**{r['d_over_best_scipy']:.2f}×** ({r['best_scipy']})" if "d_over_best_scipy" in r else "–"
+            ext = " (loops extrap.)" if r["loops_extrapolated"] else ""
+            bc = f"{r['chunked_over_c']:.2f}× (chunks of {r['chunk']})" if "chunked_over_c" in r else "–"
+            out.append(f"| {r['grid']}² | {r['loss']} | {r['batch']} | {d_a} | {d_b} | {d_s} | {r['b_over_c']:.2f}×{ext} | {bc} |")
+        out.append("")
+    return out
 
 
 def main(argv=None) -> int:
@@ -399,7 +734,19 @@ def main(argv=None) -> int:
     ap.add_argument("--error-sizes", default="128,256")
     ap.add_argument("--omp-sizes", default="128,256")
     ap.add_argument("--quick", action="store_true", help="few iterations, no pyproximal (a smoke run)")
+    ap.add_argument("--batch-grids", default=None, help="grid sizes of the batched section (default 128,256; --quick: 64)")
+    ap.add_argument("--batch-sizes", default=None, help="batch sizes B of the batched section (default 1,8,64,256; --quick: 1,4)")
+    ap.add_argument("--batch-losses", default="l2,lad", help="iadmm losses of the batched section")
+    ap.add_argument("--batch-repeats", type=int, default=2, help="timed repeats of the batched section (minimum reported)")
+    ap.add_argument("--batch-loop-cap", type=int, default=BATCH_LOOP_CAP,
+                    help="problems the loop baselines of the batched section run (larger batches extrapolate)")
+    ap.add_argument("--sections", default="fft,iterations,error,omp,batch",
+                    help="sections to run (comma-separated: fft, iterations, error, omp, batch)")
     args = ap.parse_args(argv)
+    sections = {s.strip() for s in args.sections.split(",") if s.strip()}
+    unknown = sections - {"fft", "iterations", "error", "omp", "batch"}
+    if unknown:
+        ap.error(f"--sections: unknown section(s) {', '.join(sorted(unknown))}")
     dev = clisar.get_device(args.device)
     meta = _common.provenance(dev)
     for pkg in ("pylops", "pyproximal", "mkl_fft", "pyFFTW"):
@@ -410,14 +757,26 @@ def main(argv=None) -> int:
     print(f"device: {dev.info.describe()}", flush=True)
     sizes = [int(s) for s in args.sizes.split(",") if s]
     rows = []
-    rows += section_fft(dev, [s for s in sizes if s >= 512] or sizes[-1:], (np.complex64,))
-    rows += section_iterations(dev, sizes, args.quick)
-    rows += section_error_time(dev, [int(s) for s in args.error_sizes.split(",") if s])
-    rows += section_omp(dev, [int(s) for s in args.omp_sizes.split(",") if s])
+    if "fft" in sections:
+        rows += section_fft(dev, [s for s in sizes if s >= 512] or sizes[-1:], (np.complex64,))
+    if "iterations" in sections:
+        rows += section_iterations(dev, sizes, args.quick)
+    if "error" in sections:
+        rows += section_error_time(dev, [int(s) for s in args.error_sizes.split(",") if s])
+    if "omp" in sections:
+        rows += section_omp(dev, [int(s) for s in args.omp_sizes.split(",") if s])
+    if "batch" in sections:
+        grids = args.batch_grids or ("64" if args.quick else "128,256")
+        batches = args.batch_sizes or ("1,4" if args.quick else "1,8,64,256")
+        rows += section_batch(dev, [int(s) for s in grids.split(",") if s], [int(s) for s in batches.split(",") if s],
+                              args.quick, repeats=args.batch_repeats, loop_cap=args.batch_loop_cap,
+                              losses=tuple(s.strip() for s in args.batch_losses.split(",") if s.strip()))
     md = markdown(meta, rows)
     print(md)
     if not args.quick:
-        js, mdp = _common.write("imaging", dev, meta, rows, md)
+        # a run of some sections only must not overwrite the full result files
+        name = "imaging" if sections == {"fft", "iterations", "error", "omp", "batch"} else "imaging-" + "-".join(sorted(sections))
+        js, mdp = _common.write(name, dev, meta, rows, md)
         print(f"wrote {js} and {mdp}")
     return 0
 
