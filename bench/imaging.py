@@ -361,6 +361,8 @@ def _batch_fft_pair_ms(dev, batch, shape, loss, provider):
     separable form (1-D FFTs along the pulses): a (B, M, N) batch of them is the (B·M, N) 1-D
     plan of the current API exactly. LAD runs 2-D FFTs: a (B, M, N) plan where clisar.fft
     takes a batch, else SciPy over the (B, M, N) array (every core, in place)."""
+    import inspect
+
     import pyopencl.array as cla
     import scipy.fft as sfft
 
@@ -368,10 +370,13 @@ def _batch_fft_pair_ms(dev, batch, shape, loss, provider):
     ndim = 1 if loss == "l2" else 2
     dt = np.complex64
     plan, how = None, ""
+    buf_shape = (batch, m, n)
     try:
-        plan = cfft.fft_plan(dev, (batch, m, n), dt, provider, ndim=ndim)
+        if "batch" in inspect.signature(cfft.fft_plan).parameters:
+            plan = cfft.fft_plan(dev, (m, n), dt, provider, ndim=ndim, batch=batch)
+        else:
+            plan = cfft.fft_plan(dev, (batch, m, n), dt, provider, ndim=ndim)
         how = f"clisar plan '{provider}' ({batch}, {m}, {n}) {ndim}-D"
-        buf_shape = (batch, m, n)
     except Exception:  # noqa: BLE001 — this tree's fft_plan takes (rows, cols) only
         if ndim == 1:
             plan = cfft.fft_plan(dev, (batch * m, n), dt, provider, ndim=1)
@@ -449,7 +454,9 @@ def section_batch(dev, grids, batches, quick, *, repeats=2, loop_cap=BATCH_LOOP_
     (ℓ2 and LAD) on the acceptance scene (``batch_peers.batch_scene``): (a) a loop of
     ``reconstruct``, (b) the same algorithm vectorised over the batch in NumPy/SciPy, (c) that
     SciPy solve with B = 1 in a loop, (d) clisar's batched ``ImagingPlan`` where this clisar
-    has it. Every implementation runs to its stopping rule (iadmm's defaults)."""
+    has it; (b') (b) in chunks of about 1 MiB per array where that is smaller than the batch.
+    Every implementation runs to its stopping rule (iadmm's defaults). ``quick`` is accepted for
+    symmetry with the other sections: the caller picks the small grids and batches."""
     spec = registered()["iadmm"]
     tol, max_iter = spec.tol, spec.max_iter
     plan_cls = getattr(clisar, "ImagingPlan", None)
