@@ -342,6 +342,7 @@ BATCH_LOOP_CAP = 16  # problems the loop baselines run; larger batches extrapola
 BATCH_EQUAL_IMAGE = 1e-3  # mean relative image difference to the loop of reconstruct under which images agree
 BATCH_EQUAL_ITERS = 3  # iteration counts within this of the loop's agree
 BATCH_SEED = 11
+BATCH_SETTLE_S = 0.3  # warm-up time of each SciPy implementation (see _settle)
 
 
 def _agreement(images, iters, ref_images, ref_iters):
@@ -417,9 +418,19 @@ def _loop_reconstruct(dev, data, masks, truths, loss, count, tol, max_iter, repe
     return times, results, first
 
 
+def _settle(fn, min_s=BATCH_SETTLE_S):
+    """Run ``fn`` (a warm-up) repeatedly for at least ``min_s`` seconds. Host code timed right
+    after clisar calls runs up to 2-3× slower for about 0.1-0.2 s on PoCL's CPU device (its
+    worker threads are still busy), so every SciPy implementation warms up this long first."""
+    t0 = time.perf_counter()
+    fn()
+    while time.perf_counter() - t0 < min_s:
+        fn()
+
+
 def _loop_scipy(data, masks, params, loss, count, tol, max_iter, repeats):
-    """Loop (c): the SciPy solve with B = 1, problem by problem (one warm-up solve first)."""
-    batch_peers.scipy_iadmm_batch(data[:1], masks[:1], params[:1], loss=loss, tol=tol, max_iter=max_iter)
+    """Loop (c): the SciPy solve with B = 1, problem by problem (warmed up by :func:`_settle`)."""
+    _settle(lambda: batch_peers.scipy_iadmm_batch(data[:1], masks[:1], params[:1], loss=loss, tol=tol, max_iter=max_iter))
     times, images, iters = [], [], []
     for b in range(count):
         best, out = None, None
@@ -506,8 +517,9 @@ def section_batch(dev, grids, batches, quick, *, repeats=2, loop_cap=BATCH_LOOP_
                 ra = add("clisar loop of reconstruct", sec, [r.nmse for r in res_a[:n_loop]], its_a[:n_loop],
                          [r.converged for r in res_a[:n_loop]], extrapolated=ext, timed=n_loop, first_call_s=first_a,
                          lam_rel_diff_vs_scipy_params=float(lam_ok))
-                # (b) the SciPy batch: a short warm-up (FFT plans, allocation), then the minimum of the repeats
-                batch_peers.scipy_iadmm_batch(data[:batch], masks[:batch], params[:batch], loss=loss, tol=tol, max_iter=2)
+                # (b) the SciPy batch: a short warm-up (FFT plans, allocation, see _settle), then the minimum of the repeats
+                _settle(lambda: batch_peers.scipy_iadmm_batch(data[:batch], masks[:batch], params[:batch], loss=loss, tol=tol,
+                                                              max_iter=2))
                 best = None
                 for _ in range(repeats):
                     timer = batch_peers._Timer()
