@@ -33,6 +33,8 @@ from __future__ import annotations
 import os
 import time
 
+import math
+
 import numpy as np
 import scipy.fft as sfft
 
@@ -80,7 +82,7 @@ def clisar_parameters(data, mask, loss, *, tol=1e-4):
     one problem, from its own helpers. Returns a dict: ``lam`` (caller units), ``scale``
     (max|A^H y|), ``aty_norm`` (‖A^H y‖), ``opts`` (the :class:`AdmmOptions` in the unitary
     form's units, LAD's penalty in the data's inverse unit), ``n_obs`` (observed samples)."""
-    from clisar.imaging import _penalty_options
+    from clisar.imaging.calls import _penalty_options
     from clisar.imaging import rules as _rules
     from clisar.imaging.problem import prepare
 
@@ -91,6 +93,52 @@ def clisar_parameters(data, mask, loss, *, tol=1e-4):
     opts = _penalty_options("adaptive", loss, prob, lam / lmax if lmax > 0 else 0.0, None, {})
     return dict(lam=float(lam), lam_max=float(lmax), scale=float(prob.scale), aty_norm=float(prob.aty_norm), opts=opts,
                 n_obs=int(prob.d.sum()), tol=tol)
+
+
+def scipy_parameters_batch(data, masks, loss, *, tol=1e-4):
+    """:func:`clisar_parameters` for every problem of a batch at once, as an expert would write
+    it (one batched inverse FFT in complex128 with ``workers``, per-problem medians and maxima
+    over the last two axes): the same λ, starting penalty and floors, so that the SciPy
+    implementations pay for their own set-up, as ``reconstruct`` and the plan do."""
+    from clisar.imaging import rules as _rules
+    from clisar.imaging.admm import AdmmOptions
+
+    data = np.asarray(data)
+    nb, m, n = data.shape
+    masks = np.asarray(masks, bool).reshape(nb, n)
+    y = np.where(masks[:, None, :], data, 0).astype(np.complex128)
+    aty = sfft.ifft2(y, norm="ortho", workers=WORKERS)
+    mag = np.abs(aty).reshape(nb, -1)
+    scale = mag.max(axis=1)
+    aty_norm = np.sqrt(np.sum(mag * mag, axis=1))
+    n_obs = masks.sum(axis=1) * m
+    size = m * n
+    root = math.sqrt(math.log(max(size, 2)))
+    out = []
+    if loss == "l2":
+        sigma = np.median(mag, axis=1) / math.sqrt(math.log(2.0))
+        lmax = scale
+    else:  # LAD: λ_max = max|A^H sign(y)|, σ_ψ = √(n_obs/N) (the pivotal scale), ρ₀ = 2/median|y_obs|
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sgn = np.where(np.abs(y) > 0, y / np.abs(y), 0)
+        lmax = np.abs(sfft.ifft2(sgn, norm="ortho", workers=WORKERS)).reshape(nb, -1).max(axis=1)
+        sigma = np.sqrt(n_obs / size)
+        # (B, N, M): the observed pulses' samples, moduli in the data's precision (as clisar's rule)
+        obs = np.abs(np.where(masks[:, None, :], data, 0)).transpose(0, 2, 1)
+    for b in range(nb):
+        lam = max(_rules.AUTO_FACTOR * root * sigma[b], _rules.AUTO_FLOOR * lmax[b])
+        rel = lam / lmax[b] if lmax[b] > 0 else 0.0
+        if loss == "l2":
+            rho = 2.0 * max(rel, 0.005)
+            opts = AdmmOptions(rho=rho, adaptive=True, alpha=1.6, mu=100.0, tau=2.0, balance="relative",
+                               support_floor_at=10, rho_min=min(1e-9, rho * 1e-9), rho_max=max(1e9, rho * 1e9))
+        else:
+            rho = 2.0 / float(np.median(obs[b][masks[b]]))
+            opts = AdmmOptions(rho=rho, adaptive=True, alpha=1.6, mu=10.0, tau=2.0, balance="relative",
+                               rho_min=min(1e-9, rho * 1e-9), rho_max=max(1e9, rho * 1e9))
+        out.append(dict(lam=float(lam), lam_max=float(lmax[b]), scale=float(scale[b]), aty_norm=float(aty_norm[b]),
+                        opts=opts, n_obs=int(n_obs[b]), tol=tol))
+    return out
 
 
 class _Timer:
@@ -111,7 +159,8 @@ def scipy_iadmm_batch(data, masks, params, *, loss="l2", tol=1e-4, max_iter=300,
     own stopping rule.
 
     ``data`` (B, M, N) complex (zero or anything on missing pulses), ``masks`` (B, N) bool,
-    ``params``: one :func:`clisar_parameters` dict per problem. ``timer``: a :class:`_Timer`
+    ``params``: one :func:`clisar_parameters` dict per problem, or None to compute them here with
+    :func:`scipy_parameters_batch` (part of the solve's time, as in clisar's). ``timer``: a :class:`_Timer`
     whose ``fft_s`` accumulates the time in the FFT calls. ``compact``: compact the arrays to
     the running problems once this fraction of them has stopped.
     Returns (images (B, M, N) complex64 fftshifted in the caller's units, iterations (B,),
@@ -119,6 +168,8 @@ def scipy_iadmm_batch(data, masks, params, *, loss="l2", tol=1e-4, max_iter=300,
     """
     if loss not in ("l2", "lad"):
         raise ValueError(f"loss: expected 'l2' or 'lad', got {loss!r}")
+    if params is None:  # the λ rule and the starting penalty, vectorised over the batch (timed with the solve)
+        params = scipy_parameters_batch(data, masks, loss, tol=tol)
     timer = timer if timer is not None else _Timer()
     data = np.asarray(data)
     nb, m, n = data.shape
@@ -325,6 +376,6 @@ def scipy_iadmm_batch(data, masks, params, *, loss="l2", tol=1e-4, max_iter=300,
 def scipy_iadmm_chunked(data, masks, params, chunk, *, loss="l2", tol=1e-4, max_iter=300, timer=None):
     """:func:`scipy_iadmm_batch` over consecutive chunks of ``chunk`` problems (a working set
     that stays in cache); the same results, concatenated."""
-    outs = [scipy_iadmm_batch(data[i:i + chunk], masks[i:i + chunk], params[i:i + chunk], loss=loss, tol=tol,
-                              max_iter=max_iter, timer=timer) for i in range(0, len(data), chunk)]
+    outs = [scipy_iadmm_batch(data[i:i + chunk], masks[i:i + chunk], None if params is None else params[i:i + chunk],
+                              loss=loss, tol=tol, max_iter=max_iter, timer=timer) for i in range(0, len(data), chunk)]
     return tuple(np.concatenate([o[j] for o in outs]) for j in range(4))

@@ -31,7 +31,8 @@ Sections (one process, so ratios compare like with like on the same machine):
    (``batch_peers.batch_scene``: a different random 60 % missing-pulse mask and Class A noise at
    −10 dB SNR per problem). Against (a) a loop of ``reconstruct``, (b) the same algorithm
    vectorised over the batch in NumPy/SciPy (``batch_peers.scipy_iadmm_batch``: per-problem λ, ρ
-   and stopping, each problem's λ and penalty settings from clisar's rules), (b') the same in
+   and stopping; each problem's λ and starting penalty by clisar's rules, computed vectorised over
+   the batch in the timed call, ``batch_peers.scipy_parameters_batch``), (b') the same in
    cache-sized chunks (about 1 MiB per array: on a CPU the whole batch's working set falls out of
    cache and (b) slows down), (c) that SciPy solve with B = 1 in a loop, and (d) clisar's batched
    ``ImagingPlan`` where this clisar has it (skipped with a note otherwise). Mean NMSE and
@@ -430,13 +431,13 @@ def _settle(fn, min_s=BATCH_SETTLE_S):
 
 def _loop_scipy(data, masks, params, loss, count, tol, max_iter, repeats):
     """Loop (c): the SciPy solve with B = 1, problem by problem (warmed up by :func:`_settle`)."""
-    _settle(lambda: batch_peers.scipy_iadmm_batch(data[:1], masks[:1], params[:1], loss=loss, tol=tol, max_iter=max_iter))
+    _settle(lambda: batch_peers.scipy_iadmm_batch(data[:1], masks[:1], None, loss=loss, tol=tol, max_iter=max_iter))
     times, images, iters = [], [], []
     for b in range(count):
         best, out = None, None
         for _ in range(repeats):
             t0 = time.perf_counter()
-            out = batch_peers.scipy_iadmm_batch(data[b:b + 1], masks[b:b + 1], params[b:b + 1], loss=loss, tol=tol,
+            out = batch_peers.scipy_iadmm_batch(data[b:b + 1], masks[b:b + 1], None, loss=loss, tol=tol,
                                                 max_iter=max_iter)
             el = time.perf_counter() - t0
             best = el if best is None else min(best, el)
@@ -518,13 +519,13 @@ def section_batch(dev, grids, batches, quick, *, repeats=2, loop_cap=BATCH_LOOP_
                          [r.converged for r in res_a[:n_loop]], extrapolated=ext, timed=n_loop, first_call_s=first_a,
                          lam_rel_diff_vs_scipy_params=float(lam_ok))
                 # (b) the SciPy batch: a short warm-up (FFT plans, allocation, see _settle), then the minimum of the repeats
-                _settle(lambda: batch_peers.scipy_iadmm_batch(data[:batch], masks[:batch], params[:batch], loss=loss, tol=tol,
+                _settle(lambda: batch_peers.scipy_iadmm_batch(data[:batch], masks[:batch], None, loss=loss, tol=tol,
                                                               max_iter=2))
                 best = None
                 for _ in range(repeats):
                     timer = batch_peers._Timer()
                     t0 = time.perf_counter()
-                    out = batch_peers.scipy_iadmm_batch(data[:batch], masks[:batch], params[:batch], loss=loss, tol=tol,
+                    out = batch_peers.scipy_iadmm_batch(data[:batch], masks[:batch], None, loss=loss, tol=tol,
                                                         max_iter=max_iter, timer=timer)
                     el = time.perf_counter() - t0
                     if best is None or el < best[0]:
@@ -541,7 +542,7 @@ def section_batch(dev, grids, batches, quick, *, repeats=2, loop_cap=BATCH_LOOP_
                     for _ in range(repeats):
                         timer = batch_peers._Timer()
                         t0 = time.perf_counter()
-                        out = batch_peers.scipy_iadmm_chunked(data[:batch], masks[:batch], params[:batch], chunk, loss=loss,
+                        out = batch_peers.scipy_iadmm_chunked(data[:batch], masks[:batch], None, chunk, loss=loss,
                                                               tol=tol, max_iter=max_iter, timer=timer)
                         el = time.perf_counter() - t0
                         if best is None or el < best[0]:
@@ -706,7 +707,8 @@ def _batch_markdown(rows) -> list:
            f"defaults (tol {bt[0]['tol']:g}, max_iter {bt[0]['max_iter']}), ℓ2 in the separable form, LAD in the 2-D "
            "form. (a) a loop of `reconstruct`; (b) the same algorithm vectorised over the batch in NumPy/SciPy "
            "(`batch_peers.scipy_iadmm_batch`: per-problem λ, ρ and stopping, scipy.fft on every core, in place; each "
-           "problem's λ and penalty settings from clisar's own rules, computed beforehand and not timed); (b') the "
+           "problem's λ and starting penalty by clisar's rules, computed vectorised over the batch within the timed "
+           "call, `scipy_parameters_batch`, as (a) and (d) compute theirs); (b') the "
            "same in consecutive chunks of about 1 MiB per array (`scipy_iadmm_chunked`), where that is not the whole "
            "batch; (c) that "
            "SciPy solve with B = 1 in a loop; (d) `clisar.ImagingPlan(...).solve` on the batch. Warmed up (first "
