@@ -789,6 +789,10 @@ void batch_rescale(__global real *W, __global real *U, __global real *U1, const 
     }
 }
 
+/* The control kernels repeat the host's float64 arithmetic of a single solve operation by
+ * operation: no contraction of a multiply and an add into one fused operation here. */
+#pragma OPENCL FP_CONTRACT OFF
+
 /* Problem p's NSUM sums of one slot, added over its work-groups in order (as the host adds them). */
 inline void group_sums(__global const real *partial, const int groups, const int p, acc *out)
 {
@@ -870,7 +874,7 @@ __kernel void batch_admm_control(__global const real *partial0, __global const r
     const acc nm = c[C_TNORM2] > 0 ? ss[6] / c[C_TNORM2] : ACC_NAN;
     const int conv = r <= tol * fmax(nx, nz) + fl && s <= tol * rho * nu + fl;
     q[KP_KAPPA] = 1;
-    if (!record_and_test(hist, st, c, p, k, obj * sc * sc, r * sc, s * sc, rho, nm, conv))
+    if (!record_and_test(hist, st, c, p, k, obj * (sc * sc), r * sc, s * sc, rho, nm, conv))
         return;
     const acc nobs = c[C_NOBS], nall = c[C_NALL];
     const acc floor = (nobs / nall) * fmax((acc)1 - ss[7] / fmax(nobs, (acc)1), (acc)0.02);
@@ -950,7 +954,7 @@ __kernel void batch_fista_control(__global const real *partial0, __global const 
     const acc lam = c[C_LAM], sc = c[C_SCALE];
     const acc step = sqrt(ss[0]);
     const acc data_term = c[C_DELTA] < 0 ? (acc)0.5 * fs[0] : fs[0];
-    const acc obj = (data_term + lam * c[C_VL1]) * sc * sc;
+    const acc obj = (data_term + lam * c[C_VL1]) * (sc * sc);
     const acc nm = c[C_TNORM2] > 0 ? ss[4] / c[C_TNORM2] : ACC_NAN;
     c[C_VL1] = ss[3];
     const int conv = step <= c[C_TOL] * sqrt(ss[1]) + c[C_FLOOR];

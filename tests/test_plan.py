@@ -49,7 +49,7 @@ def _same(batched, singles, rel=1e-5):
         assert float(np.linalg.norm(r.image - s.image)) <= rel * scale
         assert len(r.history) == len(s.history)
         for field in ("objective", "primal_residual", "dual_residual", "penalty", "nmse"):
-            np.testing.assert_allclose(getattr(r.history, field), getattr(s.history, field), rtol=1e-6, atol=0)
+            np.testing.assert_allclose(getattr(r.history, field), getattr(s.history, field), rtol=1e-12, atol=0)
         assert r.nmse == pytest.approx(s.nmse, rel=1e-5)
 
 
