@@ -190,73 +190,138 @@ def exp_lambda(base, conditions, seeds, sweep_args, grid, log):
     return rows
 
 
+def _stack_masks(masks) -> np.ndarray:
+    """Per-problem masks stacked for :meth:`clisar.ImagingPlan.solve`: (B, M, N), or pulse masks as
+    (B, 1, N) (never (B, N), which reads as one shared (M, N) mask when B = M)."""
+    m = np.stack([np.asarray(k) for k in masks])
+    return m[:, None, :] if m.ndim == 2 else m
+
+
+def _solve(data, masks, *, truth=None, lams=None, dev=None, **options):
+    """Solve the problems ``data`` (a list of (M, N) arrays, one dtype) with one batched
+    :class:`clisar.ImagingPlan` of ``options`` (the keywords of :func:`reconstruct`, its default
+    precision: from the data's dtype) and per-problem ``lams`` (None: the options' ``lam``): the
+    results of one ``reconstruct`` call per problem (the same iterations, images, objective, λ
+    and history; a history's objective rows can differ from a single solve's in the last bit)."""
+    if not data:
+        return []
+    y = np.stack(data)
+    plan = clisar.ImagingPlan(y.shape[1:], device=dev, precision=None, **options)
+    return list(plan.solve(y, _stack_masks(masks), truth=None if truth is None else np.stack(truth), lam=lams))
+
+
 def exp_penalty(base, conditions, seeds, dev, lams, log, *, invariance_seeds=3, max_iter=5000):
     """Experiment 3: iterations of each penalty rule to Boyd's rule at each λ, NMSE against the
-    truth map; scale and convention invariance of iadmm; histories at 60 % / −10 dB."""
+    truth map; scale and convention invariance of iadmm; histories at 60 % / −10 dB.
+
+    Every (condition, seed, λ) problem of a rule is solved in one batch (per-problem λ), the
+    tracked ones (the first condition at the first and last λ, with their full-aperture
+    noise-free reference as the truth, itself one batch) in a batch of their own; the results
+    are those of one ``reconstruct`` call per problem."""
     rows, inv, histories = [], [], {}
     t0 = time.perf_counter()
+    sims = {}
     for missing, snr in conditions:
         for seed in seeds:
             sim = simulate(_cond(base, missing, snr, seed), device=dev)
-            y = sim.noisy.astype(np.complex64)
-            full = np.ones(sim.mask.shape, bool)
+            sims[(missing, snr), seed] = (sim, sim.noisy.astype(np.complex64))
+    log(f"  penalty rules: {len(sims)} simulations ({time.perf_counter() - t0:.0f} s)")
+    problems = [(c, seed, lam) for c in conditions for seed in seeds for lam in lams]
+    tracked = [p for p in problems if p[0] == conditions[0] and p[2] in (lams[0], lams[-1])]
+    untracked = [p for p in problems if p not in tracked]
+    res = {}  # (condition, seed, λ, rule) -> result
+    for rule, kw in PENALTY_RULES.items():
+        opts = dict(dev=dev, max_iter=max_iter, **kw)
+        # relative error against the same method's full-aperture noise-free image
+        refs = _solve([sims[c, s][0].clean for c, s, _ in tracked],
+                      [np.ones(sims[c, s][0].mask.shape, bool) for c, s, _ in tracked],
+                      lams=[lam for _, _, lam in tracked], **opts)
+        for group, truth in ((tracked, [r.image for r in refs]), (untracked, None)):
+            out = _solve([sims[c, s][1] for c, s, _ in group], [sims[c, s][0].mask for c, s, _ in group],
+                         truth=truth, lams=[lam for _, _, lam in group], **opts)
+            res.update({(c, s, lam, rule): r for (c, s, lam), r in zip(group, out)})
+        log(f"  penalty rule {rule}: {2 * len(tracked) + len(untracked)} problems ({time.perf_counter() - t0:.0f} s)")
+    # invariance of iadmm: y and λ scaled by 1e±3, the problem stated with the unnormalised DFT
+    checks = [(c, s, lam) for c, s, lam in problems if s in seeds[:invariance_seeds]]
+    changes = {}
+    for dft, scaled in (("unitary", (("y, λ × 1e3", 1e3), ("y, λ × 1e-3", 1e-3))), ("unnormalised", None)):
+        group = []
+        for c, s, lam in checks:
+            y, ref = sims[c, s][1], res[c, s, lam, "iadmm"]
+            if scaled is None:
+                group.append(((c, s, lam, "unnormalised DFT"), y, ref.lam * math.sqrt(y.size)))
+            else:
+                group += [((c, s, lam, label), y * np.float32(f), ref.lam * f) for label, f in scaled]
+        out = _solve([g[1] for g in group], [sims[g[0][:2]][0].mask for g in group], lams=[g[2] for g in group],
+                     dev=dev, method="iadmm", lam_scale="absolute", dft=dft, max_iter=max_iter)
+        changes.update({g[0]: r for g, r in zip(group, out)})
+    for missing, snr in conditions:
+        c = (missing, snr)
+        for seed in seeds:
+            sim = sims[c, seed][0]
             for lam in lams:
-                out = {}
-                for rule, kw in PENALTY_RULES.items():
-                    track = (missing, snr) == conditions[0] and lam in (lams[0], lams[-1])
-                    truth = None
-                    if track:  # relative error against the same method's full-aperture noise-free image
-                        truth = reconstruct(sim.clean, full, lam=lam, device=dev, max_iter=max_iter, **kw).image
-                    r = reconstruct(y, sim.mask, lam=lam, device=dev, max_iter=max_iter, truth=truth, **kw)
-                    out[rule] = r
+                for rule in PENALTY_RULES:
+                    r = res[c, seed, lam, rule]
                     rows.append({"experiment": "penalty", "missing": missing, "snr_db": snr, "seed": seed, "lam_rel": lam,
                                  "rule": rule, "iterations": r.iterations, "converged": r.converged,
                                  "objective": r.objective, "nmse_truth_db": _nmse_truth(r.image, sim.truth)})
-                    if track:
+                    if (c, seed, lam) in tracked:
                         histories.setdefault((lam, rule), []).append(np.asarray(r.history.nmse, float))
                 if seed in seeds[:invariance_seeds]:
-                    ref = out["iadmm"]
-                    g = math.sqrt(y.size)
-                    for label, data, lam_abs, dft in (("y, λ × 1e3", y * np.float32(1e3), ref.lam * 1e3, "unitary"),
-                                                      ("y, λ × 1e-3", y * np.float32(1e-3), ref.lam * 1e-3, "unitary"),
-                                                      ("unnormalised DFT", y, ref.lam * g, "unnormalised")):
-                        r = reconstruct(data, sim.mask, method="iadmm", lam=lam_abs, lam_scale="absolute", dft=dft,
-                                        device=dev, max_iter=max_iter)
+                    ref = res[c, seed, lam, "iadmm"]
+                    for label in ("y, λ × 1e3", "y, λ × 1e-3", "unnormalised DFT"):
+                        r = changes[c, seed, lam, label]
                         inv.append({"experiment": "invariance", "missing": missing, "snr_db": snr, "seed": seed,
                                     "lam_rel": lam, "change": label, "iterations": r.iterations,
                                     "reference_iterations": ref.iterations, "identical": r.iterations == ref.iterations})
-        log(f"  penalty rules at {missing:.0%} / {snr:+.0f} dB: done ({time.perf_counter() - t0:.0f} s)")
+    log(f"  penalty rules: {len(conditions)} conditions done ({time.perf_counter() - t0:.0f} s)")
     return rows, inv, histories
 
 
 def exp_paper_mode(base, seeds, dev, log, *, max_iter):
     """Experiment 4: the paper's δ = 1, λ = 3000 (absolute, unnormalised DFT) as written, against
-    the improved ADMM, and the same problem in the unitary convention (λ = 3000/(R·C))."""
+    the improved ADMM, and the same problem in the unitary convention (λ = 3000/(R·C)). Each
+    (convention, rule) solves every seed in one batch (the results of one ``reconstruct`` call
+    per seed)."""
+    t0 = time.perf_counter()
     rows, curves = [], {}
-    for seed in seeds:
-        sim = simulate(_cond(base, *CONDITIONS[0], seed), device=dev)
-        y = sim.noisy.astype(np.complex64)
+    sims = [simulate(_cond(base, *CONDITIONS[0], seed), device=dev) for seed in seeds]
+    ys = [sim.noisy.astype(np.complex64) for sim in sims]
+    masks = [sim.mask for sim in sims]
+    rules = (("admm δ = 1", dict(method="admm", rho=1.0)),
+             ("residual balancing from δ = 1", dict(method="iadmm", penalty="residual_balancing", rho=1.0)),
+             ("iadmm (adaptive)", dict(method="iadmm")))
+    out = {}
+    for dft in ("unnormalised", "unitary"):
+        g2 = float(ys[0].size)
+        lam = PAPER_LAM if dft == "unnormalised" else PAPER_LAM / g2 * math.sqrt(g2)
+        # the minimiser, to measure each run's objective gap against (a tight adaptive solve)
+        out[dft, None] = _solve(ys, masks, lam=lam, dev=dev, method="iadmm", lam_scale="absolute", dft=dft, tol=1e-7,
+                                max_iter=max_iter)
+        for rule, kw in rules:
+            out[dft, rule] = _solve(ys, masks, lam=lam, dev=dev, lam_scale="absolute", dft=dft, max_iter=max_iter, **kw)
+    for i, (seed, sim, y) in enumerate(zip(seeds, sims, ys)):
         g2 = float(y.size)
         for dft, lam in (("unnormalised", PAPER_LAM), ("unitary", PAPER_LAM / g2 * math.sqrt(g2))):
-            # the minimiser, to measure each run's objective gap against (a tight adaptive solve)
-            best = reconstruct(y, sim.mask, method="iadmm", lam=lam, lam_scale="absolute", dft=dft, device=dev,
-                               tol=1e-7, max_iter=max_iter)
-            for rule, kw in (("admm δ = 1", dict(method="admm", rho=1.0)),
-                             ("residual balancing from δ = 1", dict(method="iadmm", penalty="residual_balancing", rho=1.0)),
-                             ("iadmm (adaptive)", dict(method="iadmm"))):
-                r = reconstruct(y, sim.mask, lam=lam, lam_scale="absolute", dft=dft, device=dev, max_iter=max_iter, **kw)
+            best = out[dft, None][i]
+            for rule, _ in rules:
+                r = out[dft, rule][i]
                 gap = (np.asarray(r.history.objective) - best.objective) / abs(best.objective)
                 curves.setdefault((dft, rule), []).append(gap)
                 rows.append({"experiment": "paper_mode", "dft": dft, "lam": lam, "lam_rel": r.lam_rel, "seed": seed,
                              "rule": rule, "iterations": r.iterations, "converged": r.converged, "max_iter": max_iter,
                              "objective_gap": float((r.objective - best.objective) / abs(best.objective)),
                              "nmse_truth_db": _nmse_truth(r.image, sim.truth)})
-    log("  paper mode: done")
+    log(f"  paper mode: done ({time.perf_counter() - t0:.0f} s)")
     return rows, curves
 
 
 def exp_runtime(base, n_trials, dev, log):
-    """Per-trial run times, methods interleaved (same data for every method on each trial)."""
+    """Per-trial run times, methods interleaved (same data for every method on each trial).
+
+    Single ``reconstruct`` calls on purpose, not a batched :class:`clisar.ImagingPlan` solve: what
+    this measures is the run time of one call, as a user's ``clisar run`` makes it."""
+    t0 = time.perf_counter()
     sims = [simulate(base.replace(seed=s), device=dev) for s in range(1, n_trials + 1)]
     for name in RUNTIME_METHODS:  # warm-up: plans and kernels
         reconstruct(sims[0].noisy, sims[0].mask, device=dev, **base.imaging.settings(name))
@@ -267,7 +332,7 @@ def exp_runtime(base, n_trials, dev, log):
             res = reconstruct(sim.noisy, sim.mask, device=dev, **base.imaging.settings(name))
             rows.append({"experiment": "runtime", "trial": i + 1, "method": name, "wall_s": time.perf_counter() - t0,
                          "setup_s": res.setup_s, "iterations": res.iterations + res.pilot_iterations})
-    log(f"  run times over {n_trials} trials: done")
+    log(f"  run times over {n_trials} trials: done ({time.perf_counter() - t0:.0f} s)")
     return rows
 
 
@@ -285,7 +350,11 @@ def synthetic_class_a(size, *, k, seed, missing=0.6, snr_db=-10.0, dev=None):
 
 
 def exp_robust_cost(sizes, dev, log, *, repeats=2):
-    """Experiment 6 at the larger sizes: ℓ2 and robust iadmm to their stopping rules (warm)."""
+    """Experiment 6 at the larger sizes: ℓ2 and robust iadmm to their stopping rules (warm).
+
+    Single ``reconstruct`` calls on purpose (one problem per size, timed): the measure is one
+    call's wall time and time per iteration, which a batched solve would not give."""
+    t0 = time.perf_counter()
     rows = []
     for size in sizes:
         data, mask, truth = synthetic_class_a(size, k=max(8, size * size // 2500), seed=1, dev=dev)
@@ -303,7 +372,7 @@ def exp_robust_cost(sizes, dev, log, *, repeats=2):
                          "iterations": r.iterations, "pilot_iterations": r.pilot_iterations,
                          "ms_per_iteration": 1e3 * wall / max(its, 1), "converged": r.converged,
                          "nmse_truth_db": _nmse_truth(r.image, truth)})
-        log(f"  robust cost at {size}²: done")
+        log(f"  robust cost at {size}²: done ({time.perf_counter() - t0:.0f} s)")
     return rows
 
 

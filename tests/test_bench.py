@@ -71,3 +71,103 @@ def test_harness_all_quick(tmp_path):
     import harness
 
     assert suites == set(harness.SUITES)
+
+
+def _looped_penalty(paper, base, conditions, seeds, lams, *, invariance_seeds, max_iter):
+    """Experiment 3 as one ``reconstruct`` call per problem (the reference of the batched one)."""
+    from clisar.imaging import reconstruct
+    from clisar.pipeline import simulate
+
+    import numpy as np
+
+    rows, inv, histories = [], [], {}
+    for missing, snr in conditions:
+        for seed in seeds:
+            sim = simulate(paper._cond(base, missing, snr, seed))
+            y = sim.noisy.astype(np.complex64)
+            full = np.ones(sim.mask.shape, bool)
+            for lam in lams:
+                out = {}
+                for rule, kw in paper.PENALTY_RULES.items():
+                    track = (missing, snr) == conditions[0] and lam in (lams[0], lams[-1])
+                    truth = reconstruct(sim.clean, full, lam=lam, max_iter=max_iter, **kw).image if track else None
+                    r = reconstruct(y, sim.mask, lam=lam, max_iter=max_iter, truth=truth, **kw)
+                    out[rule] = r
+                    rows.append({"experiment": "penalty", "missing": missing, "snr_db": snr, "seed": seed,
+                                 "lam_rel": lam, "rule": rule, "iterations": r.iterations, "converged": r.converged,
+                                 "objective": r.objective, "nmse_truth_db": paper._nmse_truth(r.image, sim.truth)})
+                    if track:
+                        histories.setdefault((lam, rule), []).append(np.asarray(r.history.nmse, float))
+                if seed in seeds[:invariance_seeds]:
+                    ref = out["iadmm"]
+                    g = math.sqrt(y.size)
+                    for label, data, lam_abs, dft in (("y, λ × 1e3", y * np.float32(1e3), ref.lam * 1e3, "unitary"),
+                                                      ("y, λ × 1e-3", y * np.float32(1e-3), ref.lam * 1e-3, "unitary"),
+                                                      ("unnormalised DFT", y, ref.lam * g, "unnormalised")):
+                        r = reconstruct(data, sim.mask, method="iadmm", lam=lam_abs, lam_scale="absolute", dft=dft,
+                                        max_iter=max_iter)
+                        inv.append({"experiment": "invariance", "missing": missing, "snr_db": snr, "seed": seed,
+                                    "lam_rel": lam, "change": label, "iterations": r.iterations,
+                                    "reference_iterations": ref.iterations, "identical": r.iterations == ref.iterations})
+    return rows, inv, histories
+
+
+def _looped_paper_mode(paper, base, seeds, *, max_iter):
+    """Experiment 4 as one ``reconstruct`` call per problem."""
+    from clisar.imaging import reconstruct
+    from clisar.pipeline import simulate
+
+    import numpy as np
+
+    rows, curves = [], {}
+    for seed in seeds:
+        sim = simulate(paper._cond(base, *paper.CONDITIONS[0], seed))
+        y = sim.noisy.astype(np.complex64)
+        g2 = float(y.size)
+        for dft, lam in (("unnormalised", paper.PAPER_LAM), ("unitary", paper.PAPER_LAM / g2 * math.sqrt(g2))):
+            best = reconstruct(y, sim.mask, method="iadmm", lam=lam, lam_scale="absolute", dft=dft, tol=1e-7,
+                               max_iter=max_iter)
+            for rule, kw in (("admm δ = 1", dict(method="admm", rho=1.0)),
+                             ("residual balancing from δ = 1", dict(method="iadmm", penalty="residual_balancing",
+                                                                    rho=1.0)),
+                             ("iadmm (adaptive)", dict(method="iadmm"))):
+                r = reconstruct(y, sim.mask, lam=lam, lam_scale="absolute", dft=dft, max_iter=max_iter, **kw)
+                gap = (np.asarray(r.history.objective) - best.objective) / abs(best.objective)
+                curves.setdefault((dft, rule), []).append(gap)
+                rows.append({"experiment": "paper_mode", "dft": dft, "lam": lam, "lam_rel": r.lam_rel, "seed": seed,
+                             "rule": rule, "iterations": r.iterations, "converged": r.converged, "max_iter": max_iter,
+                             "objective_gap": float((r.objective - best.objective) / abs(best.objective)),
+                             "nmse_truth_db": paper._nmse_truth(r.image, sim.truth)})
+    return rows, curves
+
+
+def _same_curves(a: dict, b: dict, tol: float = 0.0) -> bool:
+    import numpy as np
+
+    def same(x, y):
+        if tol == 0:
+            return np.array_equal(x, y, equal_nan=True)
+        return x.shape == y.shape and np.allclose(x, y, rtol=tol, atol=tol, equal_nan=True)
+
+    return list(a) == list(b) and all(len(a[k]) == len(b[k]) and all(same(x, y) for x, y in zip(a[k], b[k]))
+                                      for k in a)
+
+
+def test_paper_batched_rows_equal_looped():
+    """The paper bench's batched penalty and paper-mode experiments give the rows, invariance
+    checks and curves of one reconstruct call per problem, exactly (the paper-mode curves, read
+    from the objective history, to rounding: a batched solve's history objective can differ from
+    a single solve's in the last bit)."""
+    import paper
+
+    base = paper.QUICK_SCENE.replace(**{"radar.n_freqs": 32, "radar.n_pulses": 32})
+    conditions, seeds, lams = paper.CONDITIONS[:2], [1, 2], (0.3, 0.1, 0.05)
+    got = paper.exp_penalty(base, conditions, seeds, None, lams, lambda s: None, invariance_seeds=1, max_iter=400)
+    want = _looped_penalty(paper, base, conditions, seeds, lams, invariance_seeds=1, max_iter=400)
+    assert got[0] == want[0]
+    assert got[1] == want[1]
+    assert _same_curves(got[2], want[2])
+    got = paper.exp_paper_mode(base, seeds, None, lambda s: None, max_iter=200)
+    want = _looped_paper_mode(paper, base, seeds, max_iter=200)
+    assert got[0] == want[0]
+    assert _same_curves(got[1], want[1], tol=1e-12)
