@@ -321,7 +321,7 @@ def exp_runtime(base, n_trials, dev, log):
 
     Single ``reconstruct`` calls on purpose, not a batched :class:`clisar.ImagingPlan` solve: what
     this measures is the run time of one call, as a user's ``clisar run`` makes it."""
-    t0 = time.perf_counter()
+    t_all = time.perf_counter()
     sims = [simulate(base.replace(seed=s), device=dev) for s in range(1, n_trials + 1)]
     for name in RUNTIME_METHODS:  # warm-up: plans and kernels
         reconstruct(sims[0].noisy, sims[0].mask, device=dev, **base.imaging.settings(name))
@@ -332,7 +332,7 @@ def exp_runtime(base, n_trials, dev, log):
             res = reconstruct(sim.noisy, sim.mask, device=dev, **base.imaging.settings(name))
             rows.append({"experiment": "runtime", "trial": i + 1, "method": name, "wall_s": time.perf_counter() - t0,
                          "setup_s": res.setup_s, "iterations": res.iterations + res.pilot_iterations})
-    log(f"  run times over {n_trials} trials: done ({time.perf_counter() - t0:.0f} s)")
+    log(f"  run times over {n_trials} trials: done ({time.perf_counter() - t_all:.0f} s)")
     return rows
 
 
@@ -354,7 +354,7 @@ def exp_robust_cost(sizes, dev, log, *, repeats=2):
 
     Single ``reconstruct`` calls on purpose (one problem per size, timed): the measure is one
     call's wall time and time per iteration, which a batched solve would not give."""
-    t0 = time.perf_counter()
+    t_all = time.perf_counter()
     rows = []
     for size in sizes:
         data, mask, truth = synthetic_class_a(size, k=max(8, size * size // 2500), seed=1, dev=dev)
@@ -372,7 +372,7 @@ def exp_robust_cost(sizes, dev, log, *, repeats=2):
                          "iterations": r.iterations, "pilot_iterations": r.pilot_iterations,
                          "ms_per_iteration": 1e3 * wall / max(its, 1), "converged": r.converged,
                          "nmse_truth_db": _nmse_truth(r.image, truth)})
-        log(f"  robust cost at {size}²: done ({time.perf_counter() - t0:.0f} s)")
+        log(f"  robust cost at {size}²: done ({time.perf_counter() - t_all:.0f} s)")
     return rows
 
 
