@@ -202,7 +202,7 @@ def _solve(data, masks, *, truth=None, lams=None, dev=None, **options):
     :class:`clisar.ImagingPlan` of ``options`` (the keywords of :func:`reconstruct`, its default
     precision: from the data's dtype) and per-problem ``lams`` (None: the options' ``lam``): the
     results of one ``reconstruct`` call per problem (the same iterations, images, objective, λ
-    and history; a history's objective rows can differ from a single solve's in the last bit)."""
+    and history)."""
     if not data:
         return []
     y = np.stack(data)

@@ -155,9 +155,7 @@ def _same_curves(a: dict, b: dict, tol: float = 0.0) -> bool:
 
 def test_paper_batched_rows_equal_looped():
     """The paper bench's batched penalty and paper-mode experiments give the rows, invariance
-    checks and curves of one reconstruct call per problem, exactly (the paper-mode curves, read
-    from the objective history, to rounding: a batched solve's history objective can differ from
-    a single solve's in the last bit)."""
+    checks and curves of one reconstruct call per problem, exactly."""
     import paper
 
     base = paper.QUICK_SCENE.replace(**{"radar.n_freqs": 32, "radar.n_pulses": 32})
@@ -170,4 +168,4 @@ def test_paper_batched_rows_equal_looped():
     got = paper.exp_paper_mode(base, seeds, None, lambda s: None, max_iter=200)
     want = _looped_paper_mode(paper, base, seeds, max_iter=200)
     assert got[0] == want[0]
-    assert _same_curves(got[1], want[1], tol=1e-12)
+    assert _same_curves(got[1], want[1], tol=0.0)
