@@ -81,13 +81,9 @@ def assert_identical(got: dict, want: dict):
             a, b = getattr(g, which), getattr(w, which)
             np.testing.assert_array_equal(a.image, b.image, err_msg=f"{name} {which}")
             assert a.iterations == b.iterations and a.converged == b.converged and a.lam == b.lam
-            for field in ("primal_residual", "dual_residual", "penalty", "nmse"):
+            for field in ("objective", "primal_residual", "dual_residual", "penalty", "nmse"):
                 np.testing.assert_array_equal(getattr(a.history, field), getattr(b.history, field),
                                               err_msg=f"{name} {which} {field}")
-            # a batched solve's objective history is its single solve's to the last bit or two (the
-            # unit conversion of the device's rows: relative differences of 1e-16 measured)
-            np.testing.assert_allclose(a.history.objective, b.history.objective, rtol=1e-14, atol=0,
-                                       err_msg=f"{name} {which} objective")
         assert len(g.impulse_response) == len(w.impulse_response)
         for e, f in zip(g.impulse_response, w.impulse_response):
             assert all(_same_value(e[k], f[k]) for k in f), (name, e, f)

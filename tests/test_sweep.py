@@ -795,11 +795,7 @@ def _assert_same_results(a, b, out_a=None, out_b=None):
             for key in fa.files:
                 if "wall_s" in key or key == "case_json":
                     continue
-                if key.startswith("history_") and key.endswith("_objective"):
-                    # a batched solve's objective history: its single solve's to a bit or two
-                    np.testing.assert_allclose(fa[key], fb[key], rtol=1e-14, atol=0, err_msg=key)
-                else:
-                    np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
+                np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
 
 
 def test_grouped_cases_equal_one_case_per_task_in_process(tmp_path):
