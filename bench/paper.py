@@ -676,10 +676,14 @@ def plot_pass(intervals, info, path):
 
 
 def _result_file(name: str, tag: str) -> Path | None:
-    exact = _common.RESULTS / f"{name}-{tag}.json"
-    if exact.is_file():
-        return exact
-    found = sorted((Path(__file__).resolve().parent / "results").glob(f"{name}-*.json"))
+    """The suite's full-run results of this machine (this run's, then the committed ones), else
+    another machine's; never a partial run's (``<name>-<sections>-<machine>``)."""
+    committed = Path(__file__).resolve().parent / "results"
+    for folder in (_common.RESULTS, committed):
+        exact = folder / f"{name}-{tag}.json"
+        if exact.is_file():
+            return exact
+    found = sorted(p for p in committed.glob(f"{name}-cpu-*.json")) or sorted(committed.glob(f"{name}-*.json"))
     return found[0] if found else None
 
 
@@ -728,6 +732,8 @@ def pareto_imaging(tag: str, path: Path):
 def pareto_imaging_from(data: dict, path: Path, source: str):
     """The imaging Pareto plot and fronts from the imaging benchmark's {"meta", "rows"}."""
     rows = [r for r in data["rows"] if r.get("section") == "error_time"]
+    if not rows:
+        return None
     sizes = sorted({r["size"] for r in rows})
     panels, traces = [], []
     for s in sizes:
