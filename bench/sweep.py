@@ -80,9 +80,19 @@ def _row(size, mode, workers, res, reference, start_s=float("nan"), warm_s=float
                 failed=len(res.failed))
 
 
-def bench_size(size: str, base, n_cases: int, device, log) -> list:
+def _cluster(workers: int):
+    """(cluster, client, start seconds) of a LocalCluster of ``workers`` processes, one thread
+    each, with the workers' set-up plugin."""
     from distributed import Client, LocalCluster
 
+    t0 = time.perf_counter()
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
+    client = Client(cluster)
+    client.register_plugin(WorkerSetup(ignore_interrupt=True))
+    return cluster, client, time.perf_counter() - t0
+
+
+def bench_size(size: str, base, n_cases: int, device, log) -> list:
     rows = []
     seeds = range(1, n_cases + 1)
     with tempfile.TemporaryDirectory() as tmp:
@@ -93,11 +103,7 @@ def bench_size(size: str, base, n_cases: int, device, log) -> list:
         rows.append(_row(size, "in process", 0, serial, None))
         log(f"  {size}: in process {rows[-1]['cases_per_min']:.0f} cases/min")
         for workers in (1, 2):
-            t0 = time.perf_counter()
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
-            client = Client(cluster)
-            client.register_plugin(WorkerSetup(ignore_interrupt=True))
-            start_s = time.perf_counter() - t0
+            cluster, client, start_s = _cluster(workers)
             try:
                 t0 = time.perf_counter()
                 sweep(_spec(base, range(20_000, 20_000 + workers)), client=client, device=device)  # warm-up
@@ -123,17 +129,11 @@ def bench_size(size: str, base, n_cases: int, device, log) -> list:
 
 def bench_batch(base, n_cases: int, device, log, workers: int = 2) -> list:
     """One case per task against groups of cases, the same seeds, on one warm LocalCluster."""
-    from distributed import Client, LocalCluster
-
     rows = []
     seeds = range(1, n_cases + 1)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        t0 = time.perf_counter()
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
-        client = Client(cluster)
-        client.register_plugin(WorkerSetup(ignore_interrupt=True))
-        start_s = time.perf_counter() - t0
+        cluster, client, start_s = _cluster(workers)
         try:
             t0 = time.perf_counter()
             warm = range(30_000, 30_000 + 2 * workers)  # one group per worker and single cases

@@ -850,22 +850,36 @@ inline int record_and_test(__global acc *hist, __global int *st, __global const 
     return 1;
 }
 
+/* Problem p of a control kernel: its control row c, state st, kernel scalars q, the sums fs
+ * and ss of the two passes, and the iteration k it has just run (inactive problems return). */
+#define CONTROL_PROLOGUE                                                                     \
+    const int p = get_global_id(0);                                                          \
+    if (p >= nb || state[p * NSTATE + ST_ACTIVE] == 0)                                       \
+        return;                                                                              \
+    __global acc *c = ctl + p * NCTL;                                                        \
+    __global int *st = state + p * NSTATE;                                                   \
+    __global real *q = kp + p * NKP;                                                         \
+    acc fs[NSUM], ss[NSUM];                                                                  \
+    group_sums(partial0, groups, p, fs);                                                     \
+    group_sums(partial1, groups, p, ss);                                                     \
+    const int k = st[ST_ITER] + 1;
+
+/* The penalty rho -> nr for the next iteration, and the duals' rescale factor when it changes. */
+inline void set_rho(__global acc *c, __global real *q, const acc rho, const acc nr)
+{
+    if (nr != rho) {
+        q[KP_KAPPA] = (real)(rho / nr);
+        c[C_RHO] = nr;
+    }
+}
+
 /* ADMM (l2) after batch_fourier_update (slot 0) and batch_admm_shrink (slot 1), as
  * admm.solve_device does on the host. */
 __kernel void batch_admm_control(__global const real *partial0, __global const real *partial1, const int groups,
                                  __global acc *ctl, __global real *kp, __global int *state, __global acc *hist,
                                  const int nb)
 {
-    const int p = get_global_id(0);
-    if (p >= nb || state[p * NSTATE + ST_ACTIVE] == 0)
-        return;
-    __global acc *c = ctl + p * NCTL;
-    __global int *st = state + p * NSTATE;
-    __global real *q = kp + p * NKP;
-    acc fs[NSUM], ss[NSUM];
-    group_sums(partial0, groups, p, fs);
-    group_sums(partial1, groups, p, ss);
-    const int k = st[ST_ITER] + 1;
+    CONTROL_PROLOGUE
     const acc rho = c[C_RHO], lam = c[C_LAM], tol = c[C_TOL], fl = c[C_FLOOR], sc = c[C_SCALE];
     const acc c2 = rho / ((acc)1 + rho);
     const acc r = sqrt(ss[0]), s = rho * sqrt(ss[1]);
@@ -879,10 +893,7 @@ __kernel void batch_admm_control(__global const real *partial0, __global const r
     const acc nobs = c[C_NOBS], nall = c[C_NALL];
     const acc floor = (nobs / nall) * fmax((acc)1 - ss[7] / fmax(nobs, (acc)1), (acc)0.02);
     const acc nr = next_rho(c, k, rho, r, s, fmax(nx, nz), rho * nu, floor);
-    if (nr != rho) {
-        q[KP_KAPPA] = (real)(rho / nr);
-        c[C_RHO] = nr;
-    }
+    set_rho(c, q, rho, nr);
     q[KP_A] = (real)((acc)1 / ((acc)1 + nr));
     q[KP_B] = (real)(nr / ((acc)1 + nr));
     q[KP_T] = (real)(lam / nr);
@@ -894,16 +905,7 @@ __kernel void batch_robust_control(__global const real *partial0, __global const
                                    __global acc *ctl, __global real *kp, __global int *state, __global acc *hist,
                                    const int nb)
 {
-    const int p = get_global_id(0);
-    if (p >= nb || state[p * NSTATE + ST_ACTIVE] == 0)
-        return;
-    __global acc *c = ctl + p * NCTL;
-    __global int *st = state + p * NSTATE;
-    __global real *q = kp + p * NKP;
-    acc fs[NSUM], ss[NSUM];
-    group_sums(partial0, groups, p, fs);
-    group_sums(partial1, groups, p, ss);
-    const int k = st[ST_ITER] + 1;
+    CONTROL_PROLOGUE
     const acc rho = c[C_RHO], lam = c[C_LAM], tol = c[C_TOL], fl = c[C_FLOOR], sc = c[C_SCALE];
     const acc pu = c[C_PEN_UNIT];
     const acc r = sqrt(fs[0] + ss[0]), s = rho * sqrt(fs[1] + ss[1]);
@@ -916,10 +918,7 @@ __kernel void batch_robust_control(__global const real *partial0, __global const
                          nm, conv))
         return;
     const acc nr = next_rho(c, k, rho, r, s, r_scale, s_scale, (acc)0);
-    if (nr != rho) {
-        q[KP_KAPPA] = (real)(rho / nr);
-        c[C_RHO] = nr;
-    }
+    set_rho(c, q, rho, nr);
     const acc dn = c[C_DELTA];
     if (dn < 0) {
         q[KP_P1] = (real)((acc)1 / nr);
@@ -941,16 +940,7 @@ __kernel void batch_fista_control(__global const real *partial0, __global const 
                                   __global acc *ctl, __global real *kp, __global int *state, __global acc *hist,
                                   const int nb)
 {
-    const int p = get_global_id(0);
-    if (p >= nb || state[p * NSTATE + ST_ACTIVE] == 0)
-        return;
-    __global acc *c = ctl + p * NCTL;
-    __global int *st = state + p * NSTATE;
-    __global real *q = kp + p * NKP;
-    acc fs[NSUM], ss[NSUM];
-    group_sums(partial0, groups, p, fs);
-    group_sums(partial1, groups, p, ss);
-    const int k = st[ST_ITER] + 1;
+    CONTROL_PROLOGUE
     const acc lam = c[C_LAM], sc = c[C_SCALE];
     const acc step = sqrt(ss[0]);
     const acc data_term = c[C_DELTA] < 0 ? (acc)0.5 * fs[0] : fs[0];

@@ -211,6 +211,9 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
     data give the zero image (iterations 0, converged).
     """
     t_start = time.perf_counter()
+    if np.ndim(data) == 3:
+        raise ClisarValueError(f"data: reconstruct images one (M frequencies, N pulses) array, got shape "
+                               f"{np.shape(data)}; solve a batch with clisar.ImagingPlan(shape, ...).solve(data, mask)")
     plan = cached_plan(dict(
         method=method, loss=loss, lam=lam, max_iter=max_iter, tol=tol, device=device, fft=fft, engine=engine,
         upsample=upsample, window=window, lam_scale=lam_scale, lam_sweep=lam_sweep, penalty=penalty, rho=rho,
@@ -220,7 +223,4 @@ def reconstruct(data: npt.ArrayLike, mask: npt.ArrayLike, *, method: str = "iadm
         grid_m=grid_m, autofocus=autofocus, range_alignment=range_alignment, entropy_order=entropy_order,
         penalty_settings=penalty_settings, estimation=estimation, options=options, backprojection=backprojection,
         backprojection_oversample=backprojection_oversample, backprojection_kernel=backprojection_kernel))
-    if np.ndim(data) == 3:
-        raise ClisarValueError(f"data: reconstruct images one (M frequencies, N pulses) array, got shape "
-                               f"{np.shape(data)}; solve a batch with clisar.ImagingPlan(shape, ...).solve(data, mask)")
     return plan._solve(data, mask, truth, callback, t_start)
